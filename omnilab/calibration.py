@@ -1,0 +1,241 @@
+"""The HyperOmni Vision model of the hyperbolic-mirror camera (Yamazawa et al.).
+
+The mirror is the upper sheet of the hyperboloid (X^2 + Y^2)/a^2 - Z^2/b^2 = -1 with foci at
+(0, 0, +c) (the mirror focus, ``c = sqrt(a^2 + b^2)``) and (0, 0, -c) (the camera's lens centre).
+Every ray aimed at the mirror focus reflects into the lens, so the camera sees the world from
+the mirror focus. A point at horizontal distance rho and height Z relative to the focus (mirror
+frame, Z up) appears at image radius
+
+    r = f a^2 rho / (2 b c sqrt(rho^2 + Z^2) - (b^2 + c^2) Z)          (f in pixels)
+
+which for a floor point (Z = -H, H the focus height above the floor) is the reference notes'
+``r(R) = f a^2 R / ((b^2 + c^2) H + 2 b c sqrt(R^2 + H^2))`` with the inverse
+``R(r) = H (c^2 - b^2) r / ((b^2 + c^2) f - 2 b c sqrt(r^2 + f^2))``, valid inside the horizon
+circle ``r < f a^2 / (2 b c)``.
+
+Image geometry: pixel (u, v) lies at radius r and image angle psi = atan2(v - cy, u - cx)
+from the image centre. The robot's front is at image angle ``front_angle``; the mirror image
+flips handedness, so with ``mirrored`` the robot's left (+y) lies at psi = front + 90 degrees
+(v = cy + k Y as in the team's code), otherwise at front - 90 degrees.
+
+A small tilt of the camera axis is modelled as a rotation of the mirror frame relative to the
+robot frame: first ``tilt_x`` about the robot x axis, then ``tilt_y`` about y.
+
+Everything here is vectorised numpy; :func:`lookup_table` precomputes per-pixel floor distance
+and azimuth for the per-frame path.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.params import Params, ParamsError, check_finite, check_positive, check_range
+
+Array = NDArray[np.float64]
+
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+DEFAULT_CALIBRATION_PATH = DATA_DIR / "calibration_default.json"
+
+
+@dataclass(frozen=True)
+class Calibration(Params):
+    """Mirror, camera and image geometry. Defaults: the team's camera (reference notes)."""
+
+    image_width: int = 659  # px
+    image_height: int = 493  # px
+    cx: float = 302.0  # px, image of the mirror axis
+    cy: float = 243.0  # px
+    f_px: float = 15.03 / 0.0099  # px, focal length over pixel pitch
+    mirror_a: float = 0.04066055  # m, hyperboloid semi-axis a (c = 83.125 mm, b = 0.8722 c)
+    mirror_b: float = 0.07250163  # m, hyperboloid semi-axis b
+    focus_height: float = 0.65  # m, mirror focus above the floor
+    tilt_x: float = 0.0  # rad, camera-axis tilt about the robot's x axis
+    tilt_y: float = 0.0  # rad, camera-axis tilt about the robot's y axis
+    front_angle: float = 0.0  # rad, image angle atan2(v - cy, u - cx) of the robot's front
+    mirrored: bool = True  # the mirror flips handedness (left appears at front + 90 deg)
+    inner_radius_px: float = 42.0  # px, robot body inside this radius
+    outer_radius_px: float = 230.0  # px, mirror rim: nothing usable outside
+
+    def __post_init__(self) -> None:
+        for name in ("image_width", "image_height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise ParamsError(f"{name} must be a positive integer, got {v!r}")
+        check_range("cx", self.cx, 0.0, float(self.image_width - 1))
+        check_range("cy", self.cy, 0.0, float(self.image_height - 1))
+        for name in ("f_px", "mirror_a", "mirror_b", "focus_height", "inner_radius_px", "outer_radius_px"):
+            check_positive(name, getattr(self, name))
+        for name in ("tilt_x", "tilt_y"):
+            check_range(name, getattr(self, name), -0.2, 0.2)
+        check_finite("front_angle", self.front_angle)
+        if self.inner_radius_px >= self.outer_radius_px:
+            raise ParamsError("inner_radius_px must be smaller than outer_radius_px")
+
+    # -- derived constants ------------------------------------------------------------------
+    @property
+    def mirror_c(self) -> float:
+        """m, focal half-distance c = sqrt(a^2 + b^2); b < c always holds."""
+        return float(np.hypot(self.mirror_a, self.mirror_b))
+
+    @property
+    def horizon_radius_px(self) -> float:
+        """px, image radius of rays level with the mirror focus: r = f a^2 / (2 b c)."""
+        return self.f_px * self.mirror_a**2 / (2.0 * self.mirror_b * self.mirror_c)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of images this calibration belongs to."""
+        return (self.image_height, self.image_width)
+
+    def tilt_matrix(self) -> Array:
+        """3x3 rotation taking robot-frame directions into the mirror frame."""
+        return _tilt_matrix(self.tilt_x, self.tilt_y)
+
+    # -- radius <-> direction ---------------------------------------------------------------
+    def radius_for_direction(self, rho: Array, z: Array) -> Array:
+        """Image radius (px) of directions with horizontal part ``rho`` and vertical ``z``
+        (mirror frame, any scale)."""
+        a2, b, c = self.mirror_a**2, self.mirror_b, self.mirror_c
+        rho = np.asarray(rho, dtype=float)
+        z = np.asarray(z, dtype=float)
+        return self.f_px * a2 * rho / (2 * b * c * np.hypot(rho, z) - (b * b + c * c) * z)
+
+    def elevation_for_radius(self, r: Array) -> Array:
+        """Elevation (rad, negative below the horizon) of the ray seen at image radius ``r`` px.
+
+        Solves r = f a^2 cos e / (2 b c - (b^2 + c^2) sin e) for e in [-pi/2, ...).
+        """
+        b, c = self.mirror_b, self.mirror_c
+        k = np.asarray(r, dtype=float) / (self.f_px * self.mirror_a**2)
+        big_a = k * (b * b + c * c)
+        return np.arctan(big_a) - np.arccos(np.clip(2 * b * c * k / np.sqrt(1 + big_a**2), -1, 1))
+
+    def floor_distance(self, r: Array) -> Array:
+        """Floor distance (m) seen at image radius ``r`` px (untilted closed form); inf at or
+        beyond the horizon."""
+        r = np.asarray(r, dtype=float)
+        a2, b, c, f = self.mirror_a**2, self.mirror_b, self.mirror_c, self.f_px
+        den = (b * b + c * c) * f - 2 * b * c * np.sqrt(r * r + f * f)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = self.focus_height * a2 * r / den
+        return np.where(den > 0, out, np.inf)
+
+    def radius_for_floor_distance(self, dist: Array) -> Array:
+        """Image radius (px) of a floor point at distance ``dist`` m (untilted closed form)."""
+        d = np.asarray(dist, dtype=float)
+        a2, b, c, h = self.mirror_a**2, self.mirror_b, self.mirror_c, self.focus_height
+        return self.f_px * a2 * d / ((b * b + c * c) * h + 2 * b * c * np.sqrt(d * d + h * h))
+
+    # -- image angle <-> azimuth ------------------------------------------------------------
+    def image_angle(self, azimuth: Array) -> Array:
+        """Image angle psi (rad) of a mirror-frame azimuth (rad, CCW from the robot's front)."""
+        s = 1.0 if self.mirrored else -1.0
+        return self.front_angle + s * np.asarray(azimuth, dtype=float)
+
+    def azimuth(self, psi: Array) -> Array:
+        """Mirror-frame azimuth (rad, in [-pi, pi)) of image angle ``psi``."""
+        s = 1.0 if self.mirrored else -1.0
+        a = s * (np.asarray(psi, dtype=float) - self.front_angle)
+        return (a + np.pi) % (2 * np.pi) - np.pi
+
+    # -- points and pixels ------------------------------------------------------------------
+    def world_to_pixel(self, p_robot: Array) -> Array:
+        """(N, 3) points in the robot frame (m; z up from the floor) to (N, 2) pixels (u, v).
+
+        Points at or above the mirror's blind cone give NaN.
+        """
+        p = np.atleast_2d(np.asarray(p_robot, dtype=float))
+        d = p - np.array([0.0, 0.0, self.focus_height])
+        d = d @ self.tilt_matrix().T
+        rho = np.hypot(d[:, 0], d[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = self.radius_for_direction(rho, d[:, 2])
+        r = np.where(r >= 0, r, np.nan)
+        psi = self.image_angle(np.arctan2(d[:, 1], d[:, 0]))
+        return np.stack([self.cx + r * np.cos(psi), self.cy + r * np.sin(psi)], axis=-1)
+
+    def floor_to_pixel(self, xy_robot: Array) -> Array:
+        """(N, 2) floor points in the robot frame (m) to (N, 2) pixels."""
+        xy = np.atleast_2d(np.asarray(xy_robot, dtype=float))
+        return self.world_to_pixel(np.column_stack([xy, np.zeros(len(xy))]))
+
+    def pixel_to_ray(self, uv: Array) -> Array:
+        """(N, 2) pixels to (N, 3) unit viewing directions from the mirror focus, robot frame."""
+        uv = np.atleast_2d(np.asarray(uv, dtype=float))
+        du, dv = uv[:, 0] - self.cx, uv[:, 1] - self.cy
+        r = np.hypot(du, dv)
+        az = self.azimuth(np.arctan2(dv, du))
+        e = self.elevation_for_radius(r)
+        d_m = np.stack([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)], axis=-1)
+        return d_m @ self.tilt_matrix()  # mirror -> robot frame (inverse rotation)
+
+    def pixel_to_floor(self, uv: Array) -> Array:
+        """(N, 2) pixels to (N, 2) floor points in the robot frame (m); NaN where the ray does
+        not meet the floor (at or above the horizon)."""
+        ray = self.pixel_to_ray(uv)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(ray[:, 2] < 0, self.focus_height / -ray[:, 2], np.nan)
+        return ray[:, :2] * t[:, None]
+
+    def pixel_floor_distance(self, uv: Array) -> Array:
+        """(N,) floor distance (m) of pixels; inf where the ray misses the floor."""
+        d = np.hypot(*self.pixel_to_floor(uv).T)
+        return np.where(np.isnan(d), np.inf, d)
+
+    # -- files ------------------------------------------------------------------------------
+    def check_image(self, image: NDArray) -> None:
+        """Raise ``ValueError`` naming the problem if ``image`` does not belong to this camera."""
+        if not isinstance(image, np.ndarray):
+            raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+        if image.shape[:2] != self.shape:
+            raise ValueError(
+                f"image is {image.shape[1]}x{image.shape[0]} px but the calibration is for "
+                f"{self.image_width}x{self.image_height} px"
+            )
+
+
+def _tilt_matrix(tilt_x: float, tilt_y: float) -> Array:
+    cx, sx = np.cos(tilt_x), np.sin(tilt_x)
+    cy, sy = np.cos(tilt_y), np.sin(tilt_y)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    return ry @ rx
+
+
+@dataclass(frozen=True, eq=False)
+class FloorLUT:
+    """Per-pixel lookup tables of one calibration (arrays of the image's shape)."""
+
+    distance: NDArray[np.float32]  # (H, W) m, floor distance; inf above the horizon / outside
+    azimuth: NDArray[np.float32]  # (H, W) rad, robot-frame azimuth of the floor point
+    radius: NDArray[np.float32]  # (H, W) px, distance from the image centre
+    annulus: NDArray[np.bool_]  # (H, W) inner_radius <= radius <= outer_radius
+
+
+@functools.lru_cache(maxsize=8)
+def lookup_table(cal: Calibration) -> FloorLUT:
+    """Per-pixel floor distance and azimuth for ``cal`` (cached: computed once per calibration)."""
+    h, w = cal.shape
+    v, u = np.mgrid[0:h, 0:w].astype(float)
+    uv = np.column_stack([u.ravel(), v.ravel()])
+    floor = cal.pixel_to_floor(uv)
+    dist = np.hypot(floor[:, 0], floor[:, 1])
+    dist = np.where(np.isnan(dist), np.inf, dist).reshape(h, w)
+    az = np.arctan2(floor[:, 1], floor[:, 0]).reshape(h, w)
+    radius = np.hypot(u - cal.cx, v - cal.cy)
+    annulus = (radius >= cal.inner_radius_px) & (radius <= cal.outer_radius_px)
+    out = FloorLUT(dist.astype(np.float32), np.nan_to_num(az).astype(np.float32),
+                   radius.astype(np.float32), annulus)
+    for a in (out.distance, out.azimuth, out.radius, out.annulus):
+        a.setflags(write=False)
+    return out
+
+
+def load_calibration(path: str | Path | None = None) -> Calibration:
+    """Load a calibration file (JSON/YAML); the bundled default when ``path`` is None."""
+    return Calibration.load(DEFAULT_CALIBRATION_PATH if path is None else path)

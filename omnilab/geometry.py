@@ -1,0 +1,175 @@
+"""Poses, frames, angle wrapping, polar/cartesian conversion and 2-D ray casting.
+
+Conventions (design.md): SI units; the robot frame has x forward, y left, angles
+counter-clockwise positive; the world frame is the field's (origin at the field centre,
++x towards the destination goal). Arrays are named by frame where it helps
+(``p_world``, ``v_robot``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+Points2 = Annotated[NDArray[np.float64], Literal["N", 2]]
+
+
+def wrap_angle(a: Array | float) -> Array | float:
+    """Wrap angles (rad) to [-pi, pi); a float for a scalar, an array otherwise."""
+    w = (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+    return float(w) if w.ndim == 0 else w
+
+
+def rot2(theta: float) -> Array:
+    """2x2 rotation matrix for a CCW rotation by ``theta`` (rad)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def polar_to_cartesian(r: Array, angle: Array) -> Points2:
+    """(N,) ranges (m) and angles (rad) to (N, 2) points."""
+    r = np.asarray(r, dtype=float)
+    angle = np.asarray(angle, dtype=float)
+    return np.stack([r * np.cos(angle), r * np.sin(angle)], axis=-1)
+
+
+def cartesian_to_polar(p: Points2) -> tuple[Array, Array]:
+    """(N, 2) points to (ranges (m), angles (rad) in [-pi, pi])."""
+    p = np.asarray(p, dtype=float)
+    return np.hypot(p[..., 0], p[..., 1]), np.arctan2(p[..., 1], p[..., 0])
+
+
+@dataclass(frozen=True, slots=True)
+class Pose2:
+    """A planar pose: position (m) and heading (rad) of a frame in the world frame."""
+
+    x: float = 0.0  # m
+    y: float = 0.0  # m
+    theta: float = 0.0  # rad, CCW from world +x
+
+    def __post_init__(self) -> None:
+        if not np.all(np.isfinite([self.x, self.y, self.theta])):
+            raise ValueError(f"Pose2 must be finite, got {self}")
+
+    @property
+    def xy(self) -> Array:
+        return np.array([self.x, self.y])
+
+    def to_world(self, p_local: Points2) -> Points2:
+        """Points given in this pose's frame, expressed in the world frame."""
+        return np.asarray(p_local, dtype=float) @ rot2(self.theta).T + self.xy
+
+    def to_local(self, p_world: Points2) -> Points2:
+        """World points expressed in this pose's frame."""
+        return (np.asarray(p_world, dtype=float) - self.xy) @ rot2(self.theta)
+
+    def vector_to_world(self, v_local: Points2) -> Points2:
+        return np.asarray(v_local, dtype=float) @ rot2(self.theta).T
+
+    def vector_to_local(self, v_world: Points2) -> Points2:
+        return np.asarray(v_world, dtype=float) @ rot2(self.theta)
+
+
+def box_corners(center: Points2, size: Array, yaw: Array) -> NDArray[np.float64]:
+    """Corners (M, 4, 2), counter-clockwise, of M rectangles of ``size`` (M, 2) (length along
+    their own x, width along y, in m) centred at ``center`` (M, 2) and turned by ``yaw`` (M,) rad."""
+    center = np.atleast_2d(np.asarray(center, dtype=float))
+    size = np.broadcast_to(np.asarray(size, dtype=float), center.shape)
+    yaw = np.broadcast_to(np.asarray(yaw, dtype=float), center.shape[:1])
+    signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float) * 0.5
+    local = signs[None, :, :] * size[:, None, :]  # (M, 4, 2)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x = c * local[..., 0] - s * local[..., 1]
+    y = s * local[..., 0] + c * local[..., 1]
+    return np.stack([x, y], axis=-1) + center[:, None, :]
+
+
+def ray_polygons(
+    origin: Array, angles: Array, polygons: NDArray[np.float64], max_range: float = np.inf
+) -> tuple[Array, NDArray[np.intp]]:
+    """Cast rays from ``origin`` (2,) at world ``angles`` (N,) against convex or non-convex
+    polygons (M, K, 2) given by their vertices in order.
+
+    Returns the distance (m) along each ray to the first edge it meets (``inf`` when none lies
+    within ``max_range``) and the index of the polygon hit (-1 for none). A ray that starts
+    inside a polygon hits that polygon at distance 0. Vectorised over rays x edges.
+    """
+    origin = np.asarray(origin, dtype=float)
+    angles = np.asarray(angles, dtype=float)
+    polygons = np.asarray(polygons, dtype=float)
+    n = angles.shape[0]
+    if polygons.size == 0:
+        return np.full(n, np.inf), np.full(n, -1, dtype=np.intp)
+    m, k, _ = polygons.shape
+    a = polygons.reshape(m * k, 2)
+    b = np.roll(polygons, -1, axis=1).reshape(m * k, 2)
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (N, 2)
+    e = b - a  # (E, 2)
+    w = a - origin  # (E, 2)
+    # Solve origin + t d = a + s e  ->  t = cross(w, e)/cross(d, e), s = cross(w, d)/cross(d, e)
+    denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # (N, E)
+    cross_we = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]  # (E,)
+    cross_wd = w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]  # (N, E)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = cross_we[None, :] / denom
+        s = cross_wd / denom
+    hit = (np.abs(denom) > 1e-12) & (s >= 0.0) & (s <= 1.0) & (t >= 0.0)
+    t = np.where(hit, t, np.inf)
+    best = np.argmin(t, axis=1)
+    dist = t[np.arange(n), best]
+    poly = np.where(np.isfinite(dist), best // k, -1)
+    inside = points_in_polygons(origin[None, :], polygons)[0]
+    if inside.any():
+        first = int(np.flatnonzero(inside)[0])
+        dist[:] = 0.0
+        poly[:] = first
+    dist = np.where(dist <= max_range, dist, np.inf)
+    poly = np.where(np.isfinite(dist), poly, -1)
+    return dist, poly
+
+
+def points_in_polygons(points: Points2, polygons: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """(N, M) mask: is point n inside polygon m (even-odd rule)?"""
+    p = np.asarray(points, dtype=float)[:, None, None, :]  # (N,1,1,2)
+    a = np.asarray(polygons, dtype=float)[None]  # (1,M,K,2)
+    b = np.roll(a, -1, axis=2)
+    cond = (a[..., 1] > p[..., 1]) != (b[..., 1] > p[..., 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = a[..., 0] + (p[..., 1] - a[..., 1]) * (b[..., 0] - a[..., 0]) / (b[..., 1] - a[..., 1])
+    crossings = cond & (p[..., 0] < x_cross)
+    return (np.count_nonzero(crossings, axis=2) % 2) == 1
+
+
+def segment_distance(p0: Array, p1: Array, q0: Array, q1: Array) -> Array:
+    """Distance (m) between segments p0-p1 and q0-q1 (broadcast over leading axes)."""
+
+    def point_seg(p: Array, a: Array, b: Array) -> Array:
+        ab = b - a
+        t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0, 1)
+        return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+    def cross(u: Array, v: Array) -> Array:
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    r, s = p1 - p0, q1 - q0
+    d1, d2 = cross(r, q0 - p0), cross(r, q1 - p0)
+    d3, d4 = cross(s, p0 - q0), cross(s, p1 - q0)
+    intersect = (d1 * d2 < 0) & (d3 * d4 < 0)
+    dist = np.minimum.reduce(
+        [point_seg(p0, q0, q1), point_seg(p1, q0, q1), point_seg(q0, p0, p1), point_seg(q1, p0, p1)]
+    )
+    return np.where(intersect, 0.0, dist)
+
+
+def polygon_distance(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    """Edge-to-edge distance (m) between two polygons (K, 2); 0 when they overlap."""
+    a0, a1 = a, np.roll(a, -1, axis=0)
+    b0, b1 = b, np.roll(b, -1, axis=0)
+    d = segment_distance(a0[:, None], a1[:, None], b0[None, :], b1[None, :])
+    if points_in_polygons(a[:1], b[None])[0, 0] or points_in_polygons(b[:1], a[None])[0, 0]:
+        return 0.0
+    return float(d.min())

@@ -1,0 +1,182 @@
+"""Frozen parameter dataclasses that load from and save to JSON or YAML.
+
+Every parameter set in omnilab is a ``@dataclass(frozen=True)`` that inherits :class:`Params`.
+Each field carries its unit in a comment, validation lives in ``__post_init__`` (use the
+``check_*`` helpers so that messages name the field), and a changed copy is made with
+:func:`dataclasses.replace`, never by mutation.
+
+``from_dict`` refuses unknown and missing fields and values of the wrong type with a
+:class:`ParamsError` that names the offending field, so a corrupt file is never half-loaded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any, Self
+
+import yaml
+
+
+class ParamsError(ValueError):
+    """A parameter set or a parameter file is invalid; the message names what is wrong."""
+
+
+def check_finite(name: str, value: float) -> None:
+    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
+        raise ParamsError(f"{name} must be a finite number, got {value!r}")
+
+
+def check_positive(name: str, value: float) -> None:
+    check_finite(name, value)
+    if value <= 0:
+        raise ParamsError(f"{name} must be > 0, got {value!r}")
+
+
+def check_nonnegative(name: str, value: float) -> None:
+    check_finite(name, value)
+    if value < 0:
+        raise ParamsError(f"{name} must be >= 0, got {value!r}")
+
+
+def check_range(name: str, value: float, lo: float, hi: float) -> None:
+    check_finite(name, value)
+    if not lo <= value <= hi:
+        raise ParamsError(f"{name} must lie in [{lo}, {hi}], got {value!r}")
+
+
+def _coerce(name: str, tp: Any, value: Any) -> Any:
+    """Check ``value`` against the annotation ``tp`` (JSON-level types only) and convert it."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(name, arg, value)
+            except ParamsError as exc:
+                errors.append(str(exc))
+        raise ParamsError("; ".join(errors))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple):
+            raise ParamsError(f"{name} must be a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{name}[{i}]", args[0], v) for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ParamsError(f"{name} must have {len(args)} items, got {len(value)}")
+        return tuple(_coerce(f"{name}[{i}]", a, v) for i, (a, v) in enumerate(zip(args, value)))
+    if isinstance(tp, type) and issubclass(tp, Params):
+        if not isinstance(value, dict):
+            raise ParamsError(f"{name} must be a mapping, got {type(value).__name__}")
+        return tp.from_dict(value, _prefix=f"{name}.")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ParamsError(f"{name} must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamsError(f"{name} must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParamsError(f"{name} must be a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ParamsError(f"{name} must be a string, got {value!r}")
+        return value
+    if typing.get_origin(tp) is typing.Literal:
+        if value not in typing.get_args(tp):
+            raise ParamsError(f"{name} must be one of {typing.get_args(tp)}, got {value!r}")
+        return value
+    return value
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Params):
+        return value.to_dict()
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Base of every parameter set: dict, JSON and YAML round trips with validation."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, _prefix: str = "") -> Self:
+        if not isinstance(data, dict):
+            raise ParamsError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
+        hints = typing.get_type_hints(cls)
+        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        unknown = sorted(set(data) - set(fields))
+        if unknown:
+            raise ParamsError(f"{cls.__name__}: unknown field(s) {', '.join(_prefix + u for u in unknown)}")
+        kwargs = {}
+        for name, f in fields.items():
+            if name not in data:
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                    raise ParamsError(f"{cls.__name__}: missing field {_prefix}{name}")
+                continue
+            kwargs[name] = _coerce(_prefix + name, hints[name], data[name])
+        try:
+            return cls(**kwargs)
+        except ParamsError as exc:
+            raise ParamsError(f"{cls.__name__}: {_prefix}{exc}") from None
+
+    def replace(self, **changes: Any) -> Self:
+        return dataclasses.replace(self, **changes)
+
+    def save(self, path: str | Path) -> Path:
+        """Write to ``.json`` or ``.yaml``/``.yml`` (by suffix), atomically."""
+        path = Path(path)
+        text = dump_text(self.to_dict(), path.suffix)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Self:
+        return cls.from_dict(load_mapping(path))
+
+
+def dump_text(data: dict[str, Any], suffix: str) -> str:
+    if suffix == ".json":
+        return json.dumps(data, indent=2) + "\n"
+    if suffix in (".yaml", ".yml"):
+        return yaml.safe_dump(data, sort_keys=False)
+    raise ParamsError(f"unknown parameter file type {suffix!r}: use .json, .yaml or .yml")
+
+
+def load_mapping(path: str | Path) -> dict[str, Any]:
+    """Read a JSON or YAML mapping, with errors that name the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ParamsError(f"parameter file not found: {path}")
+    text = path.read_text()
+    try:
+        if path.suffix == ".json":
+            data = json.loads(text)
+        elif path.suffix in (".yaml", ".yml"):
+            data = yaml.safe_load(text)
+        else:
+            raise ParamsError(f"{path}: unknown file type {path.suffix!r}: use .json, .yaml or .yml")
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise ParamsError(f"{path}: not valid {path.suffix[1:].upper()}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: expected a mapping at top level, got {type(data).__name__}")
+    return data

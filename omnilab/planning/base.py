@@ -1,0 +1,92 @@
+"""The common planner interface: a scan, a goal and the current velocity in; a command out.
+
+Every method of the paper's Table 2 (``dwa``, ``apf``, ``dwa_apf``, ``spa``) is a
+:class:`Planner`. A planner may keep state between frames (the gap it chose last), so it is a
+small class around pure functions; ``step`` returns the command and a debug record that viz
+logs and tests assert on. Commands leave a planner only through :func:`limit_command`, so they
+are always finite and within the configured :class:`VelocityLimits`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.params import Params, check_positive
+from omnilab.scan import Scan
+
+
+@dataclass(frozen=True)
+class VelocityLimits(Params):
+    """What the base may be asked to do (robot frame)."""
+
+    max_speed: float = 0.25  # m/s, translational speed |(vx, vy)| (the paper's trials)
+    max_omega: float = 2.0  # rad/s
+    max_accel: float = 1.0  # m/s^2, translational
+    max_alpha: float = 4.0  # rad/s^2
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed", "max_omega", "max_accel", "max_alpha"):
+            check_positive(name, getattr(self, name))
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """A body-velocity command in the robot frame."""
+
+    vx: float = 0.0  # m/s, forward
+    vy: float = 0.0  # m/s, left
+    omega: float = 0.0  # rad/s, CCW
+
+    def __post_init__(self) -> None:
+        if not np.all(np.isfinite([self.vx, self.vy, self.omega])):
+            raise ValueError(f"Command must be finite, got {self.vx}, {self.vy}, {self.omega}")
+
+    def as_array(self) -> NDArray[np.float64]:
+        return np.array([self.vx, self.vy, self.omega])
+
+    @property
+    def speed(self) -> float:
+        return float(np.hypot(self.vx, self.vy))
+
+
+STOP = Command()
+
+
+def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> Command:
+    """Clamp (vx, vy, omega) into ``limits``; anything non-finite becomes a stop."""
+    a = np.asarray(v.as_array() if isinstance(v, Command) else v, dtype=float).reshape(3)
+    if not np.all(np.isfinite(a)):
+        return STOP
+    speed = float(np.hypot(a[0], a[1]))
+    if speed > limits.max_speed:
+        a[:2] *= limits.max_speed / speed
+    a[2] = float(np.clip(a[2], -limits.max_omega, limits.max_omega))
+    return Command(float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """A planner's output for one frame: the command and the method's debug record."""
+
+    command: Command
+    debug: Any = None
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """What the pipeline needs of a planner."""
+
+    name: str
+    limits: VelocityLimits
+
+    def reset(self) -> None:
+        """Forget state carried between frames (before a new trial)."""
+
+    def step(self, scan: Scan, goal_robot: NDArray[np.float64], velocity_robot: NDArray[np.float64],
+             dt: float) -> PlanResult:
+        """One control period: ``goal_robot`` (2,) m in the robot frame, ``velocity_robot`` (3,)
+        the current (vx m/s, vy m/s, omega rad/s), ``dt`` s the control period."""

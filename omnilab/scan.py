@@ -1,0 +1,128 @@
+"""The ``Scan``: what every planner sees, whatever produced it.
+
+A scan is N radial scan lines around the robot (the paper's Fig. 17/18 "scan lines"): for each
+line its angle in the robot frame (rad, index 0 at the front, counter-clockwise), the floor
+distance (m) to the first obstacle along it and the distance to the first red boundary line.
+``inf`` means nothing was seen along that line within ``max_range``. The vision stage, the
+simulator's exact ray cast and recorded runs all produce this one type, so the planners never
+know where a scan came from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.geometry import polar_to_cartesian
+
+DEFAULT_LINES = 120  # the team's 120 lines, 3 degrees apart
+
+
+def line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
+    """Angles (rad) of ``n`` evenly spaced scan lines, index 0 at the front, CCW, in [-pi, pi)."""
+    if n < 4:
+        raise ValueError(f"a scan needs at least 4 lines, got {n}")
+    a = np.arange(n) * (2.0 * np.pi / n)
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _frozen(a: NDArray) -> NDArray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """N scan lines. Arrays are read-only copies; build one with :meth:`from_ranges`."""
+
+    angles: NDArray[np.float64]  # (N,) rad, robot frame, CCW from the front
+    ranges: NDArray[np.float64]  # (N,) m to the first obstacle; inf = nothing seen
+    boundary: NDArray[np.float64]  # (N,) m to the first boundary line; inf = none seen
+    max_range: float = 4.0  # m, farthest distance this source can report
+    time: float = 0.0  # s, when the frame behind this scan was captured
+    hit_px: NDArray[np.float64] | None = field(default=None)  # (N, 2) (u, v) px of obstacle hits, NaN = none
+    boundary_px: NDArray[np.float64] | None = field(default=None)  # (N, 2) px of boundary hits
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.angles)[0] if np.ndim(self.angles) == 1 else -1
+        if n < 4:
+            raise ValueError(f"Scan.angles must be a 1-D array of at least 4 angles, got shape {np.shape(self.angles)}")
+        for name in ("angles", "ranges", "boundary"):
+            a = np.asarray(getattr(self, name), dtype=float)
+            if a.shape != (n,):
+                raise ValueError(f"Scan.{name} must have shape ({n},), got {a.shape}")
+            if np.isnan(a).any():
+                raise ValueError(f"Scan.{name} contains NaN; use inf for 'nothing seen'")
+            if name != "angles" and (a < 0).any():
+                raise ValueError(f"Scan.{name} contains negative distances")
+            object.__setattr__(self, name, _frozen(a))
+        if not np.all(np.isfinite(self.angles)):
+            raise ValueError("Scan.angles must be finite")
+        if not (np.isfinite(self.max_range) and self.max_range > 0):
+            raise ValueError(f"Scan.max_range must be a positive number, got {self.max_range}")
+        for name in ("hit_px", "boundary_px"):
+            a = getattr(self, name)
+            if a is not None:
+                a = np.asarray(a, dtype=float)
+                if a.shape != (n, 2):
+                    raise ValueError(f"Scan.{name} must have shape ({n}, 2), got {a.shape}")
+                object.__setattr__(self, name, _frozen(a))
+        # Anything beyond the source's range is "nothing seen".
+        object.__setattr__(self, "ranges", _frozen(np.where(self.ranges <= self.max_range, self.ranges, np.inf)))
+        object.__setattr__(self, "boundary", _frozen(np.where(self.boundary <= self.max_range, self.boundary, np.inf)))
+
+    @classmethod
+    def from_ranges(
+        cls,
+        ranges: NDArray[np.float64],
+        boundary: NDArray[np.float64] | None = None,
+        *,
+        angles: NDArray[np.float64] | None = None,
+        max_range: float = 4.0,
+        time: float = 0.0,
+    ) -> Scan:
+        """A scan from any source of distances; angles default to :func:`line_angles`."""
+        ranges = np.asarray(ranges, dtype=float)
+        if angles is None:
+            angles = line_angles(ranges.shape[0])
+        if boundary is None:
+            boundary = np.full(ranges.shape, np.inf)
+        return cls(angles=angles, ranges=ranges, boundary=boundary, max_range=max_range, time=time)
+
+    @property
+    def n(self) -> int:
+        return int(self.angles.shape[0])
+
+    @property
+    def valid(self) -> NDArray[np.bool_]:
+        """(N,) True where the line saw an obstacle within ``max_range``."""
+        return np.isfinite(self.ranges)
+
+    @property
+    def boundary_valid(self) -> NDArray[np.bool_]:
+        return np.isfinite(self.boundary)
+
+    @property
+    def resolution(self) -> float:
+        """Angle (rad) between neighbouring lines."""
+        return 2.0 * np.pi / self.n
+
+    def points(self) -> NDArray[np.float64]:
+        """(K, 2) obstacle hit points in the robot frame (m), valid lines only."""
+        v = self.valid
+        return polar_to_cartesian(self.ranges[v], self.angles[v])
+
+    def boundary_points(self) -> NDArray[np.float64]:
+        """(K, 2) boundary-line hit points in the robot frame (m)."""
+        v = self.boundary_valid
+        return polar_to_cartesian(self.boundary[v], self.angles[v])
+
+    def nearest(self) -> tuple[float, float]:
+        """(distance m, angle rad) of the closest obstacle; (inf, 0) when nothing is seen."""
+        if not self.valid.any():
+            return float("inf"), 0.0
+        i = int(np.argmin(self.ranges))
+        return float(self.ranges[i]), float(self.angles[i])

@@ -1,0 +1,1 @@
+"""Simulation: the challenge field and layouts, the pymunk world, the synthetic omni camera."""

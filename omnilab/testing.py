@@ -1,0 +1,20 @@
+"""The switch that notebooks and long loops read to run short under test.
+
+``OMNILAB_TESTING=1`` (set by the notebook tests) makes :func:`is_testing` true; notebooks
+write ``range(100 if not is_testing() else 2)``.
+"""
+
+from __future__ import annotations
+
+import os
+
+ENV_VAR = "OMNILAB_TESTING"
+
+
+def is_testing() -> bool:
+    return os.environ.get(ENV_VAR, "") not in ("", "0")
+
+
+def shorten(full: int, testing: int) -> int:
+    """``full`` normally, ``testing`` under test."""
+    return testing if is_testing() else full

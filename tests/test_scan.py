@@ -1,0 +1,39 @@
+import numpy as np
+import pytest
+
+from omnilab.scan import Scan, line_angles
+
+
+def test_line_angles_front_first_ccw():
+    a = line_angles(120)
+    assert a[0] == 0.0 and np.isclose(a[1], np.deg2rad(3.0)) and np.isclose(a[30], np.pi / 2)
+
+
+def test_scan_from_ranges_and_points():
+    r = np.full(8, np.inf)
+    r[2] = 1.0  # 90 degrees: left
+    s = Scan.from_ranges(r, max_range=3.0)
+    assert s.valid.sum() == 1
+    assert np.allclose(s.points(), [[0.0, 1.0]], atol=1e-12)
+    assert s.nearest() == (1.0, pytest.approx(np.pi / 2))
+
+
+def test_beyond_max_range_is_nothing_seen():
+    s = Scan.from_ranges(np.array([1.0, 5.0, 2.0, 3.5]), max_range=3.0)
+    assert list(s.valid) == [True, False, True, False]
+
+
+@pytest.mark.parametrize("bad,msg", [
+    (np.array([1.0, np.nan, 1.0, 1.0]), "NaN"),
+    (np.array([1.0, -1.0, 1.0, 1.0]), "negative"),
+    (np.ones(3), "at least 4"),
+])
+def test_bad_ranges_are_refused(bad, msg):
+    with pytest.raises(ValueError, match=msg):
+        Scan.from_ranges(bad)
+
+
+def test_scan_arrays_are_read_only():
+    s = Scan.from_ranges(np.ones(8))
+    with pytest.raises(ValueError):
+        s.ranges[0] = 2.0
