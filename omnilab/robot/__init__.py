@@ -1,0 +1,1 @@
+"""The robot: kinematics of the three-wheel omnidirectional base (and, later, its driver)."""
