@@ -1,0 +1,662 @@
+"""The synthetic omnidirectional camera: what the robot's hyperbolic-mirror camera would see.
+
+Given a :class:`~omnilab.sim.field.Layout`, the robot's pose and a
+:class:`~omnilab.calibration.Calibration`, :class:`OmniCamera` renders the 659 x 493 BGR image
+of the HyperOmni Vision camera (Yamazawa et al.): the green carpet with its white markings and
+red boundary lines, the black obstacles as 3-D boxes (ray-cast, so they show as the radial
+shapes of a real omnidirectional image, their tops reaching above the horizon because the boxes
+are taller than the mirror focus), the blue and yellow goals, the robot body inside the inner
+radius, the walls (background) above the horizon and the dark area outside the mirror rim.
+Beside each image it returns the ground truth: a per-pixel :class:`Label` image and the true
+floor distances to the nearest obstacle and boundary line along each scan line
+(:func:`omnilab.sim.field.exact_ranges` at the mirror axis = robot centre).
+
+How it is fast (one core, well under the camera's 11.1 ms per frame). The viewing ray of every
+pixel is fixed in the robot frame for a calibration (``cal.pixel_to_ray``, tilt included), so it
+is computed once: each annulus pixel gets its robot-frame azimuth bin and its slope (vertical
+over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per frame:
+
+1. a 2-D slab test of each box footprint against the azimuth bins it subtends gives, per bin,
+   the boxes met, nearest first, with their entry and exit distances ``t_in``, ``t_out`` (m);
+2. seen from the mirror focus at height H, a box of height h covers the ray slopes
+   ``-H / t_in`` (its foot) to ``(h - H) / t_in`` (its top edge), and, when h < H (the goals),
+   its top face up to ``(h - H) / t_out``; the nearest box covering a slope is seen, elsewhere
+   the floor (slope < 0) or the background (above the horizon). This gives per bin a few slope
+   break points and the material of the runs between them;
+3. one ``searchsorted`` of the break points into the pre-sorted pixel keys turns the runs into
+   per-pixel material codes (no per-pixel loop, no per-pixel work per box);
+4. floor pixels look their world floor point up in a top-down field texture (1 cm/texel, drawn
+   once from ``FieldSpec.markings()`` in ``PALETTE``'s colours) with one ``cv2.remap``;
+5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) and
+   :class:`Label` values; uneven lighting, blur and sensor noise (all seeded) come last.
+
+Pixels take the azimuth of their bin's centre, so silhouette edges are exact to half a bin
+(``pi / n_bins`` rad: 1.5 mrad, 0.35 px at the rim for the default 2048 bins); every other pixel
+is exact for its centre ray (no anti-aliasing).
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import numbers
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.calibration import Calibration, load_calibration
+from omnilab.geometry import Pose2, box_corners, points_in_polygons
+from omnilab.params import Params, ParamsError, check_nonnegative, check_range
+from omnilab.scan import line_angles
+from omnilab.sim.field import PALETTE, FieldSpec, Layout, Palette, exact_ranges
+
+
+class Label(enum.IntEnum):
+    """What a pixel of a rendered image shows (the ground-truth label image's values)."""
+
+    OUTSIDE = 0  # outside the mirror rim
+    FLOOR = 1  # carpet or floor beyond it
+    WHITE_LINE = 2  # white field marking
+    BOUNDARY = 3  # red boundary line
+    OBSTACLE = 4  # black box
+    GOAL_BLUE = 5
+    GOAL_YELLOW = 6
+    BODY = 7  # the robot's own body inside the inner radius
+    BACKGROUND = 8  # above the horizon, nothing hit (walls)
+    MARKER = 9  # calibration marker disc on the floor
+
+
+MARKER_RGB = (220, 40, 220)  # magenta calibration discs
+RIM_RGB = (8, 8, 8)  # dark area outside the mirror rim
+LIGHT_DIRECTION = 2.2  # rad, world direction the light comes from (for face shading)
+
+# Material codes (uint8) of the per-pixel code image; two tables map them to colour and label.
+# Floor materials sit above every other code and M_FLOOR (a floor pixel not yet looked up in the
+# texture) above them, so one minimum merges the texture look-up into the codes.
+M_RIM, M_BODY, M_BACKGROUND, M_MARKER = 0, 1, 2, 8
+M_CARPET, M_WHITE, M_RED, M_OFF_CARPET, M_FLOOR = 240, 241, 242, 243, 255
+N_SHADES = 8  # shade levels of vertical box faces; code base + N_SHADES is the top face
+M_OBSTACLE, M_GOAL_BLUE, M_GOAL_YELLOW = 16, 32, 48  # bases of the box materials
+BOX_CLASS_BASE = (M_OBSTACLE, M_GOAL_BLUE, M_GOAL_YELLOW)
+
+
+@dataclass(frozen=True)
+class RenderOptions(Params):
+    """Image degradations of the synthetic camera, all reproducible from ``seed``."""
+
+    noise_std: float = 0.0  # grey levels, std of additive Gaussian sensor noise per channel
+    blur_sigma: float = 0.0  # px, std of the Gaussian blur (optics, focus)
+    lighting: float = 0.0  # relative amplitude of uneven lighting (gain 1 +- lighting), 0..0.8
+    seed: int | None = None  # seed of the lighting field and the noise; None = fresh entropy
+
+    def __post_init__(self) -> None:
+        check_nonnegative("noise_std", self.noise_std)
+        check_nonnegative("blur_sigma", self.blur_sigma)
+        check_range("lighting", self.lighting, 0.0, 0.8)
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+                                      or self.seed < 0):
+            raise ParamsError(f"seed must be None or a non-negative integer, got {self.seed!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One rendered camera frame and its ground truth."""
+
+    image: NDArray[np.uint8]  # (H, W, 3) BGR
+    labels: NDArray[np.uint8]  # (H, W) Label values (before noise: the truth)
+    pose: Pose2  # world pose of the robot (mirror axis = robot centre)
+    true_ranges: NDArray[np.float64]  # (N,) m, floor distance to the nearest obstacle; inf = none
+    true_boundary: NDArray[np.float64]  # (N,) m, distance to the nearest red boundary line
+    angles: NDArray[np.float64]  # (N,) rad, robot frame, = scan.line_angles(N)
+    time: float = 0.0  # s
+
+
+# -- static per-calibration geometry -----------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class CameraGeometry:
+    """Viewing rays of one calibration, precomputed once (all arrays read-only).
+
+    ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order and
+    ``flat_index`` their flat indices into the (H, W) image in that same order.
+    """
+
+    n_bins: int
+    keys: NDArray[np.float64]  # (P,) sorted pixel keys
+    flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
+    floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
+    floor_y: NDArray[np.float32]  # (H, W) m
+    sorted_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the sorted pixels, zero-padded
+    sorted_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
+    base_codes: NDArray[np.uint8]  # (H, W) rim / body codes, annulus to be filled per frame
+    radius: NDArray[np.float32]  # (H, W) px from the image centre
+
+
+@functools.lru_cache(maxsize=4)
+def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
+    """Static ray geometry of ``cal`` with ``n_bins`` azimuth bins (cached per calibration)."""
+    h, w = cal.shape
+    v, u = np.mgrid[0:h, 0:w]
+    radius = np.hypot(u - cal.cx, v - cal.cy)
+    ray = cal.pixel_to_ray(np.column_stack([u.ravel(), v.ravel()]).astype(float))  # (HW, 3)
+    horiz = np.hypot(ray[:, 0], ray[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(horiz > 0, ray[:, 2] / horiz, np.sign(ray[:, 2]) * np.inf)
+    key = np.where(np.isfinite(slope), slope_key(slope), np.sign(slope))
+    azimuth = np.arctan2(ray[:, 1], ray[:, 0])
+    # Floor point of every downward ray (robot frame), clipped to 1 km along its direction.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(ray[:, 2] < 0, cal.focus_height / -ray[:, 2], 0.0)
+    dist = np.minimum(t * horiz, 1000.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(horiz > 0, dist / horiz, 0.0)
+    floor_x = (ray[:, 0] * scale).reshape(h, w).astype(np.float32)
+    floor_y = (ray[:, 1] * scale).reshape(h, w).astype(np.float32)
+    annulus = ((radius >= cal.inner_radius_px) & (radius <= cal.outer_radius_px)).ravel()
+    idx = np.flatnonzero(annulus)
+    bins = np.rint(azimuth[idx] * (n_bins / (2 * np.pi))).astype(np.int64) % n_bins
+    keys = 4.0 * bins + key[idx] + 2.0
+    order = np.argsort(keys, kind="stable")
+    base = np.full((h, w), M_RIM, dtype=np.uint8)
+    base[radius < cal.inner_radius_px] = M_BODY
+    flat_index = idx[order]
+    rows = -(-flat_index.shape[0] // 512)
+
+    def packed(a: NDArray[np.float32]) -> NDArray[np.float32]:
+        out = np.zeros(rows * 512, dtype=np.float32)
+        out[: flat_index.shape[0]] = a.reshape(-1)[flat_index]
+        return out.reshape(rows, 512)
+
+    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, packed(floor_x),
+                         packed(floor_y), base, radius.astype(np.float32))
+    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.sorted_floor_x,
+              geo.sorted_floor_y, geo.base_codes, geo.radius):
+        a.setflags(write=False)
+    return geo
+
+
+# -- scene: boxes and floor texture -----------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class BoxSet:
+    """Upright boxes of the scene: obstacles then goal parts (world frame, m)."""
+
+    centers: NDArray[np.float64]  # (M, 2)
+    half: NDArray[np.float64]  # (M, 2) half sizes along the box's own x, y
+    yaw: NDArray[np.float64]  # (M,) rad
+    height: NDArray[np.float64]  # (M,) m
+    kind: NDArray[np.intp]  # (M,) 0 obstacle, 1 blue goal, 2 yellow goal
+
+    def corners(self) -> NDArray[np.float64]:
+        """(M, 4, 2) footprint corners, counter-clockwise."""
+        return box_corners(self.centers, 2 * self.half, self.yaw)
+
+
+def scene_boxes(layout: Layout, goals: bool = True) -> BoxSet:
+    """The layout's obstacles and (when ``goals``) the goals' walls as one :class:`BoxSet`."""
+    parts = layout.field.goal_boxes() if goals else []
+    n = layout.n
+    centers = [layout.centers] + [g[1][None, :] for g in parts]
+    half = [np.full((n, 2), layout.size / 2)] + [g[2][None, :] / 2 for g in parts]
+    return BoxSet(
+        centers=np.concatenate(centers).reshape(-1, 2),
+        half=np.concatenate(half).reshape(-1, 2),
+        yaw=np.concatenate([layout.yaw, np.zeros(len(parts))]),
+        height=np.concatenate([np.full(n, layout.height), [g[3] for g in parts]]),
+        kind=np.concatenate([np.zeros(n, dtype=np.intp),
+                             [1 if g[0] == "blue" else 2 for g in parts]]).astype(np.intp),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class FloorTexture:
+    """Top-down material-code texture of the floor: texel (row i, col j) is the world point
+    (x0 + j res, y0 + i res); everything beyond it is floor off the carpet."""
+
+    codes: NDArray[np.uint8]  # (rows, cols)
+    x0: float  # m
+    y0: float  # m
+    resolution: float  # m per texel
+
+
+def floor_texture(fs: FieldSpec, resolution: float = 0.01, margin: float = 1.5) -> FloorTexture:
+    """Draw the carpet and its markings (``fs.markings()``) into a texture, ``margin`` m of
+    off-carpet floor around it."""
+    x0 = -fs.carpet_length / 2 - margin
+    y0 = -fs.carpet_width / 2 - margin
+    cols = int(np.ceil((fs.carpet_length + 2 * margin) / resolution)) + 1
+    rows = int(np.ceil((fs.carpet_width + 2 * margin) / resolution)) + 1
+    tex = np.full((rows, cols), M_OFF_CARPET, dtype=np.uint8)
+    shift = 4  # sub-texel precision of cv2 drawing
+
+    def pts(p: NDArray[np.float64]) -> NDArray[np.int32]:
+        q = np.column_stack([(p[:, 0] - x0) / resolution, (p[:, 1] - y0) / resolution])
+        return np.rint(q * (1 << shift)).astype(np.int32)
+
+    hl, hw = fs.carpet_length / 2, fs.carpet_width / 2
+    carpet = np.array([[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]])
+    cv2.fillPoly(tex, [pts(carpet)], M_CARPET, lineType=cv2.LINE_8, shift=shift)
+    thickness = max(1, int(round(fs.line_width / resolution)))
+    for colour, line in fs.markings():
+        code = M_RED if colour == "red" else M_WHITE
+        closed = bool(np.allclose(line[0], line[-1]))
+        cv2.polylines(tex, [pts(line)], closed, code, thickness=thickness, lineType=cv2.LINE_8,
+                      shift=shift)
+    tex.setflags(write=False)
+    return FloorTexture(tex, x0, y0, resolution)
+
+
+def material_tables(palette: Palette = PALETTE) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+    """(colour table (256, 1, 3) BGR for ``cv2.LUT``, label table (256,)) of the material codes.
+
+    Vertical box faces get N_SHADES levels from 0.62 to 1.0 of their colour, top faces 1.15."""
+    colours = np.zeros((256, 3), dtype=float)
+    labels = np.zeros(256, dtype=np.uint8)
+    plain = ((M_RIM, RIM_RGB, Label.OUTSIDE), (M_BODY, palette.robot, Label.BODY),
+             (M_BACKGROUND, palette.background, Label.BACKGROUND), (M_FLOOR, palette.carpet, Label.FLOOR),
+             (M_CARPET, palette.carpet, Label.FLOOR), (M_WHITE, palette.white, Label.WHITE_LINE),
+             (M_RED, palette.red, Label.BOUNDARY), (M_OFF_CARPET, palette.floor, Label.FLOOR),
+             (M_MARKER, MARKER_RGB, Label.MARKER))
+    for code, rgb, label in plain:
+        colours[code] = rgb
+        labels[code] = label
+    boxes = ((M_OBSTACLE, palette.obstacle, Label.OBSTACLE), (M_GOAL_BLUE, palette.blue, Label.GOAL_BLUE),
+             (M_GOAL_YELLOW, palette.yellow, Label.GOAL_YELLOW))
+    for base, rgb, label in boxes:
+        for level in range(N_SHADES + 1):
+            gain = 1.15 if level == N_SHADES else 0.62 + 0.38 * level / (N_SHADES - 1)
+            colours[base + level] = np.asarray(rgb, dtype=float) * gain
+            labels[base + level] = label
+    bgr = np.clip(np.rint(colours[:, ::-1]), 0, 255).astype(np.uint8).reshape(256, 1, 3)
+    return bgr, labels
+
+
+# -- per-frame work -----------------------------------------------------------------------------
+def slope_key(slope: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Monotone map of a ray's slope (vertical over horizontal, -inf..inf) into (-1, 1): the
+    within-bin sort key of pixels and break points (cheaper than the elevation's arctan)."""
+    return slope / (1.0 + np.abs(slope))
+
+
+def face_shades(boxes: BoxSet) -> NDArray[np.intp]:
+    """(M, 4) shade level (0..N_SHADES-1) of each box's faces with outward normals along its own
+    -x, +x, -y, +y, lit from ``LIGHT_DIRECTION`` (world)."""
+    normals = np.array([np.pi, 0.0, -np.pi / 2, np.pi / 2])[None, :] + boxes.yaw[:, None]
+    cos_light = np.cos(normals - LIGHT_DIRECTION)
+    return np.rint((cos_light + 1.0) * 0.5 * (N_SHADES - 1)).astype(np.intp)
+
+
+def box_intervals(boxes: BoxSet, origin: NDArray[np.float64], world_angles: NDArray[np.float64]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+    """2-D slab test of rays from ``origin`` (2,) at ``world_angles`` (B,) rad against the M box
+    footprints (every ray against every box: the plain form, kept for tests).
+
+    Returns the entry and exit distances ``t_in``, ``t_out`` (B, M) m along each ray (``inf``
+    where it misses the box or the box lies behind) and which face it enters by, (B, M) in
+    0..3 (the box's -x, +x, -y, +y face, see :func:`face_shades`).
+    """
+    wa = np.asarray(world_angles, dtype=float)
+    n, m = wa.shape[0], boxes.centers.shape[0]
+    box = np.tile(np.arange(m), n)
+    t_in, t_out, face = _slab(boxes, origin, np.repeat(wa, m), box)
+    return t_in.reshape(n, m), t_out.reshape(n, m), face.reshape(n, m)
+
+
+def _slab(boxes: BoxSet, origin: NDArray[np.float64], angle: NDArray[np.float64],
+          box: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+    """Slab test of rays (world ``angle`` (N,) rad) from ``origin`` against ``box`` (N,) indices."""
+    rel = origin[None, :] - boxes.centers[box]
+    yaw = boxes.yaw[box]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    ox = cy * rel[:, 0] + sy * rel[:, 1]  # ray origin in the box's frame
+    oy = -sy * rel[:, 0] + cy * rel[:, 1]
+    dx, dy = np.cos(angle - yaw), np.sin(angle - yaw)  # ray direction in the box's frame
+    hx, hy = boxes.half[box, 0], boxes.half[box, 1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv_x, inv_y = 1.0 / dx, 1.0 / dy
+        ax, bx = (-hx - ox) * inv_x, (hx - ox) * inv_x
+        ay, by = (-hy - oy) * inv_y, (hy - oy) * inv_y
+    # fmin/fmax: a ray parallel to a slab gives nan (0 * inf) only on the slab's plane.
+    txmin, tymin = np.fmin(ax, bx), np.fmin(ay, by)
+    t_in = np.fmax(txmin, tymin)
+    t_out = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
+    hit = (t_in <= t_out) & (t_in > 0.0)
+    face = np.where(txmin >= tymin, (dx < 0).astype(np.intp), 2 + (dy < 0))
+    return np.where(hit, t_in, np.inf), np.where(hit, t_out, np.inf), face
+
+
+@dataclass(frozen=True, eq=False)
+class BinHits:
+    """The boxes met along each azimuth bin, nearest first: (B, K) arrays, K the most boxes
+    any bin meets (``t_in`` inf and ``box`` -1 in unused slots)."""
+
+    t_in: NDArray[np.float64]  # (B, K) m, entry distance
+    t_out: NDArray[np.float64]  # (B, K) m, exit distance
+    box: NDArray[np.intp]  # (B, K) index into the BoxSet
+    face: NDArray[np.intp]  # (B, K) entry face 0..3
+
+
+def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int) -> BinHits:
+    """Boxes met along the ``n_bins`` robot-frame azimuths ``b * 2 pi / n_bins`` from ``origin``
+    (2,) world m with heading ``theta`` rad, nearest first.
+
+    Only the bins each box subtends (from its corners, one bin of margin) are tested, so the
+    cost grows with the boxes' angular size, not bins x boxes.
+    """
+    m = boxes.centers.shape[0]
+    step = 2 * np.pi / n_bins
+    if m == 0:
+        return _empty_hits(n_bins)
+    corners = boxes.corners() - origin  # (M, 4, 2)
+    centre = boxes.centers - origin
+    a_c = np.arctan2(centre[:, 1], centre[:, 0])
+    rel = (np.arctan2(corners[..., 1], corners[..., 0]) - a_c[:, None] + np.pi) % (2 * np.pi) - np.pi
+    b_lo = np.floor((a_c + rel.min(axis=1) - theta) / step).astype(np.int64) - 1
+    b_hi = np.ceil((a_c + rel.max(axis=1) - theta) / step).astype(np.int64) + 1
+    counts = np.minimum(b_hi - b_lo + 1, n_bins)
+    box = np.repeat(np.arange(m), counts)
+    offsets = np.cumsum(counts) - counts
+    b = (np.repeat(b_lo - offsets, counts) + np.arange(box.shape[0])) % n_bins
+    t_in, t_out, face = _slab(boxes, origin, b * step + theta, box)
+    ok = np.isfinite(t_in)
+    b, box, t_in, t_out, face = b[ok], box[ok], t_in[ok], t_out[ok], face[ok]
+    if b.shape[0] == 0:
+        return _empty_hits(n_bins)
+    order = np.lexsort((t_in, b))
+    b, box, t_in, t_out, face = b[order], box[order], t_in[order], t_out[order], face[order]
+    new_bin = np.concatenate([[True], b[1:] != b[:-1]])
+    first = np.maximum.accumulate(np.where(new_bin, np.arange(b.shape[0]), 0))
+    rank = np.arange(b.shape[0]) - first
+    k = int(rank.max()) + 1
+    out_in = np.full((n_bins, k), np.inf)
+    out_out = np.full((n_bins, k), np.inf)
+    out_box = np.full((n_bins, k), -1, dtype=np.intp)
+    out_face = np.zeros((n_bins, k), dtype=np.intp)
+    out_in[b, rank] = t_in
+    out_out[b, rank] = t_out
+    out_box[b, rank] = box
+    out_face[b, rank] = face
+    return BinHits(out_in, out_out, out_box, out_face)
+
+
+def _empty_hits(n_bins: int) -> BinHits:
+    return BinHits(np.full((n_bins, 0), np.inf), np.full((n_bins, 0), np.inf),
+                   np.zeros((n_bins, 0), dtype=np.intp), np.zeros((n_bins, 0), dtype=np.intp))
+
+
+def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_height: float
+                  ) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
+    """Break points (B, J) (:func:`slope_key` of ray slopes, ascending) and the materials
+    (B, J + 1) of the runs below, between and above them, along each azimuth bin.
+
+    Seen from the mirror focus at height H, a box of height h entered at ``t_in`` covers the
+    slopes ``-H / t_in`` (its foot) to ``(h - H) / t_in`` (its top edge), and, when h < H, up to
+    ``(h - H) / t_out`` (its top face). The nearest box covering a slope is seen; where none
+    does, the floor below the horizon (slope < 0) and the background above it.
+    """
+    n_bins, k = hits.t_in.shape
+    dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
+    # Bins that meet no box: floor up to the horizon, background above it.
+    bp_all = np.full((n_bins, 3 * k + 1), dummy)
+    bp_all[:, 0] = 0.0
+    mats_all = np.full((n_bins, 3 * k + 2), M_BACKGROUND, dtype=np.uint8)
+    mats_all[:, 0] = M_FLOOR
+    rows = np.flatnonzero(hits.box[:, 0] >= 0) if k else np.zeros(0, dtype=np.intp)
+    if rows.size == 0:
+        return bp_all, mats_all
+    t_in, t_out = hits.t_in[rows], hits.t_out[rows]
+    hit = hits.box[rows] >= 0
+    box = np.where(hit, hits.box[rows], 0)
+    n = rows.size
+    hmh = boxes.height[box] - focus_height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.where(hit, slope_key(-focus_height / t_in), dummy)
+        face_hi = np.where(hit, slope_key(hmh / t_in), dummy)
+        hi = np.where(hit, np.where(hmh < 0, slope_key(hmh / t_out), face_hi), dummy)
+    bp = np.sort(np.concatenate([lo, face_hi, hi, np.zeros((n, 1))], axis=1), axis=1)
+    mid = 0.5 * (np.concatenate([np.full((n, 1), -1.0), bp], axis=1)
+                 + np.concatenate([bp, np.full((n, 1), 1.0)], axis=1))  # (n, J + 1)
+    mats = np.where(mid < 0, M_FLOOR, M_BACKGROUND).astype(np.intp)
+    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind[box]]
+    side = base + shades[box, hits.face[rows]]
+    top = base + N_SHADES
+    for j in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+        inside = (mid >= lo[:, j, None]) & (mid <= hi[:, j, None])
+        code = np.where(mid > face_hi[:, j, None], top[:, j, None], side[:, j, None])
+        mats = np.where(inside, code, mats)
+    bp_all[rows] = bp
+    mats_all[rows] = mats
+    return bp_all, mats_all
+
+
+def lighting_gain(shape: tuple[int, int], amplitude: float, rng: np.random.Generator,
+                  centre: tuple[float, float] | None = None, radius: float | None = None
+                  ) -> NDArray[np.float32]:
+    """Smooth uneven-lighting gain (H, W), 1 +- ``amplitude`` inside the disc of ``radius`` px
+    around ``centre`` (u, v) (the mirror; default: the image's inscribed circle): a linear
+    gradient in a random direction plus a radial vignette around a random point, normalised to
+    [-1, 1] over the disc."""
+    h, w = shape
+    cu0, cv0 = (w / 2, h / 2) if centre is None else centre
+    rad = min(h, w) / 2 if radius is None else radius
+    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+    u = (u - cu0) / rad
+    v = (v - cv0) / rad
+    disc = u * u + v * v <= 1.0
+    a = rng.uniform(0, 2 * np.pi)
+    grad = np.cos(a) * u + np.sin(a) * v
+    cu, cv = rng.uniform(-0.4, 0.4, 2)
+    vignette = -((u - cu) ** 2 + (v - cv) ** 2)
+    mix = rng.uniform(0.3, 0.7)
+    vg = vignette - vignette[disc].mean()
+    g = mix * grad / max(float(np.abs(grad[disc]).max()), 1e-9)
+    g = g + (1 - mix) * vg / max(float(np.abs(vg[disc]).max()), 1e-9)
+    g = np.clip(g / max(float(np.abs(g[disc]).max()), 1e-9), -1.0, 1.0)
+    return (1.0 + amplitude * g).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=1)
+def _normal_quantiles() -> NDArray[np.float32]:
+    """65536 standard-normal quantiles at probabilities (i + 0.5) / 65536 (read-only)."""
+    from scipy.special import ndtri
+
+    q = ndtri((np.arange(65536) + 0.5) / 65536).astype(np.float32)
+    q.setflags(write=False)
+    return q
+
+
+def gaussian_noise(rng: np.random.Generator, shape: tuple[int, ...], std: float) -> NDArray[np.float32]:
+    """Gaussian noise of ``std`` by inverse-transform sampling: uniform 16-bit integers from
+    ``rng`` looked up in a table of normal quantiles (about 4x faster than
+    ``rng.standard_normal`` on this machine; exact to 1/65536 in probability, tails cut at
+    4.3 sigma)."""
+    u = rng.integers(0, 65536, size=shape, dtype=np.uint16)
+    noise = np.take(_normal_quantiles(), u)
+    noise *= np.float32(std)
+    return noise
+
+
+def degrade(image: NDArray[np.uint8], options: RenderOptions, gain: NDArray[np.float32] | None,
+            rng: np.random.Generator) -> NDArray[np.uint8]:
+    """Blur (Gaussian, ``options.blur_sigma`` px), uneven lighting (``gain`` (H, W) or
+    (H, W, 3)) and Gaussian sensor noise (``options.noise_std`` grey levels) on a BGR image.
+
+    The blur comes first, on the 8-bit image (the gain field is smooth, so blurring before or
+    after it differs by well under a grey level), then gain and noise in float, rounded and
+    clipped to 0..255."""
+    img = image
+    if options.blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), options.blur_sigma)
+    if gain is None and options.noise_std == 0:
+        return img
+    f = img.astype(np.float32)
+    if gain is not None:
+        f *= gain if gain.ndim == 3 else gain[..., None]
+    if options.noise_std > 0:
+        f += gaussian_noise(rng, f.shape, options.noise_std)
+    f += np.float32(0.5)
+    np.clip(f, 0, 255, out=f)
+    return f.astype(np.uint8)
+
+
+class OmniCamera:
+    """The robot's omnidirectional camera over one layout.
+
+    ``n_bins`` azimuth bins (default 2048) set the accuracy of silhouette edges (pi / n_bins
+    rad). The uneven-lighting field is drawn once from ``options.seed``; sensor noise is drawn per
+    frame from ``rng`` (or the camera's own generator seeded by ``options.seed``).
+    """
+
+    def __init__(self, cal: Calibration, layout: Layout, options: RenderOptions = RenderOptions(),
+                 n_lines: int = 120, max_range: float = 4.0, n_bins: int = 2048) -> None:
+        if not isinstance(cal, Calibration):
+            raise TypeError(f"cal must be a Calibration, got {type(cal).__name__}")
+        if not isinstance(layout, Layout):
+            raise TypeError(f"layout must be a Layout, got {type(layout).__name__}")
+        if not isinstance(options, RenderOptions):
+            raise TypeError(f"options must be RenderOptions, got {type(options).__name__}")
+        if not (np.isfinite(max_range) and max_range > 0):
+            raise ValueError(f"max_range must be a positive number of m, got {max_range}")
+        if isinstance(n_bins, bool) or not isinstance(n_bins, numbers.Integral) or n_bins < 360:
+            raise ValueError(f"n_bins must be an integer >= 360, got {n_bins!r}")
+        self.cal = cal
+        self.layout = layout
+        self.options = options
+        self.n_lines = n_lines
+        self.max_range = float(max_range)
+        self.angles = line_angles(n_lines)
+        self.geometry = camera_geometry(cal, int(n_bins))
+        self.boxes = scene_boxes(layout)
+        self._shades = face_shades(self.boxes)
+        self._footprints = layout.corners()
+        self.texture = floor_texture(layout.field)
+        self._colour_lut, self._label_lut = material_tables()
+        light_seq, noise_seq = np.random.SeedSequence(options.seed).spawn(2)
+        self._gain = None
+        if options.lighting > 0:
+            g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
+                              (cal.cx, cal.cy), cal.outer_radius_px)
+            self._gain = np.ascontiguousarray(np.repeat(g[..., None], 3, axis=2))
+        self._rng = np.random.default_rng(noise_seq)
+
+    def check_pose(self, pose: Pose2) -> None:
+        """Raise ``ValueError`` if the camera cannot be at ``pose`` (off the carpet, or its centre
+        inside an obstacle)."""
+        if not isinstance(pose, Pose2):
+            raise TypeError(f"pose must be a Pose2, got {type(pose).__name__}")
+        fs = self.layout.field
+        if abs(pose.x) > fs.carpet_length / 2 or abs(pose.y) > fs.carpet_width / 2:
+            raise ValueError(f"pose ({pose.x:.3f}, {pose.y:.3f}) m lies off the "
+                             f"{fs.carpet_length} m x {fs.carpet_width} m carpet")
+        if self.layout.n and points_in_polygons(pose.xy[None, :], self._footprints)[0].any():
+            raise ValueError(f"pose ({pose.x:.3f}, {pose.y:.3f}) m lies inside an obstacle")
+
+    def material_codes(self, pose: Pose2) -> NDArray[np.uint8]:
+        """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
+        geo = self.geometry
+        hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins)
+        bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
+        starts = 4.0 * np.arange(geo.n_bins, dtype=float)[:, None]
+        breaks = np.concatenate([starts, starts + 2.0 + bp], axis=1).ravel()
+        mats = mats.ravel()
+        keep = np.concatenate([[True], mats[1:] != mats[:-1]])  # merge runs of one material
+        pos = np.searchsorted(geo.keys, breaks[keep])
+        runs = np.diff(np.append(pos, geo.keys.shape[0]))
+        sorted_codes = np.repeat(mats[keep], runs)
+        # Floor: robot-frame floor point -> world -> texture coordinates, one remap.
+        tex = self.texture
+        c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
+        map_x = cv2.addWeighted(geo.sorted_floor_x, c / r, geo.sorted_floor_y, -s / r, (pose.x - tex.x0) / r)
+        map_y = cv2.addWeighted(geo.sorted_floor_x, s / r, geo.sorted_floor_y, c / r, (pose.y - tex.y0) / r)
+        floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
+        p = sorted_codes.shape[0]
+        sorted_codes = cv2.min(sorted_codes, floor.reshape(-1)[:p]).reshape(-1)  # floor codes < M_FLOOR
+        codes = geo.base_codes.copy()
+        codes.reshape(-1)[geo.flat_index] = sorted_codes
+        return codes
+
+    def render(self, pose: Pose2, time: float = 0.0, rng: np.random.Generator | None = None) -> Frame:
+        """Render the frame seen from ``pose`` (world) at ``time`` s."""
+        self.check_pose(pose)
+        codes = self.material_codes(pose)
+        image = cv2.applyColorMap(codes, self._colour_lut)
+        labels = cv2.LUT(codes, self._label_lut)
+        image = degrade(image, self.options, self._gain, self._rng if rng is None else rng)
+        ranges, boundary = exact_ranges(self.layout, pose, self.angles, self.max_range)
+        return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time))
+
+
+def render_frame(layout: Layout, pose: Pose2, cal: Calibration | None = None,
+                 options: RenderOptions = RenderOptions()) -> Frame:
+    """One frame of ``layout`` seen from ``pose`` (the default calibration when ``cal`` is None).
+
+    Builds an :class:`OmniCamera` each call: use the class to render many frames."""
+    return OmniCamera(load_calibration() if cal is None else cal, layout, options).render(pose)
+
+
+def render_marker_scene(cal: Calibration, markers_robot: NDArray[np.float64], marker_radius: float = 0.03,
+                        options: RenderOptions = RenderOptions(), supersample: int = 4) -> Frame:
+    """The calibration scene: an empty carpet with small magenta floor discs of
+    ``marker_radius`` m centred at ``markers_robot`` (M, 2) (robot frame, m).
+
+    Pixels near a disc edge are supersampled ``supersample`` x ``supersample`` times; their colour
+    is the covered fraction's blend and their label MARKER when at least half is covered. The
+    frame's pose is the origin; ranges are ``inf`` (nothing on the carpet).
+    """
+    markers = np.asarray(markers_robot, dtype=float)
+    if markers.ndim != 2 or markers.shape[1] != 2:
+        raise ValueError(f"markers_robot must have shape (M, 2), got {markers.shape}")
+    if not np.isfinite(markers).all():
+        raise ValueError("markers_robot contains NaN or inf")
+    if not (np.isfinite(marker_radius) and marker_radius > 0):
+        raise ValueError(f"marker_radius must be a positive number of m, got {marker_radius}")
+    if not isinstance(supersample, int) or supersample < 1:
+        raise ValueError(f"supersample must be a positive integer, got {supersample!r}")
+    geo = camera_geometry(cal)
+    h, w = cal.shape
+    codes = geo.base_codes.copy()
+    ann = np.sort(geo.flat_index)
+    fx, fy = geo.floor_x.ravel()[ann], geo.floor_y.ravel()[ann]
+    floor = np.hypot(fx, fy) > 0
+    codes.reshape(-1)[ann] = np.where(floor, M_CARPET, M_BACKGROUND)
+    colour_lut, label_lut = material_tables()
+    coverage = np.zeros(h * w, dtype=float)
+    if len(markers):
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(markers)
+        # Candidates: floor pixels whose centre lies within the disc plus about two pixels'
+        # footprint (floor resolution grows with distance: d(dist)/d(radius) from the model).
+        dist = np.hypot(fx, fy)
+        r_px = cal.radius_for_floor_distance(dist)
+        px_m = np.minimum(1e-3 / np.maximum(cal.radius_for_floor_distance(dist + 1e-3) - r_px, 1e-9), 0.5)
+        near, _ = tree.query(np.column_stack([fx, fy]))
+        cand = floor & (near <= marker_radius + 2.0 * px_m + 0.005)
+        flat = ann[cand]
+        u, v = (flat % w).astype(float), (flat // w).astype(float)
+        n = supersample
+        off = (np.arange(n) + 0.5) / n - 0.5
+        ou, ov = np.meshgrid(off, off)
+        uv = np.column_stack([(u[:, None] + ou.ravel()).ravel(), (v[:, None] + ov.ravel()).ravel()])
+        pts = cal.pixel_to_floor(uv)
+        ok = np.isfinite(pts).all(axis=1)
+        d = np.full(len(uv), np.inf)
+        d[ok], _ = tree.query(pts[ok])
+        coverage[flat] = (d <= marker_radius).reshape(-1, n * n).mean(axis=1)
+    covered = coverage.reshape(h, w)
+    codes = np.where(covered >= 0.5, np.uint8(M_MARKER), codes)
+    base = cv2.LUT(cv2.merge([codes, codes, codes]), colour_lut).astype(np.float32)
+    blend = covered[..., None] > 0
+    carpet = np.asarray(PALETTE.carpet[::-1], dtype=np.float32)
+    magenta = np.asarray(MARKER_RGB[::-1], dtype=np.float32)
+    mixed = (1 - covered[..., None]) * carpet + covered[..., None] * magenta
+    image = np.clip(np.rint(np.where(blend, mixed, base)), 0, 255).astype(np.uint8)
+    labels = cv2.LUT(codes, label_lut)
+    seq_light, seq_noise = np.random.SeedSequence(options.seed).spawn(2)
+    gain = (lighting_gain(cal.shape, options.lighting, np.random.default_rng(seq_light),
+                          (cal.cx, cal.cy), cal.outer_radius_px) if options.lighting > 0 else None)
+    image = degrade(image, options, gain, np.random.default_rng(seq_noise))
+    angles = line_angles()
+    inf = np.full(angles.shape, np.inf)
+    return Frame(image, labels, Pose2(), inf, inf.copy(), angles, 0.0)
