@@ -27,9 +27,11 @@ and azimuth for the per-frame path.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,8 +75,60 @@ class Calibration(Params):
         for name in ("tilt_x", "tilt_y"):
             check_range(name, getattr(self, name), -0.2, 0.2)
         check_finite("front_angle", self.front_angle)
+        if not isinstance(self.mirrored, bool):
+            raise ParamsError(f"mirrored must be true or false, got {self.mirrored!r}")
         if self.inner_radius_px >= self.outer_radius_px:
-            raise ParamsError("inner_radius_px must be smaller than outer_radius_px")
+            raise ParamsError(
+                f"inner_radius_px ({self.inner_radius_px}) must be smaller than "
+                f"outer_radius_px ({self.outer_radius_px})"
+            )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, _prefix: str = "") -> Self:
+        """Build from a mapping (a parsed file), refusing missing/unknown/mistyped fields.
+
+        The model is parametrised by ``mirror_a`` and ``mirror_b`` (so ``c > b`` always). A file
+        may also carry ``mirror_c`` (the team's configs give c and b = 0.8722 c):
+
+        - with ``mirror_a`` as well, ``mirror_c`` must equal sqrt(a^2 + b^2) to 1e-6 relative,
+          otherwise the file is refused (it would describe two different mirrors);
+        - without ``mirror_a``, a = sqrt(c^2 - b^2) is derived, and ``mirror_b >= mirror_c`` is
+          refused (no such hyperbola).
+
+        Every other field must be present (unlike other parameter sets, a calibration's defaults
+        describe a particular camera, not a safe choice). ``to_dict`` / ``save`` always write a
+        and b only.
+        """
+        if isinstance(data, dict) and "mirror_c" in data:
+            data = dict(data)
+            c = data.pop("mirror_c")
+            check_positive(f"{_prefix}mirror_c", c)
+            if "mirror_b" not in data:
+                raise ParamsError(f"{cls.__name__}: missing field {_prefix}mirror_b")
+            b = data["mirror_b"]
+            check_positive(f"{_prefix}mirror_b", b)
+            if "mirror_a" in data:
+                a = data["mirror_a"]
+                check_positive(f"{_prefix}mirror_a", a)
+                if abs(np.hypot(a, b) - c) > 1e-6 * c:
+                    raise ParamsError(
+                        f"{cls.__name__}: {_prefix}mirror_c = {c!r} disagrees with "
+                        f"sqrt(mirror_a^2 + mirror_b^2) = {float(np.hypot(a, b))!r}: "
+                        "give mirror_a and mirror_b only"
+                    )
+            else:
+                if b >= c:
+                    raise ParamsError(
+                        f"{cls.__name__}: {_prefix}mirror_b ({b!r}) must be smaller than "
+                        f"mirror_c ({c!r}) for a hyperbolic mirror"
+                    )
+                data["mirror_a"] = float(np.sqrt(c * c - b * b))
+        if isinstance(data, dict):
+            # a calibration file must be complete: defaults describe another camera
+            missing = [f.name for f in dataclasses.fields(cls) if f.name not in data]
+            if missing:
+                raise ParamsError(f"{cls.__name__}: missing field {', '.join(_prefix + m for m in missing)}")
+        return super().from_dict(data, _prefix=_prefix)
 
     # -- derived constants ------------------------------------------------------------------
     @property
@@ -130,6 +184,19 @@ class Calibration(Params):
         d = np.asarray(dist, dtype=float)
         a2, b, c, h = self.mirror_a**2, self.mirror_b, self.mirror_c, self.focus_height
         return self.f_px * a2 * d / ((b * b + c * c) * h + 2 * b * c * np.sqrt(d * d + h * h))
+
+    def floor_resolution(self, dist: Array) -> Array:
+        """m per px along the radius at floor distance ``dist`` m (untilted): dR/dr.
+
+        From the closed form r(R): dr/dR = f a^2 H ((b^2 + c^2) sqrt(R^2 + H^2) + 2 b c H)
+        / (sqrt(R^2 + H^2) ((b^2 + c^2) H + 2 b c sqrt(R^2 + H^2))^2).
+        """
+        d = np.asarray(dist, dtype=float)
+        a2, b, c, h = self.mirror_a**2, self.mirror_b, self.mirror_c, self.focus_height
+        s = np.sqrt(d * d + h * h)
+        k = b * b + c * c
+        drdd = self.f_px * a2 * h * (k * s + 2 * b * c * h) / (s * (k * h + 2 * b * c * s) ** 2)
+        return 1.0 / drdd
 
     # -- image angle <-> azimuth ------------------------------------------------------------
     def image_angle(self, azimuth: Array) -> Array:
