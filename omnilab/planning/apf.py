@@ -1,0 +1,319 @@
+"""The artificial potential field (Khatib 1986; the paper's section 2.2.2, Eqs. 5.1-5.3 and 6-8).
+
+Two forms, both on the robot-frame :class:`~omnilab.scan.Scan` (obstacle lines and, as the paper's
+robot must stay inside the field, the red boundary lines, which repel too):
+
+- **Khatib's APF as the paper writes it** (Eqs. 5.1-5.3), used by :class:`APF` (the "APF only"
+  method of Table 2): ``F_att = alpha v`` with ``v`` the robot's velocity vector towards the goal
+  at the user speed; ``F_rep = beta (d_s - d_ob)^2 |v|`` away from the obstacle when
+  ``d_ob <= d_s``, zero outside; ``F = F_att + F_rep``. The repulsion starts at the safe
+  distance ``d_s`` (not at the robot's radius: the reference notes' pitfall). The robot moves with
+  velocity F (capped by the limits), so where F vanishes it stalls: the local minimum of Fig. 11(b).
+- **The omnidirectional form** (Eqs. 6-8), :func:`apf_protect`, which SPA and DWA+APF call on the
+  velocity ``v_new`` proposed by another planner: ``F_att = alpha v_new`` and
+  ``F_rep = beta (d_ob - d_s) (cos theta_R, sin theta_R) |v|`` (Eq. 7, linear in the distance,
+  pointing away from the obstacle at angle theta_R since ``d_ob - d_s < 0``), ``F = F_att + F_rep``
+  (Eq. 8), and the protected velocity is F. This is the default (``form="paper"``).
+  ``form="team"`` is the variant in the authors' competition code (reference notes): an attraction
+  of magnitude ``d_s`` along v_new, minus ``(d_s - d_ob)`` along the direction of *every* scan line
+  within d_s (obstacles and boundary lines); the result's direction is kept, at the speed of v_new.
+
+``d_ob`` is a scan range, i.e. measured from the robot's centre (the camera axis), as in the team's
+code where d_s = 60 cm is compared with scan distances. The paper takes ``d_ob`` as the distance to
+the *closest* obstacle (``repulsion="closest"``: the closest obstacle line and the closest boundary
+line each repel); ``repulsion="all"`` sums over every line within d_s.
+
+Failure modes are reported, not hidden: a **local minimum** when |F| is small compared with the
+attraction while the goal is still far, and (by :class:`OscillationMonitor`, kept by the class)
+**oscillation** when the side to which F turns away from the goal flips back and forth over the
+last steps, as between two obstacles (Fig. 11(a)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.params import Params, ParamsError, check_nonnegative, check_positive, check_range
+from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command
+from omnilab.scan import Scan
+
+if TYPE_CHECKING:
+    from omnilab.sim.field import Layout
+
+Array = NDArray[np.float64]
+
+OBSTACLE = 0
+BOUNDARY = 1
+
+
+@dataclass(frozen=True)
+class APFParams(Params):
+    """Parameters of both APF forms (defaults: the paper's speed and the team's safe distance)."""
+
+    alpha: float = 1.0  # 1, attraction gain (Eqs. 5.1, 6)
+    beta: float = 16.0  # 1/m^2, repulsion gain of Eq. 5.2 (equilibrium 0.25 m inside d_s for alpha 1)
+    beta_omni: float = 4.0  # 1/m, repulsion gain of Eq. 7 (apf_protect, form "paper")
+    safe_distance: float = 0.60  # m, d_s: repulsion starts here (team's "close" distance)
+    speed: float = 0.25  # m/s, |v| set by the user interface (the paper's trials)
+    form: Literal["paper", "team"] = "paper"  # apf_protect: Eqs. 6-8 or the team's variant
+    repulsion: Literal["closest", "all"] = "closest"  # which lines repel (paper: the closest)
+    boundary_gain: float = 1.0  # 1, factor on the repulsion of boundary lines (0 = ignore them)
+    arrive_radius: float = 0.3  # m, the attraction (APF class) falls linearly to 0 inside this
+    goal_tolerance: float = 0.05  # m, the APF class stops within this distance of the goal
+    local_min_ratio: float = 0.1  # 1, |F| < ratio |F_att| (goal not reached) = local minimum
+    history: int = 40  # steps, window of the oscillation monitor (2 s at 20 Hz)
+    oscillation_flips: int = 3  # flips of the turning side within the window = oscillation
+    stall_steps: int = 10  # consecutive local-minimum steps = stalled
+    deadband: float = 0.0873  # rad, turning angles below this (5 deg) count as straight
+
+    def __post_init__(self) -> None:
+        for name in ("alpha", "beta", "beta_omni", "boundary_gain", "arrive_radius", "goal_tolerance",
+                     "deadband"):
+            check_nonnegative(name, getattr(self, name))
+        for name in ("safe_distance", "speed"):
+            check_positive(name, getattr(self, name))
+        check_range("local_min_ratio", self.local_min_ratio, 0.0, 1.0)
+        for name in ("history", "oscillation_flips", "stall_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ParamsError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.form not in ("paper", "team"):
+            raise ParamsError(f"form must be 'paper' or 'team', got {self.form!r}")
+        if self.repulsion not in ("closest", "all"):
+            raise ParamsError(f"repulsion must be 'closest' or 'all', got {self.repulsion!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Repulsors:
+    """The scan lines that repel (K of them), robot frame."""
+
+    angles: Array  # (K,) rad, direction of the obstacle (theta_R)
+    distances: Array  # (K,) m, d_ob
+    kind: NDArray[np.int8]  # (K,) OBSTACLE (0) or BOUNDARY (1)
+    gain: Array  # (K,) 1, boundary_gain for boundary lines, 1 otherwise
+
+    @property
+    def directions(self) -> Array:
+        """(K, 2) unit vectors from the robot towards each obstacle."""
+        return np.stack([np.cos(self.angles), np.sin(self.angles)], axis=-1)
+
+
+def repulsors(scan: Scan, params: APFParams) -> Repulsors:
+    """The lines within d_s that repel: the closest obstacle and the closest boundary line
+    (``repulsion="closest"``) or all of them (``"all"``)."""
+    angles, dists, kinds = [], [], []
+    for kind, ranges in ((OBSTACLE, scan.ranges), (BOUNDARY, scan.boundary)):
+        if kind == BOUNDARY and params.boundary_gain == 0:
+            continue
+        near = np.flatnonzero(ranges <= params.safe_distance)
+        if near.size and params.repulsion == "closest":
+            near = near[[int(np.argmin(ranges[near]))]]
+        angles.append(scan.angles[near])
+        dists.append(ranges[near])
+        kinds.append(np.full(near.size, kind, dtype=np.int8))
+    kind = np.concatenate(kinds) if kinds else np.zeros(0, dtype=np.int8)
+    return Repulsors(angles=np.concatenate(angles) if angles else np.zeros(0),
+                     distances=np.concatenate(dists) if dists else np.zeros(0), kind=kind,
+                     gain=np.where(kind == BOUNDARY, params.boundary_gain, 1.0))
+
+
+@dataclass(frozen=True, eq=False)
+class ApfDebug:
+    """Forces (robot frame, m/s) of one APF evaluation and what they mean."""
+
+    attraction: Array  # (2,) F_att
+    repulsion: Array  # (2,) F_rep, summed over the repulsors
+    forces: Array  # (K, 2) repulsion of each repulsor
+    repulsors: Repulsors
+    force: Array  # (2,) F = F_att + F_rep
+    velocity: Array  # (2,) the resulting (protected) velocity, before the limits
+    form: str  # "khatib" (Eqs. 5.1-5.3), "paper" (Eqs. 6-8) or "team"
+    local_minimum: bool  # |F| < local_min_ratio |F_att| while there is somewhere to go
+    turn: float  # rad, angle from the attraction to F (positive = F turns left)
+    oscillating: bool = False  # set by OscillationMonitor (classes only)
+    stalled: bool = False  # local minimum for stall_steps consecutive steps (classes only)
+    flips: int = 0  # flips of the turning side within the monitor's window
+
+    @property
+    def clearance(self) -> float:
+        """m, the closest repelling distance (inf when nothing is within d_s)."""
+        return float(self.repulsors.distances.min()) if self.repulsors.distances.size else float("inf")
+
+
+def _turn(attraction: Array, force: Array) -> float:
+    if np.hypot(*attraction) == 0 or np.hypot(*force) == 0:
+        return 0.0
+    cross = attraction[0] * force[1] - attraction[1] * force[0]
+    return float(np.arctan2(cross, attraction @ force))
+
+
+def _local_minimum(attraction: Array, force: Array, ratio: float) -> bool:
+    att = float(np.hypot(*attraction))
+    return att > 0 and float(np.hypot(*force)) < ratio * att
+
+
+def khatib_forces(goal_robot: Array, scan: Scan, params: APFParams) -> ApfDebug:
+    """Eqs. 5.1-5.3: attraction ``alpha v`` towards the goal (v at the user speed, falling
+    linearly inside ``arrive_radius``), repulsion ``beta (d_s - d_ob)^2 |v|`` away from each
+    repulsor within d_s. ``goal_robot`` (2,) m; forces in m/s."""
+    goal = np.asarray(goal_robot, dtype=float).reshape(2)
+    if not np.isfinite(goal).all():
+        raise ValueError(f"APF: goal_robot must be finite, got {goal}")
+    dist = float(np.hypot(*goal))
+    v = np.zeros(2)
+    if dist > params.goal_tolerance:
+        scale = 1.0 if params.arrive_radius == 0 else min(1.0, dist / params.arrive_radius)
+        v = params.speed * scale * goal / dist
+    attraction = params.alpha * v
+    rep = repulsors(scan, params)
+    magnitude = params.beta * (params.safe_distance - rep.distances) ** 2 * params.speed * rep.gain
+    forces = -magnitude[:, None] * rep.directions
+    repulsion = forces.sum(axis=0) if forces.size else np.zeros(2)
+    force = attraction + repulsion
+    return ApfDebug(attraction=attraction, repulsion=repulsion, forces=forces, repulsors=rep, force=force,
+                    velocity=force.copy(), form="khatib",
+                    local_minimum=dist > params.goal_tolerance and _local_minimum(attraction, force,
+                                                                                  params.local_min_ratio),
+                    turn=_turn(attraction, force))
+
+
+def apf_protect(v_new_robot: Array, scan: Scan, params: APFParams) -> tuple[Array, ApfDebug]:
+    """The omnidirectional APF (Eqs. 6-8) protecting a proposed velocity.
+
+    ``v_new_robot`` (2,) m/s: the translational velocity another planner chose (DWA, IDWA);
+    returns the protected velocity (2,) m/s (robot frame, before any limits) and the forces.
+
+    - ``form="paper"`` (default): ``F = alpha v_new + sum beta_omni |v| (d_ob - d_s) (cos theta_R,
+      sin theta_R)`` over the repulsors, ``|v| = params.speed``; the protected velocity is F.
+    - ``form="team"``: ``F = d_s v_new/|v_new| - sum (d_s - d_ob) (cos theta_R, sin theta_R)`` over
+      every line within d_s (obstacles and, scaled by boundary_gain, boundary lines); the protected
+      velocity is ``|v_new| F/|F|``. (``repulsion`` is ignored: the team used all lines.)
+    """
+    v_new = np.asarray(v_new_robot, dtype=float).reshape(-1)[:2]
+    if v_new.shape != (2,) or not np.isfinite(v_new).all():
+        raise ValueError(f"apf_protect: v_new_robot must be 2 finite numbers (m/s), got {v_new_robot!r}")
+    if params.form == "paper":
+        attraction = params.alpha * v_new
+        rep = repulsors(scan, params)
+        gain = params.beta_omni * params.speed * rep.gain * (rep.distances - params.safe_distance)
+    else:
+        rep = repulsors(scan, params.replace(repulsion="all"))
+        speed_new = float(np.hypot(*v_new))
+        attraction = (params.safe_distance * v_new / speed_new) if speed_new > 0 else np.zeros(2)
+        gain = rep.gain * (rep.distances - params.safe_distance)
+    forces = gain[:, None] * rep.directions
+    repulsion = forces.sum(axis=0) if forces.size else np.zeros(2)
+    force = attraction + repulsion
+    if params.form == "paper":
+        velocity = force.copy()
+    else:
+        norm = float(np.hypot(*force))
+        velocity = force * (np.hypot(*v_new) / norm) if norm > 0 else np.zeros(2)
+    debug = ApfDebug(attraction=attraction, repulsion=repulsion, forces=forces, repulsors=rep, force=force,
+                     velocity=velocity, form=params.form,
+                     local_minimum=_local_minimum(attraction, force, params.local_min_ratio),
+                     turn=_turn(attraction, force))
+    return velocity, debug
+
+
+class OscillationMonitor:
+    """Keeps the last ``params.history`` steps of an APF and flags oscillation and stalls.
+
+    A *flip* is a change of the side (sign of :attr:`ApfDebug.turn`, ignoring turns below
+    ``deadband``) to which the force turns away from the attraction, or a reversal of the force
+    (more than 135 degrees between consecutive steps). Oscillating = at least
+    ``oscillation_flips`` flips within the window; stalled = a local minimum for ``stall_steps``
+    consecutive steps.
+    """
+
+    def __init__(self, params: APFParams) -> None:
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        self._sides: deque[int] = deque(maxlen=self.params.history)
+        self._reversals: deque[bool] = deque(maxlen=self.params.history)
+        self._last_force: Array | None = None
+        self._stall = 0
+
+    def update(self, debug: ApfDebug) -> ApfDebug:
+        """``debug`` with ``oscillating``, ``stalled`` and ``flips`` filled in from the history."""
+        p = self.params
+        side = 0 if abs(debug.turn) < p.deadband else (1 if debug.turn > 0 else -1)
+        reversal = False
+        if self._last_force is not None:
+            reversal = abs(_turn(self._last_force, debug.force)) > 0.75 * np.pi
+        self._last_force = debug.force.copy()
+        self._sides.append(side)
+        self._reversals.append(reversal)
+        sides = [s for s in self._sides if s != 0]
+        flips = sum(1 for a, b in zip(sides, sides[1:]) if a != b) + sum(self._reversals)
+        self._stall = self._stall + 1 if debug.local_minimum else 0
+        return dataclasses.replace(debug, oscillating=flips >= p.oscillation_flips,
+                                   stalled=self._stall >= p.stall_steps, flips=int(flips))
+
+
+class APF:
+    """"APF only" (Table 2): Khatib's field, Eqs. 5.1-5.3, as a :class:`Planner`.
+
+    The robot translates with velocity F (capped by the limits) and does not rotate (the team's
+    robot translates omnidirectionally). The debug record carries the local-minimum, stall and
+    oscillation flags.
+    """
+
+    def __init__(self, params: APFParams | None = None, limits: VelocityLimits | None = None,
+                 name: str = "apf") -> None:
+        self.params = params if params is not None else APFParams()
+        self.limits = limits if limits is not None else VelocityLimits()
+        self.name = name
+        self.monitor = OscillationMonitor(self.params)
+
+    def reset(self) -> None:
+        self.monitor.reset()
+
+    def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"APF: dt must be a positive number of seconds, got {dt!r}")
+        debug = self.monitor.update(khatib_forces(goal_robot, scan, self.params))
+        command: Command = limit_command(np.array([debug.velocity[0], debug.velocity[1], 0.0]), self.limits)
+        return PlanResult(command=command, debug=debug)
+
+
+def field_forces(layout: Layout, goal_world: Array, params: APFParams, xs: Array, ys: Array,
+                 n_lines: int = 120, max_range: float = 4.0) -> tuple[Array, Array]:
+    """Khatib's force F (Eqs. 5.1-5.3) on a robot (heading +x) at each grid point of the field.
+
+    ``xs`` (nx,), ``ys`` (ny,) world coordinates (m); returns forces (ny, nx, 2) m/s in the world
+    frame (robot heading +x, so robot frame = world frame) and a (ny, nx) mask of local minima.
+    Each point sees the exact scan :func:`omnilab.sim.field.exact_ranges` would give it; points
+    inside an obstacle get NaN. (A teaching figure, not a hot path: one ray cast per point.)
+    """
+    from omnilab.geometry import Pose2, points_in_polygons
+    from omnilab.scan import line_angles
+    from omnilab.sim.field import exact_ranges
+
+    xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+    goal = np.asarray(goal_world, dtype=float).reshape(2)
+    angles = line_angles(n_lines)
+    forces = np.full((ys.size, xs.size, 2), np.nan)
+    minima = np.zeros((ys.size, xs.size), dtype=bool)
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+    inside = points_in_polygons(grid, layout.corners()).any(axis=1) if layout.n else np.zeros(len(grid), bool)
+    for idx, (x, y) in enumerate(grid):
+        if inside[idx]:
+            continue
+        pose = Pose2(float(x), float(y), 0.0)
+        ranges, boundary = exact_ranges(layout, pose, angles, max_range)
+        scan = Scan(angles=angles, ranges=ranges, boundary=boundary, max_range=max_range)
+        debug = khatib_forces(goal - pose.xy, scan, params)
+        i, j = divmod(idx, xs.size)
+        forces[i, j] = debug.force
+        minima[i, j] = debug.local_minimum
+    return forces, minima

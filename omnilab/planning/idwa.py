@@ -1,0 +1,742 @@
+"""The paper's improved dynamic window approach (IDWA) for the omnidirectional base (section 3).
+
+The omnidirectional platform moves in any direction without turning, so the decision is only a
+direction ``theta`` and a speed ``v`` (Fig. 16), converted to the robot frame by Eq. (9) in our
+convention (x forward, y left, counter-clockwise positive)::
+
+    vx = |v| cos(theta),   vy = |v| sin(theta)
+
+(the paper writes y = |v| cos(theta) with its own axes; the rotation ``omega`` stays at zero unless
+:attr:`IDWAParams.omega` asks for one).
+
+One control period, as the paper builds it:
+
+1. **Free areas** (Fig. 17). Against a window's distance each scan line is *blocked* (an obstacle,
+   or a red boundary line, nearer than the distance) or *free*. Short runs are merged: blocked
+   runs shorter than ``min_blocked_run`` lines become free (the mirror's support struts make such
+   runs) and free runs shorter than ``min_free_run`` lines (the team's 4) become blocked. Each run
+   of free lines, taken round the whole circle, is a free area, bounded on its right (clockwise)
+   and left (counter-clockwise) by the scan lines of two obstacles.
+2. **Width** of a free area (Fig. 18, Eqs. 10-11): the shortest chord between the scan-line points
+   of the two bounding obstacles, over all i*j pairs of their lines (law of cosines)::
+
+       D_k = sqrt(R_i^2 + L_j^2 - 2 R_i L_j cos(theta_k)),   W = min_k D_k
+
+   An area narrower than the robot (``2 r + width_margin``) is refused. Up to ``chord_lines`` lines
+   of each obstacle, those nearest the gap, enter the i*j pairs; an area spanning more than 180
+   degrees is never narrow (its chord goes behind the robot).
+3. **Heading in an area** (Fig. 19, Eqs. 12-14). ``theta_V`` points at the target (Eq. 13, signed
+   here: the angle of T from the front, CCW positive). For each line of a bounding obstacle at
+   direction ``X`` and distance ``D_R`` the robot's half-width ``r`` clears it when
+   ``r <= D_R tan(theta_R)``, ``theta_R = |theta_V - X|`` (Eq. 14, second case:
+   ``theta_Vnew = theta_V``); otherwise the heading is deflected to
+   ``theta_Vnew = X -+ atan(|r / D_R|)`` (Eq. 14, first case). *Our reading of "X"*: the direction
+   of the obstacle's scan line that binds (the one closest to the target, Eq. 12's ``theta_min``);
+   the sign turns the heading away from that obstacle, into the gap ("-" for an obstacle on the
+   left, "+" on the right). Taking every line of both bounding obstacles gives the admissible
+   heading interval ``[lo, hi]``; ``theta_Vnew`` is ``theta_V`` clipped into it, which is Eq. 14's
+   case split line by line (``heading_rule="paper"``, ``deflection="atan"``, the defaults).
+   Options: ``deflection="asin"``, the team's narrowing of each edge by ``asin(r / d)`` (exact for
+   a round robot), ``deflection="square"``, the exact cone of directions in which the square body
+   (half-side r, not turning) would touch the point (what data/methods/spa.yaml uses: Eq. 14's
+   atan lets the corners pass too close); ``heading_rule="team"``: the heading is the middle of
+   the narrowed edges instead of the target clipped into them. ``r`` is
+   ``robot_half_width + clearance``. When the two edges leave no admissible heading although
+   Eq. 11's chord is wide enough, the heading is the middle of the two bounds.
+4. **Two dynamic windows** (Figs. 20-21). Window I looks far (``far_distance``, 2.5 m) over
+   +-``far_half_sector`` (60 degrees) around the target direction and chooses the area whose
+   heading deviates least from the target (Fig. 17's priority: "the area closer to the target
+   point takes precedence"); if no area there is wide enough it widens to +-``far_wide_half_sector``
+   (120 degrees). Window II looks near (``near_distance``, 0.85 m) over +-``near_half_sector``
+   (75 degrees) around window I's heading, takes that heading as its target, and chooses the
+   final area and heading. Both windows keep hysteresis: the area holding the previous frame's
+   heading is kept unless another one beats it by more than ``hysteresis`` (rad).
+   The team's choice rule (``choice_rule="team"``): the widest area, the one nearer the previous
+   heading when two differ by less than ``hysteresis`` / line spacing lines.
+   Our additions, documented here: the windows' distances are capped at the goal distance plus
+   r (an obstacle behind the target does not block the way to it); when window II finds no wide
+   enough area the widest free area of the whole circle is taken (``fallback``); the robot stops
+   rather than drive at a line blocked within ``slow_distance`` (d_s).
+5. **Speed and the dynamic window in velocity space**: the configured speed (the paper's
+   0.25 m/s), slowed down linearly to ``min_speed`` when the nearest thing within
+   +-``ahead_half_angle`` of the heading is nearer than ``slow_distance``; then, from the current
+   velocity, only a (vx, vy) reachable within ``max_accel * dt`` in one control period (the
+   paper's V_d) is commanded.
+
+Everything is vectorised over scan lines; the small loops run over free areas (a handful).
+Scans must have evenly spaced lines (:func:`omnilab.scan.line_angles`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.params import Params, ParamsError, check_nonnegative, check_positive, check_range
+from omnilab.planning.base import Command, PlanResult, VelocityLimits
+from omnilab.scan import Scan
+
+Array = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class IDWAParams(Params):
+    """Parameters of the improved DWA (defaults: the paper and the team's distances)."""
+
+    speed: float = 0.25  # m/s, configured travel speed (the paper's trials)
+    min_speed: float = 0.08  # m/s, creep speed when something is close ahead
+    slow_distance: float = 0.6  # m, start slowing when the way ahead is nearer than this (d_s)
+    stop_distance: float = 0.3  # m, creep speed at or below this distance ahead
+    ahead_half_angle: float = 0.5236  # rad (30 deg), cone around the heading that counts as ahead
+    robot_half_width: float = 0.225  # m, r of Eq. 14 (the 0.45 m robot; the team used 0.20)
+    width_margin: float = 0.05  # m, a free area must be at least 2 r + margin wide
+    clearance: float = 0.10  # m, added to r in Eq. 14 (a square robot's corners reach 0.32 m)
+    far_distance: float = 2.5  # m, dynamic window I (the team's "far")
+    far_half_sector: float = 1.0472  # rad (60 deg), window I around the target direction
+    far_wide_half_sector: float = 2.0944  # rad (120 deg), window I widened when nothing fits
+    near_distance: float = 0.85  # m, dynamic window II (the team's "half-close", 80-90 cm)
+    near_half_sector: float = 1.309  # rad (75 deg), window II around window I's heading
+    min_free_run: int = 4  # lines, free runs shorter than this are merged into blocked
+    min_blocked_run: int = 2  # lines, blocked runs shorter than this are merged into free (struts)
+    chord_lines: int = 15  # lines of each bounding obstacle (nearest the gap) used in Eq. 11
+    hysteresis: float = 0.2094  # rad (4 lines), margin by which a new area must beat the last one
+    heading_rule: Literal["paper", "team"] = "paper"  # Eq. 14: target clipped into the area | team: middle
+    deflection: Literal["atan", "asin", "square"] = "atan"  # Eq. 14 atan(r/D_R) | team asin(r/d) | square body
+    choice_rule: Literal["paper", "team"] = "paper"  # closest to the target (Fig. 17) | widest (team)
+    boundary_as_obstacle: bool = True  # red boundary lines block scan lines like obstacles
+    goal_tolerance: float = 0.05  # m, stop when the goal is this close
+    accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
+    omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "slow_distance", "robot_half_width", "far_distance", "near_distance",
+                     "ahead_half_angle"):
+            check_positive(name, getattr(self, name))
+        for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance"):
+            check_nonnegative(name, getattr(self, name))
+        for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
+            check_range(name, getattr(self, name), 1e-3, math.pi)
+        check_range("omega", self.omega, -10.0, 10.0)
+        if self.min_speed > self.speed:
+            raise ParamsError(f"min_speed must be <= speed, got {self.min_speed} > {self.speed}")
+        if self.stop_distance >= self.slow_distance:
+            raise ParamsError("stop_distance must be < slow_distance")
+        if self.near_distance > self.far_distance:
+            raise ParamsError("near_distance (window II) must be <= far_distance (window I)")
+        if self.far_wide_half_sector < self.far_half_sector:
+            raise ParamsError("far_wide_half_sector must be >= far_half_sector")
+        for name in ("min_free_run", "min_blocked_run", "chord_lines"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ParamsError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.heading_rule not in ("paper", "team"):
+            raise ParamsError(f"heading_rule must be 'paper' or 'team', got {self.heading_rule!r}")
+        if self.deflection not in ("atan", "asin", "square"):
+            raise ParamsError(f"deflection must be 'atan', 'asin' or 'square', got {self.deflection!r}")
+        if self.choice_rule not in ("paper", "team"):
+            raise ParamsError(f"choice_rule must be 'paper' or 'team', got {self.choice_rule!r}")
+
+    @property
+    def required_width(self) -> float:
+        """m, the narrowest free area the robot is sent through: 2 r + margin."""
+        return 2.0 * self.robot_half_width + self.width_margin
+
+
+# ----------------------------------------------------------------------------- pure functions
+
+
+def omni_velocity(theta: float, v: float) -> Array:
+    """Eq. (9) in the robot frame: direction ``theta`` (rad, CCW from the front) and speed ``v``
+    (m/s) to (vx, vy) (2,) m/s."""
+    return np.array([v * math.cos(theta), v * math.sin(theta)])
+
+
+def effective_ranges(scan: Scan, boundary_as_obstacle: bool = True) -> Array:
+    """(N,) m: distance to the first thing to avoid along each line (obstacle, or boundary line)."""
+    if boundary_as_obstacle:
+        return np.minimum(scan.ranges, scan.boundary)
+    return np.asarray(scan.ranges)
+
+
+Runs = tuple[list[int], list[int], list[bool]]  # (starts, lengths, values) of circular runs
+
+
+def circular_runs(mask: NDArray[np.bool_]) -> Runs:
+    """Runs of equal values of a circular (N,) mask: (starts, lengths, values) as lists, in index
+    order (neighbours in the lists are neighbours on the circle). One value: one run (0, N)."""
+    n = mask.shape[0]
+    change = np.empty(n, dtype=bool)
+    change[0] = mask[0] != mask[-1]
+    np.not_equal(mask[1:], mask[:-1], out=change[1:])
+    idx = np.flatnonzero(change)
+    if idx.size == 0:
+        return [0], [n], [bool(mask[0])]
+    starts = idx.tolist()
+    lengths = [b - a for a, b in zip(starts, starts[1:])] + [starts[0] + n - starts[-1]]
+    return starts, lengths, mask[idx].tolist()
+
+
+def _flip_short(runs: Runs, n: int, value: bool, min_len: int) -> Runs:
+    """Runs of ``value`` shorter than ``min_len`` take their neighbours' value; equal neighbours
+    are joined (circularly)."""
+    starts, lengths, values = runs
+    if len(starts) < 2:
+        return runs
+    vals = [(not v) if (v == value and ln < min_len) else v for v, ln in zip(values, lengths)]
+    if vals == values:
+        return runs
+    out_s: list[int] = []
+    out_l: list[int] = []
+    out_v: list[bool] = []
+    for st, ln, v in zip(starts, lengths, vals):
+        if out_v and out_v[-1] == v:
+            out_l[-1] += ln
+        else:
+            out_s.append(st)
+            out_l.append(ln)
+            out_v.append(v)
+    if len(out_v) > 1 and out_v[0] == out_v[-1]:
+        out_s[0] = out_s.pop()
+        out_l[0] += out_l.pop()
+        out_v.pop()
+    if len(out_v) == 1:
+        return [0], [n], out_v
+    return out_s, out_l, out_v
+
+
+def merge_runs(runs: Runs, n: int, min_free_run: int, min_blocked_run: int) -> Runs:
+    """Merge short runs into their neighbours: first blocked runs shorter than
+    ``min_blocked_run`` become free (the mirror's struts, single-line noise), then free runs
+    shorter than ``min_free_run`` become blocked (too narrow to be a way through; the team's 4)."""
+    return _flip_short(_flip_short(runs, n, True, min_blocked_run), n, False, min_free_run)
+
+
+def runs_mask(runs: Runs, n: int) -> NDArray[np.bool_]:
+    """(N,) the circular mask the runs describe."""
+    starts, lengths, values = runs
+    rep = np.repeat(np.array(values, dtype=bool), lengths)
+    s0 = starts[0]
+    return np.concatenate([rep[n - s0:], rep[:n - s0]]) if s0 else rep
+
+
+def merge_short_runs(blocked: NDArray[np.bool_], min_free_run: int, min_blocked_run: int) -> NDArray[np.bool_]:
+    """(N,) a circular blocked mask with its short runs merged (:func:`merge_runs`)."""
+    n = blocked.shape[0]
+    return runs_mask(merge_runs(circular_runs(blocked), n, min_free_run, min_blocked_run), n)
+
+
+def classify_lines(d: Array, distance: float, min_free_run: int = 4, min_blocked_run: int = 2) -> NDArray[np.bool_]:
+    """(N,) bool: a line is blocked when something lies nearer than ``distance`` (m) along it,
+    after :func:`merge_short_runs`."""
+    return merge_short_runs(d < distance, min_free_run, min_blocked_run)
+
+
+def chord_width(r_right: Array, a_right: Array, r_left: Array, a_left: Array) -> tuple[float, int, int]:
+    """Eqs. (10)-(11): the shortest distance (m) between the scan-line points of two obstacles.
+
+    ``r_right`` (I,) m at angles ``a_right`` (I,) rad, ``r_left`` (J,) m at ``a_left`` (J,) rad;
+    all i*j pairs ``D = sqrt(R_i^2 + L_j^2 - 2 R_i L_j cos(theta_k))`` with ``theta_k`` the angle
+    between the two lines. Returns (W, i, j) with the indices of the pair that gives it.
+    """
+    cos_t = np.cos(a_left[None, :] - a_right[:, None])
+    d2 = r_right[:, None] ** 2 + r_left[None, :] ** 2 - 2.0 * r_right[:, None] * r_left[None, :] * cos_t
+    k = int(np.argmin(d2))
+    i, j = divmod(k, r_left.shape[0])
+    return math.sqrt(max(float(d2[i, j]), 0.0)), i, j
+
+
+@dataclass(frozen=True, eq=False)
+class FreeArea:
+    """One free area (Fig. 17) in one window; angles in the robot frame (rad)."""
+
+    start: int  # index of its first (most clockwise) free line
+    n_lines: int  # number of free lines
+    first_angle: float  # rad, angle of the first free line
+    last_angle: float  # rad, angle of the last (most counter-clockwise) free line
+    width: float  # m, Eq. 11's shortest chord between the bounding obstacles (inf: unbounded)
+    chord: Array  # (2, 2) m, the two scan-line points that give the width (NaN when unbounded)
+    lo: float  # rad, most clockwise admissible heading (right obstacle cleared), in the window
+    hi: float  # rad, most counter-clockwise admissible heading (left obstacle cleared)
+    heading: float  # rad, theta_Vnew in this area (Eq. 14)
+    cost: float  # rad, |heading - window target|: Fig. 17's priority (smaller is better)
+    wide_enough: bool  # width >= 2 r + margin and lo <= hi
+    bind_angle: float  # rad, X: the obstacle line that binds the heading (Eq. 12's theta_min)
+    bind_distance: float  # m, D_R of that line (inf when none)
+    deflected: bool  # Eq. 14 first case: theta_V did not clear and was deflected
+
+
+@dataclass(frozen=True, eq=False)
+class WindowResult:
+    """Debug record of one dynamic window."""
+
+    name: str  # "I" or "II"
+    center: float  # rad, robot frame: the sector's centre (target direction / window I heading)
+    half_sector: float  # rad
+    distance: float  # m, lines blocked nearer than this
+    target: float  # rad, the direction this window aims for
+    blocked: NDArray[np.bool_]  # (N,) after merging short runs
+    areas: tuple[FreeArea, ...]  # every free area seen in the sector
+    chosen: int  # index into areas, -1 when none is wide enough
+    heading: float  # rad, this window's heading (the target when nothing was chosen)
+    widened: bool = False  # window I had to widen its sector
+
+
+def deflection_angles(d: Array, angle: Array, r: float, rule: str, side: int) -> Array | tuple[Array, Array]:
+    """(…) rad: how far a heading must stay from each obstacle line to clear it (Eq. 14).
+
+    ``d`` m and ``angle`` rad the lines' points (any shape), ``r`` m the robot's half-width (plus
+    clearance). ``rule``: ``"atan"`` the paper's ``atan(|r / D_R|)``; ``"asin"`` the team's
+    ``asin(r / d)`` (exact for a round robot of radius r: the path passes at lateral distance r);
+    ``"square"`` exact for the square body of half-side r that translates without turning (the
+    robot frame is the body's): the heading must avoid the cone of directions from the body's
+    corners to the point. ``side`` +1 for an obstacle counter-clockwise of the gap (the returned
+    angle is subtracted from the line angle), -1 for one clockwise of it (added), 0 for both
+    (a pair: (clockwise, counter-clockwise)). All results lie in [0, pi/2].
+    """
+    if rule == "atan":
+        out = np.arctan(r / d)
+        return (out, out) if side == 0 else out
+    if rule == "asin":
+        out = np.arcsin(np.minimum(r / d, 1.0))
+        return (out, out) if side == 0 else out
+    # The angle, seen from the line direction u = (cos a, sin a), of p - q for each body corner
+    # q = r (sx, sy): atan2(cross(u, p - q), dot(u, p - q)), with dot = d - u.q and
+    # cross = -(cross(u, q)) because p is along u. P = r (c + s), M = r (c - s).
+    c, s = np.cos(angle), np.sin(angle)
+    big_p, big_m = r * (c + s), r * (c - s)
+    rel = (np.arctan2(-big_m, d - big_p), np.arctan2(-big_p, d + big_m),
+           np.arctan2(big_m, d + big_p), np.arctan2(big_p, d - big_m))
+    half_pi = 0.5 * np.pi
+    inside = np.maximum(np.abs(d * c), np.abs(d * s)) <= r  # already within the body (+ clearance)
+    floor = inside * half_pi
+    cw = np.maximum(np.minimum(np.maximum(np.maximum(rel[0], rel[1]), np.maximum(rel[2], rel[3])), half_pi), floor)
+    ccw = np.maximum(np.minimum(-np.minimum(np.minimum(rel[0], rel[1]), np.minimum(rel[2], rel[3])), half_pi), floor)
+    if side == 0:
+        return cw, ccw
+    return ccw if side > 0 else cw
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+def _area_record(s: int, length: int, a_s: float, t_rel: float, c_rel: float, half_sector: float,
+                 lo: float, hi: float, width: float, chord: Array, bind_lo: tuple[float, float] | None,
+                 bind_hi: tuple[float, float] | None, res: float, p: IDWAParams) -> FreeArea:
+    """Heading (Eq. 14 clipped into the window), cost and record of one area (angles relative to
+    its first line ``a_s``)."""
+    lo_w, hi_w = max(lo, c_rel - half_sector), min(hi, c_rel + half_sector)
+    feasible = lo_w <= hi_w
+    if p.heading_rule == "team" and not (math.isinf(lo) or math.isinf(hi)):
+        h_rel = 0.5 * (lo_w + hi_w) if feasible else 0.5 * (lo + hi)
+    else:
+        h_rel = min(max(t_rel, lo_w), hi_w) if feasible else 0.5 * (lo + hi)
+    deflected = False
+    bind_angle, bind_distance = math.nan, math.inf
+    if bind_lo is not None and bind_hi is not None:
+        if feasible and t_rel > hi_w and hi_w == hi:  # Eq. 14, first case, left obstacle
+            deflected, (bind_angle, bind_distance) = True, bind_hi
+        elif feasible and t_rel < lo_w and lo_w == lo:  # first case, right obstacle
+            deflected, (bind_angle, bind_distance) = True, bind_lo
+        else:  # second case: theta_V clears; report the obstacle line closest to it
+            gl, gr = abs(bind_hi[0] - (a_s + t_rel)), abs((a_s + t_rel) - bind_lo[0])
+            bind_angle, bind_distance = bind_hi if gl <= gr else bind_lo
+    return FreeArea(
+        start=s, n_lines=length, first_angle=_wrap(a_s), last_angle=_wrap(a_s + (length - 1) * res),
+        width=width, chord=chord, lo=_wrap(a_s + lo_w) if math.isfinite(lo_w) else lo_w,
+        hi=_wrap(a_s + hi_w) if math.isfinite(hi_w) else hi_w,
+        heading=_wrap(a_s + h_rel), cost=abs(h_rel - t_rel),
+        wide_enough=bool(feasible and width >= p.required_width),
+        bind_angle=_wrap(bind_angle) if math.isfinite(bind_angle) else bind_angle,
+        bind_distance=bind_distance, deflected=deflected,
+    )
+
+
+def free_areas(
+    d: Array,
+    runs: Runs,
+    distance: float,
+    angle0: float,
+    res: float,
+    center: float,
+    half_sector: float,
+    target: float,
+    p: IDWAParams,
+) -> list[FreeArea]:
+    """The free areas of one window whose free lines meet the sector ``center +- half_sector``.
+
+    ``d`` (N,) m effective ranges, ``runs`` the window's merged runs (:func:`classify`), line ``k``
+    at ``angle0 + k res``. Each area carries its width (Eq. 11), its admissible heading interval
+    and its heading towards ``target`` (Eqs. 12-14) and its cost (Fig. 17's priority).
+    Batched: the bounding lines of all areas are padded to ``chord_lines`` and computed at once
+    (A x K lines, A x K x K chords).
+    """
+    n = d.shape[0]
+    starts, lengths, values = runs
+    m = len(starts)
+    nan_chord = np.full((2, 2), np.nan)
+    todo = []  # (k, s, length, a_s, c_rel, t_rel, kr, kl)
+    for k in range(m):
+        if values[k]:
+            continue
+        s, length = starts[k], lengths[k]
+        a_s = angle0 + s * res
+        mid = 0.5 * (length - 1) * res
+        c_rel = _wrap(center - a_s - mid) + mid
+        t_rel = _wrap(target - a_s - mid) + mid
+        if length == n:
+            lo_s, hi_s = c_rel - half_sector, c_rel + half_sector
+        else:
+            lo_s, hi_s = max(0.0, c_rel - half_sector), min((length - 1) * res, c_rel + half_sector)
+        if lo_s > hi_s + 1e-12:
+            continue
+        if m == 1:  # nothing blocked anywhere: one unbounded area
+            return [_area_record(s, length, a_s, t_rel, c_rel, half_sector, c_rel - half_sector,
+                                 c_rel + half_sector, math.inf, nan_chord, None, None, res, p)]
+        kb = lengths[(k - 1) % m] if m > 2 else lengths[(k + 1) % m] // 2
+        kb_l = lengths[(k + 1) % m] if m > 2 else max(1, lengths[(k + 1) % m] - kb)
+        todo.append((s, length, a_s, c_rel, t_rel, max(1, min(p.chord_lines, kb)),
+                     max(1, min(p.chord_lines, kb_l))))
+    if not todo:
+        return []
+    dc = np.minimum(d, distance)  # merged (short free) lines count as blocked at the window edge
+    big_k = max(max(t[5], t[6]) for t in todo)
+    arr = np.array([t[:2] + t[5:7] for t in todo], dtype=float)  # (A, 4): s, length, kr, kl
+    as_a = np.array([t[2] for t in todo])
+    steps = np.arange(big_k, dtype=float)[None, :]
+    # Pad each side to K lines by repeating its last line (duplicates change no min or max).
+    st_r = np.minimum(steps, arr[:, 2:3] - 1.0)  # (A, K)
+    st_l = np.minimum(steps, arr[:, 3:4] - 1.0)
+    a_r = -(st_r + 1.0) * res  # rel. to a_s, clockwise of the area
+    a_l = (arr[:, 1:2] + st_l) * res  # counter-clockwise of the area
+    idx_r = (arr[:, 0:1] - 1.0 - st_r).astype(np.intp) % n
+    idx_l = (arr[:, 0:1] + arr[:, 1:2] + st_l).astype(np.intp) % n
+    d_r, d_l = dc[idx_r], dc[idx_l]
+    r = p.robot_half_width + p.clearance
+    both = deflection_angles(np.concatenate([d_r, d_l], axis=1), np.concatenate([a_r, a_l], axis=1) + as_a[:, None],
+                             r, p.deflection, side=0)
+    bounds_r = a_r + both[0][:, :big_k]
+    bounds_l = a_l - both[1][:, big_k:]
+    ir, il = bounds_r.argmax(axis=1), bounds_l.argmin(axis=1)
+    rows = np.arange(len(todo))
+    lo_a, hi_a = bounds_r[rows, ir], bounds_l[rows, il]
+    dr3, dl3 = d_r[:, :, None], d_l[:, None, :]
+    d2 = (dr3 * dr3 + dl3 * dl3 - 2.0 * dr3 * dl3 * np.cos(a_l[:, None, :] - a_r[:, :, None])).reshape(len(todo), -1)
+    kk = d2.argmin(axis=1)
+    ci, cj = np.divmod(kk, big_k)
+    width_a = np.sqrt(np.maximum(d2[rows, kk], 0.0))
+    lists = [x.tolist() for x in (lo_a, hi_a, width_a, ci, cj, ir, il)]
+    out: list[FreeArea] = []
+    for q, (s, length, a_s, c_rel, t_rel, _, _) in enumerate(todo):
+        lo, hi, width, i, j, i_r, i_l = (x[q] for x in lists)
+        if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
+            lo = hi = 0.5 * (lo + hi)
+        if (length + 1) * res > math.pi:  # the chord would pass behind the robot: never narrow
+            width, chord = math.inf, nan_chord
+        else:
+            ar, al = a_s + float(a_r[q, i]), a_s + float(a_l[q, j])
+            dri, dlj = float(d_r[q, i]), float(d_l[q, j])
+            chord = np.array([[dri * math.cos(ar), dri * math.sin(ar)], [dlj * math.cos(al), dlj * math.sin(al)]])
+        bind_lo = (a_s + float(a_r[q, i_r]), float(d_r[q, i_r]))
+        bind_hi = (a_s + float(a_l[q, i_l]), float(d_l[q, i_l]))
+        out.append(_area_record(s, length, a_s, t_rel, c_rel, half_sector, lo, hi, width, chord,
+                                bind_lo, bind_hi, res, p))
+    return out
+
+
+def free_areas_reference(
+    d: Array,
+    runs: Runs,
+    distance: float,
+    angle0: float,
+    res: float,
+    center: float,
+    half_sector: float,
+    target: float,
+    p: IDWAParams,
+) -> list[FreeArea]:
+    """:func:`free_areas` computed area by area (the straightforward form, kept for the tests and
+    the benchmark's ratio; the pipeline uses the batched :func:`free_areas`).
+
+    ``d`` (N,) m effective ranges, ``runs`` the window's merged runs (:func:`classify`), line ``k`` at
+    ``angle0 + k res``. Each area carries its width (Eq. 11), its admissible heading interval
+    and its heading towards ``target`` (Eqs. 12-14) and its cost (Fig. 17's priority).
+    """
+    n = d.shape[0]
+    d = np.minimum(d, distance)  # merged (short free) lines count as blocked at the window edge
+    starts, lengths, values = runs
+    m = len(starts)
+    r = p.robot_half_width + p.clearance
+    out: list[FreeArea] = []
+    for k in range(m):
+        if values[k]:
+            continue
+        s, length = starts[k], lengths[k]
+        a_s = angle0 + s * res
+        mid = 0.5 * (length - 1) * res
+        c_rel = _wrap(center - a_s - mid) + mid
+        t_rel = _wrap(target - a_s - mid) + mid
+        # Does the area meet the sector at all?
+        if length == n:
+            lo_s, hi_s = c_rel - half_sector, c_rel + half_sector
+        else:
+            lo_s, hi_s = max(0.0, c_rel - half_sector), min((length - 1) * res, c_rel + half_sector)
+        if lo_s > hi_s + 1e-12:
+            continue
+        if m == 1:  # nothing blocked anywhere: one unbounded area
+            lo, hi = c_rel - half_sector, c_rel + half_sector
+            width, chord = math.inf, np.full((2, 2), np.nan)
+            bind_lo = bind_hi = None
+        else:
+            kb = lengths[(k - 1) % m] if m > 2 else lengths[(k + 1) % m] // 2
+            kb_l = lengths[(k + 1) % m] if m > 2 else max(1, lengths[(k + 1) % m] - kb)
+            kr, kl = max(1, min(p.chord_lines, kb)), max(1, min(p.chord_lines, kb_l))
+            steps_r = np.arange(1, kr + 1)
+            steps_l = np.arange(kl)
+            idx_r = (s - steps_r) % n
+            idx_l = (s + length + steps_l) % n
+            a_r = -steps_r * res  # rel. to a_s, clockwise of the area
+            a_l = (length + steps_l) * res  # counter-clockwise of the area
+            d_r, d_l = d[idx_r], d[idx_l]
+            span = (length + 1) * res  # angle between the two edge lines
+            if span > math.pi:
+                width, chord = math.inf, np.full((2, 2), np.nan)
+            else:
+                width, i, j = chord_width(d_r, a_r, d_l, a_l)
+                chord = np.array([[d_r[i] * math.cos(a_s + a_r[i]), d_r[i] * math.sin(a_s + a_r[i])],
+                                  [d_l[j] * math.cos(a_s + a_l[j]), d_l[j] * math.sin(a_s + a_l[j])]])
+            del_r = deflection_angles(d_r, a_s + a_r, r, p.deflection, side=-1)
+            del_l = deflection_angles(d_l, a_s + a_l, r, p.deflection, side=1)
+            bounds_r, bounds_l = a_r + del_r, a_l - del_l
+            ir, il = int(np.argmax(bounds_r)), int(np.argmin(bounds_l))
+            lo, hi = float(bounds_r[ir]), float(bounds_l[il])
+            if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
+                lo = hi = 0.5 * (lo + hi)
+            bind_lo = (a_s + float(a_r[ir]), float(d_r[ir]))
+            bind_hi = (a_s + float(a_l[il]), float(d_l[il]))
+        lo_w, hi_w = max(lo, c_rel - half_sector), min(hi, c_rel + half_sector)
+        feasible = lo_w <= hi_w
+        if p.heading_rule == "team":
+            h_rel = 0.5 * (lo_w + hi_w) if feasible else 0.5 * (lo + hi)
+            if math.isinf(lo) or math.isinf(hi):
+                h_rel = min(max(t_rel, lo_w), hi_w)
+        else:
+            h_rel = min(max(t_rel, lo_w), hi_w) if feasible else 0.5 * (lo + hi)
+        deflected = False
+        bind_angle, bind_distance = math.nan, math.inf
+        if bind_lo is not None:
+            if feasible and t_rel > hi_w and hi_w == hi:  # Eq. 14, first case, left obstacle
+                deflected, (bind_angle, bind_distance) = True, bind_hi
+            elif feasible and t_rel < lo_w and lo_w == lo:  # first case, right obstacle
+                deflected, (bind_angle, bind_distance) = True, bind_lo
+            else:  # second case: theta_V clears; report the obstacle line closest to it
+                gl, gr = abs(bind_hi[0] - (a_s + t_rel)), abs((a_s + t_rel) - bind_lo[0])
+                bind_angle, bind_distance = bind_hi if gl <= gr else bind_lo
+        out.append(FreeArea(
+            start=s, n_lines=length, first_angle=_wrap(a_s), last_angle=_wrap(a_s + (length - 1) * res),
+            width=width, chord=chord, lo=_wrap(a_s + lo_w) if math.isfinite(lo_w) else lo_w,
+            hi=_wrap(a_s + hi_w) if math.isfinite(hi_w) else hi_w,
+            heading=_wrap(a_s + h_rel), cost=abs(h_rel - t_rel),
+            wide_enough=bool(feasible and width >= p.required_width),
+            bind_angle=_wrap(bind_angle) if math.isfinite(bind_angle) else bind_angle,
+            bind_distance=bind_distance, deflected=deflected,
+        ))
+    return out
+
+
+def _contains(area: FreeArea, angle: float, res: float) -> bool:
+    """Does ``angle`` (rad) lie within the area's free lines (half a line either side)?"""
+    rel = (angle - area.first_angle + 0.5 * res) % TWO_PI
+    return rel <= area.n_lines * res
+
+
+def choose_area(areas: list[FreeArea], previous: float | None, p: IDWAParams, res: float) -> int:
+    """Index of the chosen area among the wide-enough ones (-1 when there is none).
+
+    Paper (Fig. 17): least cost (deviation from the target); team: most lines (widest). In
+    both, the area holding the ``previous`` heading (rad) is kept unless another beats it by more
+    than ``hysteresis`` (rad; the team's 4 lines).
+    """
+    ok = [i for i, a in enumerate(areas) if a.wide_enough]
+    if not ok:
+        return -1
+    if p.choice_rule == "paper":
+        score = {i: areas[i].cost for i in ok}
+    else:
+        score = {i: -areas[i].n_lines * res for i in ok}
+    best = min(ok, key=lambda i: score[i])
+    if previous is not None:
+        for i in ok:
+            if _contains(areas[i], previous, res) and score[i] <= score[best] + p.hysteresis:
+                return i
+    return best
+
+
+def classify(d: Array, distance: float, p: IDWAParams) -> tuple[NDArray[np.bool_], Runs]:
+    """One window's lines against ``distance`` (m): the merged blocked mask (N,) and its runs."""
+    n = d.shape[0]
+    runs = merge_runs(circular_runs(d < distance), n, p.min_free_run, p.min_blocked_run)
+    return runs_mask(runs, n), runs
+
+
+def run_window(
+    name: str, d: Array, angle0: float, res: float, distance: float, center: float,
+    half_sector: float, target: float, previous: float | None, p: IDWAParams,
+    classified: tuple[NDArray[np.bool_], Runs] | None = None,
+) -> WindowResult:
+    """One dynamic window: classify the lines (unless ``classified`` is given for this
+    distance), find the free areas in the sector, choose one, aim."""
+    blocked, runs = classified if classified is not None else classify(d, distance, p)
+    areas = free_areas(d, runs, distance, angle0, res, center, half_sector, target, p)
+    chosen = choose_area(areas, previous, p, res)
+    heading = areas[chosen].heading if chosen >= 0 else target
+    return WindowResult(name, center, half_sector, distance, target, blocked, tuple(areas), chosen, heading)
+
+
+@dataclass(frozen=True, eq=False)
+class IDWADebug:
+    """Everything one IDWA step decided (angles rad in the robot frame, distances m)."""
+
+    goal_robot: Array  # (2,) m
+    goal_distance: float  # m
+    window1: WindowResult  # dynamic window I (far)
+    window2: WindowResult  # dynamic window II (near)
+    effective_ranges: Array  # (N,) m, obstacles and (optionally) boundary lines
+    theta_V: float  # rad, Eq. 13: direction of the target (signed)
+    theta_Vnew: float  # rad, Eq. 14: the final heading
+    theta_min: float  # rad, Eq. 12: direction X of the obstacle line closest to the target path
+    theta_R: float  # rad, angle between that window's target direction and that line
+    D_R: float  # m, distance of that line
+    deflected: bool  # Eq. 14's first case applied in window II's (or else window I's) area
+    fallback: str  # "" | "no area in window II" | "blocked ahead" | "at goal"
+    ahead_distance: float  # m, nearest thing within the ahead cone of the heading
+    speed: float  # m/s, |v| decided (before the velocity window)
+    v_desired: Array  # (2,) m/s, Eq. 9 of (theta_Vnew, speed)
+    v_command: Array  # (3,) the command after the velocity-space dynamic window and limits
+    areas_scored: tuple[tuple[str, int, float, float, bool], ...] = field(default=())  # (window, area, width, cost, chosen)
+
+
+def velocity_window(v_des: Array, v_now: Array, max_accel: float, dt: float) -> Array:
+    """(2,) m/s: the velocity nearest ``v_des`` reachable from ``v_now`` within ``max_accel * dt``
+    (the dynamic window V_d of Eq. 3 for a translating omnidirectional base)."""
+    dvx, dvy = float(v_des[0]) - float(v_now[0]), float(v_des[1]) - float(v_now[1])
+    n = math.hypot(dvx, dvy)
+    lim = max_accel * dt
+    if n > lim:
+        dvx, dvy = dvx * (lim / n), dvy * (lim / n)
+    return np.array([float(v_now[0]) + dvx, float(v_now[1]) + dvy])
+
+
+def limited_command(vx: float, vy: float, omega: float, limits: VelocityLimits) -> Command:
+    """:func:`omnilab.planning.base.limit_command` on three floats (the same clamp, without
+    building arrays: this runs every control period)."""
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
+        return Command()
+    speed = math.hypot(vx, vy)
+    if speed > limits.max_speed:
+        vx, vy = vx * (limits.max_speed / speed), vy * (limits.max_speed / speed)
+    return Command(vx, vy, min(max(omega, -limits.max_omega), limits.max_omega))
+
+
+def idwa_plan(
+    scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p: IDWAParams,
+    limits: VelocityLimits, previous: tuple[float | None, float | None] = (None, None),
+) -> IDWADebug:
+    """One IDWA step (pure): the two windows, the heading (Eqs. 12-14), speed and command."""
+    goal = np.asarray(goal_robot, dtype=float).reshape(2)
+    vel = np.asarray(velocity_robot, dtype=float).reshape(3)
+    if not (np.isfinite(goal).all() and np.isfinite(vel).all()):
+        raise ValueError(f"goal_robot and velocity_robot must be finite, got {goal}, {vel}")
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+    d = effective_ranges(scan, p.boundary_as_obstacle)
+    res = TWO_PI / scan.n
+    angle0 = float(scan.angles[0])
+    dist_goal = math.hypot(goal[0], goal[1])
+    theta_v = math.atan2(goal[1], goal[0])  # Eq. 13, signed
+    # Obstacles beyond the target do not block the way to it.
+    far = min(p.far_distance, max(p.near_distance, dist_goal + p.robot_half_width))
+    near = min(p.near_distance, max(2.0 * p.robot_half_width, dist_goal + p.robot_half_width))
+    c1 = classify(d, far, p)
+    w1 = run_window("I", d, angle0, res, far, theta_v, p.far_half_sector, theta_v, previous[0], p, c1)
+    if w1.chosen < 0 and p.far_wide_half_sector > p.far_half_sector:
+        w1 = run_window("I", d, angle0, res, far, theta_v, p.far_wide_half_sector, theta_v, previous[0], p, c1)
+        w1 = dataclasses.replace(w1, widened=True)
+    c2 = classify(d, near, p)
+    w2 = run_window("II", d, angle0, res, near, w1.heading, p.near_half_sector, w1.heading, previous[1], p, c2)
+    fallback = ""
+    if w2.chosen >= 0:
+        heading = w2.areas[w2.chosen].heading
+    else:
+        # Nothing wide enough near: take the widest free area of the whole circle, creeping.
+        fallback = "no area in window II"
+        wide = run_window("II", d, angle0, res, near, w1.heading, math.pi, w1.heading, None, p, c2)
+        if wide.areas:
+            best = max(wide.areas, key=lambda a: (a.width if math.isfinite(a.width) else 1e9, -a.cost))
+            heading = best.heading
+        else:
+            heading = w1.heading
+    # Eq. 14's record: the window whose heading was deflected (II before I), else II's binding line.
+    deflected, theta_min, d_r, w_ref = False, math.nan, math.inf, w2
+    for w in (w2, w1):
+        if w.chosen >= 0 and w.areas[w.chosen].deflected:
+            deflected, w_ref = True, w
+            break
+    if w_ref.chosen >= 0:
+        theta_min, d_r = w_ref.areas[w_ref.chosen].bind_angle, w_ref.areas[w_ref.chosen].bind_distance
+    theta_r = abs(_wrap(w_ref.target - theta_min)) if math.isfinite(theta_min) else math.nan
+    # Speed: the configured speed, slowed when something is close ahead.
+    rel = np.abs((scan.angles - heading + math.pi) % TWO_PI - math.pi)
+    cone = rel <= p.ahead_half_angle
+    ahead = float(d[cone].min()) if cone.any() else math.inf
+    frac = min(max((ahead - p.stop_distance) / (p.slow_distance - p.stop_distance), 0.0), 1.0)
+    speed = p.min_speed + (p.speed - p.min_speed) * frac
+    # Never aim straight into a line blocked within the safe distance.
+    k_line = int(np.argmin(rel))
+    if d[k_line] < p.slow_distance:
+        speed, fallback = 0.0, "blocked ahead"
+    if dist_goal < p.goal_tolerance:
+        speed, fallback = 0.0, "at goal"
+    speed = min(speed, limits.max_speed)
+    v_des = omni_velocity(heading, speed)
+    v_xy = velocity_window(v_des, vel[:2], limits.max_accel, dt) if p.accel_window else v_des
+    cmd = limited_command(float(v_xy[0]), float(v_xy[1]), p.omega, limits)
+    scored = tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (w1, w2) for i, a in enumerate(w.areas))
+    return IDWADebug(
+        goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
+        theta_V=theta_v, theta_Vnew=heading, theta_min=theta_min, theta_R=theta_r, D_R=d_r,
+        deflected=deflected, fallback=fallback, ahead_distance=ahead, speed=speed, v_desired=v_des,
+        v_command=cmd.as_array(), areas_scored=scored,
+    )
+
+
+class IDWA:
+    """The improved DWA as a :class:`~omnilab.planning.base.Planner`; remembers the headings
+    both windows chose last (the gap hysteresis)."""
+
+    name = "idwa"
+
+    def __init__(self, params: IDWAParams | None = None, limits: VelocityLimits | None = None) -> None:
+        self.params = params or IDWAParams()
+        self.limits = limits or VelocityLimits(max_speed=max(self.params.speed, 1e-3))
+        self._previous: tuple[float | None, float | None] = (None, None)
+
+    def reset(self) -> None:
+        self._previous = (None, None)
+
+    def plan(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> IDWADebug:
+        dbg = idwa_plan(scan, goal_robot, velocity_robot, dt, self.params, self.limits, self._previous)
+        prev1 = dbg.window1.heading if dbg.window1.chosen >= 0 else None
+        prev2 = dbg.theta_Vnew if dbg.window2.chosen >= 0 else None
+        self._previous = (prev1, prev2)
+        return dbg
+
+    def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        dbg = self.plan(scan, goal_robot, velocity_robot, dt)
+        return PlanResult(Command(*map(float, dbg.v_command)), dbg)

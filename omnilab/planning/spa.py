@@ -1,0 +1,105 @@
+"""SPA, the space-perception approach (the paper's section 3, Fig. 14): IDWA, then APF protection.
+
+The flow of Fig. 14: the improved DWA (:mod:`omnilab.planning.idwa`) chooses the most suitable
+motion ``v_new`` (a direction and the configured speed, Eq. 9); "subsequently, the path is
+recorrected by the artificial potential field algorithm to avoid nearby obstacles" (Eqs. 6-8,
+:func:`omnilab.planning.apf.apf_protect`: attraction ``alpha v_new`` along IDWA's velocity,
+repulsion from obstacles and boundary lines within ``d_s``); "finally, a motion vector is
+produced to make the robot move". The motion vector then passes the velocity-space dynamic window
+(only what the accelerations reach within one control period) and the velocity limits.
+
+The same protection applied to another planner's proposal gives the "original DWA + APF" of
+Table 2 (:class:`Protected`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.params import Params
+from omnilab.planning.apf import ApfDebug, APFParams, apf_protect
+from omnilab.planning.base import Command, Planner, PlanResult, VelocityLimits
+from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, limited_command, velocity_window
+from omnilab.scan import Scan
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SPAParams(Params):
+    """SPA = the IDWA's parameters and the APF protection's (data/methods/spa.yaml)."""
+
+    idwa: IDWAParams = field(default_factory=IDWAParams)  # the improved DWA (section 3)
+    apf: APFParams = field(default_factory=APFParams)  # the protection (Eqs. 6-8)
+    accel_window: bool = True  # keep the protected command within max_accel * dt of the velocity
+
+
+@dataclass(frozen=True, eq=False)
+class ProtectedDebug:
+    """One protected step: the proposal, the APF's forces and the command."""
+
+    inner: object  # the proposing planner's debug record (IDWADebug for SPA, DWADebug, ...)
+    apf: ApfDebug  # attraction, repulsion, forces, local-minimum flag
+    v_new: Array  # (2,) m/s, the proposed translational velocity (robot frame)
+    v_protected: Array  # (2,) m/s, apf_protect's velocity, before window and limits
+    command: Array  # (3,) m/s, m/s, rad/s, what is sent
+
+
+def protect(v_new: Array, omega: float, scan: Scan, velocity_robot: Array, dt: float, apf: APFParams,
+            limits: VelocityLimits, accel_window: bool = True) -> tuple[Command, ApfDebug, Array]:
+    """APF protection of a proposed velocity ``v_new`` (2,) m/s, then the velocity window and the
+    limits. Returns (command, APF debug, protected velocity (2,))."""
+    v_prot, dbg = apf_protect(v_new, scan, apf)
+    v_xy = v_prot
+    if accel_window:
+        v_xy = velocity_window(v_prot, np.asarray(velocity_robot, dtype=float)[:2], limits.max_accel, dt)
+    return limited_command(float(v_xy[0]), float(v_xy[1]), float(omega), limits), dbg, v_prot
+
+
+class SPA:
+    """The paper's method as a :class:`~omnilab.planning.base.Planner`: IDWA's decision
+    (before its own velocity window) protected by the APF of Eqs. 6-8."""
+
+    name = "spa"
+
+    def __init__(self, params: SPAParams | None = None, limits: VelocityLimits | None = None) -> None:
+        self.params = params or SPAParams()
+        self.limits = limits or VelocityLimits()
+        self.idwa = IDWA(self.params.idwa, self.limits)
+
+    def reset(self) -> None:
+        self.idwa.reset()
+
+    def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
+        cmd, apf_dbg, v_prot = protect(d.v_desired, self.params.idwa.omega, scan, velocity_robot, dt,
+                                       self.params.apf, self.limits, self.params.accel_window)
+        return PlanResult(cmd, ProtectedDebug(d, apf_dbg, d.v_desired, v_prot, cmd.as_array()))
+
+
+class Protected:
+    """Any planner's command protected by the same APF (the "original DWA + APF" of Table 2).
+
+    The inner planner's (vx, vy) is the proposal ``v_new``; its omega is kept.
+    """
+
+    def __init__(self, inner: Planner, apf: APFParams, limits: VelocityLimits | None = None,
+                 name: str | None = None, accel_window: bool = True) -> None:
+        self.inner = inner
+        self.apf = apf
+        self.limits = limits or inner.limits
+        self.name = name or f"{inner.name}_apf"
+        self.accel_window = accel_window
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        res = self.inner.step(scan, goal_robot, velocity_robot, dt)
+        v_new = np.array([res.command.vx, res.command.vy])
+        cmd, apf_dbg, v_prot = protect(v_new, res.command.omega, scan, velocity_robot, dt, self.apf,
+                                       self.limits, self.accel_window)
+        return PlanResult(cmd, ProtectedDebug(res.debug, apf_dbg, v_new, v_prot, cmd.as_array()))

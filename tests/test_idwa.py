@@ -1,0 +1,370 @@
+"""IDWA against hand-worked cases from the paper's figures and properties that must always hold."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from omnilab.geometry import Pose2
+from omnilab.params import ParamsError
+from omnilab.planning.base import VelocityLimits
+from omnilab.planning.idwa import (
+    IDWA,
+    IDWAParams,
+    circular_runs,
+    classify,
+    free_areas,
+    merge_short_runs,
+    omni_velocity,
+    velocity_window,
+)
+from omnilab.scan import Scan, line_angles
+from omnilab.sim.field import Layout, exact_ranges
+
+N = 120
+DEG = math.pi / 180
+LIMITS = VelocityLimits()
+
+
+def idx(deg: float) -> int:
+    """Index of the scan line at ``deg`` degrees (3 degrees apart, 0 at the front)."""
+    return int(round(deg / 3.0)) % N
+
+
+def scan_with(lines: dict[float, float]) -> Scan:
+    r = np.full(N, np.inf)
+    for deg, dist in lines.items():
+        r[idx(deg)] = dist
+    return Scan.from_ranges(r)
+
+
+def point(deg: float, dist: float) -> np.ndarray:
+    return dist * np.array([math.cos(deg * DEG), math.sin(deg * DEG)])
+
+
+# ------------------------------------------------------------------ Fig. 16, Eq. 9
+
+
+def test_eq9_direction_and_speed_to_robot_frame() -> None:
+    assert np.allclose(omni_velocity(0.0, 0.25), [0.25, 0.0])  # straight ahead: +x
+    assert np.allclose(omni_velocity(math.pi / 2, 0.25), [0.0, 0.25])  # CCW positive: left is +y
+    assert np.allclose(omni_velocity(-math.pi / 6, 0.2), [0.2 * math.sqrt(3) / 2, -0.1])
+
+
+# ------------------------------------------------------------------ free areas (Fig. 17)
+
+
+def test_runs_are_circular_and_short_runs_merge() -> None:
+    m = np.zeros(12, dtype=bool)
+    m[[0, 1, 11]] = True  # one blocked run across the wrap-around
+    starts, lengths, values = circular_runs(m)
+    assert sorted(zip(starts, lengths, values)) == [(2, 9, False), (11, 3, True)]
+    # a single blocked line (a strut) becomes free; a 2-line free run between obstacles blocked
+    m = np.zeros(20, dtype=bool)
+    m[5] = True
+    m[10:13] = True
+    m[15:20] = True  # free run 13-14 (2 lines) is too short
+    merged = merge_short_runs(m, min_free_run=4, min_blocked_run=2)
+    expect = np.zeros(20, dtype=bool)
+    expect[10:20] = True
+    assert np.array_equal(merged, expect)
+
+
+# ------------------------------------------------------------------ widths (Fig. 18, Eqs. 10-11)
+
+
+def two_obstacles(left_start: float) -> dict[float, float]:
+    """Obstacle R: lines at -9, -6, -3 deg, 1.2, 1.1, 1.0 m; obstacle L: three lines from
+    ``left_start`` deg at 1.0, 1.05, 1.1 m."""
+    lines = {-9.0: 1.2, -6.0: 1.1, -3.0: 1.0}
+    lines.update({left_start: 1.0, left_start + 3: 1.05, left_start + 6: 1.1})
+    return lines
+
+
+def test_fig18_width_is_the_shortest_of_the_nine_chords() -> None:
+    lines = two_obstacles(30.0)
+    scan = scan_with(lines)
+    p = IDWAParams()
+    d = np.asarray(scan.ranges)
+    _, runs = classify(d, p.far_distance, p)
+    areas = free_areas(d, runs, p.far_distance, float(scan.angles[0]), scan.resolution, 0.0,
+                       p.far_half_sector, 0.0, p)
+    gap = [a for a in areas if a.n_lines < 60]
+    assert len(gap) == 1 and gap[0].start == 0 and gap[0].n_lines == 10  # lines 0..27 deg
+    # By hand: the 3 x 3 distances between the points of R (R_i) and L (L_j), law of cosines.
+    by_hand = {}
+    for ra, rd in ((-9.0, 1.2), (-6.0, 1.1), (-3.0, 1.0)):
+        for la, ld in ((30.0, 1.0), (33.0, 1.05), (36.0, 1.1)):
+            by_hand[(ra, la)] = math.sqrt(rd**2 + ld**2 - 2 * rd * ld * math.cos((la - ra) * DEG))
+    # the shortest: R3 (-3 deg, 1.0 m) to L1 (30 deg, 1.0 m), an isosceles chord 2 sin(16.5 deg)
+    assert min(by_hand, key=by_hand.get) == (-3.0, 30.0)
+    assert min(by_hand.values()) == pytest.approx(2 * math.sin(16.5 * DEG))
+    assert gap[0].width == pytest.approx(2 * math.sin(16.5 * DEG), abs=1e-9)
+    # ... and the chord's end points are those two scan-line points
+    assert np.allclose(gap[0].chord, [point(-3.0, 1.0), point(30.0, 1.0)])
+    assert gap[0].wide_enough  # 0.568 m >= 0.45 m robot + 0.05 m margin
+
+
+def test_gap_narrower_than_the_robot_is_refused() -> None:
+    lines = two_obstacles(24.0)  # chord 2 sin(13.5 deg) = 0.467 m < 0.5 m
+    scan = scan_with(lines)
+    p = IDWAParams()
+    d = np.asarray(scan.ranges)
+    _, runs = classify(d, p.far_distance, p)
+    areas = free_areas(d, runs, p.far_distance, float(scan.angles[0]), scan.resolution, 0.0,
+                       p.far_half_sector, 0.0, p)
+    gap = [a for a in areas if a.n_lines < 60]
+    assert gap[0].width == pytest.approx(2 * math.sin(13.5 * DEG), abs=1e-9)
+    assert not gap[0].wide_enough
+    # The target straight ahead lies behind the narrow gap: IDWA must go round, not through.
+    dbg = IDWA(p, LIMITS).plan(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05)
+    h = dbg.theta_Vnew / DEG
+    assert not (-9.0 <= h <= 30.0), h
+
+
+# ------------------------------------------------------------------ Eq. 14's two branches
+
+
+def eq14_case(target_deg: float) -> tuple:
+    """One obstacle at 15, 18, 21 deg, 0.7 m (within window II); r = 0.225 m, no clearance."""
+    p = IDWAParams(clearance=0.0, deflection="atan")
+    scan = scan_with({15.0: 0.7, 18.0: 0.7, 21.0: 0.7})
+    dbg = IDWA(p, LIMITS).plan(scan, 3.0 * np.array([math.cos(target_deg * DEG), math.sin(target_deg * DEG)]),
+                               np.zeros(3), 0.05)
+    return p, dbg
+
+
+def test_eq14_clear_branch_keeps_theta_v() -> None:
+    p, dbg = eq14_case(-30.0)
+    # theta_R = 45 deg to the nearest obstacle line (15 deg): r = 0.225 <= D_R tan(theta_R) = 0.7
+    assert p.robot_half_width <= 0.7 * math.tan(45 * DEG)
+    assert not dbg.deflected
+    assert dbg.theta_Vnew == pytest.approx(-30.0 * DEG)
+    assert dbg.theta_V == pytest.approx(-30.0 * DEG)
+
+
+def test_eq14_deflect_branch() -> None:
+    p, dbg = eq14_case(10.0)
+    # theta_R = 5 deg: r = 0.225 > 0.7 tan(5 deg) = 0.061: deflect to X - atan(r / D_R), X = 15 deg
+    assert p.robot_half_width > 0.7 * math.tan(5 * DEG)
+    assert dbg.deflected
+    assert dbg.theta_min == pytest.approx(15.0 * DEG)
+    assert dbg.D_R == pytest.approx(0.7)
+    assert dbg.theta_Vnew == pytest.approx(15.0 * DEG - math.atan(0.225 / 0.7))
+    assert dbg.theta_Vnew / DEG == pytest.approx(-2.82, abs=0.01)
+
+
+def test_team_asin_rule_clears_by_exactly_r() -> None:
+    p = IDWAParams(clearance=0.0, deflection="asin")
+    scan = scan_with({15.0: 0.7, 18.0: 0.7, 21.0: 0.7})
+    dbg = IDWA(p, LIMITS).plan(scan, np.array([3.0, 0.5]), np.zeros(3), 0.05)
+    # lateral distance of the 15-degree point from the path = d sin(angle) = r
+    assert 0.7 * math.sin(15.0 * DEG - dbg.theta_Vnew) == pytest.approx(0.225)
+
+
+# ------------------------------------------------------------------ two windows (Figs. 20-21)
+
+
+def clears_box(heading: float, center: np.ndarray, half: float, r: float) -> bool:
+    """Does the straight path from the origin along ``heading`` pass an axis-aligned box
+    (centre, half side) with every corner on one side at lateral distance >= r?"""
+    corners = center + half * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]])
+    lateral = -math.sin(heading) * corners[:, 0] + math.cos(heading) * corners[:, 1]
+    return bool(np.all(lateral >= r) or np.all(lateral <= -r))
+
+
+def test_fig21_window_one_avoids_a_far_obstacle_early() -> None:
+    box = np.array([2.0, 0.05])
+    layout = Layout(box[None, :], np.zeros(1))
+    r, b = exact_ranges(layout, Pose2(0.0, 0.0, 0.0), line_angles(N))  # ray-traced scan
+    scan = Scan.from_ranges(r, b)
+    goal = np.array([4.0, 0.0])
+    both = IDWA(IDWAParams(), LIMITS).plan(scan, goal, np.zeros(3), 0.05)
+    near_only = IDWA(IDWAParams(far_distance=0.85), LIMITS).plan(scan, goal, np.zeros(3), 0.05)
+    # Window II alone sees nothing within 0.85 m and heads straight into the box ...
+    assert near_only.theta_Vnew == pytest.approx(0.0)
+    assert not clears_box(near_only.theta_Vnew, box, 0.225, 0.225)
+    # ... window I already steers so that the straight path clears the box by the half-width.
+    assert both.window1.chosen >= 0
+    assert clears_box(both.theta_Vnew, box, 0.225, 0.225)
+
+
+def test_window_one_widens_when_nothing_fits() -> None:
+    # A wall of lines from -66 to +66 deg at 1.5 m: nothing within +-60 deg is free.
+    lines = {float(a): 1.5 for a in range(-66, 67, 3)}
+    dbg = IDWA(IDWAParams(), LIMITS).plan(scan_with(lines), np.array([3.0, 0.0]), np.zeros(3), 0.05)
+    assert dbg.window1.widened
+    assert dbg.window1.half_sector == pytest.approx(IDWAParams().far_wide_half_sector)
+    assert abs(dbg.window1.heading) > 66 * DEG
+
+
+# ------------------------------------------------------------------ hysteresis
+
+
+def symmetric_two_gaps() -> np.ndarray:
+    r = np.full(N, np.inf)
+    for deg in range(-9, 10, 3):  # an obstacle straight ahead at 1.5 m
+        r[idx(deg)] = 1.5
+    for deg in list(range(36, 55, 3)) + list(range(-54, -35, 3)):  # and one on each side
+        r[idx(deg)] = 1.5
+    return r
+
+
+def chosen_sides(hysteresis: float, frames: int = 60) -> list[int]:
+    base = symmetric_two_gaps()
+    rng = np.random.default_rng(7)
+    planner = IDWA(IDWAParams(hysteresis=hysteresis), LIMITS)
+    sides = []
+    for _ in range(frames):
+        noisy = np.where(np.isfinite(base), base + rng.normal(0.0, 0.03, N), np.inf)
+        dbg = planner.plan(Scan.from_ranges(noisy), np.array([3.0, 0.0]), np.zeros(3), 0.05)
+        sides.append(int(np.sign(dbg.window1.heading)))
+    return sides
+
+
+def test_gap_choice_is_stable_under_scan_noise() -> None:
+    with_h = chosen_sides(IDWAParams().hysteresis)
+    assert len(set(with_h)) == 1 and with_h[0] != 0
+    # the control: without hysteresis the same noise makes the choice flip
+    without = chosen_sides(0.0)
+    assert len(set(without)) == 2
+
+
+# ------------------------------------------------------------------ velocity window, params
+
+
+def test_velocity_window_keeps_the_reachable_velocity() -> None:
+    v = velocity_window(np.array([0.0, 0.25]), np.array([0.25, 0.0]), 1.0, 0.05)
+    assert np.hypot(*(v - [0.25, 0.0])) == pytest.approx(0.05)
+    assert np.allclose(velocity_window(np.array([0.2, 0.0]), np.array([0.19, 0.0]), 1.0, 0.05), [0.2, 0.0])
+
+
+def test_bad_params_name_the_field() -> None:
+    with pytest.raises(ParamsError, match="near_distance"):
+        IDWAParams(near_distance=3.0)
+    with pytest.raises(ParamsError, match="deflection"):
+        IDWAParams(deflection="tan")  # type: ignore[arg-type]
+    with pytest.raises(ParamsError, match="min_free_run"):
+        IDWAParams(min_free_run=0)
+
+
+def test_bad_input_is_refused() -> None:
+    scan = scan_with({})
+    with pytest.raises(ValueError, match="finite"):
+        IDWA().plan(scan, np.array([np.nan, 0.0]), np.zeros(3), 0.05)
+    with pytest.raises(ValueError, match="dt"):
+        IDWA().plan(scan, np.array([1.0, 0.0]), np.zeros(3), 0.0)
+
+
+# ------------------------------------------------------------------ properties
+
+ranges_st = st.lists(st.one_of(st.floats(0.05, 4.0), st.just(math.inf)), min_size=N, max_size=N)
+
+
+@settings(max_examples=40)
+@given(ranges=ranges_st, boundary=ranges_st,
+       goal=st.tuples(st.floats(-4, 4), st.floats(-4, 4)),
+       vel=st.tuples(st.floats(-0.25, 0.25), st.floats(-0.25, 0.25)),
+       dt=st.floats(0.01, 0.2),
+       rule=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]))
+def test_command_is_finite_and_within_limits(ranges, boundary, goal, vel, dt, rule, heading) -> None:
+    v0 = np.array([vel[0], vel[1], 0.0])
+    if np.hypot(*v0[:2]) > LIMITS.max_speed:
+        v0[:2] *= LIMITS.max_speed / np.hypot(*v0[:2])
+    p = IDWAParams(deflection=rule, heading_rule=heading)
+    res = IDWA(p, LIMITS).step(Scan.from_ranges(np.array(ranges), np.array(boundary)), np.array(goal), v0, dt)
+    c = res.command.as_array()
+    assert np.all(np.isfinite(c))
+    assert math.hypot(c[0], c[1]) <= LIMITS.max_speed + 1e-9
+    assert abs(c[2]) <= LIMITS.max_omega
+    assert math.hypot(c[0] - v0[0], c[1] - v0[1]) <= LIMITS.max_accel * dt + 1e-9  # V_d
+
+
+@settings(max_examples=40)
+@given(ranges=ranges_st, goal=st.tuples(st.floats(-4, 4), st.floats(-4, 4)),
+       rule=st.sampled_from(["atan", "asin", "square"]))
+def test_never_aims_into_a_line_blocked_within_d_s(ranges, goal, rule) -> None:
+    p = IDWAParams(deflection=rule)
+    scan = Scan.from_ranges(np.array(ranges))
+    res = IDWA(p, LIMITS).step(scan, np.array(goal), np.zeros(3), 0.05)
+    c = res.command
+    if c.speed > 1e-9:
+        direction = math.atan2(c.vy, c.vx)
+        gap = np.abs((scan.angles - direction + math.pi) % (2 * math.pi) - math.pi)
+        nearest = int(np.argmin(gap))
+        assert scan.ranges[nearest] >= p.slow_distance, (direction, scan.ranges[nearest])
+
+
+@settings(max_examples=40)
+@given(ranges=ranges_st, center=st.floats(-3.2, 3.2), target=st.floats(-3.2, 3.2),
+       half=st.floats(0.2, 3.14), rule=st.sampled_from(["atan", "asin", "square"]),
+       heading=st.sampled_from(["paper", "team"]))
+def test_batched_free_areas_equal_the_area_by_area_form(ranges, center, target, half, rule, heading) -> None:
+    from omnilab.planning.idwa import free_areas_reference
+
+    p = IDWAParams(deflection=rule, heading_rule=heading)
+    d = np.array(ranges)
+    _, runs = classify(d, 1.5, p)
+    args = (d, runs, 1.5, float(line_angles(N)[0]), 2 * math.pi / N, center, half, target, p)
+    fast, slow = free_areas(*args), free_areas_reference(*args)
+    assert len(fast) == len(slow)
+    for a, b in zip(fast, slow):
+        for name in ("start", "n_lines", "width", "lo", "hi", "heading", "cost", "wide_enough",
+                     "bind_angle", "bind_distance", "deflected"):
+            va, vb = getattr(a, name), getattr(b, name)
+            assert va == pytest.approx(vb, nan_ok=True, abs=1e-9), name
+        assert np.allclose(a.chord, b.chord, equal_nan=True)
+
+
+@settings(max_examples=60)
+@given(v=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-9, 9)))
+def test_limited_command_is_base_limit_command(v) -> None:
+    from omnilab.planning.base import limit_command
+    from omnilab.planning.idwa import limited_command
+
+    a, b = limited_command(*v, LIMITS).as_array(), limit_command(np.array(v), LIMITS).as_array()
+    assert np.allclose(a, b, atol=1e-12)
+
+
+@settings(max_examples=60)
+@given(d=st.floats(0.05, 3.0), angle=st.floats(-3.14, 3.14), r=st.floats(0.1, 0.4))
+def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
+    """The square rule's cone edges against a brute-force search over headings: moving along a
+    heading inside the cone, the body (half-side r) sweeps over the point; outside it does not."""
+    from omnilab.planning.idwa import deflection_angles
+
+    p = d * np.array([math.cos(angle), math.sin(angle)])
+    cw, ccw = deflection_angles(np.array([d]), np.array([angle]), r, "square", 0)
+    if max(abs(p[0]), abs(p[1])) <= r:
+        assert cw[0] == ccw[0] == pytest.approx(math.pi / 2)
+        return
+    t = np.linspace(0.0, 2 * d + 2 * r, 4000)
+
+    def hits(h: float) -> bool:  # the point, seen from the moving body, comes within the square
+        q = p[None, :] - t[:, None] * np.array([math.cos(h), math.sin(h)])[None, :]
+        return bool(np.any(np.maximum(np.abs(q[:, 0]), np.abs(q[:, 1])) <= r))
+
+    eps = 2e-3
+    if cw[0] < math.pi / 2 - eps:
+        assert not hits(angle + cw[0] + eps) and hits(angle + cw[0] - eps)
+    if ccw[0] < math.pi / 2 - eps:
+        assert not hits(angle - ccw[0] - eps) and hits(angle - ccw[0] + eps)
+
+
+def test_fig17_the_area_closer_to_the_target_comes_first() -> None:
+    # Three obstacles at 1.5 m leave two wide areas inside window I: one centred near +24 deg, one
+    # near -33 deg. The target at +5 deg: the +24 deg area is closer and is chosen, whatever
+    # the other one's width.
+    lines = {float(a): 1.5 for a in range(-15, 10, 3)}      # ahead, -15..+9 deg
+    lines.update({float(a): 1.5 for a in range(39, 60, 3)})  # left, 39..57 deg
+    lines.update({float(a): 1.5 for a in range(-60, -50, 3)})  # right, -60..-51 deg
+    dbg = IDWA(IDWAParams(), LIMITS).plan(scan_with(lines), 3.0 * np.array([math.cos(5 * DEG), math.sin(5 * DEG)]),
+                                          np.zeros(3), 0.05)
+    w = dbg.window1
+    wide = [a for a in w.areas if a.wide_enough]
+    assert len(wide) >= 2
+    chosen = w.areas[w.chosen]
+    assert 9 * DEG < chosen.heading < 39 * DEG  # inside the left area
+    assert chosen.cost == min(a.cost for a in wide)

@@ -1,0 +1,78 @@
+"""The four methods of Table 2 by name, with their parameters from data/methods/*.yaml."""
+
+import numpy as np
+import pytest
+
+from omnilab.params import ParamsError
+from omnilab.planning.apf import APF, APFParams, apf_protect
+from omnilab.planning.base import Planner, VelocityLimits
+from omnilab.planning.dwa import DWA
+from omnilab.planning.methods import (
+    METHOD_NAMES,
+    default_params_path,
+    load_method_params,
+    make_planner,
+    params_class,
+)
+from omnilab.planning.spa import SPA
+from omnilab.scan import Scan
+
+N = 120
+
+
+def test_every_method_by_name_from_its_file() -> None:
+    assert METHOD_NAMES == ("spa", "dwa_apf", "apf", "dwa")
+    scan = Scan.from_ranges(np.full(N, np.inf))
+    for name in METHOD_NAMES:
+        assert default_params_path(name).is_file()
+        planner = make_planner(name)
+        assert isinstance(planner, Planner)
+        assert planner.name == name
+        res = planner.step(scan, np.array([2.0, 0.0]), np.zeros(3), 0.05)
+        assert np.all(np.isfinite(res.command.as_array()))
+    assert isinstance(make_planner("spa"), SPA)
+    assert isinstance(make_planner("apf"), APF)
+    assert isinstance(make_planner("dwa"), DWA)
+
+
+def test_limits_are_passed_on() -> None:
+    limits = VelocityLimits(max_speed=0.1)
+    for name in METHOD_NAMES:
+        assert make_planner(name, limits=limits).limits == limits
+
+
+def test_unknown_method_names_the_choices() -> None:
+    with pytest.raises(ValueError, match="spa, dwa_apf, apf, dwa"):
+        make_planner("bug2")
+
+
+def test_parameter_file_round_trip_and_errors(tmp_path) -> None:
+    p = load_method_params("spa")
+    changed = p.replace(idwa=p.idwa.replace(far_distance=2.0))
+    path = changed.save(tmp_path / "spa.yaml")
+    planner = make_planner("spa", path)
+    assert planner.params.idwa.far_distance == 2.0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("idwa:\n  far_distanse: 2.0\n")
+    with pytest.raises(ParamsError, match="far_distanse"):
+        make_planner("spa", bad)
+    with pytest.raises(ParamsError, match="not found"):
+        make_planner("dwa", tmp_path / "missing.yaml")
+    assert params_class("dwa_apf").__name__ == "DWAAPFParams"
+
+
+def test_dwa_apf_is_dwa_then_the_same_protection() -> None:
+    r = np.full(N, np.inf)
+    r[[100, 101, 102]] = 0.45  # an obstacle within d_s on the right
+    scan = Scan.from_ranges(r)
+    params = load_method_params("dwa_apf")
+    limits = VelocityLimits()
+    goal, v0 = np.array([2.0, 0.0]), np.array([0.2, 0.0, 0.0])
+    planner = make_planner("dwa_apf", limits=limits)
+    res = planner.step(scan, goal, v0, 0.05)
+    dwa_cmd = DWA(params.dwa, limits).step(scan, goal, v0, 0.05).command
+    v_prot, _ = apf_protect(np.array([dwa_cmd.vx, dwa_cmd.vy]), scan, params.apf)
+    assert np.allclose(res.debug.v_new, [dwa_cmd.vx, dwa_cmd.vy])
+    assert np.allclose(res.debug.v_protected, v_prot)
+    assert res.command.omega == pytest.approx(dwa_cmd.omega)
+    assert isinstance(params.apf, APFParams)

@@ -1,0 +1,110 @@
+"""SPA = IDWA, then the APF protection of Eqs. 6-8 (checked against apf_protect by hand)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from omnilab.planning.apf import APFParams
+from omnilab.planning.base import VelocityLimits
+from omnilab.planning.idwa import IDWA, IDWAParams
+from omnilab.planning.spa import SPA, SPAParams
+from omnilab.scan import Scan
+
+N = 120
+LIMITS = VelocityLimits()
+
+
+def test_nothing_within_d_s_spa_is_idwa() -> None:
+    r = np.full(N, np.inf)
+    r[[2, 3, 4, 5]] = 1.5  # an obstacle far outside d_s = 0.6 m
+    scan = Scan.from_ranges(r)
+    goal, v0 = np.array([3.0, 0.2]), np.array([0.1, 0.0, 0.0])
+    p = SPAParams(apf=APFParams(alpha=1.0))
+    spa = SPA(p, LIMITS).step(scan, goal, v0, 0.05)
+    idwa = IDWA(p.idwa, LIMITS).step(scan, goal, v0, 0.05)
+    # F = alpha v_new with alpha = 1 and no repulsion: the protection changes nothing
+    assert np.allclose(spa.command.as_array(), idwa.command.as_array())
+    assert spa.debug.apf.repulsors.distances.size == 0
+
+
+def test_repulsion_of_eq7_by_hand() -> None:
+    # The closest obstacle line: 0.4 m at +90 deg (left). Eq. 7: F_rep = beta |v| (d_ob - d_s)
+    # (cos, sin)(90 deg) = 4 * 0.25 * (0.4 - 0.6) * (0, 1) = (0, -0.2) m/s, pushing right.
+    r = np.full(N, np.inf)
+    r[30] = 0.4
+    scan = Scan.from_ranges(r)
+    apf = APFParams(alpha=1.0, beta_omni=4.0, speed=0.25, safe_distance=0.6, boundary_gain=0.0)
+    p = SPAParams(idwa=IDWAParams(), apf=apf, accel_window=False)
+    res = SPA(p, LIMITS).step(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05)
+    v_new = res.debug.v_new
+    assert np.allclose(res.debug.v_protected, v_new + np.array([0.0, -0.2]))
+    assert res.command.vy < v_new[1]  # turned away from the obstacle
+
+
+def test_command_respects_the_velocity_window() -> None:
+    r = np.full(N, np.inf)
+    r[[0, 1, 2]] = 0.5
+    res = SPA(SPAParams(), LIMITS).step(Scan.from_ranges(r), np.array([3.0, 0.0]), np.array([0.25, 0.0, 0.0]), 0.05)
+    c = res.command.as_array()
+    assert math.hypot(c[0] - 0.25, c[1]) <= LIMITS.max_accel * 0.05 + 1e-9
+
+
+def test_reset_forgets_the_previous_gap() -> None:
+    spa = SPA()
+    spa.step(Scan.from_ranges(np.full(N, np.inf)), np.array([2.0, 0.0]), np.zeros(3), 0.05)
+    assert spa.idwa._previous != (None, None)
+    spa.reset()
+    assert spa.idwa._previous == (None, None)
+
+
+ranges_st = st.lists(st.one_of(st.floats(0.05, 4.0), st.just(math.inf)), min_size=N, max_size=N)
+
+
+@settings(max_examples=40)
+@given(ranges=ranges_st, boundary=ranges_st, goal=st.tuples(st.floats(-4, 4), st.floats(-4, 4)),
+       vel=st.tuples(st.floats(-0.17, 0.17), st.floats(-0.17, 0.17)), dt=st.floats(0.01, 0.2),
+       form=st.sampled_from(["paper", "team"]))
+def test_spa_command_finite_and_within_limits(ranges, boundary, goal, vel, dt, form) -> None:
+    p = SPAParams(apf=APFParams(form=form))
+    v0 = np.array([vel[0], vel[1], 0.0])
+    res = SPA(p, LIMITS).step(Scan.from_ranges(np.array(ranges), np.array(boundary)), np.array(goal), v0, dt)
+    c = res.command.as_array()
+    assert np.all(np.isfinite(c))
+    assert math.hypot(c[0], c[1]) <= LIMITS.max_speed + 1e-9
+    assert abs(c[2]) <= LIMITS.max_omega
+    assert math.hypot(c[0] - v0[0], c[1] - v0[1]) <= LIMITS.max_accel * dt + 1e-9
+
+
+def test_spa_needs_finite_goal() -> None:
+    with pytest.raises(ValueError, match="finite"):
+        SPA().step(Scan.from_ranges(np.full(N, np.inf)), np.array([np.inf, 0.0]), np.zeros(3), 0.05)
+
+
+def test_viz_logs_windows_areas_headings_and_forces(tmp_path) -> None:
+    from omnilab import viz
+    from omnilab.calibration import load_calibration
+    from omnilab.viz.idwa import log_spa, sector_outline
+
+    # the sector outline: the robot at both ends, the arc at the window's distance
+    o = sector_outline(0.0, math.pi / 3, 2.5, n=5)
+    assert np.allclose(o[0], 0) and np.allclose(o[-1], 0)
+    assert np.allclose(np.hypot(o[1:-1, 0], o[1:-1, 1]), 2.5)
+    assert np.allclose(np.degrees(np.arctan2(o[1:-1, 1], o[1:-1, 0])), [-60, -30, 0, 30, 60])
+    r = np.full(N, np.inf)
+    r[[0, 1, 2]] = 1.2
+    r[[30, 31]] = 0.4
+    scan = Scan.from_ranges(r)
+    res = SPA().step(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05)
+    path = tmp_path / "spa.rrd"
+    rec = viz.new_recording("test_spa", path)
+    viz.set_frame(rec, 0, 0.0)
+    log_spa(rec, res.debug, cal=load_calibration(), safe_distance=0.6)
+    del rec
+    entities = viz.recorded_entities(path)
+    for e in ("/robot/idwa/window1", "/robot/idwa/window2", "/robot/idwa/areas_I", "/robot/idwa/areas_II",
+              "/robot/idwa/chords_I", "/robot/idwa/theta_V", "/robot/idwa/theta_Vnew", "/robot/idwa/command",
+              "/camera/idwa/window1", "/plots/idwa/theta_Vnew", "/robot/apf/force", "/plots/spa/apf_turn_deg"):
+        assert e in entities, e
