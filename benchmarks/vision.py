@@ -1,0 +1,74 @@
+"""Speed of the vision stage on one core: median ms per 659 x 493 frame, and the ratio against the
+same stage with the literal (pure-Python queue) BFS noise filter.
+
+Frames are rendered by the synthetic camera over random layouts and poses (clean and degraded).
+
+Run: .venv/bin/python benchmarks/vision.py  [--frames N] [--repeats K]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import cv2
+import numpy as np
+from vision_accuracy import DEGRADED, free_pose  # noqa: E402  (benchmarks/ is on sys.path when run)
+
+from omnilab.calibration import load_calibration
+from omnilab.sim.field import generate_layout
+from omnilab.sim.render import OmniCamera, RenderOptions
+from omnilab.vision import STAGES, Vision, VisionParams
+
+
+def frames(n: int) -> list[np.ndarray]:
+    cal = load_calibration()
+    rng = np.random.default_rng(5)
+    out = []
+    for k in range(n):
+        layout = generate_layout(100 + k)
+        opts = DEGRADED if k % 2 else RenderOptions()
+        cam = OmniCamera(cal, layout, RenderOptions(noise_std=opts.noise_std, blur_sigma=opts.blur_sigma,
+                                                     lighting=opts.lighting, seed=k))
+        out.append(cam.render(free_pose(layout, rng)).image)
+    return out
+
+
+def time_stage(vision: Vision, images: list[np.ndarray], repeats: int) -> tuple[float, dict[str, float]]:
+    """Median wall time (s) per frame over ``repeats`` passes, and median per-stage times."""
+    for img in images[:2]:
+        vision.process(img)  # warm up (tables are cached at construction already)
+    totals, stages = [], {s: [] for s in STAGES}
+    for _ in range(repeats):
+        for img in images:
+            t0 = time.perf_counter()
+            res = vision.process(img)
+            totals.append(time.perf_counter() - t0)
+            for s in STAGES:
+                stages[s].append(res.timings[s])
+    return statistics.median(totals), {s: statistics.median(v) for s, v in stages.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=25)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)  # one core
+    cal = load_calibration()
+    images = frames(args.frames)
+    fast = Vision(cal, VisionParams())
+    literal = Vision(cal, VisionParams(filter="literal"))
+    t_fast, st_fast = time_stage(fast, images, args.repeats)
+    t_lit, st_lit = time_stage(literal, images, 1)
+    print(f"{len(images)} frames {cal.image_width}x{cal.image_height}, cv2 threads {cv2.getNumThreads()}")
+    print("per-stage medians (ms), fast filter:   " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_fast.items()))
+    print("per-stage medians (ms), literal filter: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_lit.items()))
+    print(f"vision_ms_median: {t_fast * 1e3:.3f} ms")
+    print(f"vision_literal_bfs_ms_median: {t_lit * 1e3:.1f} ms")
+    print(f"vision_speedup_vs_literal: {t_lit / t_fast:.0f} x")
+
+
+if __name__ == "__main__":
+    main()

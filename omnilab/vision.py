@@ -1,0 +1,557 @@
+"""The vision stage: masks, the BFS noise filter and scan lines (paper section 2.1 and Fig. 17).
+
+One call per frame, :func:`process_frame` (or :meth:`Vision.process`, which holds the
+per-calibration tables), turns a BGR omni image into a :class:`~omnilab.scan.Scan`:
+
+1. **Masks.** The image is converted to HSV ("the HSV color model is more resistant to shadows
+   or light" than RGB). Obstacles are black: V at most ``v_max`` (and, optionally, S at most
+   ``s_max``), the paper's form. The team's variant, ``obstacle_method="adaptive_grey"``,
+   thresholds the mean of B, G, R instead, at a level that adapts to the light (see
+   :func:`obstacle_mask_grey`). The red boundary lines are a hue band that wraps through 0
+   degrees; the blue and yellow goals are hue bands too. Only the calibration's annulus
+   (``inner_radius_px <= r <= outer_radius_px``) is searched: the robot body inside and the
+   dark region outside the mirror rim are painted out.
+2. **BFS noise filter** (:mod:`omnilab.bfs`): 8-connected blobs seeded inside
+   ``seed_radius_px``; blobs of ``min_blob_px`` pixels or fewer are noise.
+3. **Scan lines.** ``n_lines`` radial lines (index 0 at the robot's front, counter-clockwise,
+   angles :func:`omnilab.scan.line_angles`), from the inner radius outwards, each stopping
+   at its first obstacle pixel; the floor distance of that point is the line's range. Lines end
+   at the outer radius, or nearer, at the image radius of ``max_range`` (a pixel beyond it
+   could only give a range beyond ``max_range``, i.e. inf). The boundary scan does the same on
+   the red mask. ``min_hit_run`` > 1 (not the default) asks for that many obstacle pixels in a
+   row, which ignores one-pixel slivers of a box corner beside a line.
+
+Sub-pixel range. Each line is sampled finely (``sample_step_px``) along the image of the floor
+ray at its azimuth (through :meth:`Calibration.floor_to_pixel`, so tilt is honoured);
+consecutive samples in the same pixel are merged, so a line is the ordered list of the pixels
+it crosses. A line's range is the floor distance where it *enters* its first obstacle pixel,
+the midpoint between the last sample of the previous pixel and the first sample of the
+obstacle pixel: the boundary between the last floor pixel and the first obstacle pixel, which
+is where the true floor edge lies on average (a pixel shows obstacle when its centre does).
+The distances are computed once per (calibration, line count) from the mirror model, the
+per-frame work is a gather and an argmax over an (N, S) index array.
+
+Everything per calibration (annulus bounding box, seed region, scan-line index arrays) is
+computed once and cached (:func:`vision_geometry`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.bfs import BlobFilter, filter_blobs_fast, filter_blobs_literal
+from omnilab.calibration import Calibration
+from omnilab.params import Params, ParamsError, check_positive, check_range
+from omnilab.scan import Scan, line_angles
+
+STAGES = ("hsv", "masks", "blobs", "scan", "boundary", "goals")
+
+
+@dataclass(frozen=True)
+class VisionParams(Params):
+    """Thresholds and scan-line settings of the vision stage.
+
+    Colour levels are OpenCV's 8-bit HSV: S and V in 0..255; hue is given in degrees of the hue
+    circle (0..360; a band with ``lo > hi`` wraps through 0, as red does).
+    """
+
+    obstacle_method: Literal["hsv", "adaptive_grey"] = "hsv"  # paper's HSV or team's grey level
+    v_max: int = 70  # grey level 0-255: black obstacle when V <= v_max
+    s_max: int = 255  # 0-255: and S <= s_max (255: saturation not used)
+    grey_level: int = 45  # grey level 0-255, adaptive_grey: first cut on mean(B, G, R) (carpet ~74)
+    grey_offset: float = 15.0  # grey levels, adaptive_grey: threshold = mean below grey_level + offset
+    red_hue_lo: float = 340.0  # deg, red boundary hue band start (wraps through 0)
+    red_hue_hi: float = 20.0  # deg, red band end
+    red_s_min: int = 100  # 0-255, minimum saturation of red
+    red_v_min: int = 80  # 0-255, minimum value of red
+    blue_hue_lo: float = 200.0  # deg, blue goal hue band
+    blue_hue_hi: float = 250.0  # deg
+    yellow_hue_lo: float = 35.0  # deg, yellow goal hue band
+    yellow_hue_hi: float = 70.0  # deg
+    goal_s_min: int = 100  # 0-255, minimum saturation of goal colours
+    goal_v_min: int = 80  # 0-255, minimum value of goal colours
+    min_blob_px: int = 500  # px, blobs of this many pixels or fewer are noise (team: 500)
+    seed_radius_px: float = 0.0  # px, BFS seeds only within this image radius; 0 = outer radius
+    n_lines: int = 120  # scan lines (team: 120, 3 deg apart)
+    max_range: float = 4.0  # m, farthest range reported; beyond is inf
+    sample_step_px: float = 0.25  # px, sampling step along a scan line (sub-pixel)
+    min_hit_run: int = 1  # px, a hit needs this many obstacle pixels in a row (1 = the paper's first pixel)
+    filter: Literal["fast", "literal"] = "fast"  # BFS implementation (same result)
+    max_black_fraction: float = 0.9  # 0-1, more of the annulus black: frame flagged as blind
+
+    def __post_init__(self) -> None:
+        if self.obstacle_method not in ("hsv", "adaptive_grey"):
+            raise ParamsError(f"obstacle_method must be 'hsv' or 'adaptive_grey', got {self.obstacle_method!r}")
+        if self.filter not in ("fast", "literal"):
+            raise ParamsError(f"filter must be 'fast' or 'literal', got {self.filter!r}")
+        for name in ("v_max", "s_max", "grey_level", "red_s_min", "red_v_min", "goal_s_min", "goal_v_min"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ParamsError(f"{name} must be an integer grey level, got {v!r}")
+            check_range(name, v, 0, 255)
+        check_range("grey_offset", self.grey_offset, -255.0, 255.0)
+        for name in ("red_hue_lo", "red_hue_hi", "blue_hue_lo", "blue_hue_hi", "yellow_hue_lo", "yellow_hue_hi"):
+            check_range(name, getattr(self, name), 0.0, 360.0)
+        if isinstance(self.min_blob_px, bool) or not isinstance(self.min_blob_px, int) or self.min_blob_px < 0:
+            raise ParamsError(f"min_blob_px must be a non-negative integer, got {self.min_blob_px!r}")
+        check_range("seed_radius_px", self.seed_radius_px, 0.0, 1e5)
+        if isinstance(self.n_lines, bool) or not isinstance(self.n_lines, int) or not 4 <= self.n_lines <= 3600:
+            raise ParamsError(f"n_lines must be an integer in [4, 3600], got {self.n_lines!r}")
+        check_positive("max_range", self.max_range)
+        check_range("sample_step_px", self.sample_step_px, 0.01, 1.0)
+        if isinstance(self.min_hit_run, bool) or not isinstance(self.min_hit_run, int) or not 1 <= self.min_hit_run <= 20:
+            raise ParamsError(f"min_hit_run must be an integer in [1, 20], got {self.min_hit_run!r}")
+        check_range("max_black_fraction", self.max_black_fraction, 0.0, 1.0)
+
+
+# -- masks --------------------------------------------------------------------------------------
+# OpenCV's BGR2HSV_FULL gives hue in 0..255 for 0..360 degrees, so hue arithmetic in uint8 is
+# exactly modulo the hue circle: a band is tested by rotating hue so that the band starts at 0.
+
+HUE_CODES = 256  # hue codes per turn of the hue circle (COLOR_BGR2HSV_FULL)
+
+
+def to_hsv(image_bgr: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
+    """(H, S, V) planes (each (h, w) uint8) of a BGR image; hue in codes of 360/256 degrees."""
+    h, s, v = cv2.split(cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV_FULL))
+    return h, s, v
+
+
+def hue_codes(lo_deg: float, hi_deg: float) -> tuple[int, int]:
+    """(start code, width in codes) of the hue band [lo_deg, hi_deg] (wrapping through 0 when
+    lo_deg > hi_deg): a hue code c is in the band when (c - start) mod 256 <= width."""
+    lo = int(math.ceil(lo_deg * HUE_CODES / 360.0 - 1e-9))
+    hi = int(math.floor(hi_deg * HUE_CODES / 360.0 + 1e-9))
+    if lo_deg > hi_deg:
+        hi += HUE_CODES
+    width = hi - lo
+    if width >= HUE_CODES - 1:
+        return 0, HUE_CODES - 1
+    return lo % HUE_CODES, max(width, -1)
+
+
+def hue_band(h: NDArray[np.uint8], lo_deg: float, hi_deg: float) -> NDArray[np.uint8]:
+    """(h, w) uint8 1/0: hue plane ``h`` (codes, :func:`to_hsv`) inside [lo_deg, hi_deg]."""
+    start, width = hue_codes(lo_deg, hi_deg)
+    if width < 0:
+        return np.zeros_like(h)
+    rotated = h if start == 0 else np.subtract(h, np.uint8(start))  # uint8: wraps mod 256
+    return cv2.threshold(rotated, width, 1, cv2.THRESH_BINARY_INV)[1]
+
+
+def at_least(plane: NDArray[np.uint8], level: int) -> NDArray[np.uint8]:
+    """(h, w) uint8 1/0: plane >= level."""
+    if level <= 0:
+        return np.ones_like(plane)
+    return cv2.threshold(plane, level - 1, 1, cv2.THRESH_BINARY)[1]
+
+
+def at_most(plane: NDArray[np.uint8], level: int) -> NDArray[np.uint8]:
+    """(h, w) uint8 1/0: plane <= level."""
+    return cv2.threshold(plane, level, 1, cv2.THRESH_BINARY_INV)[1]
+
+
+def colour_mask(h: NDArray[np.uint8], s: NDArray[np.uint8], v: NDArray[np.uint8], lo_deg: float,
+                hi_deg: float, s_min: int, v_min: int) -> NDArray[np.uint8]:
+    """(h, w) uint8 1/0: hue in [lo_deg, hi_deg] (wrapping), S >= s_min and V >= v_min."""
+    return cv2.bitwise_and(hue_band(h, lo_deg, hi_deg), cv2.bitwise_and(at_least(s, s_min), at_least(v, v_min)))
+
+
+def obstacle_mask_hsv(s: NDArray[np.uint8], v: NDArray[np.uint8], v_max: int, s_max: int = 255) -> NDArray[np.uint8]:
+    """(h, w) uint8 1/0: black pixels, V <= v_max and S <= s_max (the paper's HSV form)."""
+    black = at_most(v, v_max)
+    return black if s_max >= 255 else cv2.bitwise_and(black, at_most(s, s_max))
+
+
+def grey_mean(image_bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """(H, W) uint8: the team's grey level, the mean of B, G and R (rounded)."""
+    return cv2.transform(image_bgr, np.full((1, 3), 1.0 / 3.0))
+
+
+def obstacle_mask_grey(
+    image_bgr: NDArray[np.uint8], level: int, offset: float, region: NDArray[np.uint8] | None = None
+) -> tuple[NDArray[np.uint8], float]:
+    """The team's adaptive grey-level threshold: ((H, W) uint8 1/0 mask, threshold).
+
+    The grey level g = mean(B, G, R). The pixels (inside ``region``, 1/0, when given) with
+    g < ``level`` are "already below"; the threshold is their mean grey level shifted by
+    ``offset``: t = mean(g | g < level) + offset, so it follows the light (dimmer light, darker
+    obstacles, lower threshold). Black: g < t. With nothing below ``level``, t = ``level``.
+    This is this project's reading of the team's rule (reference notes); the paper uses HSV.
+    """
+    g = grey_mean(image_bgr)
+    below = at_most(g, level - 1) if level > 0 else np.zeros_like(g)
+    if region is not None:
+        below = cv2.bitwise_and(below, region)
+    n_below = cv2.countNonZero(below)
+    t = float(cv2.mean(g, mask=below)[0]) + offset if n_below else float(level)
+    t = min(max(t, 0.0), 256.0)
+    mask = at_most(g, int(math.ceil(t)) - 1) if t >= 1 else np.zeros_like(g)
+    return mask, t
+
+
+# -- per-calibration geometry -------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class ScanLines:
+    """Precomputed scan lines of one calibration, in the region of interest (ROI) coordinates.
+
+    ``index`` (N, S) intp: flat indices into the ROI of the pixels each line crosses, in order
+    from the inner radius outwards, padded with ``pad_index`` (a pixel never in the annulus).
+    ``distance`` (N, S) m: floor distance where the line enters that pixel (inf above the
+    horizon and for padding). ``entry_px`` (N, S, 2) (u, v) full-image px of that entry point.
+    ``angles`` (N,) rad, robot frame. ``polylines`` (N, 2, 2) px: start and end of each line.
+    """
+
+    angles: NDArray[np.float64]
+    index: NDArray[np.intp]
+    distance: NDArray[np.float64]
+    entry_px: NDArray[np.float64]
+    count: NDArray[np.int64]
+    pad_index: int
+    polylines: NDArray[np.float64]
+
+    @property
+    def n(self) -> int:
+        return int(self.angles.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class VisionGeometry:
+    """Everything the per-frame path needs from a calibration, computed once."""
+
+    cal: Calibration
+    roi: tuple[int, int, int, int]  # (row0, row1, col0, col1) bounding box of the annulus
+    annulus: NDArray[np.uint8]  # (h, w) 1 inside the annulus, 0 outside (ROI)
+    annulus255: NDArray[np.uint8]  # (h, w) 255/0 (ROI)
+    annulus_px: int  # pixel count of the annulus
+    seed_index: NDArray[np.intp] | None  # flat ROI indices of the seed region; None = all
+    seed_mask: NDArray[np.bool_] | None  # (h, w) the same as a mask; None = all
+    lines: ScanLines
+
+    def crop(self, image: NDArray) -> NDArray:
+        r0, r1, c0, c1 = self.roi
+        return image[r0:r1, c0:c1]
+
+    def full(self, roi_mask: NDArray) -> NDArray[np.bool_]:
+        """A (H, W) bool image from a ROI mask (zero outside the ROI)."""
+        out = np.zeros(self.cal.shape, dtype=bool)
+        r0, r1, c0, c1 = self.roi
+        out[r0:r1, c0:c1] = roi_mask.astype(bool)
+        return out
+
+
+def _scan_lines(cal: Calibration, n_lines: int, step_px: float, roi: tuple[int, int, int, int],
+                pad_index: int, max_range: float = np.inf) -> ScanLines:
+    r0, r1, c0, c1 = roi
+    w = c1 - c0
+    angles = line_angles(n_lines)
+    # Out to the outer radius; samples beyond the image radius of max_range (plus a margin for
+    # tilt) could only give ranges beyond max_range, i.e. inf, so they are not read.
+    r_end = cal.outer_radius_px
+    if np.isfinite(max_range):
+        r_end = min(r_end, float(cal.radius_for_floor_distance(max_range)) * (1 + 2 * max(abs(cal.tilt_x), abs(cal.tilt_y))) + 2.0)
+    r = np.arange(cal.inner_radius_px, r_end + 1e-9, step_px)  # (K,) px
+    d = np.asarray(cal.floor_distance(r), dtype=float)  # (K,) m, untilted parametrisation
+    below = np.isfinite(d)
+    k = r.shape[0]
+    # Floor part: the image of the floor ray at each azimuth (tilt-aware); above the horizon:
+    # straight on radially at the image angle of the azimuth.
+    ca, sa = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    pts = np.full((n_lines, k, 2), np.nan)
+    if below.any():
+        db = d[below]
+        xy = np.stack([ca * db, sa * db], axis=-1).reshape(-1, 2)
+        pts[:, below] = cal.floor_to_pixel(xy).reshape(n_lines, -1, 2)
+    psi = cal.image_angle(angles)[:, None]
+    pts[:, ~below, 0] = cal.cx + r[~below] * np.cos(psi)
+    pts[:, ~below, 1] = cal.cy + r[~below] * np.sin(psi)
+    dist = np.broadcast_to(np.where(below, d, np.inf), (n_lines, k))
+    col = np.floor(pts[..., 0] + 0.5).astype(np.int64) - c0
+    row = np.floor(pts[..., 1] + 0.5).astype(np.int64) - r0
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < r1 - r0)
+    flat = np.where(inside, row * w + col, pad_index)
+    new = np.ones((n_lines, k), dtype=bool)
+    new[:, 1:] = flat[:, 1:] != flat[:, :-1]
+    new &= flat != pad_index
+    counts = new.sum(axis=1)
+    s = int(counts.max()) if counts.size else 0
+    index = np.full((n_lines, s), pad_index, dtype=np.intp)
+    distance = np.full((n_lines, s), np.inf)
+    entry = np.full((n_lines, s, 2), np.nan)
+    prev = np.concatenate([np.zeros((n_lines, 1), dtype=np.int64), np.arange(k - 1)[None].repeat(n_lines, 0)], axis=1)
+    prev[:, 0] = 0
+    # Entry point of a pixel: midway between its first sample and the sample before it.
+    mid_d = 0.5 * (dist + np.take_along_axis(dist, prev, axis=1))
+    mid_p = 0.5 * (pts + np.take_along_axis(pts, prev[..., None], axis=1))
+    for i in range(n_lines):  # once per calibration, not per frame
+        j = np.nonzero(new[i])[0]
+        index[i, : j.size] = flat[i, j]
+        distance[i, : j.size] = mid_d[i, j]
+        entry[i, : j.size] = mid_p[i, j]
+    ends = pts[:, [0, -1]]
+    for a in (angles, index, distance, entry, counts, ends):
+        a.setflags(write=False)
+    return ScanLines(angles, index, distance, entry, counts, pad_index, ends)
+
+
+@functools.lru_cache(maxsize=16)
+def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float = 0.25,
+                    seed_radius_px: float = 0.0, max_range: float = np.inf) -> VisionGeometry:
+    """Per-calibration tables for the per-frame path (cached)."""
+    h, w = cal.shape
+    ro = cal.outer_radius_px
+    r0, r1 = max(int(math.floor(cal.cy - ro)), 0), min(int(math.ceil(cal.cy + ro)) + 1, h)
+    c0, c1 = max(int(math.floor(cal.cx - ro)), 0), min(int(math.ceil(cal.cx + ro)) + 1, w)
+    v, u = np.mgrid[r0:r1, c0:c1]
+    rad = np.hypot(u - cal.cx, v - cal.cy)
+    ann = (rad >= cal.inner_radius_px) & (rad <= cal.outer_radius_px)
+    # The pixel nearest the image centre is inside the robot body: never in the annulus.
+    pad_index = int(round(cal.cy) - r0) * (c1 - c0) + int(round(cal.cx) - c0)
+    seed_r = seed_radius_px if seed_radius_px > 0 else ro
+    if seed_r >= ro:
+        seed_index, seed_mask = None, None
+    else:
+        seed_mask = ann & (rad <= seed_r)
+        seed_index = np.flatnonzero(seed_mask)
+    lines = _scan_lines(cal, n_lines, sample_step_px, (r0, r1, c0, c1), pad_index, max_range)
+    annulus = ann.astype(np.uint8)
+    return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(ann.sum()),
+                          seed_index, seed_mask, lines)
+
+
+# -- results ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GoalSighting:
+    """A goal colour seen in the annulus: pixel count, centroid and its robot-frame azimuth."""
+
+    colour: str
+    pixels: int  # px
+    centroid_px: tuple[float, float]  # (u, v) px; NaN when not seen
+    azimuth: float  # rad, robot frame; NaN when not seen
+
+    @property
+    def seen(self) -> bool:
+        return self.pixels > 0
+
+
+@dataclass(frozen=True, eq=False)
+class VisionResult:
+    """The debug record of one frame: masks, blobs, the scans and timings.
+
+    Masks are held in the annulus's bounding box (``geometry.roi``); the properties give them
+    as full (H, W) bool images. ``ok`` is False when the frame was unusable (``problem`` says
+    why); the scan is then empty (all inf) and must not be driven on.
+    """
+
+    geometry: VisionGeometry
+    params: VisionParams
+    obstacle_roi: NDArray[np.uint8]  # (h, w) 0/1 binarised obstacle mask inside the annulus
+    boundary_roi: NDArray[np.uint8]  # (h, w) 0/1 red boundary mask
+    blue_roi: NDArray[np.uint8]  # (h, w) 0/1 blue goal mask
+    yellow_roi: NDArray[np.uint8]  # (h, w) 0/1 yellow goal mask
+    blobs: BlobFilter  # on the ROI
+    scan: Scan
+    hit_index: NDArray[np.int64]  # (N,) index along each line of its first obstacle pixel, -1 none
+    boundary_index: NDArray[np.int64]  # (N,) the same for the red boundary
+    threshold: float  # grey level used for black (v_max, or the adaptive threshold)
+    timings: dict[str, float] = field(default_factory=dict)  # s per stage, plus "total"
+    ok: bool = True
+    problem: str = ""
+
+    @functools.cached_property
+    def goals(self) -> tuple[GoalSighting, GoalSighting]:
+        """The blue and the yellow goal as seen (computed on first use, off the per-frame path)."""
+        return (_goal("blue", self.blue_roi, self.geometry), _goal("yellow", self.yellow_roi, self.geometry))
+
+    @functools.cached_property
+    def obstacle_mask(self) -> NDArray[np.bool_]:
+        return self.geometry.full(self.obstacle_roi)
+
+    @functools.cached_property
+    def kept_mask(self) -> NDArray[np.bool_]:
+        """Obstacle pixels of the blobs kept by the noise filter."""
+        return self.geometry.full(self.blobs.kept_mask)
+
+    @functools.cached_property
+    def removed_mask(self) -> NDArray[np.bool_]:
+        """Obstacle pixels removed as noise."""
+        return self.geometry.full(self.blobs.removed_mask)
+
+    @functools.cached_property
+    def boundary_mask(self) -> NDArray[np.bool_]:
+        return self.geometry.full(self.boundary_roi)
+
+    @functools.cached_property
+    def blue_mask(self) -> NDArray[np.bool_]:
+        return self.geometry.full(self.blue_roi)
+
+    @functools.cached_property
+    def yellow_mask(self) -> NDArray[np.bool_]:
+        return self.geometry.full(self.yellow_roi)
+
+
+# -- per-frame functions ------------------------------------------------------------------------
+
+def check_frame(image_bgr: object, cal: Calibration) -> NDArray[np.uint8]:
+    """The frame as a (H, W, 3) uint8 array, or ``ValueError`` naming what is wrong."""
+    if not isinstance(image_bgr, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image_bgr).__name__}")
+    if image_bgr.size == 0:
+        raise ValueError(f"image is empty (shape {image_bgr.shape})")
+    if image_bgr.dtype != np.uint8:
+        raise ValueError(f"image must be uint8 (8-bit BGR), got dtype {image_bgr.dtype}")
+    if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
+        raise ValueError(f"image must be (H, W, 3) BGR, got shape {image_bgr.shape}")
+    cal.check_image(image_bgr)
+    return image_bgr
+
+
+def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, min_run: int = 1
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """First hit along each line: (ranges (N,) m, hit_px (N, 2) px, index (N,) or -1).
+
+    ``hits`` (N, S) bool, True where the line's s-th pixel is an obstacle; with ``min_run`` > 1
+    a hit is the first of ``min_run`` obstacle pixels in a row (a single-pixel sliver of a box
+    corner next to the line is then ignored). Ranges beyond ``max_range`` (or above the
+    horizon) are inf with NaN pixels.
+    """
+    if min_run > 1:
+        run = hits.copy()
+        for k in range(1, min_run):
+            run[:, :-k] &= hits[:, k:]
+            run[:, -k:] = False
+        hits = run
+    first = hits.argmax(axis=1)
+    rows = np.arange(hits.shape[0])
+    found = hits[rows, first]
+    dist = lines.distance[rows, first]
+    ok = found & (dist <= max_range)
+    ranges = np.where(ok, dist, np.inf)
+    px = np.where(ok[:, None], lines.entry_px[rows, first], np.nan)
+    return ranges, px, np.where(found, first, -1)
+
+
+def _goal(colour: str, mask: NDArray[np.uint8], geom: VisionGeometry) -> GoalSighting:
+    m = cv2.moments(mask, binaryImage=True)
+    if m["m00"] <= 0:
+        return GoalSighting(colour, 0, (math.nan, math.nan), math.nan)
+    r0, _, c0, _ = geom.roi
+    u, v = m["m10"] / m["m00"] + c0, m["m01"] / m["m00"] + r0
+    az = float(geom.cal.azimuth(math.atan2(v - geom.cal.cy, u - geom.cal.cx)))
+    return GoalSighting(colour, int(m["m00"]), (u, v), az)
+
+
+def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: VisionParams = VisionParams(),
+                  time_s: float = 0.0, geometry: VisionGeometry | None = None) -> VisionResult:
+    """The whole vision stage on one BGR frame: masks, noise filter, scan and boundary scan.
+
+    ``image_bgr`` (H, W, 3) uint8 of the calibration's size; ``time_s`` s is stamped on the
+    scan. Raises ``ValueError`` for a frame of the wrong type, shape, dtype or size; returns a
+    result flagged ``ok=False`` (empty scan) for a frame too dark to see in.
+    """
+    t_start = time.perf_counter()
+    image = check_frame(image_bgr, cal)
+    p = params
+    geom = geometry or vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range)
+    timings: dict[str, float] = {}
+    roi = geom.crop(image)
+
+    t0 = time.perf_counter()
+    h, s, v = to_hsv(roi)
+    t1 = time.perf_counter()
+    timings["hsv"] = t1 - t0
+
+    ann = geom.annulus
+    if p.obstacle_method == "hsv":
+        black = obstacle_mask_hsv(s, v, p.v_max, p.s_max)
+        threshold = float(p.v_max)
+    else:
+        black, threshold = obstacle_mask_grey(roi, p.grey_level, p.grey_offset, ann)
+    # AND with the 0/1 annulus: the robot body and the rim are painted out.
+    black = cv2.bitwise_and(black, ann)
+    sv_red = cv2.bitwise_and(cv2.bitwise_and(at_least(s, p.red_s_min), at_least(v, p.red_v_min)), ann)
+    red = cv2.bitwise_and(hue_band(h, p.red_hue_lo, p.red_hue_hi), sv_red)
+    t2 = time.perf_counter()
+    timings["masks"] = t2 - t1
+
+    n_black = cv2.countNonZero(black)
+    ok, problem = True, ""
+    if n_black > p.max_black_fraction * geom.annulus_px:
+        ok = False
+        problem = (f"frame too dark: {n_black / geom.annulus_px:.0%} of the annulus is black "
+                   f"(> max_black_fraction {p.max_black_fraction:.0%}); camera covered or unlit?")
+
+    mask_b = black.view(bool)
+    if p.filter == "fast":
+        blobs = filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index)
+    else:
+        blobs = filter_blobs_literal(mask_b, p.min_blob_px, geom.seed_mask)
+    t3 = time.perf_counter()
+    timings["blobs"] = t3 - t2
+
+    lines = geom.lines
+    hits = blobs.keep[np.take(blobs.labels.ravel(), lines.index)]
+    ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run)
+    t4 = time.perf_counter()
+    timings["scan"] = t4 - t3
+
+    red_hits = np.take(red.ravel(), lines.index).view(bool)
+    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range)
+    t5 = time.perf_counter()
+    timings["boundary"] = t5 - t4
+
+    if (p.goal_s_min, p.goal_v_min) == (p.red_s_min, p.red_v_min):
+        sv_goal = sv_red
+    else:
+        sv_goal = cv2.bitwise_and(cv2.bitwise_and(at_least(s, p.goal_s_min), at_least(v, p.goal_v_min)), ann)
+    blue = cv2.bitwise_and(hue_band(h, p.blue_hue_lo, p.blue_hue_hi), sv_goal)
+    yellow = cv2.bitwise_and(hue_band(h, p.yellow_hue_lo, p.yellow_hue_hi), sv_goal)
+    t6 = time.perf_counter()
+    timings["goals"] = t6 - t5
+
+    if not ok:
+        ranges = b_ranges = np.full(lines.n, np.inf)
+        hit_px = b_px = np.full((lines.n, 2), np.nan)
+    scan = Scan(angles=lines.angles, ranges=ranges, boundary=b_ranges, max_range=p.max_range,
+                time=time_s, hit_px=hit_px, boundary_px=b_px)
+    timings["total"] = time.perf_counter() - t_start
+    return VisionResult(geom, p, black, red, blue, yellow, blobs, scan, hit_index, b_index,
+                        threshold, timings, ok, problem)
+
+
+class Vision:
+    """The vision stage bound to one calibration: holds its tables, one :meth:`process` a frame."""
+
+    def __init__(self, cal: Calibration, params: VisionParams = VisionParams()) -> None:
+        if not isinstance(cal, Calibration):
+            raise TypeError(f"cal must be a Calibration, got {type(cal).__name__}")
+        if not isinstance(params, VisionParams):
+            raise TypeError(f"params must be VisionParams, got {type(params).__name__}")
+        self.cal = cal
+        self.params = params
+        self.geometry = vision_geometry(cal, params.n_lines, params.sample_step_px, params.seed_radius_px,
+                                        params.max_range)
+
+    def process(self, image_bgr: NDArray[np.uint8], time: float = 0.0) -> VisionResult:
+        """One frame (BGR, the calibration's size) -> :class:`VisionResult`; ``time`` in s."""
+        return process_frame(image_bgr, self.cal, self.params, time, self.geometry)
+
+    def with_params(self, params: VisionParams) -> Vision:
+        """A new stage with other parameters (tables shared through the cache)."""
+        return Vision(self.cal, params)
+
+
+def literal_filter(result: VisionResult) -> BlobFilter:
+    """Re-run the literal BFS on a result's obstacle mask (for teaching and comparison)."""
+    return filter_blobs_literal(result.obstacle_roi.view(bool), result.params.min_blob_px,
+                                result.geometry.seed_mask, record_order=True)
