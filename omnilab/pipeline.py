@@ -1,0 +1,108 @@
+"""One per-frame pipeline for every source of frames (design.md, "one pipeline, three sources").
+
+The simulator, a recorded run and the real robot all feed the same :class:`Pipeline`: a frame
+(a BGR image from the omni camera, or an already measured :class:`~omnilab.scan.Scan`) goes in,
+the vision stage turns an image into scan lines, the planner (DWA, APF, DWA+APF or SPA) turns
+the scan, the goal and the current velocity into a :class:`~omnilab.planning.base.Command`.
+A frame the vision stage marks unusable (``result.ok`` False) is never driven on: the command is
+a stop until the next good frame.
+Whoever owns the frame source only supplies frames and applies the commands; the pipeline
+never knows where a frame came from.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.planning.base import STOP, Command, Planner, PlanResult
+from omnilab.scan import Scan
+
+
+class PipelineError(ValueError):
+    """A frame or an argument the pipeline cannot use; the message says what is wrong."""
+
+
+@dataclass(frozen=True, eq=False)
+class PipelineResult:
+    """What one frame produced: every stage's debug record and the command to send.
+
+    ``vision`` is the vision stage's result (masks, blobs, scan, timings) or None when the
+    source was already a scan; ``scan`` is the scan the planner saw; ``plan`` the planner's
+    result (command and the method's debug record); ``timings`` wall-clock seconds per stage.
+    """
+
+    vision: Any
+    scan: Scan
+    plan: PlanResult
+    time: float  # s, capture time of the frame
+    timings: tuple[tuple[str, float], ...] = ()  # (stage, wall s)
+
+    @property
+    def command(self) -> Command:
+        return self.plan.command
+
+
+def _as_vector(name: str, value: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    a = np.asarray(value, dtype=float)
+    if a.shape != (n,):
+        raise PipelineError(f"{name} must have shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise PipelineError(f"{name} must be finite, got {a}")
+    return a
+
+
+class Pipeline:
+    """Vision (optional) then a planner, per frame.
+
+    ``planner`` is any :class:`~omnilab.planning.base.Planner`; ``vision`` an object with
+    ``process(image_bgr, time) -> result`` whose ``result.scan`` is a Scan
+    (:class:`omnilab.vision.Vision`), needed only when images are fed in.
+    """
+
+    def __init__(self, planner: Planner, vision: Any | None = None) -> None:
+        if not hasattr(planner, "step"):
+            raise PipelineError(f"planner must implement Planner.step, got {type(planner).__name__}")
+        self.planner = planner
+        self.vision = vision
+
+    def reset(self) -> None:
+        """Forget the planner's state (before a new run)."""
+        self.planner.reset()
+
+    def perceive(self, source: Scan | NDArray[np.uint8], time: float = 0.0) -> tuple[Any, Scan, float]:
+        """The scan behind ``source``: (vision result or None, scan, wall s spent)."""
+        if isinstance(source, Scan):
+            return None, source, 0.0
+        image = np.asarray(source)
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise PipelineError(
+                f"a frame must be a Scan or a (H, W, 3) uint8 BGR image, got {image.dtype} {image.shape}")
+        if self.vision is None:
+            raise PipelineError("an image was given but this pipeline has no vision stage")
+        t0 = _time.perf_counter()
+        result = self.vision.process(image, time=time)
+        return result, result.scan, _time.perf_counter() - t0
+
+    def step(self, source: Scan | NDArray[np.uint8], goal_robot: NDArray[np.float64],
+             velocity_robot: NDArray[np.float64], dt: float, time: float = 0.0) -> PipelineResult:
+        """One frame: ``source`` a Scan or a (H, W, 3) uint8 BGR image; ``goal_robot`` (2,) m
+        and ``velocity_robot`` (3,) (vx m/s, vy m/s, omega rad/s) in the robot frame; ``dt`` s the
+        control period; ``time`` s the frame's capture time."""
+        goal = _as_vector("goal_robot", goal_robot, 2)
+        vel = _as_vector("velocity_robot", velocity_robot, 3)
+        if not (np.isfinite(dt) and dt > 0):
+            raise PipelineError(f"dt must be a positive number of seconds, got {dt}")
+        vision, scan, t_vision = self.perceive(source, time)
+        t0 = _time.perf_counter()
+        if vision is not None and not getattr(vision, "ok", True):
+            # An unusable frame (vision says why) is never driven on: stop until the next one.
+            plan = PlanResult(STOP, debug=f"frame unusable: {getattr(vision, 'problem', '')}")
+        else:
+            plan = self.planner.step(scan, goal, vel, float(dt))
+        t_plan = _time.perf_counter() - t0
+        return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)))

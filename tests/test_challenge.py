@@ -1,0 +1,331 @@
+"""Closed-loop trials, their metrics, Table 2 aggregation, parallel and Dask execution."""
+
+import csv
+import math
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from omnilab.geometry import Pose2, box_corners
+from omnilab.planning.base import Command, PlanResult, VelocityLimits
+from omnilab.sim import challenge as ch
+from omnilab.sim.challenge import TrialJob, TrialParams, run_jobs, run_trial
+from omnilab.sim.field import Layout
+from omnilab.sim.metrics import (
+    TrialMetrics,
+    efficiency_word,
+    footprint_clearance,
+    oscillation,
+    path_length,
+    stability_word,
+    turning_per_metre,
+)
+from omnilab.table2 import aggregate, table2, table_from_results, wilson_interval, write_table2
+
+FAST = TrialParams(time_limit=8.0, max_speed=1.0)
+
+
+def empty_layout() -> Layout:
+    return Layout(np.zeros((0, 2)), np.zeros(0), seed=0)
+
+
+def one_box(x: float = 0.0, y: float = 0.0) -> Layout:
+    return Layout(np.array([[x, y]]), np.zeros(1), seed=0)
+
+
+class Fixed:
+    """A planner that always asks for the same command."""
+
+    name = "fixed"
+
+    def __init__(self, vx: float, vy: float, limits: VelocityLimits | None = None) -> None:
+        self.limits = limits or VelocityLimits(max_speed=1.0)
+        self.command = Command(vx, vy, 0.0)
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, scan, goal_robot, velocity_robot, dt):
+        return PlanResult(self.command)
+
+
+# --- metrics against hand-worked answers --------------------------------------------------------
+
+def test_wilson_interval_matches_the_quadratic_it_solves():
+    # Wilson's interval is the set of p with (phat - p)^2 <= z^2 p (1 - p) / n: solve the quadratic.
+    z = 1.959963984540054
+    for k, n in [(19, 20), (18, 20), (8, 20), (0, 20), (20, 20), (190, 200), (1, 3)]:
+        phat = k / n
+        a = 1 + z * z / n
+        b = -(2 * phat + z * z / n)
+        c = phat * phat
+        roots = np.sort(np.roots([a, b, c]).real)
+        lo, hi = wilson_interval(k, n)
+        assert lo == pytest.approx(max(roots[0], 0.0), abs=1e-9)
+        assert hi == pytest.approx(min(roots[1], 1.0), abs=1e-9)
+    # Published example values (95 %): 19/20 -> [0.764, 0.991], 0/20 -> [0, 0.161].
+    assert wilson_interval(19, 20) == pytest.approx((0.7639, 0.9911), abs=1e-4)
+    assert wilson_interval(0, 20) == pytest.approx((0.0, 0.1611), abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    with pytest.raises(ValueError):
+        wilson_interval(5, 4)
+
+
+def test_clearance_of_axis_aligned_and_turned_footprints():
+    obstacle = box_corners(np.array([[1.0, 0.0]]), np.array([0.45, 0.45]), np.zeros(1))
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 4], [0.55, 0.0, 0.0], [1.0, 0.2, 0.3]])
+    d = footprint_clearance(poses, 0.45, obstacle)
+    half_diag = 0.45 / math.sqrt(2)
+    assert d[0] == pytest.approx(1.0 - 0.45)
+    assert d[1] == pytest.approx(1.0 - 0.225 - half_diag)
+    assert d[2] == pytest.approx(0.0, abs=1e-12)  # edges touch
+    assert d[3] == 0.0  # overlapping
+    assert np.isinf(footprint_clearance(poses, 0.45, np.zeros((0, 4, 2)))).all()
+
+
+@given(st.floats(0.2, 1.5), st.floats(0.3, 2.0))
+def test_heading_rate_on_a_circle_is_speed_over_radius(speed, radius):
+    t = np.linspace(0.0, 5.0, 501)
+    phi = speed / radius * t
+    v = np.column_stack([-speed * np.sin(phi), speed * np.cos(phi)])
+    h, s = oscillation(t, v)
+    assert h == pytest.approx(speed / radius, rel=1e-6)
+    assert s == pytest.approx(0.0, abs=1e-9)
+
+
+def test_turning_per_metre_of_a_straight_line_a_corner_and_a_circle():
+    line = np.column_stack([np.linspace(0, 4, 9), np.zeros(9)])
+    assert turning_per_metre(line) == pytest.approx(0.0, abs=1e-12)
+    corner = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])  # one 90 degree turn in 4 m
+    assert turning_per_metre(corner) == pytest.approx((np.pi / 2) / 4.0, rel=1e-6)
+    t = np.linspace(0, 2 * np.pi, 2001)
+    circle = 1.5 * np.column_stack([np.cos(t), np.sin(t)])  # curvature 1 / R
+    assert turning_per_metre(circle) == pytest.approx(1 / 1.5, rel=0.02)
+
+
+def test_straight_constant_speed_path_has_no_oscillation_and_its_length():
+    t = np.linspace(0, 4, 41)
+    v = np.tile([0.25, 0.0], (41, 1))
+    assert oscillation(t, v) == (0.0, 0.0)
+    assert path_length(np.array([[0, 0], [3, 4], [3, 5]])) == pytest.approx(6.0)
+
+
+def test_paper_numbers_map_to_the_paper_words():
+    # Efficiency = 4.2 m / distance of Table 2.
+    assert efficiency_word(4.2 / 4.75) == "Excellent"
+    assert efficiency_word(4.2 / 5.25) == "Great"
+    assert efficiency_word(4.2 / 6.00) == "Good"
+    assert efficiency_word(0.9, success=False) == "Worst"
+    assert stability_word(0.1) == "Excellent"  # rad/m
+    assert stability_word(5.0) == "Worst"
+    assert stability_word(0.1, success=False) == "Worst"
+
+
+# --- trials ---------------------------------------------------------------------------------------
+
+def test_a_robot_driven_into_a_box_fails_with_the_contact_recorded():
+    r = run_trial(one_box(-1.0, 0.0), "straight", "exact", FAST)
+    assert r.outcome == "contact" and not r.success
+    assert r.metrics.contacts >= 1 and r.metrics.max_impulse > 0
+    assert r.metrics.min_clearance == pytest.approx(0.0, abs=5e-3)
+    # It stopped at the box: robot front (x + 0.225) at the box's near face (-1.225).
+    assert r.poses[-1, 0] + 0.225 == pytest.approx(-1.225, abs=0.02)
+    assert r.contacts[0].obstacle == 0
+    assert math.isnan(r.metrics.path_efficiency)
+    assert r.metrics.efficiency_word == "Worst"
+
+
+def test_straight_run_on_an_empty_field_reaches_the_destination_in_the_expected_time():
+    p = FAST
+    r = run_trial(empty_layout(), "straight", "exact", p)
+    assert r.outcome == "success" and r.metrics.contacts == 0
+    # Accelerate at 1 m/s^2 to 1 m/s (0.5 m in 1 s), then cruise: 4.2 - 0.15 m to go.
+    dist = 4.2 - p.goal_tolerance
+    expected = 1.0 + (dist - 0.5) / 1.0
+    assert r.metrics.time == pytest.approx(expected, abs=0.15)
+    assert r.metrics.path_length == pytest.approx(dist, abs=0.03)
+    # Efficiency counts the last tolerance to the destination: a straight run scores 1.
+    assert r.metrics.path_efficiency == pytest.approx(1.0, abs=0.01)
+    assert r.metrics.turning_per_m == pytest.approx(0.0, abs=1e-6)
+
+
+def test_sideways_drive_crosses_the_boundary_and_standing_still_times_out():
+    r = run_trial(empty_layout(), Fixed(0.0, 1.0), "exact", FAST)
+    assert r.outcome == "boundary"
+    # The footprint's left edge (y + 0.225) passed the line at 1.5 m.
+    assert r.poses[-1, 1] + 0.225 >= 1.5 - 0.03
+    r = run_trial(empty_layout(), Fixed(0.0, 0.0), "exact", TrialParams(time_limit=1.0))
+    assert r.outcome == "timeout" and r.metrics.time == pytest.approx(1.0, abs=1e-6)
+    # Standing still longer than stall_time is "stuck", declared stall_time after the start.
+    r = run_trial(empty_layout(), Fixed(0.0, 0.0), "exact", TrialParams(time_limit=5.0, stall_time=2.0))
+    assert r.outcome == "stuck" and r.metrics.time == pytest.approx(2.0, abs=1e-6)
+    # Creeping at 0.04 m/s covers 0.08 m in 2 s: below 0.10 m, stuck; 0.06 m/s is not.
+    p = TrialParams(time_limit=4.0, stall_time=2.0)
+    assert run_trial(empty_layout(), Fixed(0.04, 0.0), "exact", p).outcome == "stuck"
+    assert run_trial(empty_layout(), Fixed(0.06, 0.0), "exact", p).outcome == "timeout"
+
+
+def test_latency_and_frame_rate_are_respected():
+    p = TrialParams(time_limit=1.0, latency=0.3, camera_fps=10.0, control_rate=20.0)
+    r = run_trial(empty_layout(), "straight", "exact", p)
+    moving = r.commands[:-1, 0] > 0
+    t = r.times[:-1]
+    assert not moving[t < 0.3 - 1e-9].any() and moving[t >= 0.3 - 1e-9].all()
+    assert r.frames == 11  # captures at 0, 0.1, ..., 1.0 s (the last as the time runs out)
+
+
+def _noisy_job(seed: int) -> TrialJob:
+    return TrialJob(seed, "straight", "exact", FAST.replace(range_noise=0.05, dropout=0.1))
+
+
+def test_same_seed_gives_the_same_trial_in_another_process():
+    jobs = [_noisy_job(3), _noisy_job(4)]
+    here = [ch.run_job(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        there = list(ex.map(ch.run_job, jobs))
+    assert all(a.same_as(b) for a, b in zip(here, there))
+    assert not here[0].same_as(here[1])
+
+
+def test_camera_trial_is_the_same_in_another_process():
+    # Short, with pixel noise and uneven lighting: render -> vision -> SPA, all seeded.
+    p = TrialParams(time_limit=1.0, image_noise=4.0, lighting=0.3)
+    job = TrialJob(11, "spa", "camera", p)
+    here = ch.run_job(job)
+    with ProcessPoolExecutor(max_workers=1) as ex:
+        there = ex.submit(ch.run_job, job).result()
+    assert here.frames == 16 and here.same_as(there)
+    assert np.abs(here.commands).sum() > 0  # it did drive
+
+
+def test_results_do_not_depend_on_the_number_of_workers_and_keep_job_order():
+    jobs = [TrialJob(s, m, "exact", FAST) for m in ("straight",) for s in (5, 1, 3)]
+    one = run_jobs(jobs, workers=1)
+    two = run_jobs(jobs, workers=2)
+    assert [r.seed for r in two.results] == [5, 1, 3]
+    assert all(a.same_as(b) for a, b in zip(one.results, two.results))
+
+
+def test_ctrl_c_keeps_the_finished_trials(monkeypatch):
+    calls = []
+    real = ch.run_job_group
+
+    def interrupt_second(group):
+        calls.append(group)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(group)
+
+    monkeypatch.setattr(ch, "run_job_group", interrupt_second)
+    jobs = [TrialJob(s, "straight", "exact", FAST) for s in (1, 2, 3)]
+    batch = run_jobs(jobs, workers=1)
+    assert batch.interrupted and batch.requested == 3
+    assert [r.seed for r in batch.results] == [1]
+
+
+def test_dask_cluster_gives_the_same_table_as_local_processes():
+    distributed = pytest.importorskip("distributed")
+    local = table2(("straight",), n_trials=3, workers=2, params=FAST)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        remote = table2(("straight",), n_trials=3, scheduler_address=cluster.scheduler_address, params=FAST)
+    assert all(ch._same_fields(a, b) for a, b in zip(remote.rows, local.rows))
+    assert all(a.same_as(b) for a, b in zip(local.batch.results, remote.batch.results))
+
+
+# --- Table 2 aggregation --------------------------------------------------------------------------
+
+def _fake(seed, outcome, time, length, h=0.2, contacts=0, clearance=0.1, turn=0.3):
+    ok = outcome == "success"
+    m = TrialMetrics(success=ok, time=time, path_length=length, straight_distance=4.2,
+                     path_efficiency=4.2 / length if ok else float("nan"),
+                     time_efficiency=16.8 / time if ok else float("nan"), contacts=contacts,
+                     max_impulse=2.0 * contacts, min_clearance=clearance, turning_per_m=turn,
+                     heading_rate_rms=h,
+                     speed_change_rms=0.1, final_distance=0.1 if ok else 2.0)
+    z = np.zeros((1, 3))
+    return ch.TrialResult(seed, "spa", "exact", outcome, m, np.zeros(1), z, z, z, (), empty_layout(),
+                          TrialParams())
+
+
+def test_aggregation_against_hand_computed_values():
+    trials = [_fake(0, "success", 18.0, 4.6), _fake(1, "success", 20.0, 5.0),
+              _fake(2, "contact", 7.0, 1.0, h=0.5, contacts=1, clearance=0.0, turn=3.0),
+              _fake(3, "success", 22.0, 4.9, clearance=0.3, turn=2.4, h=0.5)]
+    row = aggregate("spa", trials)
+    assert (row.n, row.successes, row.success_rate) == (4, 3, 0.75)
+    assert (row.success_lo, row.success_hi) == pytest.approx(wilson_interval(3, 4))
+    assert row.time_mean == pytest.approx(20.0)
+    assert row.time_std == pytest.approx(2.0)  # sample std of 18, 20, 22
+    assert row.distance_mean == pytest.approx(4.833333, abs=1e-6)
+    assert row.distance_std == pytest.approx(np.sqrt(((4.6 - 4.8333333) ** 2 + (5 - 4.8333333) ** 2
+                                                      + (4.9 - 4.8333333) ** 2) / 2), abs=1e-6)
+    assert row.contact_rate == 0.25 and row.max_impulse_mean == 2.0
+    assert row.clearance_median == pytest.approx(0.1)
+    # Stability and efficiency over the three successful trials only.
+    assert row.heading_rate_rms == pytest.approx((0.2 + 0.2 + 0.5) / 3)
+    assert row.turning_per_m == pytest.approx((0.3 + 0.3 + 2.4) / 3)
+    assert row.stability == "Great"  # 1.0 rad/m lies in (0.8, 1.2]
+    assert row.path_efficiency == pytest.approx(np.mean([4.2 / 4.6, 4.2 / 5.0, 4.2 / 4.9]))
+    none = aggregate("dwa", [_fake(0, "timeout", 60.0, 3.0)])
+    assert none.successes == 0 and math.isnan(none.time_mean) and none.efficiency == "Worst"
+
+
+def test_table_files_hold_our_numbers_and_the_papers(tmp_path):
+    trials = [_fake(0, "success", 18.0, 4.6), _fake(1, "contact", 7.0, 1.0, contacts=1)]
+    table = table_from_results(trials, methods=("spa",))
+    paths = write_table2(table, tmp_path)
+    rows = list(csv.DictReader(paths["csv"].open()))
+    assert rows[0]["method"] == "spa" and float(rows[0]["success_rate"]) == 0.5
+    assert float(rows[0]["paper_success_rate"]) == 0.95 and float(rows[0]["paper_time"]) == 19.0
+    md = paths["markdown"].read_text()
+    assert "50 % [" in md and "95 % (n=20)" in md and "4.75" in md
+    assert paths["trajectories"].stat().st_size > 1000 and paths["success"].stat().st_size > 1000
+    assert len(list(csv.DictReader(paths["trials"].open()))) == 2
+
+
+def test_trial_params_validate_by_name():
+    with pytest.raises(ValueError, match="latency"):
+        TrialParams(latency=-0.1)
+    with pytest.raises(ValueError, match="perception"):
+        run_trial(empty_layout(), "straight", "lidar", FAST)  # type: ignore[arg-type]
+    assert Pose2  # noqa: B018 (used by the module under test)
+
+
+def test_speed_sweep_sets_the_limit_and_every_methods_cruise_speed():
+    from omnilab.planning.methods import load_method_params
+
+    points = ch.speed_sweep((0.25, 1.0))
+    assert [label for label, _ in points] == ["speed=0.25", "speed=1"]
+    fast = points[1][1]
+    assert fast.max_speed == 1.0 and fast.cruise_speed == 1.0
+    spa = load_method_params("spa")
+    changed = ch.with_speed(spa, 0.7)
+    assert changed.idwa.speed == 0.7 and changed.apf.speed == 0.7
+    assert changed.idwa.far_distance == spa.idwa.far_distance  # nothing else moves
+    jobs = ch.sweep_jobs(points, ("spa", "apf"), (1, 2))
+    assert len(jobs) == 8 and {j.tag for j in jobs} == {"speed=0.25", "speed=1"}
+
+
+def test_odometry_localisation_without_noise_follows_the_true_run():
+    true = run_trial(empty_layout(), "straight", "exact", FAST)
+    odo = run_trial(empty_layout(), "straight", "exact", FAST.replace(localisation="odometry"))
+    assert odo.outcome == "success"
+    # Dead reckoning from quantised encoder counts drifts by well under a centimetre over 4 m.
+    assert np.abs(odo.poses[-1, :2] - true.poses[-1, :2]).max() < 0.01
+    with pytest.raises(ValueError, match="localisation"):
+        TrialParams(localisation="gps")
+
+
+def test_sweep_tables_hold_only_their_own_points_trials():
+    from omnilab.table2 import sweep
+
+    points = [("slow", FAST.replace(max_speed=0.5)), ("fast", FAST)]
+    tables = sweep(points, ("straight",), seeds=(1, 2), workers=1)
+    assert [label for label, _ in tables] == ["slow", "fast"]
+    for (_, p), (_, t) in zip(points, tables):
+        assert [r.seed for r in t.results("straight")] == [1, 2]
+        assert all(r.params == p for r in t.results("straight"))
