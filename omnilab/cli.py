@@ -164,7 +164,7 @@ def cmd_challenge(args: argparse.Namespace) -> int:
     result = run_trial(args.seed, args.method, args.perception, params, rec=rec, log_image_every=args.image_every)
     print_metrics(result)
     if rec is not None:
-        rec.flush()
+        viz.close(rec)
         print(f"rerun recording: {args.rrd}")
     if args.png is not None:
         from omnilab.viz.challenge import plot_trajectories
@@ -209,7 +209,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     params = _trial_params(args, calibration=fit.calibration, camera_calibration=truth)
     result = run_trial(args.seed, args.method, "camera", params, rec=rec, log_image_every=args.image_every)
     print_metrics(result)
-    rec.flush()
+    viz.close(rec)
     png = plot_trajectories([result], out / "demo_trajectory.png",
                             title=f"demo: {result.method}, camera perception, seed {result.seed}: {result.outcome}")
     print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: rerun {rrd})")

@@ -216,8 +216,7 @@ def test_viz_logs_apf_forces(tmp_path):
     viz.set_frame(rec, 0, 0.0)
     log_plan_result(rec, res, root="robot_apf")
     log_apf(rec, res.debug, safe_distance=0.6)
-    rec.flush()
-    rec.disconnect()
+    viz.close(rec)
     entities = viz.recorded_entities(path)
     for e in ("/robot_apf/apf/attraction", "/robot_apf/apf/repulsion", "/robot_apf/apf/force",
               "/plots_apf/apf/force", "/plots_apf/apf/local_minimum", "/robot/apf/safe_distance"):

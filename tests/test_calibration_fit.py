@@ -298,8 +298,7 @@ def test_calibration_recording_holds_image_markers_annulus_and_residuals(tmp_pat
     rec.send_blueprint(calibration_blueprint())
     log_rim(rec, detect_rim(image))
     log_calibration_fit(rec, image, det, res, error_table(res.calibration, px, fl))
-    rec.flush()
-    rec.disconnect()
+    viz.close(rec)
     ents = viz.recorded_entities(path)
     for e in ("/camera/image", "/camera/markers/detected", "/camera/markers/predicted",
               "/camera/calibration/annulus", "/camera/calibration/residuals",

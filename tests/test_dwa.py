@@ -304,8 +304,7 @@ def test_viz_logs_dwa_candidates_and_scores(tmp_path):
     rec = viz.new_recording("test_dwa", path)
     viz.set_frame(rec, 0, 0.0)
     log_plan_result(rec, PlanResult(res.command, res.debug))
-    rec.flush()
-    rec.disconnect()
+    viz.close(rec)
     entities = viz.recorded_entities(path)
     for e in ("/robot/dwa/candidates", "/robot/dwa/chosen", "/robot/dwa/points", "/plots/dwa/heading_deg",
               "/plots/dwa/dist", "/plots/dwa/velocity", "/plots/command/vx"):

@@ -357,8 +357,7 @@ def test_frames_and_overlays_are_logged_to_rerun(tmp_path):
     log_calibration_overlay(rec, CAL)
     viz.set_frame(rec, 0, 0.0)
     log_frame(rec, frame, CAL)
-    rec.flush()
-    rec.disconnect()
+    viz.close(rec)
     entities = viz.recorded_entities(path)
     for e in ("/camera/image", "/camera/labels", "/camera/overlay/annulus", "/camera/overlay/horizon",
               "/camera/overlay/distance_rings", "/camera/truth/obstacle_hits", "/robot/truth/scan"):

@@ -20,7 +20,7 @@ def test_log_vision_entities(tmp_path) -> None:
     log_mask_classes(rec)
     viz.set_frame(rec, 0, 0.0)
     log_vision(rec, result, frame.image)
-    rec.flush()
+    viz.close(rec)
     entities = viz.recorded_entities(path)
     for e in ("/camera/image", "/camera/masks", "/camera/masks/obstacles", "/camera/masks/boundary",
               "/camera/masks/goals", "/camera/scan_lines", "/camera/scan_hits", "/robot/scan",

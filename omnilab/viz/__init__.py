@@ -56,6 +56,12 @@ def new_recording(name: str, path: str | Path | None = None, *, recording_id: st
     return rec
 
 
+def close(rec: rr.RecordingStream) -> None:
+    """Flush and finish a recording, so that a file sink gets its footer and is complete."""
+    rec.flush()
+    rec.disconnect()
+
+
 def _in_kernel() -> bool:
     try:
         from IPython import get_ipython
