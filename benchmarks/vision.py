@@ -35,19 +35,23 @@ def frames(n: int) -> list[np.ndarray]:
     return out
 
 
-def time_stage(vision: Vision, images: list[np.ndarray], repeats: int) -> tuple[float, dict[str, float]]:
-    """Median wall time (s) per frame over ``repeats`` passes, and median per-stage times."""
+def time_stage(vision: Vision, images: list[np.ndarray], repeats: int) -> tuple[float, dict[str, float], float]:
+    """Median wall time (s) per frame over ``repeats`` passes, median per-stage times, and the
+    median CPU time (s) per frame (``time.process_time``: less disturbed by other processes on a
+    shared machine)."""
     for img in images[:2]:
         vision.process(img)  # warm up (tables are cached at construction already)
-    totals, stages = [], {s: [] for s in STAGES}
+    totals, cpu, stages = [], [], {s: [] for s in STAGES}
     for _ in range(repeats):
         for img in images:
+            c0 = time.process_time()
             t0 = time.perf_counter()
             res = vision.process(img)
             totals.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             for s in STAGES:
                 stages[s].append(res.timings[s])
-    return statistics.median(totals), {s: statistics.median(v) for s, v in stages.items()}
+    return statistics.median(totals), {s: statistics.median(v) for s, v in stages.items()}, statistics.median(cpu)
 
 
 def main() -> None:
@@ -60,12 +64,13 @@ def main() -> None:
     images = frames(args.frames)
     fast = Vision(cal, VisionParams())
     literal = Vision(cal, VisionParams(filter="literal"))
-    t_fast, st_fast = time_stage(fast, images, args.repeats)
-    t_lit, st_lit = time_stage(literal, images, 1)
+    t_fast, st_fast, cpu_fast = time_stage(fast, images, args.repeats)
+    t_lit, st_lit, _ = time_stage(literal, images, 1)
     print(f"{len(images)} frames {cal.image_width}x{cal.image_height}, cv2 threads {cv2.getNumThreads()}")
     print("per-stage medians (ms), fast filter:   " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_fast.items()))
     print("per-stage medians (ms), literal filter: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_lit.items()))
     print(f"vision_ms_median: {t_fast * 1e3:.3f} ms")
+    print(f"vision_cpu_ms_median: {cpu_fast * 1e3:.3f} ms (CPU time, process_time)")
     print(f"vision_literal_bfs_ms_median: {t_lit * 1e3:.1f} ms")
     print(f"vision_speedup_vs_literal: {t_lit / t_fast:.0f} x")
 

@@ -152,6 +152,21 @@ def filter_blobs_literal(
     return BlobFilter(mask, labels, sizes_a, seeded, keep, int(min_blob_px), order_a)
 
 
+def label_counts(labels: NDArray[np.integer], n: int) -> NDArray[np.int64]:
+    """(n,) int64 pixel count of each label 0..n-1 of a label image, from its runs.
+
+    In raster order a label image is long runs of one label (a blob's row segments, the
+    background between them), so the runs are found (where the label changes) and each
+    counted by its length: one comparison pass, far cheaper than a histogram of every pixel
+    (or OpenCV's full component statistics).
+    """
+    flat = labels.ravel()
+    start = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+    start = np.concatenate(([0], start))
+    length = np.diff(start, append=flat.size)
+    return np.bincount(flat[start], weights=length, minlength=n).astype(np.int64)
+
+
 def filter_blobs_fast(
     mask: NDArray, min_blob_px: int, seed_mask: NDArray | None = None,
     seed_index: NDArray[np.intp] | None = None,
@@ -166,9 +181,12 @@ def filter_blobs_fast(
     mask, seed_mask = _check_mask(mask, seed_mask, min_blob_px)
     # 16-bit labels are a little faster; an 8-connected mask has at most one blob per 2x2 cell.
     ltype = cv2.CV_16U if mask.size <= 4 * 65535 else cv2.CV_32S
-    n, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=ltype)
-    # Pixel counts from the mask pixels only (much cheaper than OpenCV's full statistics).
-    sizes = np.bincount(labels[mask], minlength=n).astype(np.int64)
+    m8 = mask.view(np.uint8)
+    if cv2.countNonZero(m8) == 0:  # nothing to label
+        n, labels = 1, np.zeros(mask.shape, np.uint16 if ltype == cv2.CV_16U else np.int32)
+    else:
+        n, labels = cv2.connectedComponents(m8, connectivity=8, ltype=ltype)
+    sizes = label_counts(labels, n)
     sizes[0] = 0
     if seed_mask is None and seed_index is None:
         seeded = np.ones(n, dtype=bool)

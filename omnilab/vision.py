@@ -3,14 +3,18 @@
 One call per frame, :func:`process_frame` (or :meth:`Vision.process`, which holds the
 per-calibration tables), turns a BGR omni image into a :class:`~omnilab.scan.Scan`:
 
-1. **Masks.** The image is converted to HSV ("the HSV color model is more resistant to shadows
+1. **Masks.** Colours are judged in HSV ("the HSV color model is more resistant to shadows
    or light" than RGB). Obstacles are black: V at most ``v_max`` (and, optionally, S at most
    ``s_max``), the paper's form. The team's variant, ``obstacle_method="adaptive_grey"``,
    thresholds the mean of B, G, R instead, at a level that adapts to the light (see
    :func:`obstacle_mask_grey`). The red boundary lines are a hue band that wraps through 0
    degrees; the blue and yellow goals are hue bands too. Only the calibration's annulus
    (``inner_radius_px <= r <= outer_radius_px``) is searched: the robot body inside and the
-   dark region outside the mirror rim are painted out.
+   dark region outside the mirror rim are painted out. Per frame, only what the scans need is
+   computed: V = max(B, G, R) needs no HSV conversion (:func:`value_at_most`), and the red
+   mask is needed only on the scan-line pixels, so only those are converted. The full red and
+   goal masks (identical, pixel for pixel, since HSV is per pixel) are computed on first use
+   from the frame's copy kept in the result (:class:`VisionResult`).
 2. **BFS noise filter** (:mod:`omnilab.bfs`): 8-connected blobs seeded inside
    ``seed_radius_px``; blobs of ``min_blob_px`` pixels or fewer are noise.
 3. **Scan lines.** ``n_lines`` radial lines (index 0 at the robot's front, counter-clockwise,
@@ -52,7 +56,7 @@ from omnilab.calibration import Calibration
 from omnilab.params import Params, ParamsError, check_positive, check_range
 from omnilab.scan import Scan, line_angles
 
-STAGES = ("hsv", "masks", "blobs", "scan", "boundary", "goals")
+STAGES = ("hsv", "masks", "blobs", "scan", "boundary")  # per-frame timings (the goal masks are lazy)
 
 
 @dataclass(frozen=True)
@@ -171,6 +175,21 @@ def obstacle_mask_hsv(s: NDArray[np.uint8], v: NDArray[np.uint8], v_max: int, s_
     return black if s_max >= 255 else cv2.bitwise_and(black, at_most(s, s_max))
 
 
+def value_at_most(image_bgr: NDArray[np.uint8], level: int, region: NDArray[np.uint8] | None = None
+                  ) -> NDArray[np.uint8]:
+    """(h, w) uint8 1/0: HSV's V = max(B, G, R) <= level (and inside ``region``, 1/0, when
+    given), without the HSV conversion.
+
+    Every channel above ``level`` becomes 255 (one threshold over all channels); packing that
+    0/255 image into 16-bit BGR565 keeps some bits of every 255 channel, so a pixel packs to 0
+    exactly when none of its channels was above.
+    """
+    above = cv2.threshold(image_bgr, level, 255, cv2.THRESH_BINARY)[1]
+    packed = cv2.cvtColor(above, cv2.COLOR_BGR2BGR565).view(np.uint16)[..., 0]  # (h, w)
+    below = cv2.compare(packed, 0, cv2.CMP_EQ)  # 255/0
+    return cv2.min(below, region) if region is not None else at_least(below, 1)
+
+
 def grey_mean(image_bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """(H, W) uint8: the team's grey level, the mean of B, G and R (rounded)."""
     return cv2.transform(image_bgr, np.full((1, 3), 1.0 / 3.0))
@@ -236,10 +255,20 @@ class VisionGeometry:
     seed_index: NDArray[np.intp] | None  # flat ROI indices of the seed region; None = all
     seed_mask: NDArray[np.bool_] | None  # (h, w) the same as a mask; None = all
     lines: ScanLines
+    line_in_annulus: NDArray[np.bool_]  # (N, S) the annulus at each scan-line pixel (False for padding)
+    line_map: NDArray[np.int16]  # (N, S, 2) (col, row) ROI px of each scan-line pixel (cv2.remap map)
 
     def crop(self, image: NDArray) -> NDArray:
         r0, r1, c0, c1 = self.roi
         return image[r0:r1, c0:c1]
+
+    def on_lines(self, roi_image: NDArray) -> NDArray:
+        """(N, S[, C]) the values of a ROI image at the scan-line pixels (``lines.index``).
+
+        The same as ``np.take(roi_image.reshape(-1, C), lines.index, axis=0)``, but a
+        nearest-neighbour ``cv2.remap`` on integer coordinates is an exact gather, and faster.
+        """
+        return cv2.remap(roi_image, self.line_map, None, cv2.INTER_NEAREST)
 
     def full(self, roi_mask: NDArray) -> NDArray[np.bool_]:
         """A (H, W) bool image from a ROI mask (zero outside the ROI)."""
@@ -324,8 +353,13 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
         seed_index = np.flatnonzero(seed_mask)
     lines = _scan_lines(cal, n_lines, sample_step_px, (r0, r1, c0, c1), pad_index, max_range)
     annulus = ann.astype(np.uint8)
+    line_in_annulus = ann.ravel()[lines.index]
+    line_row, line_col = np.divmod(lines.index, c1 - c0)
+    line_map = np.stack([line_col, line_row], axis=-1).astype(np.int16)
+    for a in (line_in_annulus, line_map):
+        a.setflags(write=False)
     return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(ann.sum()),
-                          seed_index, seed_mask, lines)
+                          seed_index, seed_mask, lines, line_in_annulus, line_map)
 
 
 # -- results ------------------------------------------------------------------------------------
@@ -351,14 +385,16 @@ class VisionResult:
     Masks are held in the annulus's bounding box (``geometry.roi``); the properties give them
     as full (H, W) bool images. ``ok`` is False when the frame was unusable (``problem`` says
     why); the scan is then empty (all inf) and must not be driven on.
+
+    The colour masks (``boundary_roi``, ``blue_roi``, ``yellow_roi``) are not needed by the
+    scans (the boundary scan converts only the scan-line pixels), so they are computed on
+    first use from ``image_roi``, the frame's own copy of its pixels in the ROI.
     """
 
     geometry: VisionGeometry
     params: VisionParams
     obstacle_roi: NDArray[np.uint8]  # (h, w) 0/1 binarised obstacle mask inside the annulus
-    boundary_roi: NDArray[np.uint8]  # (h, w) 0/1 red boundary mask
-    blue_roi: NDArray[np.uint8]  # (h, w) 0/1 blue goal mask
-    yellow_roi: NDArray[np.uint8]  # (h, w) 0/1 yellow goal mask
+    image_roi: NDArray[np.uint8]  # (h, w, 3) BGR: a copy of the frame in the ROI
     blobs: BlobFilter  # on the ROI
     scan: Scan
     hit_index: NDArray[np.int64]  # (N,) index along each line of its first obstacle pixel, -1 none
@@ -367,6 +403,33 @@ class VisionResult:
     timings: dict[str, float] = field(default_factory=dict)  # s per stage, plus "total"
     ok: bool = True
     problem: str = ""
+
+    @functools.cached_property
+    def hsv_roi(self) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
+        """(H, S, V) planes of ``image_roi`` (:func:`to_hsv`)."""
+        return to_hsv(self.image_roi)
+
+    def _colour_roi(self, lo_deg: float, hi_deg: float, s_min: int, v_min: int) -> NDArray[np.uint8]:
+        mask = colour_mask(*self.hsv_roi, lo_deg, hi_deg, s_min, v_min)
+        return cv2.bitwise_and(mask, self.geometry.annulus)
+
+    @functools.cached_property
+    def boundary_roi(self) -> NDArray[np.uint8]:
+        """(h, w) 0/1 red boundary mask inside the annulus."""
+        p = self.params
+        return self._colour_roi(p.red_hue_lo, p.red_hue_hi, p.red_s_min, p.red_v_min)
+
+    @functools.cached_property
+    def blue_roi(self) -> NDArray[np.uint8]:
+        """(h, w) 0/1 blue goal mask inside the annulus."""
+        p = self.params
+        return self._colour_roi(p.blue_hue_lo, p.blue_hue_hi, p.goal_s_min, p.goal_v_min)
+
+    @functools.cached_property
+    def yellow_roi(self) -> NDArray[np.uint8]:
+        """(h, w) 0/1 yellow goal mask inside the annulus."""
+        p = self.params
+        return self._colour_roi(p.yellow_hue_lo, p.yellow_hue_hi, p.goal_s_min, p.goal_v_min)
 
     @functools.cached_property
     def goals(self) -> tuple[GoalSighting, GoalSighting]:
@@ -464,23 +527,27 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     p = params
     geom = geometry or vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range)
     timings: dict[str, float] = {}
-    roi = geom.crop(image)
+    lines = geom.lines
+    ann = geom.annulus
 
     t0 = time.perf_counter()
-    h, s, v = to_hsv(roi)
+    roi = geom.crop(image).copy()  # the result's own copy, for the lazy colour masks
+    # HSV of the scan-line pixels only: all the boundary scan needs (HSV is per pixel).
+    h_line, s_line, v_line = to_hsv(geom.on_lines(roi))
     t1 = time.perf_counter()
     timings["hsv"] = t1 - t0
 
-    ann = geom.annulus
-    if p.obstacle_method == "hsv":
-        black = obstacle_mask_hsv(s, v, p.v_max, p.s_max)
-        threshold = float(p.v_max)
-    else:
+    # Only the 0/1 annulus is searched: the robot body and the rim are painted out.
+    if p.obstacle_method == "adaptive_grey":
         black, threshold = obstacle_mask_grey(roi, p.grey_level, p.grey_offset, ann)
-    # AND with the 0/1 annulus: the robot body and the rim are painted out.
-    black = cv2.bitwise_and(black, ann)
-    sv_red = cv2.bitwise_and(cv2.bitwise_and(at_least(s, p.red_s_min), at_least(v, p.red_v_min)), ann)
-    red = cv2.bitwise_and(hue_band(h, p.red_hue_lo, p.red_hue_hi), sv_red)
+        black = cv2.bitwise_and(black, ann)
+    elif p.s_max >= 255:  # the paper's V <= v_max alone: no HSV conversion needed
+        black, threshold = value_at_most(roi, p.v_max, ann), float(p.v_max)
+    else:
+        _, s, v = to_hsv(roi)
+        black = cv2.bitwise_and(obstacle_mask_hsv(s, v, p.v_max, p.s_max), ann)
+        threshold = float(p.v_max)
+    red_line = colour_mask(h_line, s_line, v_line, p.red_hue_lo, p.red_hue_hi, p.red_s_min, p.red_v_min)
     t2 = time.perf_counter()
     timings["masks"] = t2 - t1
 
@@ -499,25 +566,15 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t3 = time.perf_counter()
     timings["blobs"] = t3 - t2
 
-    lines = geom.lines
-    hits = blobs.keep[np.take(blobs.labels.ravel(), lines.index)]
+    hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
     ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run)
     t4 = time.perf_counter()
     timings["scan"] = t4 - t3
 
-    red_hits = np.take(red.ravel(), lines.index).view(bool)
+    red_hits = red_line.view(bool) & geom.line_in_annulus
     b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range)
     t5 = time.perf_counter()
     timings["boundary"] = t5 - t4
-
-    if (p.goal_s_min, p.goal_v_min) == (p.red_s_min, p.red_v_min):
-        sv_goal = sv_red
-    else:
-        sv_goal = cv2.bitwise_and(cv2.bitwise_and(at_least(s, p.goal_s_min), at_least(v, p.goal_v_min)), ann)
-    blue = cv2.bitwise_and(hue_band(h, p.blue_hue_lo, p.blue_hue_hi), sv_goal)
-    yellow = cv2.bitwise_and(hue_band(h, p.yellow_hue_lo, p.yellow_hue_hi), sv_goal)
-    t6 = time.perf_counter()
-    timings["goals"] = t6 - t5
 
     if not ok:
         ranges = b_ranges = np.full(lines.n, np.inf)
@@ -525,8 +582,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     scan = Scan(angles=lines.angles, ranges=ranges, boundary=b_ranges, max_range=p.max_range,
                 time=time_s, hit_px=hit_px, boundary_px=b_px)
     timings["total"] = time.perf_counter() - t_start
-    return VisionResult(geom, p, black, red, blue, yellow, blobs, scan, hit_index, b_index,
-                        threshold, timings, ok, problem)
+    return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem)
 
 
 class Vision:
