@@ -1,7 +1,8 @@
 """Time of one SPA step (and one IDWA step) on 120-line scans from the simulator's exact sensor.
 
 Scans: seed-0..4 layouts seen from 40 poses along the start-destination line (the real mix of
-free areas). Reports medians over repeated steps (the machine is shared and noisy). For the ratio
+free areas). Reports medians over repeated steps (the machine is shared and noisy), and the CPU
+time per SPA step (time.process_time, less sensitive to other processes). For the ratio
 the benchmark keeps a straightforward reference of the width computation (Eq. 11 with Python
 loops over the i*j line pairs of every free area), timed in the same run against the vectorised
 :func:`omnilab.planning.idwa.chord_width` on the same areas, and the area-by-area
@@ -53,6 +54,18 @@ def reference_width(r_right, a_right, r_left, a_left) -> float:
     return best
 
 
+def cpu_ms_per_call(fn, items, repeat: int = 5) -> float:
+    """Median over ``repeat`` passes of the CPU time (ms) per call: steadier than wall time on
+    a shared machine."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        for it in items:
+            fn(it)
+        times.append((time.process_time() - t0) / len(items))
+    return 1e3 * float(np.median(times))
+
+
 def median_ms(fn, items, repeat: int = 5) -> float:
     times = []
     for _ in range(repeat):
@@ -73,6 +86,7 @@ def main() -> None:
         spa.step(scan, goal, v0, 0.05)
     spa_ms = median_ms(lambda c: spa.step(c[0], c[1], v0, 0.05), cases)
     idwa_ms = median_ms(lambda c: idwa.step(c[0], c[1], v0, 0.05), cases)
+    spa_cpu_ms = cpu_ms_per_call(lambda c: spa.step(c[0], c[1], v0, 0.05), cases * 5)
     # Eq. 11 on 15 x 15 line pairs (chord_lines = 15), vectorised against the reference loops.
     rng = np.random.default_rng(0)
     pairs = [(rng.uniform(0.3, 2.5, 15), -np.arange(1, 16) * 0.0524, rng.uniform(0.3, 2.5, 15),
@@ -94,6 +108,7 @@ def main() -> None:
     print(f"scans: {len(cases)} (120 lines each)")
     print(f"spa_step_ms_median: {spa_ms:.3f} ms")
     print(f"idwa_step_ms_median: {idwa_ms:.3f} ms")
+    print(f"spa_step_cpu_ms_median: {spa_cpu_ms:.3f} ms (CPU time per step)")
     print(f"chord_width_ms_median: {vec_ms:.4f} ms")
     print(f"chord_width_reference_ms_median: {ref_ms:.4f} ms")
     print(f"chord_width_speedup: {ref_ms / vec_ms:.1f} x")

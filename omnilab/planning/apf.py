@@ -32,6 +32,7 @@ last steps, as between two obstacles (Fig. 11(a)).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
@@ -101,26 +102,39 @@ class Repulsors:
     @property
     def directions(self) -> Array:
         """(K, 2) unit vectors from the robot towards each obstacle."""
-        return np.stack([np.cos(self.angles), np.sin(self.angles)], axis=-1)
+        out = np.empty((self.angles.shape[0], 2))
+        np.cos(self.angles, out=out[:, 0])
+        np.sin(self.angles, out=out[:, 1])
+        return out
 
 
 def repulsors(scan: Scan, params: APFParams) -> Repulsors:
     """The lines within d_s that repel: the closest obstacle and the closest boundary line
     (``repulsion="closest"``) or all of them (``"all"``)."""
-    angles, dists, kinds = [], [], []
-    for kind, ranges in ((OBSTACLE, scan.ranges), (BOUNDARY, scan.boundary)):
-        if kind == BOUNDARY and params.boundary_gain == 0:
-            continue
+    kinds = (OBSTACLE, BOUNDARY) if params.boundary_gain != 0 else (OBSTACLE,)
+    if params.repulsion == "closest":  # one argmin per kind: the first closest line, if within d_s
+        lines = []
+        for kind in kinds:
+            ranges = scan.boundary if kind == BOUNDARY else scan.ranges
+            k = int(ranges.argmin())
+            if ranges[k] <= params.safe_distance:
+                lines.append((kind, k))
+        return Repulsors(angles=np.array([scan.angles[k] for _, k in lines], dtype=float),
+                         distances=np.array([(scan.boundary if kd == BOUNDARY else scan.ranges)[k]
+                                             for kd, k in lines], dtype=float),
+                         kind=np.array([kd for kd, _ in lines], dtype=np.int8),
+                         gain=np.array([params.boundary_gain if kd == BOUNDARY else 1.0 for kd, _ in lines],
+                                       dtype=float))
+    angles, dists, kind_list = [], [], []
+    for kind in kinds:
+        ranges = scan.boundary if kind == BOUNDARY else scan.ranges
         near = np.flatnonzero(ranges <= params.safe_distance)
-        if near.size and params.repulsion == "closest":
-            near = near[[int(np.argmin(ranges[near]))]]
         angles.append(scan.angles[near])
         dists.append(ranges[near])
-        kinds.append(np.full(near.size, kind, dtype=np.int8))
-    kind = np.concatenate(kinds) if kinds else np.zeros(0, dtype=np.int8)
-    return Repulsors(angles=np.concatenate(angles) if angles else np.zeros(0),
-                     distances=np.concatenate(dists) if dists else np.zeros(0), kind=kind,
-                     gain=np.where(kind == BOUNDARY, params.boundary_gain, 1.0))
+        kind_list.append(np.full(near.size, kind, dtype=np.int8))
+    kind_a = np.concatenate(kind_list)
+    return Repulsors(angles=np.concatenate(angles), distances=np.concatenate(dists), kind=kind_a,
+                     gain=np.where(kind_a == BOUNDARY, params.boundary_gain, 1.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,15 +161,15 @@ class ApfDebug:
 
 
 def _turn(attraction: Array, force: Array) -> float:
-    if np.hypot(*attraction) == 0 or np.hypot(*force) == 0:
+    ax, ay, fx, fy = *attraction.tolist(), *force.tolist()
+    if (ax == 0 and ay == 0) or (fx == 0 and fy == 0):  # a zero norm
         return 0.0
-    cross = attraction[0] * force[1] - attraction[1] * force[0]
-    return float(np.arctan2(cross, attraction @ force))
+    return float(np.arctan2(ax * fy - ay * fx, attraction @ force))
 
 
 def _local_minimum(attraction: Array, force: Array, ratio: float) -> bool:
-    att = float(np.hypot(*attraction))
-    return att > 0 and float(np.hypot(*force)) < ratio * att
+    att, f = np.hypot([attraction[0], force[0]], [attraction[1], force[1]]).tolist()
+    return att > 0 and f < ratio * att
 
 
 def khatib_forces(goal_robot: Array, scan: Scan, params: APFParams) -> ApfDebug:
@@ -196,7 +210,7 @@ def apf_protect(v_new_robot: Array, scan: Scan, params: APFParams) -> tuple[Arra
       velocity is ``|v_new| F/|F|``. (``repulsion`` is ignored: the team used all lines.)
     """
     v_new = np.asarray(v_new_robot, dtype=float).reshape(-1)[:2]
-    if v_new.shape != (2,) or not np.isfinite(v_new).all():
+    if v_new.shape != (2,) or not all(map(math.isfinite, v_new.tolist())):
         raise ValueError(f"apf_protect: v_new_robot must be 2 finite numbers (m/s), got {v_new_robot!r}")
     if params.form == "paper":
         attraction = params.alpha * v_new

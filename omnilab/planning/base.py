@@ -9,6 +9,7 @@ are always finite and within the configured :class:`VelocityLimits`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -57,15 +58,21 @@ STOP = Command()
 
 
 def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> Command:
-    """Clamp (vx, vy, omega) into ``limits``; anything non-finite becomes a stop."""
-    a = np.asarray(v.as_array() if isinstance(v, Command) else v, dtype=float).reshape(3)
-    if not np.all(np.isfinite(a)):
+    """Clamp (vx, vy, omega) into ``limits``; anything non-finite becomes a stop.
+
+    Three numbers: plain floats and :mod:`math` (numpy only to accept any 3-element input); the
+    speed norm is ``np.hypot``'s, so results are bit-identical to the array form."""
+    if isinstance(v, Command):
+        vx, vy, omega = v.vx, v.vy, v.omega
+    else:
+        vx, vy, omega = np.asarray(v, dtype=float).reshape(3).tolist()
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
         return STOP
-    speed = float(np.hypot(a[0], a[1]))
+    speed = float(np.hypot(vx, vy))
     if speed > limits.max_speed:
-        a[:2] *= limits.max_speed / speed
-    a[2] = float(np.clip(a[2], -limits.max_omega, limits.max_omega))
-    return Command(float(a[0]), float(a[1]), float(a[2]))
+        scale = limits.max_speed / speed
+        vx, vy = vx * scale, vy * scale
+    return Command(vx, vy, min(max(omega, -limits.max_omega), limits.max_omega))
 
 
 @dataclass(frozen=True, eq=False)

@@ -69,7 +69,8 @@ Scans must have evenly spaced lines (:func:`omnilab.scan.line_angles`).
 
 from __future__ import annotations
 
-import dataclasses
+import bisect
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -305,21 +306,48 @@ def deflection_angles(d: Array, angle: Array, r: float, rule: str, side: int) ->
     if rule == "asin":
         out = np.arcsin(np.minimum(r / d, 1.0))
         return (out, out) if side == 0 else out
-    # The angle, seen from the line direction u = (cos a, sin a), of p - q for each body corner
-    # q = r (sx, sy): atan2(cross(u, p - q), dot(u, p - q)), with dot = d - u.q and
-    # cross = -(cross(u, q)) because p is along u. P = r (c + s), M = r (c - s).
     c, s = np.cos(angle), np.sin(angle)
-    big_p, big_m = r * (c + s), r * (c - s)
-    rel = (np.arctan2(-big_m, d - big_p), np.arctan2(-big_p, d + big_m),
-           np.arctan2(big_m, d + big_p), np.arctan2(big_p, d - big_m))
-    half_pi = 0.5 * np.pi
-    inside = np.maximum(np.abs(d * c), np.abs(d * s)) <= r  # already within the body (+ clearance)
-    floor = inside * half_pi
-    cw = np.maximum(np.minimum(np.maximum(np.maximum(rel[0], rel[1]), np.maximum(rel[2], rel[3])), half_pi), floor)
-    ccw = np.maximum(np.minimum(-np.minimum(np.minimum(rel[0], rel[1]), np.minimum(rel[2], rel[3])), half_pi), floor)
+    if np.shape(d) != c.shape:
+        d, c, s = np.broadcast_arrays(d, c, s)
+    cw, ccw = _square_cones(d, _square_terms(c, s, r), r)
     if side == 0:
         return cw, ccw
     return ccw if side > 0 else cw
+
+
+def _square_terms(c: Array, s: Array, r: float) -> Array:
+    """(9, ...) the distance-free terms of the square rule for lines of direction (c, s): the
+    four corners' numerators, their offsets to the line distance, and max(|c|, |s|).
+
+    The angle, seen from the line direction u = (cos a, sin a), of p - q for each body corner
+    q = r (sx, sy) is atan2(cross(u, p - q), dot(u, p - q)), with dot = d - u.q and
+    cross = -(cross(u, q)) because p is along u. P = r (c + s), M = r (c - s)."""
+    big_p, big_m = r * (c + s), r * (c - s)
+    return np.array([-big_m, -big_p, big_m, big_p, -big_p, big_m, big_p, -big_m, np.maximum(np.abs(c), np.abs(s))])
+
+
+def _square_cones(d: Array, terms: Array, r: float) -> tuple[Array, Array]:
+    """The square rule's (clockwise, counter-clockwise) clearance angles of points at distance
+    ``d`` (m, >= 0) along lines with :func:`_square_terms` ``terms``: the four corners at once
+    (one arctan2 over (4, ...)); a point within the body (+ clearance) gets pi/2."""
+    rel = np.arctan2(terms[:4], d + terms[4:8])
+    half_pi = 0.5 * np.pi
+    floor = (d * terms[8] <= r) * half_pi  # max(|d c|, |d s|) <= r: already within the body
+    cw = np.maximum(np.minimum(rel.max(axis=0), half_pi), floor)
+    ccw = np.maximum(np.minimum(-rel.min(axis=0), half_pi), floor)
+    return cw, ccw
+
+
+@functools.lru_cache(maxsize=16)
+def _square_table(n: int, angle0: float, res: float, r: float, k_max: int) -> Array:
+    """(9, N, N + 2 k_max + 1) :func:`_square_terms` of the line ``o`` lines from an area's first
+    line ``s``, at angle ``o res + (angle0 + s res)`` (o from -k_max to N + k_max, column
+    ``o + k_max``): the same angles :func:`area_bounds` would compute, once per scan geometry."""
+    offset = np.arange(-k_max, n + k_max + 1)[None, :]
+    angle = offset * res + (angle0 + np.arange(n)[:, None] * res)
+    table = _square_terms(np.cos(angle), np.sin(angle), r)
+    table.setflags(write=False)
+    return table
 
 
 def _wrap(a: float) -> float:
@@ -358,6 +386,91 @@ def _area_record(s: int, length: int, a_s: float, t_rel: float, c_rel: float, ha
     )
 
 
+# lo, hi, width, chord (a_r, d_r, a_l, d_l) or None, bind_lo, bind_hi (angle, distance): see area_bounds
+Bounds = tuple[float, float, float, tuple[float, float, float, float] | None, tuple[float, float], tuple[float, float]]
+
+
+@functools.lru_cache(maxsize=16)
+def _chord_cosines(n: int, res: float, k_max: int) -> Array:
+    """(k_max, N + k_max) cos of the angle between a line ``i + 1`` lines clockwise of an area's
+    first line and one ``o`` lines counter-clockwise of it (Eq. 10's theta_k), computed as
+    :func:`area_bounds` would: ``cos(o res - (-1 - i) res)``."""
+    table = np.cos(np.arange(n + k_max)[None, :] * res - (-1 - np.arange(k_max))[:, None] * res)
+    table.setflags(write=False)
+    return table
+
+
+def area_bounds(d: Array, windows: list[tuple[Runs, float]], angle0: float, res: float,
+                p: IDWAParams) -> list[dict[int, Bounds]]:
+    """The geometry of every bounded free area of several windows, in one batch (Eqs. 10-14).
+
+    ``d`` (N,) m effective ranges, ``windows`` the (merged runs, distance) of each window, line
+    ``k`` at ``angle0 + k res``. For each window a dict from the index of a free run to its
+    bounds, angles relative to the run's first line: the admissible heading interval
+    ``(lo, hi)`` (both edges cleared, Eq. 14), Eq. 11's width and the chord's two points
+    (``(a_r, d_r, a_l, d_l)``; None when the width is unbounded: the area spans more than 180
+    degrees) and the binding lines ``(angle, distance)`` of each side. The sector plays no part:
+    one batch serves a window's first look, its widened look and the fallback. The bounding
+    lines of all areas are padded to the longest side (at most ``chord_lines``) by repeating
+    their last line (duplicates change no min or max) and computed at once (A x K lines,
+    A x K x K chords). A window with nothing blocked has no bounded area (an empty dict).
+    """
+    n = d.shape[0]
+    todo = []  # (window, run index, s, length, kr, kl)
+    for w, ((starts, lengths, values), _) in enumerate(windows):
+        m = len(starts)
+        if m == 1:
+            continue
+        for k in range(m):
+            if values[k]:
+                continue
+            kb = lengths[(k - 1) % m] if m > 2 else lengths[(k + 1) % m] // 2
+            kb_l = lengths[(k + 1) % m] if m > 2 else max(1, lengths[(k + 1) % m] - kb)
+            todo.append((w, k, starts[k], lengths[k], max(1, min(p.chord_lines, kb)),
+                         max(1, min(p.chord_lines, kb_l))))
+    out: list[dict[int, Bounds]] = [{} for _ in windows]
+    if not todo:
+        return out
+    # Each window's lines, merged (short free) lines counted as blocked at the window edge.
+    dc = np.minimum(d, np.array([dist for _, dist in windows])[:, None])  # (W, N)
+    big_k = max(max(t[4:]) for t in todo)
+    w_a, _, s_a, len_a, kr_a, kl_a = np.array(todo).T[:, :, None]  # (A, 1) each
+    # Pad each side to K lines by repeating its last line (duplicates change no min or max).
+    steps = np.arange(big_k)
+    # Lines clockwise of the area (-1, -2, ...) then counter-clockwise (length, length + 1, ...),
+    # in lines from its first line: (A, 2K).
+    st_r, off_l = np.minimum(steps, kr_a - 1), len_a + np.minimum(steps, kl_a - 1)
+    offset = np.concatenate([-1 - st_r, off_l], axis=1)
+    a_rl = offset * res  # rad, rel. to a_s
+    d_rl = dc[w_a, (s_a + offset) % n]
+    r = p.robot_half_width + p.clearance
+    if p.deflection == "square":  # the lines' distance-free terms from the cached table
+        cw, ccw = _square_cones(d_rl, _square_table(n, angle0, res, r, p.chord_lines)[:, s_a, offset + p.chord_lines], r)
+    else:
+        cw, ccw = deflection_angles(d_rl, a_rl + (angle0 + s_a * res), r, p.deflection, side=0)
+    a_r, a_l, d_r, d_l = a_rl[:, :big_k], a_rl[:, big_k:], d_rl[:, :big_k], d_rl[:, big_k:]
+    bounds_r = a_r + cw[:, :big_k]
+    bounds_l = a_l - ccw[:, big_k:]
+    dr3, dl3 = d_r[:, :, None], d_l[:, None, :]
+    cos_t = _chord_cosines(n, res, p.chord_lines)[st_r[:, :, None], off_l[:, None, :]]  # cos(a_l - a_r)
+    d2 = (dr3 * dr3 + dl3 * dl3 - 2.0 * dr3 * dl3 * cos_t).reshape(len(todo), -1)
+    lo_a, hi_a, w2_a = np.array([bounds_r.max(axis=1), bounds_l.min(axis=1), d2.min(axis=1)]).tolist()
+    ir_a, il_a, kk_a = np.array([bounds_r.argmax(axis=1), bounds_l.argmin(axis=1), d2.argmin(axis=1)]).tolist()
+    a_list, d_list = a_rl.tolist(), d_rl.tolist()
+    for q, (w, k, _, length, _, _) in enumerate(todo):
+        lo, hi, a_q, d_q = lo_a[q], hi_a[q], a_list[q], d_list[q]
+        ir, il = ir_a[q], big_k + il_a[q]
+        if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
+            lo = hi = 0.5 * (lo + hi)
+        if (length + 1) * res > math.pi:  # the chord would pass behind the robot: never narrow
+            width, chord = math.inf, None
+        else:
+            ci, cj = divmod(kk_a[q], big_k)
+            width, chord = math.sqrt(max(w2_a[q], 0.0)), (a_q[ci], d_q[ci], a_q[big_k + cj], d_q[big_k + cj])
+        out[w][k] = (lo, hi, width, chord, (a_q[ir], d_q[ir]), (a_q[il], d_q[il]))
+    return out
+
+
 def free_areas(
     d: Array,
     runs: Runs,
@@ -368,20 +481,20 @@ def free_areas(
     half_sector: float,
     target: float,
     p: IDWAParams,
+    bounds: dict[int, Bounds] | None = None,
 ) -> list[FreeArea]:
     """The free areas of one window whose free lines meet the sector ``center +- half_sector``.
 
     ``d`` (N,) m effective ranges, ``runs`` the window's merged runs (:func:`classify`), line ``k``
     at ``angle0 + k res``. Each area carries its width (Eq. 11), its admissible heading interval
     and its heading towards ``target`` (Eqs. 12-14) and its cost (Fig. 17's priority).
-    Batched: the bounding lines of all areas are padded to ``chord_lines`` and computed at once
-    (A x K lines, A x K x K chords).
+    The geometry comes batched from :func:`area_bounds` (pass ``bounds``, this window's dict,
+    when it was already computed for the frame; otherwise it is computed here).
     """
     n = d.shape[0]
     starts, lengths, values = runs
     m = len(starts)
-    nan_chord = np.full((2, 2), np.nan)
-    todo = []  # (k, s, length, a_s, c_rel, t_rel, kr, kl)
+    inside = []  # (k, s, length, a_s, c_rel, t_rel) of the free runs that meet the sector
     for k in range(m):
         if values[k]:
             continue
@@ -398,55 +511,23 @@ def free_areas(
             continue
         if m == 1:  # nothing blocked anywhere: one unbounded area
             return [_area_record(s, length, a_s, t_rel, c_rel, half_sector, c_rel - half_sector,
-                                 c_rel + half_sector, math.inf, nan_chord, None, None, res, p)]
-        kb = lengths[(k - 1) % m] if m > 2 else lengths[(k + 1) % m] // 2
-        kb_l = lengths[(k + 1) % m] if m > 2 else max(1, lengths[(k + 1) % m] - kb)
-        todo.append((s, length, a_s, c_rel, t_rel, max(1, min(p.chord_lines, kb)),
-                     max(1, min(p.chord_lines, kb_l))))
-    if not todo:
+                                 c_rel + half_sector, math.inf, np.full((2, 2), np.nan), None, None, res, p)]
+        inside.append((k, s, length, a_s, c_rel, t_rel))
+    if not inside:
         return []
-    dc = np.minimum(d, distance)  # merged (short free) lines count as blocked at the window edge
-    big_k = max(max(t[5], t[6]) for t in todo)
-    arr = np.array([t[:2] + t[5:7] for t in todo], dtype=float)  # (A, 4): s, length, kr, kl
-    as_a = np.array([t[2] for t in todo])
-    steps = np.arange(big_k, dtype=float)[None, :]
-    # Pad each side to K lines by repeating its last line (duplicates change no min or max).
-    st_r = np.minimum(steps, arr[:, 2:3] - 1.0)  # (A, K)
-    st_l = np.minimum(steps, arr[:, 3:4] - 1.0)
-    a_r = -(st_r + 1.0) * res  # rel. to a_s, clockwise of the area
-    a_l = (arr[:, 1:2] + st_l) * res  # counter-clockwise of the area
-    idx_r = (arr[:, 0:1] - 1.0 - st_r).astype(np.intp) % n
-    idx_l = (arr[:, 0:1] + arr[:, 1:2] + st_l).astype(np.intp) % n
-    d_r, d_l = dc[idx_r], dc[idx_l]
-    r = p.robot_half_width + p.clearance
-    both = deflection_angles(np.concatenate([d_r, d_l], axis=1), np.concatenate([a_r, a_l], axis=1) + as_a[:, None],
-                             r, p.deflection, side=0)
-    bounds_r = a_r + both[0][:, :big_k]
-    bounds_l = a_l - both[1][:, big_k:]
-    ir, il = bounds_r.argmax(axis=1), bounds_l.argmin(axis=1)
-    rows = np.arange(len(todo))
-    lo_a, hi_a = bounds_r[rows, ir], bounds_l[rows, il]
-    dr3, dl3 = d_r[:, :, None], d_l[:, None, :]
-    d2 = (dr3 * dr3 + dl3 * dl3 - 2.0 * dr3 * dl3 * np.cos(a_l[:, None, :] - a_r[:, :, None])).reshape(len(todo), -1)
-    kk = d2.argmin(axis=1)
-    ci, cj = np.divmod(kk, big_k)
-    width_a = np.sqrt(np.maximum(d2[rows, kk], 0.0))
-    lists = [x.tolist() for x in (lo_a, hi_a, width_a, ci, cj, ir, il)]
+    if bounds is None:
+        bounds = area_bounds(d, [(runs, distance)], angle0, res, p)[0]
     out: list[FreeArea] = []
-    for q, (s, length, a_s, c_rel, t_rel, _, _) in enumerate(todo):
-        lo, hi, width, i, j, i_r, i_l = (x[q] for x in lists)
-        if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
-            lo = hi = 0.5 * (lo + hi)
-        if (length + 1) * res > math.pi:  # the chord would pass behind the robot: never narrow
-            width, chord = math.inf, nan_chord
+    nan_chord = None
+    for k, s, length, a_s, c_rel, t_rel in inside:
+        lo, hi, width, ch, (bar, bdr), (bal, bdl) = bounds[k]
+        if ch is None:
+            nan_chord = chord = np.full((2, 2), np.nan) if nan_chord is None else nan_chord
         else:
-            ar, al = a_s + float(a_r[q, i]), a_s + float(a_l[q, j])
-            dri, dlj = float(d_r[q, i]), float(d_l[q, j])
+            ar, dri, al, dlj = a_s + ch[0], ch[1], a_s + ch[2], ch[3]
             chord = np.array([[dri * math.cos(ar), dri * math.sin(ar)], [dlj * math.cos(al), dlj * math.sin(al)]])
-        bind_lo = (a_s + float(a_r[q, i_r]), float(d_r[q, i_r]))
-        bind_hi = (a_s + float(a_l[q, i_l]), float(d_l[q, i_l]))
         out.append(_area_record(s, length, a_s, t_rel, c_rel, half_sector, lo, hi, width, chord,
-                                bind_lo, bind_hi, res, p))
+                                (a_s + bar, bdr), (a_s + bal, bdl), res, p))
     return out
 
 
@@ -580,23 +661,51 @@ def choose_area(areas: list[FreeArea], previous: float | None, p: IDWAParams, re
 
 def classify(d: Array, distance: float, p: IDWAParams) -> tuple[NDArray[np.bool_], Runs]:
     """One window's lines against ``distance`` (m): the merged blocked mask (N,) and its runs."""
+    return classify_windows(d, (distance,), p)[0]
+
+
+def classify_windows(d: Array, distances: tuple[float, ...], p: IDWAParams) -> list[tuple[NDArray[np.bool_], Runs]]:
+    """:func:`classify` for several windows at once: one vectorised pass finds the circular runs
+    of every window's raw blocked mask (W, N); the short runs are then merged per window
+    (:func:`merge_runs`). A window whose runs need no merging keeps its raw mask."""
     n = d.shape[0]
-    runs = merge_runs(circular_runs(d < distance), n, p.min_free_run, p.min_blocked_run)
-    return runs_mask(runs, n), runs
+    raw = d[None, :] < np.array(distances)[:, None]  # (W, N)
+    change = np.empty_like(raw)
+    change[:, 0] = raw[:, 0] != raw[:, -1]
+    np.not_equal(raw[:, 1:], raw[:, :-1], out=change[:, 1:])
+    flat = change.ravel().nonzero()[0]
+    at = flat.tolist()
+    vals = raw.ravel()[flat].tolist()
+    first = raw[:, 0].tolist()
+    out = []
+    q = 0
+    for w in range(len(distances)):
+        q0, q = q, bisect.bisect_left(at, (w + 1) * n)  # this window's changes: at[q0:q]
+        if q == q0:
+            runs: Runs = ([0], [n], [first[w]])
+        else:
+            starts = [a - w * n for a in at[q0:q]]
+            lengths = [b - a for a, b in zip(starts, starts[1:])] + [starts[0] + n - starts[-1]]
+            runs = (starts, lengths, vals[q0:q])
+        merged = merge_runs(runs, n, p.min_free_run, p.min_blocked_run)
+        out.append((raw[w] if merged is runs else runs_mask(merged, n), merged))
+    return out
 
 
 def run_window(
     name: str, d: Array, angle0: float, res: float, distance: float, center: float,
     half_sector: float, target: float, previous: float | None, p: IDWAParams,
-    classified: tuple[NDArray[np.bool_], Runs] | None = None,
+    classified: tuple[NDArray[np.bool_], Runs] | None = None, bounds: dict[int, Bounds] | None = None,
+    widened: bool = False,
 ) -> WindowResult:
     """One dynamic window: classify the lines (unless ``classified`` is given for this
-    distance), find the free areas in the sector, choose one, aim."""
+    distance), find the free areas in the sector (with this window's :func:`area_bounds` when
+    given), choose one, aim."""
     blocked, runs = classified if classified is not None else classify(d, distance, p)
-    areas = free_areas(d, runs, distance, angle0, res, center, half_sector, target, p)
+    areas = free_areas(d, runs, distance, angle0, res, center, half_sector, target, p, bounds)
     chosen = choose_area(areas, previous, p, res)
     heading = areas[chosen].heading if chosen >= 0 else target
-    return WindowResult(name, center, half_sector, distance, target, blocked, tuple(areas), chosen, heading)
+    return WindowResult(name, center, half_sector, distance, target, blocked, tuple(areas), chosen, heading, widened)
 
 
 @dataclass(frozen=True, eq=False)
@@ -633,15 +742,20 @@ def velocity_window(v_des: Array, v_now: Array, max_accel: float, dt: float) -> 
     return np.array([float(v_now[0]) + dvx, float(v_now[1]) + dvy])
 
 
-def limited_command(vx: float, vy: float, omega: float, limits: VelocityLimits) -> Command:
-    """:func:`omnilab.planning.base.limit_command` on three floats (the same clamp, without
-    building arrays: this runs every control period)."""
+def clamp_command(vx: float, vy: float, omega: float, limits: VelocityLimits) -> tuple[float, float, float]:
+    """:func:`omnilab.planning.base.limit_command`'s clamp on three floats, as floats (no
+    arrays, no :class:`Command`: this runs every control period); non-finite gives (0, 0, 0)."""
     if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
-        return Command()
+        return 0.0, 0.0, 0.0
     speed = math.hypot(vx, vy)
     if speed > limits.max_speed:
         vx, vy = vx * (limits.max_speed / speed), vy * (limits.max_speed / speed)
-    return Command(vx, vy, min(max(omega, -limits.max_omega), limits.max_omega))
+    return vx, vy, min(max(omega, -limits.max_omega), limits.max_omega)
+
+
+def limited_command(vx: float, vy: float, omega: float, limits: VelocityLimits) -> Command:
+    """:func:`omnilab.planning.base.limit_command` on three floats (:func:`clamp_command`)."""
+    return Command(*clamp_command(vx, vy, omega, limits))
 
 
 def idwa_plan(
@@ -651,32 +765,34 @@ def idwa_plan(
     """One IDWA step (pure): the two windows, the heading (Eqs. 12-14), speed and command."""
     goal = np.asarray(goal_robot, dtype=float).reshape(2)
     vel = np.asarray(velocity_robot, dtype=float).reshape(3)
-    if not (np.isfinite(goal).all() and np.isfinite(vel).all()):
+    gx, gy = goal.tolist()
+    if not all(map(math.isfinite, (gx, gy, *vel.tolist()))):
         raise ValueError(f"goal_robot and velocity_robot must be finite, got {goal}, {vel}")
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt}")
     d = effective_ranges(scan, p.boundary_as_obstacle)
     res = TWO_PI / scan.n
     angle0 = float(scan.angles[0])
-    dist_goal = math.hypot(goal[0], goal[1])
-    theta_v = math.atan2(goal[1], goal[0])  # Eq. 13, signed
+    dist_goal = math.hypot(gx, gy)
+    theta_v = math.atan2(gy, gx)  # Eq. 13, signed
     # Obstacles beyond the target do not block the way to it.
     far = min(p.far_distance, max(p.near_distance, dist_goal + p.robot_half_width))
     near = min(p.near_distance, max(2.0 * p.robot_half_width, dist_goal + p.robot_half_width))
-    c1 = classify(d, far, p)
-    w1 = run_window("I", d, angle0, res, far, theta_v, p.far_half_sector, theta_v, previous[0], p, c1)
+    # Both windows' runs in one pass, and the geometry of all their free areas in one batch.
+    c1, c2 = classify_windows(d, (far, near), p)
+    b1, b2 = area_bounds(d, [(c1[1], far), (c2[1], near)], angle0, res, p)
+    w1 = run_window("I", d, angle0, res, far, theta_v, p.far_half_sector, theta_v, previous[0], p, c1, b1)
     if w1.chosen < 0 and p.far_wide_half_sector > p.far_half_sector:
-        w1 = run_window("I", d, angle0, res, far, theta_v, p.far_wide_half_sector, theta_v, previous[0], p, c1)
-        w1 = dataclasses.replace(w1, widened=True)
-    c2 = classify(d, near, p)
-    w2 = run_window("II", d, angle0, res, near, w1.heading, p.near_half_sector, w1.heading, previous[1], p, c2)
+        w1 = run_window("I", d, angle0, res, far, theta_v, p.far_wide_half_sector, theta_v, previous[0], p, c1, b1,
+                        widened=True)
+    w2 = run_window("II", d, angle0, res, near, w1.heading, p.near_half_sector, w1.heading, previous[1], p, c2, b2)
     fallback = ""
     if w2.chosen >= 0:
         heading = w2.areas[w2.chosen].heading
     else:
         # Nothing wide enough near: take the widest free area of the whole circle, creeping.
         fallback = "no area in window II"
-        wide = run_window("II", d, angle0, res, near, w1.heading, math.pi, w1.heading, None, p, c2)
+        wide = run_window("II", d, angle0, res, near, w1.heading, math.pi, w1.heading, None, p, c2, b2)
         if wide.areas:
             best = max(wide.areas, key=lambda a: (a.width if math.isfinite(a.width) else 1e9, -a.cost))
             heading = best.heading
@@ -693,12 +809,11 @@ def idwa_plan(
     theta_r = abs(_wrap(w_ref.target - theta_min)) if math.isfinite(theta_min) else math.nan
     # Speed: the configured speed, slowed when something is close ahead.
     rel = np.abs((scan.angles - heading + math.pi) % TWO_PI - math.pi)
-    cone = rel <= p.ahead_half_angle
-    ahead = float(d[cone].min()) if cone.any() else math.inf
+    ahead = float(np.minimum.reduce(d, initial=math.inf, where=rel <= p.ahead_half_angle))
     frac = min(max((ahead - p.stop_distance) / (p.slow_distance - p.stop_distance), 0.0), 1.0)
     speed = p.min_speed + (p.speed - p.min_speed) * frac
     # Never aim straight into a line blocked within the safe distance.
-    k_line = int(np.argmin(rel))
+    k_line = int(rel.argmin())
     if d[k_line] < p.slow_distance:
         speed, fallback = 0.0, "blocked ahead"
     if dist_goal < p.goal_tolerance:
@@ -706,13 +821,13 @@ def idwa_plan(
     speed = min(speed, limits.max_speed)
     v_des = omni_velocity(heading, speed)
     v_xy = velocity_window(v_des, vel[:2], limits.max_accel, dt) if p.accel_window else v_des
-    cmd = limited_command(float(v_xy[0]), float(v_xy[1]), p.omega, limits)
+    v_cmd = clamp_command(float(v_xy[0]), float(v_xy[1]), p.omega, limits)
     scored = tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (w1, w2) for i, a in enumerate(w.areas))
     return IDWADebug(
         goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
         theta_V=theta_v, theta_Vnew=heading, theta_min=theta_min, theta_R=theta_r, D_R=d_r,
         deflected=deflected, fallback=fallback, ahead_distance=ahead, speed=speed, v_desired=v_des,
-        v_command=cmd.as_array(), areas_scored=scored,
+        v_command=np.array(v_cmd), areas_scored=scored,
     )
 
 
