@@ -6,7 +6,8 @@ same window, dist in closed form per sample, Eq. 1, the three terms, normalisati
 choice. Both must choose the same sample. Typical steps: the exact scans at every 10th control
 tick of a closed-loop DWA run on a random challenge layout (seed 7); the hardest step: the free
 pose of that layout with the most scan points within the DWA's reach. Candidate trajectories are
-computed on demand (they are for drawing); their cost is printed separately.
+computed on demand (they are for drawing); their cost is printed separately, and so is the cost of
+the closed-form collision distances alone (dwa_step_arc_ms_median, part of the step).
 
 Run: .venv/bin/python benchmarks/dwa_step.py
 """
@@ -22,6 +23,7 @@ from omnilab.geometry import Pose2
 from omnilab.planning.base import VelocityLimits
 from omnilab.planning.dwa import (
     DWAParams,
+    arc_collision_distance,
     dwa_plan,
     dynamic_window,
     normalise,
@@ -147,6 +149,16 @@ def time_case(scan, goal, vel, dt, params, holo, limits):
             same, dbg.points.shape[0])
 
 
+def arc_ms(scan, vel, dt, params, limits, reps):
+    """Median time (ms) of the closed-form collision distances alone (samples x points) in a step."""
+    samples, _ = window_samples(dynamic_window(vel, dt, params, limits), params)
+    points = obstacle_points(scan, params, limits)
+    speed = np.hypot(samples[:, 0], samples[:, 1])
+    direction = np.where(speed > 0, np.arctan2(samples[:, 1], samples[:, 0]), 0.0)
+    return median_ms(lambda: arc_collision_distance(speed, samples[:, 2], direction, points, params.radius,
+                                                    params.look_ahead(limits)), reps)
+
+
 def run_poses(layout, params, limits, every=10):
     """(pose, velocity) every ``every``-th control tick of a closed-loop DWA run on ``layout``."""
     from omnilab.planning.dwa import DWA
@@ -166,7 +178,7 @@ def main() -> None:
     dt = 0.1
     # typical steps: poses along a closed-loop run; the hardest: the pose with most points in reach
     run = [(case(layout, pose, angles), vel) for pose, vel in run_poses(layout, params, limits)]
-    step_ms, step_cpu, holo_ms, traj_ms, points, same = [], [], [], [], [], True
+    step_ms, step_cpu, holo_ms, traj_ms, arc_step_ms, points, same = [], [], [], [], [], [], True
     for (scan, goal), vel in run:
         _, dbg = dwa_plan(scan, goal, vel, dt, params, limits)
         points.append(dbg.points.shape[0])
@@ -174,6 +186,7 @@ def main() -> None:
         step_ms.append(median_ms(lambda scan=scan, goal=goal, vel=vel: dwa_plan(scan, goal, vel, dt, params, limits), 50))
         step_cpu.append(cpu_ms(lambda scan=scan, goal=goal, vel=vel: dwa_plan(scan, goal, vel, dt, params, limits), 50))
         holo_ms.append(median_ms(lambda scan=scan, goal=goal, vel=vel: dwa_plan(scan, goal, vel, dt, holo, limits), 50))
+        arc_step_ms.append(arc_ms(scan, vel, dt, params, limits, 50))
         traj_ms.append(median_ms(lambda scan=scan, goal=goal, vel=vel: dwa_plan(scan, goal, vel, dt, params, limits)[1].trajectories, 20))
     loop_ms = [median_ms(lambda scan=scan, goal=goal, vel=vel: loop_step(scan, goal, vel, dt, params, limits), 3)
                for (scan, goal), vel in run[:: max(1, len(run) // 5)]]
@@ -191,6 +204,7 @@ def main() -> None:
     print(f"dwa_step_ms_median: {np.median(step_ms):.3f} ms")
     print(f"dwa_step_ms_p90: {np.percentile(step_ms, 90):.3f} ms")
     print(f"dwa_step_cpu_ms_median: {np.median(step_cpu):.3f} ms")
+    print(f"dwa_step_arc_ms_median: {np.median(arc_step_ms):.3f} ms")  # the collision distances alone
     print(f"dwa_step_with_trajectories_ms_median: {np.median(traj_ms):.3f} ms")
     print(f"dwa_holonomic_step_ms_median: {np.median(holo_ms):.3f} ms")
     print(f"dwa_busiest_points_in_reach: {busy[5]} points")

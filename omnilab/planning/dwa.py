@@ -41,10 +41,11 @@ over V_r onto [0, 1] (this over-amplifies tiny differences in dist, e.g. stoppin
 
 The collision distance is computed in closed form for circles against points (a point is hit when
 its distance to the turning centre lies within ``|R| ± radius``; the angle along the arc to first
-contact follows from the triangle centre-robot-point), vectorised as samples x points. Only points
+contact follows from the triangle centre-robot-point), vectorised as points x samples. Only points
 within ``L + radius`` of the robot can be reached within the look-ahead, so farther scan points are
-dropped exactly. Candidate trajectories over the horizon (samples x horizon steps) are in the debug
-record for drawing.
+dropped exactly; likewise each turn is tested only against the points it can touch (its side of the
+robot, and what a turn of its radius and look-ahead can reach). Candidate trajectories over the
+horizon (samples x horizon steps) are in the debug record for drawing, computed when first asked for.
 
 When nothing in the window is admissible, the planner brakes as hard as the limits allow (the
 reference notes' pitfall: never take the "least bad" colliding sample).
@@ -53,12 +54,13 @@ reference notes' pitfall: never take the "least bad" colliding sample).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from omnilab.geometry import polar_to_cartesian
 from omnilab.params import Params, ParamsError, check_finite, check_nonnegative, check_positive
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command
 from omnilab.scan import Scan
@@ -147,41 +149,51 @@ def dynamic_window(velocity: Array, dt: float, params: DWAParams, limits: Veloci
     if not params.holonomic:
         cur[1] = 0.0
     dv, dw = limits.max_accel * dt, limits.max_alpha * dt
-    vs_lo = np.array([params.vx_min(limits), -limits.max_speed if params.holonomic else 0.0, -limits.max_omega])
-    vs_hi = np.array([limits.max_speed, limits.max_speed if params.holonomic else 0.0, limits.max_omega])
-    lo = np.maximum(cur - [dv, dv, dw], vs_lo)
-    hi = np.minimum(cur + [dv, dv, dw], vs_hi)
-    bad = lo > hi
-    edge = np.clip(np.where(cur > vs_hi, vs_hi, vs_lo), vs_lo, vs_hi)
-    lo = np.where(bad, edge, lo)
-    hi = np.where(bad, edge, hi)
+    vs_lo = (params.vx_min(limits), -limits.max_speed if params.holonomic else 0.0, -limits.max_omega)
+    vs_hi = (limits.max_speed, limits.max_speed if params.holonomic else 0.0, limits.max_omega)
+    lo, hi = np.empty(3), np.empty(3)
+    for i, (c, d, a, b) in enumerate(zip(cur.tolist(), (dv, dv, dw), vs_lo, vs_hi)):  # 3 axes: floats
+        lo[i], hi[i] = max(c - d, a), min(c + d, b)
+        if lo[i] > hi[i]:  # out of V_s by more than one period's acceleration: its nearest edge
+            lo[i] = hi[i] = min(max(b if c > b else a, a), b)
     return DynamicWindow(lo=lo, hi=hi, current=cur)
 
 
 def _axis(lo: float, hi: float, n: int, current: float) -> Array:
+    """``n`` evenly spaced values from ``lo`` to ``hi`` (as ``np.linspace``, without its overhead);
+    the current value clipped into [lo, hi] when ``n`` is 1."""
     if n == 1:
-        return np.array([float(np.clip(current, lo, hi))])
-    return np.linspace(lo, hi, n)
+        return np.array([min(max(float(current), lo), hi)])  # np.clip(current, lo, hi)
+    axis = np.arange(n, dtype=float)
+    axis *= (hi - lo) / (n - 1)
+    axis += lo
+    axis[-1] = hi
+    return axis
 
 
 def window_samples(window: DynamicWindow, params: DWAParams) -> tuple[Array, tuple[int, int, int]]:
     """The velocity grid over the window: samples (S, 3) (vx, vy, omega) and the grid shape
     (n_vx, n_vy, n_omega) with S = n_vx n_vy n_omega, in C order."""
     n_vy = params.n_vy if params.holonomic else 1
-    axes = [_axis(window.lo[i], window.hi[i], n, window.current[i])
-            for i, n in enumerate((params.n_v, n_vy, params.n_omega))]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-    shape = (axes[0].size, axes[1].size, axes[2].size)
+    vx, vy, omega = (_axis(window.lo[i], window.hi[i], n, window.current[i])
+                     for i, n in enumerate((params.n_v, n_vy, params.n_omega)))
+    shape = (vx.size, vy.size, omega.size)
+    grid = np.empty(shape + (3,))
+    grid[..., 0] = vx[:, None, None]
+    grid[..., 1] = vy[:, None]
+    grid[..., 2] = omega
     return grid.reshape(-1, 3), shape
 
 
 def obstacle_points(scan: Scan, params: DWAParams, limits: VelocityLimits) -> Array:
     """(P, 2) robot-frame points (m) that can be reached within the look-ahead: obstacles and,
     with ``use_boundary``, the boundary lines; farther points cannot be touched (chord <= arc)."""
-    pts = scan.points()
-    if params.use_boundary:
-        pts = np.vstack([pts, scan.boundary_points()])
     reach = params.look_ahead(limits) + params.radius
+    ranges, angles = scan.ranges, scan.angles
+    if params.use_boundary:  # as np.vstack([scan.points(), scan.boundary_points()]), in that order
+        ranges, angles = np.concatenate([ranges, scan.boundary]), np.concatenate([angles, angles])
+    near = ranges <= reach * (1.0 + 1e-9)  # finite and within reach; the exact test on x^2 + y^2 below
+    pts = polar_to_cartesian(ranges[near], angles[near])
     return pts[np.einsum("ij,ij->i", pts, pts) <= reach * reach]
 
 
@@ -201,7 +213,7 @@ def arc_collision_distance(speed: Array, omega: Array, direction: Array | None, 
     within ``radius`` of it while the angle between them, seen from the centre, is below
     ``arccos((R^2 + rho^2 - radius^2) / (2 |R| rho))``, computed without cancellation as
     ``2 asin(sqrt((radius^2 - e^2) / (4 |R| rho)))`` with ``e = rho - |R| = (|p|^2 - 2 R y) /
-    (rho + |R|)``, which keeps float32 (used for the samples x points arrays, for speed) accurate to
+    (rho + |R|)``, which keeps float32 (used for the points x samples arrays, for speed) accurate to
     about 1e-7 of the arc length even for nearly straight arcs. On a straight line the first
     contact is at ``x - sqrt(radius^2 - y^2)``.
     """
@@ -218,65 +230,103 @@ def arc_collision_distance(speed: Array, omega: Array, direction: Array | None, 
     moving = speed > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         k = np.where(moving, omega / np.where(moving, speed, 1.0), 0.0)  # curvature, 1/m
-    max_length = np.broadcast_to(np.asarray(max_length, dtype=float), (n,))
+    max_length = np.asarray(max_length, dtype=float)  # () or (S,), broadcasts against (S,)
     straight = moving & (np.abs(k) * max_length < STRAIGHT_EPS)
     curved = moving & ~straight
-    if direction is None or not np.any(direction):
-        px_all, py_all = points[None, :, 0], points[None, :, 1]  # (1, P)
-        rotated = False
-    else:
-        c = np.cos(direction).astype(np.float32)[:, None]
-        sn = np.sin(direction).astype(np.float32)[:, None]
-        x32, y32 = points[None, :, 0].astype(np.float32), points[None, :, 1].astype(np.float32)
-        px_all = x32 * c + y32 * sn  # (S, P) in the frame of travel (float32, as below)
-        py_all = y32 * c - x32 * sn
-        rotated = True
+    # the points x samples arrays are laid out (P, S), points down, samples across: the reduction
+    # over points is then an element-wise minimum of rows, much faster than one along short rows
+    rotated = direction is not None and bool(np.asarray(direction).any())
+    x64, y64 = points[:, :1], points[:, 1:]  # (P, 1)
+    x32, y32 = x64.astype(np.float32), y64.astype(np.float32)
+    if rotated:
+        c_all = np.cos(direction).astype(np.float32)
+        s_all = np.sin(direction).astype(np.float32)
+
+    def travel_frame(which: Array) -> tuple[Array, Array]:
+        """The points in the frame of travel of the samples ``which``: (P, 1) or (P, W) float32."""
+        c, sn = c_all[which], s_all[which]
+        return x32 * c + y32 * sn, y32 * c - x32 * sn
+
     if straight.any():
-        px = px_all[straight] if rotated else px_all
-        py = py_all[straight] if rotated else py_all
+        px, py = travel_frame(straight) if rotated else (x64, y64)
         half = np.sqrt(np.maximum(r2 - py * py, 0.0))
         hit = (np.abs(py) <= radius) & (px - half >= 0)
-        s_line = np.where(hit, px - half, np.inf)
-        dist[straight] = np.broadcast_to(s_line, (int(straight.sum()), points.shape[0])).min(axis=1)
+        s_line = np.where(hit, px - half, np.inf)  # (P, W); (P, 1) unrotated: one line for all
+        dist[straight] = s_line.min(axis=0) if rotated else s_line.min()
     if curved.any():
-        f32 = np.float32  # the stable form below is accurate to ~1e-7 of the arc length in float32
-        px = (px_all[curved] if rotated else px_all).astype(f32)
-        py = (py_all[curved] if rotated else py_all).astype(f32)
         radius_c = 1.0 / k[curved]  # (C,) signed radius, m; centre at (0, R)
-        abs_r = np.abs(radius_c).astype(f32)[:, None]
-        two_r = (2.0 * radius_c).astype(f32)[:, None]
-        sign_r = np.sign(radius_c).astype(f32)[:, None]
-        p2 = px * px + py * py
-        with np.errstate(divide="ignore", invalid="ignore"):  # in place: few (C, P) temporaries
-            # the point seen from the centre: (px, x_c), x_c along the start's radial direction; -x_c:
-            neg_xc = np.multiply(sign_r, py)
-            neg_xc -= abs_r
-            rho = np.multiply(neg_xc, neg_xc)
-            rho += px * px
-            np.sqrt(rho, out=rho)
-            # e = rho - |R| without cancellation: (rho^2 - R^2) / (rho + |R|), rho^2 - R^2 = |p|^2 - 2 R py
-            e = np.multiply(two_r, py)
-            np.subtract(p2, e, out=e)
-            tmp = np.add(rho, abs_r)
-            e /= tmp
-            # contact half-angle 2 asin(sqrt(q)), q = (radius^2 - e^2) / (4 |R| rho); NaN off the
-            # swept band | rho - |R| | <= radius, and fmin skips NaN
-            np.multiply(e, e, out=e)
-            np.subtract(f32(r2), e, out=e)
-            np.multiply(rho, 4.0 * abs_r, out=tmp)
-            e /= tmp
-            np.minimum(e, f32(1.0), out=e)
-            np.sqrt(e, out=e)
-            half_angle = np.arcsin(e, out=e)
-            # angle in [0, 2 pi), seen from the centre, from the start to the point, in the direction of travel
-            psi = np.arctan2(-px, neg_xc, out=tmp)
-            psi += f32(np.pi)
-            half_angle *= 2.0
-            psi -= half_angle
-            first = np.fmin.reduce(psi, axis=1).astype(float)
-        first = np.where(np.isnan(first), np.inf, first)
-        dist[curved] = np.abs(radius_c) * np.maximum(first, 0.0)
+        abs_r = np.abs(radius_c)
+        if rotated:
+            px, py = travel_frame(curved)
+            py *= np.sign(radius_c).astype(np.float32)  # right turns mirrored onto left turns (exact)
+            first = _first_contact_angle(px, py, abs_r, r2)
+        else:
+            # Each turn is tested only against the points it can touch within its look-ahead:
+            # - a left turn's circle lies in y >= 0, so its footprint never comes near a point with
+            #   y < -radius (rho - |R| >= -y there); right turns are mirrored onto left turns;
+            # - a turn that covers at most half its circle within the look-ahead stays in x >= 0;
+            # - on a circle of radius |R| no point farther than 2 |R| + radius is ever touched.
+            # The 1 mm margin keeps the float32 arithmetic off the cuts, so the result is the same
+            # as testing every point against every turn.
+            cut = radius + 1e-3
+            half_turn = (max_length[curved] if max_length.ndim else max_length) <= np.pi * abs_r
+            x, y = x64[:, 0], y64[:, 0]
+            ahead = x >= -cut
+            first = np.empty(abs_r.shape[0])
+            left = radius_c > 0
+            for turns, py, on_side in ((left, y32, y >= -cut), (~left, -y32, y <= cut)):
+                # py: right turns mirrored onto left turns (exact)
+                short = turns & half_turn  # at most half a circle: only the points ahead
+                if short.any():
+                    near = on_side & ahead
+                    first[short] = _first_contact_angle(x32[near], py[near], abs_r[short], r2)
+                tight = turns & ~half_turn  # more: only the points within 2 |R| + radius
+                if tight.any():
+                    near = on_side & (np.hypot(x, y) <= 2.0 * abs_r[tight].max() + cut)
+                    first[tight] = _first_contact_angle(x32[near], py[near], abs_r[tight], r2)
+        dist[curved] = abs_r * np.maximum(first, 0.0)  # NaN (no contact) becomes inf below
     return np.where(dist <= max_length, dist, np.inf)
+
+
+def _first_contact_angle(px: Array, py: Array, abs_r: Array, r2: float) -> Array:
+    """(C,) angle (rad) turned along each left-turning circle (radius ``abs_r`` (C,) m, centre
+    (0, |R|) in the frame of travel) to the first contact with any point, NaN if there is none;
+    points px, py (P, 1) or (P, C) float32 m in the frame of travel (points down, turns across,
+    so that the reduction over points is an element-wise minimum of rows), ``r2`` the squared
+    footprint radius. See :func:`arc_collision_distance` for the closed form."""
+    if px.shape[0] == 0:
+        return np.full(abs_r.shape[0], np.nan)
+    f32 = np.float32  # the stable form below is accurate to ~1e-7 of the arc length in float32
+    two_r = (2.0 * abs_r).astype(f32)
+    abs_r = abs_r.astype(f32)
+    px2 = px * px
+    p2 = px2 + py * py
+    with np.errstate(divide="ignore", invalid="ignore"):  # in place: few (P, C) temporaries
+        # the point seen from the centre: (px, x_c), x_c along the start's radial direction; -x_c:
+        neg_xc = np.subtract(py, abs_r)
+        rho = np.multiply(neg_xc, neg_xc)
+        rho += px2
+        np.sqrt(rho, out=rho)
+        # e = rho - |R| without cancellation: (rho^2 - R^2) / (rho + |R|), rho^2 - R^2 = |p|^2 - 2 |R| py
+        e = np.multiply(two_r, py)
+        np.subtract(p2, e, out=e)
+        tmp = np.add(rho, abs_r)
+        e /= tmp
+        # contact half-angle 2 asin(sqrt(q)), q = (radius^2 - e^2) / (4 |R| rho); NaN off the
+        # swept band | rho - |R| | <= radius, and fmin skips NaN
+        np.multiply(e, e, out=e)
+        np.subtract(f32(r2), e, out=e)
+        np.multiply(rho, 4.0 * abs_r, out=tmp)
+        e /= tmp
+        np.minimum(e, f32(1.0), out=e)
+        np.sqrt(e, out=e)
+        half_angle = np.arcsin(e, out=e)
+        # angle in [0, 2 pi), seen from the centre, from the start to the point, in the direction of travel
+        psi = np.arctan2(-px, neg_xc, out=tmp)
+        psi += f32(np.pi)
+        half_angle *= 2.0
+        psi -= half_angle
+        return np.fmin.reduce(psi, axis=0).astype(float)
 
 
 def _pose_parts(samples: Array, tau: Array) -> tuple[Array, Array, Array]:
@@ -286,7 +336,9 @@ def _pose_parts(samples: Array, tau: Array) -> tuple[Array, Array, Array]:
     vx, vy, w = (samples[:, i].reshape(shape) for i in range(3))
     theta = w * tau
     half = 0.5 * theta
-    chord = tau * np.sinc(half / np.pi)
+    x = np.pi * (half / np.pi)  # chord = tau sinc(half / pi), as np.sinc computes it
+    x[x == 0] = np.finfo(float).eps
+    chord = tau * (np.sin(x) / x)
     c, s = np.cos(half), np.sin(half)
     return chord * (c * vx - s * vy), chord * (s * vx + c * vy), theta
 
@@ -326,19 +378,21 @@ def evaluate_samples(samples: Array, points: Array, goal_robot: Array, dt: float
     velocity terms for samples (S, 3); ``dt`` s the control period."""
     samples = np.asarray(samples, dtype=float).reshape(-1, 3)
     vx, vy, w = samples[:, 0], samples[:, 1], samples[:, 2]
-    speed = np.hypot(vx, vy)
-    direction = np.where(speed > 0, np.arctan2(vy, vx), 0.0)
+    speed = np.hypot(vx, vy) if vy.any() else np.abs(vx)  # hypot(vx, 0) = |vx| exactly
+    moving = speed > 0
+    abs_w = np.abs(w)
+    direction = np.where(moving, np.arctan2(vy, vx), 0.0)
     look = params.look_ahead(limits)
     dist = arc_collision_distance(speed, w, direction, points, params.radius, look)
     d = np.minimum(dist, look)
     with np.errstate(divide="ignore", invalid="ignore"):
-        arc_angle = np.where(speed > 0, d * np.abs(w) / np.where(speed > 0, speed, 1.0), np.inf)
+        arc_angle = np.where(moving, d * abs_w / np.where(moving, speed, 1.0), np.inf)
     t_r = dt + params.brake_delay if params.hold_period else 0.0  # s before braking starts
     tol = 1e-12
     admissible = (speed * t_r + speed * speed / (2.0 * limits.max_accel) <= d + tol) & (
-        np.abs(w) * t_r + w * w / (2.0 * limits.max_alpha) <= arc_angle + tol)
+        abs_w * t_r + w * w / (2.0 * limits.max_alpha) <= arc_angle + tol)
     if params.heading_at == "brake":
-        t_brake = np.maximum(speed / limits.max_accel, np.abs(w) / limits.max_alpha)
+        t_brake = np.maximum(speed / limits.max_accel, abs_w / limits.max_alpha)
         tau = dt + 0.5 * t_brake  # constant velocity for dt, then braking along the same circle
     else:
         tau = np.full(speed.shape, params.predict_time)
@@ -346,7 +400,10 @@ def evaluate_samples(samples: Array, points: Array, goal_robot: Array, dt: float
     g = np.asarray(goal_robot, dtype=float).reshape(2)
     motion = turned + direction  # heading of travel at the predicted pose
     theta = np.arctan2(g[1] - y, g[0] - x) - motion
-    theta = (theta + np.pi) % (2.0 * np.pi) - np.pi
+    theta += np.pi  # wrapped to [-pi, pi): (theta + pi) % (2 pi) - pi, with % as np.remainder
+    theta = np.fmod(theta, 2.0 * np.pi, out=theta)  # computes it for a positive divisor
+    theta += np.where(theta < 0, 2.0 * np.pi, 0.0)
+    theta -= np.pi
     heading = 180.0 - np.degrees(np.abs(theta))
     return SampleTerms(dist=dist, clearance=d, admissible=admissible, theta=theta, heading=heading,
                        velocity=speed)
@@ -369,33 +426,46 @@ def normalise(x: Array, mask: Array, how: str = "sum") -> Array:
     return out
 
 
+@lru_cache(maxsize=16)
+def _blur_matrix(n: int, sigma: float) -> Array:
+    """(n, n) read-only matrix of the 1-D Gaussian blur (std ``sigma`` cells, truncated at 4 sigma
+    as scipy) with zero padding over ``n`` cells; depends on the parameters only, so cached."""
+    radius = int(4.0 * sigma + 0.5)
+    i = np.arange(n)
+    d = i[:, None] - i[None, :]
+    kernel = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= radius)
+    kernel.setflags(write=False)
+    return kernel
+
+
 def _blur(a: Array, sigma: float, first_axis: int = 0) -> Array:
     """Separable Gaussian blur (std ``sigma`` cells, truncated at 4 sigma as scipy) with zero
     padding, along every axis from ``first_axis`` on that is longer than 1 (one small matrix
-    product per axis)."""
-    radius = int(4.0 * sigma + 0.5)
+    product per axis, as ``np.tensordot`` does it)."""
     for axis in range(first_axis, a.ndim):
         n = a.shape[axis]
         if n == 1:
             continue
-        i = np.arange(n)
-        d = i[:, None] - i[None, :]
-        kernel = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= radius)
-        a = np.moveaxis(np.tensordot(kernel, a, axes=([1], [axis])), 0, axis)
+        order = (axis, *(i for i in range(a.ndim) if i != axis))  # np.moveaxis(a, axis, 0)
+        moved = a.transpose(order)
+        blurred = np.dot(_blur_matrix(n, sigma), moved.reshape(n, -1)).reshape(moved.shape)
+        a = blurred.transpose([order.index(i) for i in range(a.ndim)])  # and back
     return a
 
 
 def smooth(values: Array, mask: Array, shape: tuple[int, ...], sigma: float) -> Array:
     """Fox's sigma: Gaussian smoothing (std ``sigma`` grid cells) of ``values`` over the samples in
     ``mask`` only (normalised convolution over the velocity grid ``shape``); NaN outside the mask."""
-    v = np.where(mask, values, 0.0).reshape(shape)
+    both = np.empty((2, mask.size))  # the masked values and the mask, blurred together
+    np.copyto(both[0], np.where(mask, values, 0.0))
+    np.copyto(both[1], mask)
     if sigma > 0:
-        both = _blur(np.stack([v, mask.astype(float).reshape(shape)]), sigma, first_axis=1)
+        both = _blur(both.reshape((2,) + tuple(shape)), sigma, first_axis=1).reshape(2, -1)
         with np.errstate(divide="ignore", invalid="ignore"):
             out = both[0] / both[1]
     else:
-        out = v
-    return np.where(mask, out.reshape(-1), np.nan)
+        out = both[0]
+    return np.where(mask, out, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -456,11 +526,11 @@ def dwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, pa
     samples, shape = window_samples(window, params)
     points = obstacle_points(scan, params, limits)
     terms = evaluate_samples(samples, points, goal, dt, params, limits)
-    in_vs = np.hypot(samples[:, 0], samples[:, 1]) <= limits.max_speed + 1e-9
+    in_vs = terms.velocity <= limits.max_speed + 1e-9  # velocity = |(vx, vy)|
     reachable = in_vs & terms.admissible
-    how = params.normalise
-    norm = np.stack([normalise(terms.heading, reachable, how), normalise(terms.clearance, reachable, how),
-                     normalise(terms.velocity, reachable, how)], axis=-1)
+    norm = np.empty((samples.shape[0], 3))
+    for i, term in enumerate((terms.heading, terms.clearance, terms.velocity)):
+        norm[:, i] = normalise(term, reachable, params.normalise)
     weighted = norm @ np.array([params.alpha, params.beta, params.gamma])
     objective = np.where(reachable, weighted, np.nan)
     smoothed = smooth(weighted, reachable, shape, params.sigma)
@@ -473,7 +543,8 @@ def dwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, pa
         chosen, braking = -1, True
         command = braking_velocity(window.current, dt, limits)
     else:
-        chosen, braking = int(np.nanargmax(smoothed)), False
+        # np.nanargmax without its overhead: the first maximum over V_r (smoothed is NaN elsewhere)
+        chosen, braking = int(np.argmax(np.where(reachable, smoothed, -np.inf))), False
         command = samples[chosen].copy()
     debug = DWADebug(window=window, samples=samples, grid_shape=shape, terms=terms, in_vs=in_vs,
                      reachable=reachable, normalised=norm, objective=objective, smoothed=smoothed,
