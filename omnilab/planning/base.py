@@ -43,7 +43,7 @@ class Command:
     omega: float = 0.0  # rad/s, CCW
 
     def __post_init__(self) -> None:
-        if not np.all(np.isfinite([self.vx, self.vy, self.omega])):
+        if not (math.isfinite(self.vx) and math.isfinite(self.vy) and math.isfinite(self.omega)):
             raise ValueError(f"Command must be finite, got {self.vx}, {self.vy}, {self.omega}")
 
     def as_array(self) -> NDArray[np.float64]:
