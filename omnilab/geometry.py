@@ -102,34 +102,32 @@ def ray_polygons(
     angles = np.asarray(angles, dtype=float)
     polygons = np.asarray(polygons, dtype=float)
     n = angles.shape[0]
-    if polygons.size == 0:
+    if polygons.size == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1, dtype=np.intp)
     m, k, _ = polygons.shape
     a = polygons.reshape(m * k, 2)
-    b = np.roll(polygons, -1, axis=1).reshape(m * k, 2)
-    d = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (N, 2)
-    e = b - a  # (E, 2)
-    w = a - origin  # (E, 2)
-    # Solve origin + t d = a + s e  ->  t = cross(w, e)/cross(d, e), s = cross(w, d)/cross(d, e)
-    denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # (N, E)
-    cross_we = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]  # (E,)
-    cross_wd = w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]  # (N, E)
+    e = np.roll(polygons, -1, axis=1).reshape(m * k, 2) - a  # edge vectors (E, 2)
+    wx, wy = a[:, 0] - origin[0], a[:, 1] - origin[1]  # (E,)
+    dx, dy = np.cos(angles)[:, None], np.sin(angles)[:, None]  # (N, 1)
+    # origin + t d = a + s e:  t = cross(w, e) / cross(d, e),  s = cross(w, d) / cross(d, e).
+    # A parallel edge gives an infinite or NaN t and s, which every comparison below rejects.
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = cross_we[None, :] / denom
-        s = cross_wd / denom
-    hit = (np.abs(denom) > 1e-12) & (s >= 0.0) & (s <= 1.0) & (t >= 0.0)
-    t = np.where(hit, t, np.inf)
+        inv = 1.0 / (dx * e[:, 1] - dy * e[:, 0])  # (N, E)
+        t = (wx * e[:, 1] - wy * e[:, 0]) * inv
+        s = (wx * dy - wy * dx) * inv
+        on_edge = (s >= 0.0) & (s <= 1.0) & (t >= 0.0)
+    t = np.where(on_edge, t, np.inf)
     best = np.argmin(t, axis=1)
-    dist = t[np.arange(n), best]
-    poly = np.where(np.isfinite(dist), best // k, -1)
-    inside = points_in_polygons(origin[None, :], polygons)[0]
-    if inside.any():
-        first = int(np.flatnonzero(inside)[0])
+    dist = np.take_along_axis(t, best[:, None], axis=1)[:, 0]
+    poly = best // k
+    # Inside a polygon, a ray crosses its edges an odd number of times (half-open edges).
+    crossings = (on_edge[0] & (s[0] < 1.0)).reshape(m, k).sum(axis=1)
+    inside = np.flatnonzero(crossings % 2 == 1)
+    if inside.size:
         dist[:] = 0.0
-        poly[:] = first
-    dist = np.where(dist <= max_range, dist, np.inf)
-    poly = np.where(np.isfinite(dist), poly, -1)
-    return dist, poly
+        poly[:] = inside[0]
+    hit = dist <= max_range
+    return np.where(hit, dist, np.inf), np.where(hit, poly, -1)
 
 
 def points_in_polygons(points: Points2, polygons: NDArray[np.float64]) -> NDArray[np.bool_]:

@@ -8,6 +8,7 @@ and 0.70 m height at least 0.60 m apart edge to edge.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -173,11 +174,16 @@ class Layout:
     def n(self) -> int:
         return int(self.centers.shape[0])
 
+    @functools.cached_property
+    def _corners(self) -> NDArray[np.float64]:
+        c = (np.zeros((0, 4, 2)) if self.n == 0
+             else box_corners(self.centers, np.array([self.size, self.size]), self.yaw))
+        c.setflags(write=False)
+        return c
+
     def corners(self) -> NDArray[np.float64]:
-        """(M, 4, 2) footprint corners in the world frame, counter-clockwise."""
-        if self.n == 0:
-            return np.zeros((0, 4, 2))
-        return box_corners(self.centers, np.array([self.size, self.size]), self.yaw)
+        """(M, 4, 2) footprint corners in the world frame, counter-clockwise (read-only)."""
+        return self._corners
 
     def to_dict(self) -> dict:
         return {
