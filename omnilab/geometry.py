@@ -88,6 +88,17 @@ def box_corners(center: Points2, size: Array, yaw: Array) -> NDArray[np.float64]
     return np.stack([x, y], axis=-1) + center[:, None, :]
 
 
+def polygon_edges(polygons: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    """Edges of polygons (M, K, 2): start points (M K, 2), edge vectors (M K, 2) and K."""
+    polygons = np.asarray(polygons, dtype=float)
+    if polygons.size == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2)), 1
+    m, k, _ = polygons.shape
+    a = polygons.reshape(m * k, 2)
+    e = np.roll(polygons, -1, axis=1).reshape(m * k, 2) - a
+    return a, e, k
+
+
 def ray_polygons(
     origin: Array, angles: Array, polygons: NDArray[np.float64], max_range: float = np.inf
 ) -> tuple[Array, NDArray[np.intp]]:
@@ -98,15 +109,21 @@ def ray_polygons(
     within ``max_range``) and the index of the polygon hit (-1 for none). A ray that starts
     inside a polygon hits that polygon at distance 0. Vectorised over rays x edges.
     """
+    return ray_edges(origin, angles, *polygon_edges(polygons), max_range=max_range)
+
+
+def ray_edges(
+    origin: Array, angles: Array, a: NDArray[np.float64], e: NDArray[np.float64], k: int,
+    max_range: float = np.inf,
+) -> tuple[Array, NDArray[np.intp]]:
+    """:func:`ray_polygons` on edges already split by :func:`polygon_edges` (start points ``a``
+    and vectors ``e``, (M K, 2), ``k`` edges a polygon)."""
     origin = np.asarray(origin, dtype=float)
     angles = np.asarray(angles, dtype=float)
-    polygons = np.asarray(polygons, dtype=float)
     n = angles.shape[0]
-    if polygons.size == 0 or n == 0:
+    if a.shape[0] == 0 or n == 0:
         return np.full(n, np.inf), np.full(n, -1, dtype=np.intp)
-    m, k, _ = polygons.shape
-    a = polygons.reshape(m * k, 2)
-    e = np.roll(polygons, -1, axis=1).reshape(m * k, 2) - a  # edge vectors (E, 2)
+    m = a.shape[0] // k
     wx, wy = a[:, 0] - origin[0], a[:, 1] - origin[1]  # (E,)
     dx, dy = np.cos(angles)[:, None], np.sin(angles)[:, None]  # (N, 1)
     # origin + t d = a + s e:  t = cross(w, e) / cross(d, e),  s = cross(w, d) / cross(d, e).

@@ -28,12 +28,6 @@ def line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _frozen(a: NDArray) -> NDArray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True, eq=False)
 class Scan:
     """N scan lines. Arrays are read-only copies; build one with :meth:`from_ranges`."""
@@ -47,32 +41,35 @@ class Scan:
     boundary_px: NDArray[np.float64] | None = field(default=None)  # (N, 2) px of boundary hits
 
     def __post_init__(self) -> None:
-        n = np.shape(self.angles)[0] if np.ndim(self.angles) == 1 else -1
-        if n < 4:
-            raise ValueError(f"Scan.angles must be a 1-D array of at least 4 angles, got shape {np.shape(self.angles)}")
-        for name in ("angles", "ranges", "boundary"):
-            a = np.asarray(getattr(self, name), dtype=float)
+        if not (np.isfinite(self.max_range) and self.max_range > 0):
+            raise ValueError(f"Scan.max_range must be a positive number, got {self.max_range}")
+        angles = np.array(self.angles, dtype=float)
+        if angles.ndim != 1 or angles.shape[0] < 4:
+            raise ValueError(f"Scan.angles must be a 1-D array of at least 4 angles, got shape {angles.shape}")
+        if not np.isfinite(angles).all():
+            raise ValueError("Scan.angles must be finite")
+        n = angles.shape[0]
+        angles.setflags(write=False)
+        object.__setattr__(self, "angles", angles)
+        for name in ("ranges", "boundary"):
+            a = np.array(getattr(self, name), dtype=float)  # a copy: the caller keeps its own
             if a.shape != (n,):
                 raise ValueError(f"Scan.{name} must have shape ({n},), got {a.shape}")
             if np.isnan(a).any():
                 raise ValueError(f"Scan.{name} contains NaN; use inf for 'nothing seen'")
-            if name != "angles" and (a < 0).any():
+            if (a < 0).any():
                 raise ValueError(f"Scan.{name} contains negative distances")
-            object.__setattr__(self, name, _frozen(a))
-        if not np.all(np.isfinite(self.angles)):
-            raise ValueError("Scan.angles must be finite")
-        if not (np.isfinite(self.max_range) and self.max_range > 0):
-            raise ValueError(f"Scan.max_range must be a positive number, got {self.max_range}")
+            a[a > self.max_range] = np.inf  # beyond the source's range is "nothing seen"
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
         for name in ("hit_px", "boundary_px"):
             a = getattr(self, name)
             if a is not None:
-                a = np.asarray(a, dtype=float)
+                a = np.array(a, dtype=float)
                 if a.shape != (n, 2):
                     raise ValueError(f"Scan.{name} must have shape ({n}, 2), got {a.shape}")
-                object.__setattr__(self, name, _frozen(a))
-        # Anything beyond the source's range is "nothing seen".
-        object.__setattr__(self, "ranges", _frozen(np.where(self.ranges <= self.max_range, self.ranges, np.inf)))
-        object.__setattr__(self, "boundary", _frozen(np.where(self.boundary <= self.max_range, self.boundary, np.inf)))
+                a.setflags(write=False)
+                object.__setattr__(self, name, a)
 
     @classmethod
     def from_ranges(

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.geometry import Pose2, box_corners, ray_polygons
+from omnilab.geometry import Pose2, box_corners, polygon_edges, ray_edges
 from omnilab.params import Params, ParamsError, check_nonnegative, check_positive
 
 
@@ -184,6 +184,11 @@ class Layout:
     def corners(self) -> NDArray[np.float64]:
         """(M, 4, 2) footprint corners in the world frame, counter-clockwise (read-only)."""
         return self._corners
+
+    @functools.cached_property
+    def edges(self) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+        """The footprints' edges for ray casting (:func:`omnilab.geometry.polygon_edges`)."""
+        return polygon_edges(self._corners)
 
     def to_dict(self) -> dict:
         return {
@@ -359,7 +364,7 @@ def exact_ranges(
     """
     angles = np.asarray(angles, dtype=float)
     world_angles = angles + pose.theta
-    ranges, _ = ray_polygons(pose.xy, world_angles, layout.corners(), max_range)
+    ranges, _ = ray_edges(pose.xy, world_angles, *layout.edges, max_range=max_range)
     fs = layout.field
     y_edge = fs.boundary_y - fs.line_width / 2
     dy = np.sin(world_angles)
