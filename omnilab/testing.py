@@ -18,3 +18,13 @@ def is_testing() -> bool:
 def shorten(full: int, testing: int) -> int:
     """``full`` normally, ``testing`` under test."""
     return testing if is_testing() else full
+
+
+def interact(f, **widgets):
+    """``ipywidgets.interact(f, **widgets)`` in a live notebook; under test, one call of ``f``
+    with its defaults (nbclient can wait forever on widget output: nbclient issue #312)."""
+    if is_testing():
+        return f()
+    from ipywidgets import interact as widget_interact
+
+    return widget_interact(f, **widgets)
