@@ -49,6 +49,12 @@ def check_range(name: str, value: float, lo: float, hi: float) -> None:
         raise ParamsError(f"{name} must lie in [{lo}, {hi}], got {value!r}")
 
 
+def check_count(name: str, value: int, minimum: int = 1) -> None:
+    """An integer (not a bool) of at least ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ParamsError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
 def _coerce(name: str, tp: Any, value: Any) -> Any:
     """Check ``value`` against the annotation ``tp`` (JSON-level types only) and convert it."""
     origin = typing.get_origin(tp)

@@ -40,7 +40,14 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.params import Params, ParamsError, check_nonnegative, check_positive, check_range
+from omnilab.params import (
+    Params,
+    ParamsError,
+    check_count,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command
 from omnilab.scan import Scan
 
@@ -81,9 +88,7 @@ class APFParams(Params):
             check_positive(name, getattr(self, name))
         check_range("local_min_ratio", self.local_min_ratio, 0.0, 1.0)
         for name in ("history", "oscillation_flips", "stall_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ParamsError(f"{name} must be an integer >= 1, got {value!r}")
+            check_count(name, getattr(self, name))
         if self.form not in ("paper", "team"):
             raise ParamsError(f"form must be 'paper' or 'team', got {self.form!r}")
         if self.repulsion not in ("closest", "all"):

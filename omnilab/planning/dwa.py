@@ -61,7 +61,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from omnilab.geometry import polar_to_cartesian
-from omnilab.params import Params, ParamsError, check_finite, check_nonnegative, check_positive
+from omnilab.params import (
+    Params,
+    ParamsError,
+    check_count,
+    check_finite,
+    check_nonnegative,
+    check_positive,
+)
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command
 from omnilab.scan import Scan
 
@@ -100,9 +107,7 @@ class DWAParams(Params):
         for name in ("predict_time", "predict_dt", "robot_radius"):
             check_positive(name, getattr(self, name))
         for name in ("n_v", "n_vy", "n_omega"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ParamsError(f"{name} must be an integer >= 1, got {value!r}")
+            check_count(name, getattr(self, name))
         if self.predict_dt > self.predict_time:
             raise ParamsError(f"predict_dt must be <= predict_time, got {self.predict_dt} > {self.predict_time}")
         if self.min_vx is not None:

@@ -78,7 +78,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.params import Params, ParamsError, check_nonnegative, check_positive, check_range
+from omnilab.params import (
+    Params,
+    ParamsError,
+    check_count,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
 from omnilab.planning.base import Command, PlanResult, VelocityLimits
 from omnilab.scan import Scan
 
@@ -133,9 +140,7 @@ class IDWAParams(Params):
         if self.far_wide_half_sector < self.far_half_sector:
             raise ParamsError("far_wide_half_sector must be >= far_half_sector")
         for name in ("min_free_run", "min_blocked_run", "chord_lines"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ParamsError(f"{name} must be an integer >= 1, got {v!r}")
+            check_count(name, getattr(self, name))
         if self.heading_rule not in ("paper", "team"):
             raise ParamsError(f"heading_rule must be 'paper' or 'team', got {self.heading_rule!r}")
         if self.deflection not in ("atan", "asin", "square"):
