@@ -328,11 +328,13 @@ def test_limited_command_is_base_limit_command(v) -> None:
     assert np.allclose(a, b, atol=1e-12)
 
 
-@settings(max_examples=60, derandomize=True)  # a random run found d=0.1875, r=0.133 (open)
+@settings(max_examples=200)
 @given(d=st.floats(0.05, 3.0), angle=st.floats(-3.14, 3.14), r=st.floats(0.1, 0.4))
 def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
-    """The square rule's cone edges against a brute-force search over headings: moving along a
-    heading inside the cone, the body (half-side r) sweeps over the point; outside it does not."""
+    """The square rule's cone edges against an exact sweep test: moving along a heading inside
+    the cone, the body (half-side r) sweeps over the point; outside it does not. The sweep test
+    is the slab method (the times at which the point, seen from the moving body, lies within
+    each pair of faces), independent of the rule's corner angles."""
     from omnilab.planning.idwa import deflection_angles
 
     p = d * np.array([math.cos(angle), math.sin(angle)])
@@ -340,13 +342,19 @@ def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
     if max(abs(p[0]), abs(p[1])) <= r:
         assert cw[0] == ccw[0] == pytest.approx(math.pi / 2)
         return
-    t = np.linspace(0.0, 2 * d + 2 * r, 4000)
 
-    def hits(h: float) -> bool:  # the point, seen from the moving body, comes within the square
-        q = p[None, :] - t[:, None] * np.array([math.cos(h), math.sin(h)])[None, :]
-        return bool(np.any(np.maximum(np.abs(q[:, 0]), np.abs(q[:, 1])) <= r))
+    def hits(h: float) -> bool:  # some t >= 0 with |p - t u| <= r on both axes
+        t_lo, t_hi = 0.0, math.inf
+        for pi, ui in zip(p, (math.cos(h), math.sin(h))):
+            if abs(ui) < 1e-15:
+                if abs(pi) > r:
+                    return False
+                continue
+            a, b = sorted(((pi - r) / ui, (pi + r) / ui))
+            t_lo, t_hi = max(t_lo, a), min(t_hi, b)
+        return t_lo <= t_hi
 
-    eps = 2e-3
+    eps = 1e-6
     if cw[0] < math.pi / 2 - eps:
         assert not hits(angle + cw[0] + eps) and hits(angle + cw[0] - eps)
     if ccw[0] < math.pi / 2 - eps:
