@@ -267,19 +267,63 @@ ranges_st = st.lists(st.one_of(st.floats(0.05, 4.0), st.just(math.inf)), min_siz
 @given(ranges=ranges_st, boundary=ranges_st,
        goal=st.tuples(st.floats(-4, 4), st.floats(-4, 4)),
        vel=st.tuples(st.floats(-0.25, 0.25), st.floats(-0.25, 0.25)),
-       dt=st.floats(0.01, 0.2),
-       rule=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]))
-def test_command_is_finite_and_within_limits(ranges, boundary, goal, vel, dt, rule, heading) -> None:
-    v0 = np.array([vel[0], vel[1], 0.0])
+       dt=st.floats(0.01, 0.2), yaw_rate=st.floats(-2.0, 2.0),
+       rule=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
+       align=st.sampled_from([0.0, 4.0, 50.0]))
+def test_command_is_finite_and_within_limits(ranges, boundary, goal, vel, dt, yaw_rate, rule, heading,
+                                             align) -> None:
+    v0 = np.array([vel[0], vel[1], yaw_rate])
     if np.hypot(*v0[:2]) > LIMITS.max_speed:
         v0[:2] *= LIMITS.max_speed / np.hypot(*v0[:2])
-    p = IDWAParams(deflection=rule, heading_rule=heading)
+    p = IDWAParams(deflection=rule, heading_rule=heading, align_gain=align)
     res = IDWA(p, LIMITS).step(Scan.from_ranges(np.array(ranges), np.array(boundary)), np.array(goal), v0, dt)
     c = res.command.as_array()
     assert np.all(np.isfinite(c))
     assert math.hypot(c[0], c[1]) <= LIMITS.max_speed + 1e-9
     assert abs(c[2]) <= LIMITS.max_omega
     assert math.hypot(c[0] - v0[0], c[1] - v0[1]) <= LIMITS.max_accel * dt + 1e-9  # V_d
+    if align == 0.0:
+        assert c[2] == 0.0  # the paper's base translates without turning
+    elif res.debug.speed > 0:
+        assert abs(c[2] - yaw_rate) <= LIMITS.max_alpha * dt + 1e-9  # the angular window
+
+
+@pytest.mark.parametrize(("heading_deg", "yaw_rate", "expected"), [
+    (30.0, 0.0, 0.2),  # e = +30 deg: k e = 2.09 rad/s, but only max_alpha dt = 0.2 from rest
+    (30.0, 1.95, 2.0),  # within the window of 1.95 +- 0.2, then the limit max_omega = 2
+    (10.0, 0.5, 4 * 10 * DEG),  # k e = 0.698 rad/s, reachable from 0.5
+    (60.0, 0.0, -0.2),  # e = 60 - 90 = -30 deg: the left face turns (clockwise) towards the heading
+    (-80.0, -0.6, -0.6 + 0.2),  # e = -80 + 90 = +10 deg: k e = 0.698, the window allows -0.4
+    (0.0, 0.3, 0.1),  # square already: brake the turn within the window
+])
+def test_alignment_turns_the_nearest_face_square_to_the_heading(heading_deg, yaw_rate, expected) -> None:
+    # An empty scan, the goal far away at heading_deg: theta_Vnew = theta_V, so omega = k e with
+    # e the heading's angle from the nearest of the body's four axes, within the windows.
+    p = IDWAParams(align_gain=4.0)
+    goal = 3.0 * np.array([math.cos(heading_deg * DEG), math.sin(heading_deg * DEG)])
+    dbg = IDWA(p, LIMITS).plan(Scan.from_ranges(np.full(N, np.inf)), goal, np.array([0.0, 0.0, yaw_rate]), 0.05)
+    assert dbg.theta_Vnew == pytest.approx(heading_deg * DEG)
+    assert dbg.v_command[2] == pytest.approx(expected, abs=1e-9)
+
+
+def test_aligned_body_meets_its_heading_face_on_in_the_simulator() -> None:
+    # The real base (pymunk) on an empty field driving to a goal 22 deg off its front: with the
+    # alignment the body turns until its front faces the way it moves; without, it never turns.
+    from omnilab.sim.field import Layout
+    from omnilab.sim.world import World
+
+    start, goal = Pose2(-2.0, -0.6, 0.0), np.array([1.0, 0.6])
+    bearing = math.atan2(goal[1] - start.y, goal[0] - start.x)  # 21.8 deg
+    for gain, final_yaw in ((4.0, bearing), (0.0, 0.0)):
+        world = World(Layout(np.zeros((0, 2)), np.zeros(0), seed=0), start=start, seed=0)
+        idwa = IDWA(IDWAParams(align_gain=gain), LIMITS)
+        for _ in range(60):  # 3 s at 20 Hz
+            pose = world.pose
+            res = idwa.step(world.scan(), pose.to_local(goal[None])[0], world.velocity_robot, 0.05)
+            world.advance(res.command, 0.05)
+        pose, v = world.pose, world.velocity_world
+        assert pose.theta == pytest.approx(final_yaw, abs=2 * DEG)
+        assert math.atan2(v[1], v[0]) == pytest.approx(math.atan2(goal[1] - pose.y, goal[0] - pose.x), abs=2 * DEG)
 
 
 @settings(max_examples=40)

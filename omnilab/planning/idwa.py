@@ -7,7 +7,7 @@ convention (x forward, y left, counter-clockwise positive)::
     vx = |v| cos(theta),   vy = |v| sin(theta)
 
 (the paper writes y = |v| cos(theta) with its own axes; the rotation ``omega`` stays at zero unless
-:attr:`IDWAParams.omega` asks for one).
+:attr:`IDWAParams.omega` or :attr:`IDWAParams.align_gain` asks for one).
 
 One control period, as the paper builds it:
 
@@ -62,6 +62,13 @@ One control period, as the paper builds it:
    +-``ahead_half_angle`` of the heading is nearer than ``slow_distance``; then, from the current
    velocity, only a (vx, vy) reachable within ``max_accel * dt`` in one control period (the
    paper's V_d) is commanded.
+6. **Rotation** (ours, off by default: the paper's base translates without turning). The square
+   body sweeps a band 2 r (|cos theta| + |sin theta|) wide when it moves at ``theta`` from its
+   front: 2 r face on, 2 sqrt(2) r along a diagonal. With ``align_gain`` k > 0 the body turns
+   towards the nearest attitude that puts one of its four faces square to the heading:
+   ``omega = omega_0 + k e``, ``e = theta - (pi/2) round(theta / (pi/2))`` in [-pi/4, pi/4],
+   within ``max_alpha * dt`` of the current yaw rate and within ``max_omega``. The headings the
+   windows remember (the hysteresis) are turned back by the yaw since the last step.
 
 Everything is vectorised over scan lines; the small loops run over free areas (a handful).
 Scans must have evenly spaced lines (:func:`omnilab.scan.line_angles`).
@@ -121,12 +128,14 @@ class IDWAParams(Params):
     goal_tolerance: float = 0.05  # m, stop when the goal is this close
     accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
     omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
+    align_gain: float = 0.0  # 1/s, turn the body to put a face square to the heading (0: never; ours)
 
     def __post_init__(self) -> None:
         for name in ("speed", "slow_distance", "robot_half_width", "far_distance", "near_distance",
                      "ahead_half_angle"):
             check_positive(name, getattr(self, name))
-        for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance"):
+        for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance",
+                     "align_gain"):
             check_nonnegative(name, getattr(self, name))
         for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
             check_range(name, getattr(self, name), 1e-3, math.pi)
@@ -733,6 +742,7 @@ class IDWADebug:
     speed: float  # m/s, |v| decided (before the velocity window)
     v_desired: Array  # (2,) m/s, Eq. 9 of (theta_Vnew, speed)
     v_command: Array  # (3,) the command after the velocity-space dynamic window and limits
+    omega: float = 0.0  # rad/s, the rotation decided (omega + the alignment), before the limits
     areas_scored: tuple[tuple[str, int, float, float, bool], ...] = field(default=())  # (window, area, width, cost, chosen)
 
 
@@ -826,13 +836,20 @@ def idwa_plan(
     speed = min(speed, limits.max_speed)
     v_des = omni_velocity(heading, speed)
     v_xy = velocity_window(v_des, vel[:2], limits.max_accel, dt) if p.accel_window else v_des
-    v_cmd = clamp_command(float(v_xy[0]), float(v_xy[1]), p.omega, limits)
+    omega = p.omega
+    if p.align_gain > 0.0 and speed > 0.0:  # turn a face square to the heading (section 6)
+        quarter = 0.5 * math.pi
+        omega += p.align_gain * (heading - quarter * round(heading / quarter))
+        if p.accel_window:
+            step = limits.max_alpha * dt
+            omega = min(max(omega, float(vel[2]) - step), float(vel[2]) + step)
+    v_cmd = clamp_command(float(v_xy[0]), float(v_xy[1]), omega, limits)
     scored = tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (w1, w2) for i, a in enumerate(w.areas))
     return IDWADebug(
         goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
         theta_V=theta_v, theta_Vnew=heading, theta_min=theta_min, theta_R=theta_r, D_R=d_r,
         deflected=deflected, fallback=fallback, ahead_distance=ahead, speed=speed, v_desired=v_des,
-        v_command=np.array(v_cmd), areas_scored=scored,
+        v_command=np.array(v_cmd), omega=omega, areas_scored=scored,
     )
 
 
@@ -851,7 +868,11 @@ class IDWA:
         self._previous = (None, None)
 
     def plan(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> IDWADebug:
-        dbg = idwa_plan(scan, goal_robot, velocity_robot, dt, self.params, self.limits, self._previous)
+        previous = self._previous
+        if self.params.align_gain > 0.0 or self.params.omega != 0.0:  # the frame turned since
+            yaw = float(np.asarray(velocity_robot, dtype=float).reshape(-1)[2]) * dt
+            previous = tuple(None if h is None else _wrap(h - yaw) for h in previous)  # type: ignore[assignment]
+        dbg = idwa_plan(scan, goal_robot, velocity_robot, dt, self.params, self.limits, previous)
         prev1 = dbg.window1.heading if dbg.window1.chosen >= 0 else None
         prev2 = dbg.theta_Vnew if dbg.window2.chosen >= 0 else None
         self._previous = (prev1, prev2)

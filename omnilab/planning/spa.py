@@ -75,7 +75,7 @@ class SPA:
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
-        cmd, apf_dbg, v_prot = protect(d.v_desired, self.params.idwa.omega, scan, velocity_robot, dt,
+        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, velocity_robot, dt,
                                        self.params.apf, self.limits, self.params.accel_window)
         return PlanResult(cmd, ProtectedDebug(d, apf_dbg, d.v_desired, v_prot, cmd.as_array()))
 
