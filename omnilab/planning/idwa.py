@@ -94,6 +94,7 @@ from omnilab.params import (
     check_range,
 )
 from omnilab.planning.base import Command, PlanResult, VelocityLimits
+from omnilab.planning.kernels import bounds_and_chords, cone_edges, gather_lines, square_arguments
 from omnilab.scan import Scan
 
 Array = NDArray[np.float64]
@@ -343,13 +344,14 @@ def _square_terms(c: Array, s: Array, r: float) -> Array:
 def _square_cones(d: Array, terms: Array, r: float) -> tuple[Array, Array]:
     """The square rule's (clockwise, counter-clockwise) clearance angles of points at distance
     ``d`` (m, >= 0) along lines with :func:`_square_terms` ``terms``: the four corners at once
-    (one arctan2 over (4, ...)); a point within the body (+ clearance) gets pi/2."""
+    (one arctan2 over (4, ...)); a point within the body (+ clearance) gets pi/2. The clipping
+    and the floor are :func:`omnilab.planning.kernels.cone_edges` (shared with
+    :func:`area_bounds`)."""
     rel = np.arctan2(terms[:4], d + terms[4:8])
-    half_pi = 0.5 * np.pi
-    floor = (d * terms[8] <= r) * half_pi  # max(|d c|, |d s|) <= r: already within the body
-    cw = np.maximum(np.minimum(rel.max(axis=0), half_pi), floor)
-    ccw = np.maximum(np.minimum(-rel.min(axis=0), half_pi), floor)
-    return cw, ccw
+    shape = rel.shape[1:]
+    cw, ccw = cone_edges(np.ascontiguousarray(rel.reshape(4, -1)), np.ascontiguousarray(d, dtype=float).reshape(-1),
+                         np.ascontiguousarray(terms[8], dtype=float).reshape(-1), float(r))
+    return cw.reshape(shape), ccw.reshape(shape)
 
 
 @functools.lru_cache(maxsize=16)
@@ -445,43 +447,30 @@ def area_bounds(d: Array, windows: list[tuple[Runs, float]], angle0: float, res:
     out: list[dict[int, Bounds]] = [{} for _ in windows]
     if not todo:
         return out
-    # Each window's lines, merged (short free) lines counted as blocked at the window edge.
-    dc = np.minimum(d, np.array([dist for _, dist in windows])[:, None])  # (W, N)
     big_k = max(max(t[4:]) for t in todo)
-    w_a, _, s_a, len_a, kr_a, kl_a = np.array(todo).T[:, :, None]  # (A, 1) each
+    todo_a = np.array(todo, dtype=np.int64)
+    dists = np.array([dist for _, dist in windows], dtype=float)
+    d = np.ascontiguousarray(d, dtype=float)
     # Pad each side to K lines by repeating its last line (duplicates change no min or max).
-    steps = np.arange(big_k)
-    # Lines clockwise of the area (-1, -2, ...) then counter-clockwise (length, length + 1, ...),
-    # in lines from its first line: (A, 2K).
-    st_r, off_l = np.minimum(steps, kr_a - 1), len_a + np.minimum(steps, kl_a - 1)
-    offset = np.concatenate([-1 - st_r, off_l], axis=1)
-    a_rl = offset * res  # rad, rel. to a_s
-    d_rl = dc[w_a, (s_a + offset) % n]
+    offset, d_rl = gather_lines(d, dists, todo_a, big_k)
     r = p.robot_half_width + p.clearance
     if p.deflection == "square":  # the lines' distance-free terms from the cached table
-        cw, ccw = _square_cones(d_rl, _square_table(n, angle0, res, r, p.chord_lines)[:, s_a, offset + p.chord_lines], r)
+        table = _square_table(n, angle0, res, r, p.chord_lines)
+        num, den, t8 = square_arguments(d_rl, offset, todo_a, table, p.chord_lines)
+        cw, ccw = cone_edges(np.arctan2(num, den).reshape(4, -1), d_rl.reshape(-1), t8.reshape(-1), r)
+        cw, ccw = cw.reshape(d_rl.shape), ccw.reshape(d_rl.shape)
     else:
-        cw, ccw = deflection_angles(d_rl, a_rl + (angle0 + s_a * res), r, p.deflection, side=0)
-    a_r, a_l, d_r, d_l = a_rl[:, :big_k], a_rl[:, big_k:], d_rl[:, :big_k], d_rl[:, big_k:]
-    bounds_r = a_r + cw[:, :big_k]
-    bounds_l = a_l - ccw[:, big_k:]
-    dr3, dl3 = d_r[:, :, None], d_l[:, None, :]
-    cos_t = _chord_cosines(n, res, p.chord_lines)[st_r[:, :, None], off_l[:, None, :]]  # cos(a_l - a_r)
-    d2 = (dr3 * dr3 + dl3 * dl3 - 2.0 * dr3 * dl3 * cos_t).reshape(len(todo), -1)
-    lo_a, hi_a, w2_a = np.array([bounds_r.max(axis=1), bounds_l.min(axis=1), d2.min(axis=1)]).tolist()
-    ir_a, il_a, kk_a = np.array([bounds_r.argmax(axis=1), bounds_l.argmin(axis=1), d2.argmin(axis=1)]).tolist()
-    a_list, d_list = a_rl.tolist(), d_rl.tolist()
-    for q, (w, k, _, length, _, _) in enumerate(todo):
-        lo, hi, a_q, d_q = lo_a[q], hi_a[q], a_list[q], d_list[q]
-        ir, il = ir_a[q], big_k + il_a[q]
+        cw, ccw = deflection_angles(d_rl, offset * res + (angle0 + todo_a[:, 2:3] * res), r, p.deflection, side=0)
+    f, _ = bounds_and_chords(np.ascontiguousarray(cw), np.ascontiguousarray(ccw), offset, d_rl, todo_a, res, big_k,
+                             _chord_cosines(n, res, p.chord_lines))
+    for (w, k, _, length, _, _), (lo, hi, w2, a_ir, d_ir, a_il, d_il, a_ci, d_ci, a_cj, d_cj) in zip(todo, f.tolist()):
         if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
             lo = hi = 0.5 * (lo + hi)
         if (length + 1) * res > math.pi:  # the chord would pass behind the robot: never narrow
             width, chord = math.inf, None
         else:
-            ci, cj = divmod(kk_a[q], big_k)
-            width, chord = math.sqrt(max(w2_a[q], 0.0)), (a_q[ci], d_q[ci], a_q[big_k + cj], d_q[big_k + cj])
-        out[w][k] = (lo, hi, width, chord, (a_q[ir], d_q[ir]), (a_q[il], d_q[il]))
+            width, chord = math.sqrt(max(w2, 0.0)), (a_ci, d_ci, a_cj, d_cj)
+        out[w][k] = (lo, hi, width, chord, (a_ir, d_ir), (a_il, d_il))
     return out
 
 

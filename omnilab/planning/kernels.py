@@ -1,0 +1,171 @@
+"""Compiled (numba) kernels of the IDWA's per-step geometry (:func:`omnilab.planning.idwa.area_bounds`).
+
+One IDWA step works on a handful of free areas of up to ``2 chord_lines`` bounding lines each:
+arrays far too small for numpy's per-call overhead (a microsecond or two per call, ~50 calls a
+step). These kernels do the gathering, the clearance cones' clipping, the admissible-heading
+bounds and Eq. 11's chord search in loops, with exactly the floating-point operations (same
+operands, same order, no fast-math) of the numpy expressions they replace, so the results are
+bit for bit those of the array form. The transcendental functions (``arctan2`` of the square
+rule, ``arctan`` / ``arcsin`` of the other rules, the cached cosine and corner tables) stay in
+numpy: numpy's vectorised ``arctan2`` and libm's differ in the last bit for some arguments, and
+the planner's decisions must not depend on which one ran.
+
+Compiled with ``cache=True`` (the machine code is kept next to this file, in ``__pycache__``),
+so only the first import after a change compiles (a few seconds); every signature is fixed
+(float64 and int64 arrays, C-contiguous) so nothing recompiles for new shapes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@njit(cache=True)
+def gather_lines(d: Array, dists: Array, todo: IntArray, big_k: int) -> tuple[IntArray, Array]:
+    """The bounding lines of A free areas, each side padded to ``big_k`` lines.
+
+    ``d`` (N,) m effective ranges, ``dists`` (W,) m the windows' distances, ``todo`` (A, 6)
+    rows ``(window, run index, first line s, length, kr, kl)``. Returns ``offset`` (A, 2 K),
+    in lines from each area's first line: the ``kr`` lines clockwise of it (-1, -2, ...) then
+    the ``kl`` counter-clockwise of it (length, length + 1, ...), each side's last line repeated
+    up to K; and ``d_rl`` (A, 2 K) m their ranges capped at the window's distance (merged short
+    free lines count as blocked at the window edge)."""
+    n = d.shape[0]
+    a = todo.shape[0]
+    offset = np.empty((a, 2 * big_k), dtype=np.int64)
+    d_rl = np.empty((a, 2 * big_k))
+    for q in range(a):
+        dist = dists[todo[q, 0]]
+        s, length, kr, kl = todo[q, 2], todo[q, 3], todo[q, 4], todo[q, 5]
+        for j in range(big_k):
+            o_r = -1 - min(j, kr - 1)
+            o_l = length + min(j, kl - 1)
+            offset[q, j] = o_r
+            offset[q, big_k + j] = o_l
+            v = d[(s + o_r) % n]
+            d_rl[q, j] = v if v < dist else dist
+            v = d[(s + o_l) % n]
+            d_rl[q, big_k + j] = v if v < dist else dist
+    return offset, d_rl
+
+
+@njit(cache=True)
+def square_arguments(d_rl: Array, offset: IntArray, todo: IntArray, table: Array,
+                     k_max: int) -> tuple[Array, Array, Array]:
+    """The square rule's per-corner ``arctan2`` arguments of the lines :func:`gather_lines` found.
+
+    ``table`` (9, N, N + 2 k_max + 1) the cached distance-free terms
+    (:func:`omnilab.planning.idwa._square_table`). Returns ``num`` (4, A, 2 K), ``den`` (4, A, 2 K)
+    (``den = d + offset term``) and ``t8`` (A, 2 K) ``max(|cos|, |sin|)``, the operands of
+    :func:`omnilab.planning.idwa._square_cones`."""
+    a, m = d_rl.shape
+    num = np.empty((4, a, m))
+    den = np.empty((4, a, m))
+    t8 = np.empty((a, m))
+    for q in range(a):
+        s = todo[q, 2]
+        for j in range(m):
+            col = offset[q, j] + k_max
+            dq = d_rl[q, j]
+            for c in range(4):
+                num[c, q, j] = table[c, s, col]
+                den[c, q, j] = dq + table[4 + c, s, col]
+            t8[q, j] = table[8, s, col]
+    return num, den, t8
+
+
+@njit(cache=True)
+def cone_edges(rel: Array, d: Array, t8: Array, r: float) -> tuple[Array, Array]:
+    """The square rule's (clockwise, counter-clockwise) clearance angles (rad) from the four
+    corners' angles ``rel`` (4, M) rad of M points at distance ``d`` (M,) m with
+    ``t8 = max(|cos|, |sin|)`` (M,) of their lines: the widest corner on each side, clipped to
+    pi/2; a point within the body (+ clearance), ``max(|d cos|, |d sin|) <= r``, gets pi/2.
+    The one place of this cone math (:func:`omnilab.planning.idwa._square_cones` calls it)."""
+    m = d.shape[0]
+    half_pi = 0.5 * np.pi
+    cw = np.empty(m)
+    ccw = np.empty(m)
+    for i in range(m):
+        hi = rel[0, i]
+        lo = rel[0, i]
+        for c in range(1, 4):
+            v = rel[c, i]
+            if v > hi:
+                hi = v
+            if v < lo:
+                lo = v
+        floor = half_pi if d[i] * t8[i] <= r else 0.0
+        a = hi if hi < half_pi else half_pi
+        b = -lo if -lo < half_pi else half_pi
+        cw[i] = a if a > floor else floor
+        ccw[i] = b if b > floor else floor
+    return cw, ccw
+
+
+@njit(cache=True)
+def bounds_and_chords(cw: Array, ccw: Array, offset: IntArray, d_rl: Array, todo: IntArray,
+                      res: float, big_k: int, cos_table: Array) -> tuple[Array, IntArray]:
+    """Per area, the admissible headings and Eq. 11's chord (angles rad relative to the area's
+    first line, distances m).
+
+    ``cw``, ``ccw`` (A, 2 K) rad the lines' clearance angles (clockwise, counter-clockwise),
+    ``offset``, ``d_rl`` from :func:`gather_lines`, ``cos_table`` (k_max, N + k_max)
+    :func:`omnilab.planning.idwa._chord_cosines`. Returns ``f`` (A, 11): lo (the most clockwise
+    admissible heading: max over the right side's ``a + cw``), hi (min over the left side's
+    ``a - ccw``), the squared width (min over the kr x kl pairs of
+    ``R^2 + L^2 - 2 R L cos``), then (angle, distance) of the right binding line, the left
+    binding line, and the chord's right and left lines; and ``i`` (A, 3): the right binding
+    line's column, the left one's (in 0..K-1 of the left half), and the flat i*K + j index of
+    the chord pair (the first of equal values, as numpy's argmax / argmin)."""
+    a = offset.shape[0]
+    f = np.empty((a, 11))
+    idx = np.empty((a, 3), dtype=np.int64)
+    for q in range(a):
+        length, kr, kl = todo[q, 3], todo[q, 4], todo[q, 5]
+        lo = -np.inf
+        ir = 0
+        hi = np.inf
+        il = 0
+        for j in range(big_k):
+            v = offset[q, j] * res + cw[q, j]
+            if j == 0 or v > lo:
+                lo = v
+                ir = j
+            v = offset[q, big_k + j] * res - ccw[q, big_k + j]
+            if j == 0 or v < hi:
+                hi = v
+                il = j
+        best = np.inf
+        kk = 0
+        for i in range(big_k):
+            dr = d_rl[q, i]
+            row = min(i, kr - 1)
+            for j in range(big_k):
+                dl = d_rl[q, big_k + j]
+                v = dr * dr + dl * dl - 2.0 * dr * dl * cos_table[row, length + min(j, kl - 1)]
+                if (i == 0 and j == 0) or v < best:
+                    best = v
+                    kk = i * big_k + j
+        ci = kk // big_k
+        cj = kk - ci * big_k
+        f[q, 0] = lo
+        f[q, 1] = hi
+        f[q, 2] = best
+        f[q, 3] = offset[q, ir] * res
+        f[q, 4] = d_rl[q, ir]
+        f[q, 5] = offset[q, big_k + il] * res
+        f[q, 6] = d_rl[q, big_k + il]
+        f[q, 7] = offset[q, ci] * res
+        f[q, 8] = d_rl[q, ci]
+        f[q, 9] = offset[q, big_k + cj] * res
+        f[q, 10] = d_rl[q, big_k + cj]
+        idx[q, 0] = ir
+        idx[q, 1] = il
+        idx[q, 2] = kk
+    return f, idx
+
