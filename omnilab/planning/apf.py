@@ -118,18 +118,18 @@ def repulsors(scan: Scan, params: APFParams) -> Repulsors:
     (``repulsion="closest"``) or all of them (``"all"``)."""
     kinds = (OBSTACLE, BOUNDARY) if params.boundary_gain != 0 else (OBSTACLE,)
     if params.repulsion == "closest":  # one argmin per kind: the first closest line, if within d_s
-        lines = []
+        angles, dists, kind_c, gains = [], [], [], []
         for kind in kinds:
             ranges = scan.boundary if kind == BOUNDARY else scan.ranges
             k = int(ranges.argmin())
-            if ranges[k] <= params.safe_distance:
-                lines.append((kind, k))
-        return Repulsors(angles=np.array([scan.angles[k] for _, k in lines], dtype=float),
-                         distances=np.array([(scan.boundary if kd == BOUNDARY else scan.ranges)[k]
-                                             for kd, k in lines], dtype=float),
-                         kind=np.array([kd for kd, _ in lines], dtype=np.int8),
-                         gain=np.array([params.boundary_gain if kd == BOUNDARY else 1.0 for kd, _ in lines],
-                                       dtype=float))
+            dk = float(ranges[k])
+            if dk <= params.safe_distance:
+                angles.append(float(scan.angles[k]))
+                dists.append(dk)
+                kind_c.append(kind)
+                gains.append(params.boundary_gain if kind == BOUNDARY else 1.0)
+        return Repulsors(angles=np.array(angles, dtype=float), distances=np.array(dists, dtype=float),
+                         kind=np.array(kind_c, dtype=np.int8), gain=np.array(gains, dtype=float))
     angles, dists, kind_list = [], [], []
     for kind in kinds:
         ranges = scan.boundary if kind == BOUNDARY else scan.ranges
@@ -217,6 +217,8 @@ def apf_protect(v_new_robot: Array, scan: Scan, params: APFParams) -> tuple[Arra
     v_new = np.asarray(v_new_robot, dtype=float).reshape(-1)[:2]
     if v_new.shape != (2,) or not all(map(math.isfinite, v_new.tolist())):
         raise ValueError(f"apf_protect: v_new_robot must be 2 finite numbers (m/s), got {v_new_robot!r}")
+    if params.form == "paper" and params.repulsion == "closest":
+        return _protect_closest(v_new, scan, params)
     if params.form == "paper":
         attraction = params.alpha * v_new
         rep = repulsors(scan, params)
@@ -239,6 +241,31 @@ def apf_protect(v_new_robot: Array, scan: Scan, params: APFParams) -> tuple[Arra
                      local_minimum=_local_minimum(attraction, force, params.local_min_ratio),
                      turn=_turn(attraction, force))
     return velocity, debug
+
+
+def _protect_closest(v_new: Array, scan: Scan, params: APFParams) -> tuple[Array, ApfDebug]:
+    """:func:`apf_protect`, ``form="paper"`` with ``repulsion="closest"`` (SPA's every control
+    period): the same operations in the same order on Python floats, as at most two lines repel
+    (the closest obstacle line and the closest boundary line)."""
+    vx, vy = v_new.tolist()
+    ax, ay = params.alpha * vx, params.alpha * vy
+    rep = repulsors(scan, params)
+    k = rep.distances.shape[0]
+    directions = rep.directions
+    base = params.beta_omni * params.speed
+    forces = np.empty((k, 2))
+    rx = ry = 0.0
+    for i, (g, dist, (cx, cy)) in enumerate(zip(rep.gain.tolist(), rep.distances.tolist(), directions.tolist())):
+        gain = base * g * (dist - params.safe_distance)
+        fx, fy = gain * cx, gain * cy
+        forces[i] = fx, fy
+        rx, ry = (fx, fy) if i == 0 else (rx + fx, ry + fy)
+    attraction, force = np.array([ax, ay]), np.array([ax + rx, ay + ry])
+    debug = ApfDebug(attraction=attraction, repulsion=np.array([rx, ry]), forces=forces, repulsors=rep, force=force,
+                     velocity=force.copy(), form=params.form,
+                     local_minimum=_local_minimum(attraction, force, params.local_min_ratio),
+                     turn=_turn(attraction, force))
+    return debug.velocity, debug
 
 
 class OscillationMonitor:

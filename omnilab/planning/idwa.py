@@ -76,7 +76,6 @@ Scans must have evenly spaced lines (:func:`omnilab.scan.line_angles`).
 
 from __future__ import annotations
 
-import bisect
 import functools
 import math
 from dataclasses import dataclass, field
@@ -94,7 +93,15 @@ from omnilab.params import (
     check_range,
 )
 from omnilab.planning.base import Command, PlanResult, VelocityLimits
-from omnilab.planning.kernels import bounds_and_chords, cone_edges, gather_lines, square_arguments
+from omnilab.planning.kernels import (
+    ahead_nearest,
+    bounds_and_chords,
+    cone_edges,
+    gather_lines,
+    gather_square_lines,
+    run_changes,
+    square_bounds_and_chords,
+)
 from omnilab.scan import Scan
 
 Array = NDArray[np.float64]
@@ -451,18 +458,21 @@ def area_bounds(d: Array, windows: list[tuple[Runs, float]], angle0: float, res:
     todo_a = np.array(todo, dtype=np.int64)
     dists = np.array([dist for _, dist in windows], dtype=float)
     d = np.ascontiguousarray(d, dtype=float)
-    # Pad each side to K lines by repeating its last line (duplicates change no min or max).
-    offset, d_rl = gather_lines(d, dists, todo_a, big_k)
+    # Each side padded to K lines by repeating its last line (duplicates change no min or max).
+    offset = np.empty((len(todo), 2 * big_k), dtype=np.int64)
     r = p.robot_half_width + p.clearance
+    cosines = _chord_cosines(n, res, p.chord_lines)
     if p.deflection == "square":  # the lines' distance-free terms from the cached table
-        table = _square_table(n, angle0, res, r, p.chord_lines)
-        num, den, t8 = square_arguments(d_rl, offset, todo_a, table, p.chord_lines)
-        cw, ccw = cone_edges(np.arctan2(num, den).reshape(4, -1), d_rl.reshape(-1), t8.reshape(-1), r)
-        cw, ccw = cw.reshape(d_rl.shape), ccw.reshape(d_rl.shape)
+        work = np.empty((10, len(todo), 2 * big_k))
+        gather_square_lines(d, dists, todo_a, _square_table(n, angle0, res, r, p.chord_lines), p.chord_lines,
+                            offset, work)
+        f = square_bounds_and_chords(np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res, cosines)
     else:
+        d_rl = np.empty((len(todo), 2 * big_k))
+        gather_lines(d, dists, todo_a, offset, d_rl)
         cw, ccw = deflection_angles(d_rl, offset * res + (angle0 + todo_a[:, 2:3] * res), r, p.deflection, side=0)
-    f, _ = bounds_and_chords(np.ascontiguousarray(cw), np.ascontiguousarray(ccw), offset, d_rl, todo_a, res, big_k,
-                             _chord_cosines(n, res, p.chord_lines))
+        f = bounds_and_chords(np.ascontiguousarray(cw), np.ascontiguousarray(ccw), offset, d_rl, todo_a, res,
+                              cosines)
     for (w, k, _, length, _, _), (lo, hi, w2, a_ir, d_ir, a_il, d_il, a_ci, d_ci, a_cj, d_cj) in zip(todo, f.tolist()):
         if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
             lo = hi = 0.5 * (lo + hi)
@@ -668,28 +678,23 @@ def classify(d: Array, distance: float, p: IDWAParams) -> tuple[NDArray[np.bool_
 
 
 def classify_windows(d: Array, distances: tuple[float, ...], p: IDWAParams) -> list[tuple[NDArray[np.bool_], Runs]]:
-    """:func:`classify` for several windows at once: one vectorised pass finds the circular runs
+    """:func:`classify` for several windows at once: one compiled pass (:func:`omnilab.planning.kernels.run_changes`) finds the circular runs
     of every window's raw blocked mask (W, N); the short runs are then merged per window
     (:func:`merge_runs`). A window whose runs need no merging keeps its raw mask."""
     n = d.shape[0]
     raw = d[None, :] < np.array(distances)[:, None]  # (W, N)
-    change = np.empty_like(raw)
-    change[:, 0] = raw[:, 0] != raw[:, -1]
-    np.not_equal(raw[:, 1:], raw[:, :-1], out=change[:, 1:])
-    flat = change.ravel().nonzero()[0]
-    at = flat.tolist()
-    vals = raw.ravel()[flat].tolist()
-    first = raw[:, 0].tolist()
+    changes = run_changes(raw).tolist()  # per window: count, value at the first change, positions
     out = []
-    q = 0
     for w in range(len(distances)):
-        q0, q = q, bisect.bisect_left(at, (w + 1) * n)  # this window's changes: at[q0:q]
-        if q == q0:
-            runs: Runs = ([0], [n], [first[w]])
+        row = changes[w]
+        c = row[0]
+        if c == 0:
+            runs: Runs = ([0], [n], [bool(raw[w, 0])])
         else:
-            starts = [a - w * n for a in at[q0:q]]
+            starts = row[2:2 + c]
             lengths = [b - a for a, b in zip(starts, starts[1:])] + [starts[0] + n - starts[-1]]
-            runs = (starts, lengths, vals[q0:q])
+            v0 = row[1] == 1
+            runs = (starts, lengths, [v0, not v0] * (c // 2))  # a circular mask changes an even number of times
         merged = merge_runs(runs, n, p.min_free_run, p.min_blocked_run)
         out.append((raw[w] if merged is runs else runs_mask(merged, n), merged))
     return out
@@ -812,12 +817,10 @@ def idwa_plan(
         theta_min, d_r = w_ref.areas[w_ref.chosen].bind_angle, w_ref.areas[w_ref.chosen].bind_distance
     theta_r = abs(_wrap(w_ref.target - theta_min)) if math.isfinite(theta_min) else math.nan
     # Speed: the configured speed, slowed when something is close ahead.
-    rel = np.abs((scan.angles - heading + math.pi) % TWO_PI - math.pi)
-    ahead = float(np.minimum.reduce(d, initial=math.inf, where=rel <= p.ahead_half_angle))
+    ahead, k_line = ahead_nearest(scan.angles, d, heading, p.ahead_half_angle)
     frac = min(max((ahead - p.stop_distance) / (p.slow_distance - p.stop_distance), 0.0), 1.0)
     speed = p.min_speed + (p.speed - p.min_speed) * frac
     # Never aim straight into a line blocked within the safe distance.
-    k_line = int(rel.argmin())
     if d[k_line] < p.slow_distance:
         speed, fallback = 0.0, "blocked ahead"
     if dist_goal < p.goal_tolerance:

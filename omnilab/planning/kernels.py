@@ -23,23 +23,22 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 
 @njit(cache=True)
-def gather_lines(d: Array, dists: Array, todo: IntArray, big_k: int) -> tuple[IntArray, Array]:
-    """The bounding lines of A free areas, each side padded to ``big_k`` lines.
+def gather_lines(d: Array, dists: Array, todo: IntArray, offset: IntArray, d_rl: Array) -> None:
+    """The bounding lines of A free areas, each side padded to K lines (written in place).
 
     ``d`` (N,) m effective ranges, ``dists`` (W,) m the windows' distances, ``todo`` (A, 6)
-    rows ``(window, run index, first line s, length, kr, kl)``. Returns ``offset`` (A, 2 K),
+    rows ``(window, run index, first line s, length, kr, kl)``. Fills ``offset`` (A, 2 K),
     in lines from each area's first line: the ``kr`` lines clockwise of it (-1, -2, ...) then
     the ``kl`` counter-clockwise of it (length, length + 1, ...), each side's last line repeated
     up to K; and ``d_rl`` (A, 2 K) m their ranges capped at the window's distance (merged short
     free lines count as blocked at the window edge)."""
     n = d.shape[0]
-    a = todo.shape[0]
-    offset = np.empty((a, 2 * big_k), dtype=np.int64)
-    d_rl = np.empty((a, 2 * big_k))
-    for q in range(a):
+    big_k = offset.shape[1] // 2
+    for q in range(todo.shape[0]):
         dist = dists[todo[q, 0]]
         s, length, kr, kl = todo[q, 2], todo[q, 3], todo[q, 4], todo[q, 5]
         for j in range(big_k):
@@ -51,32 +50,31 @@ def gather_lines(d: Array, dists: Array, todo: IntArray, big_k: int) -> tuple[In
             d_rl[q, j] = v if v < dist else dist
             v = d[(s + o_l) % n]
             d_rl[q, big_k + j] = v if v < dist else dist
-    return offset, d_rl
 
 
 @njit(cache=True)
-def square_arguments(d_rl: Array, offset: IntArray, todo: IntArray, table: Array,
-                     k_max: int) -> tuple[Array, Array, Array]:
-    """The square rule's per-corner ``arctan2`` arguments of the lines :func:`gather_lines` found.
+def gather_square_lines(d: Array, dists: Array, todo: IntArray, table: Array, k_max: int,
+                        offset: IntArray, work: Array) -> None:
+    """:func:`gather_lines` and the square rule's per-corner ``arctan2`` operands of those lines
+    (written in place).
 
     ``table`` (9, N, N + 2 k_max + 1) the cached distance-free terms
-    (:func:`omnilab.planning.idwa._square_table`). Returns ``num`` (4, A, 2 K), ``den`` (4, A, 2 K)
-    (``den = d + offset term``) and ``t8`` (A, 2 K) ``max(|cos|, |sin|)``, the operands of
+    (:func:`omnilab.planning.idwa._square_table`). ``work`` (10, A, 2 K): ``work[0]`` the lines'
+    ranges ``d_rl`` (m), ``work[1:5]`` the four corners' numerators, ``work[5:9]`` their
+    denominators ``d + offset term`` and ``work[9]`` ``max(|cos|, |sin|)``: the operands of
     :func:`omnilab.planning.idwa._square_cones`."""
+    d_rl = work[0]
+    gather_lines(d, dists, todo, offset, d_rl)
     a, m = d_rl.shape
-    num = np.empty((4, a, m))
-    den = np.empty((4, a, m))
-    t8 = np.empty((a, m))
     for q in range(a):
         s = todo[q, 2]
         for j in range(m):
             col = offset[q, j] + k_max
             dq = d_rl[q, j]
             for c in range(4):
-                num[c, q, j] = table[c, s, col]
-                den[c, q, j] = dq + table[4 + c, s, col]
-            t8[q, j] = table[8, s, col]
-    return num, den, t8
+                work[1 + c, q, j] = table[c, s, col]
+                work[5 + c, q, j] = dq + table[4 + c, s, col]
+            work[9, q, j] = table[8, s, col]
 
 
 @njit(cache=True)
@@ -109,7 +107,7 @@ def cone_edges(rel: Array, d: Array, t8: Array, r: float) -> tuple[Array, Array]
 
 @njit(cache=True)
 def bounds_and_chords(cw: Array, ccw: Array, offset: IntArray, d_rl: Array, todo: IntArray,
-                      res: float, big_k: int, cos_table: Array) -> tuple[Array, IntArray]:
+                      res: float, cos_table: Array) -> Array:
     """Per area, the admissible headings and Eq. 11's chord (angles rad relative to the area's
     first line, distances m).
 
@@ -119,12 +117,11 @@ def bounds_and_chords(cw: Array, ccw: Array, offset: IntArray, d_rl: Array, todo
     admissible heading: max over the right side's ``a + cw``), hi (min over the left side's
     ``a - ccw``), the squared width (min over the kr x kl pairs of
     ``R^2 + L^2 - 2 R L cos``), then (angle, distance) of the right binding line, the left
-    binding line, and the chord's right and left lines; and ``i`` (A, 3): the right binding
-    line's column, the left one's (in 0..K-1 of the left half), and the flat i*K + j index of
-    the chord pair (the first of equal values, as numpy's argmax / argmin)."""
+    binding line, and the chord's right and left lines (of equal values the first, as numpy's
+    argmax / argmin)."""
     a = offset.shape[0]
+    big_k = offset.shape[1] // 2
     f = np.empty((a, 11))
-    idx = np.empty((a, 3), dtype=np.int64)
     for q in range(a):
         length, kr, kl = todo[q, 3], todo[q, 4], todo[q, 5]
         lo = -np.inf
@@ -164,8 +161,60 @@ def bounds_and_chords(cw: Array, ccw: Array, offset: IntArray, d_rl: Array, todo
         f[q, 8] = d_rl[q, ci]
         f[q, 9] = offset[q, big_k + cj] * res
         f[q, 10] = d_rl[q, big_k + cj]
-        idx[q, 0] = ir
-        idx[q, 1] = il
-        idx[q, 2] = kk
-    return f, idx
+    return f
 
+
+@njit(cache=True)
+def square_bounds_and_chords(rel: Array, work: Array, offset: IntArray, todo: IntArray, r: float,
+                             res: float, cos_table: Array) -> Array:
+    """:func:`bounds_and_chords` of the square rule: the clearance angles from the corners'
+    angles ``rel`` (4, A, 2 K) rad (``arctan2`` of :func:`gather_square_lines`'s operands in
+    ``work``) by :func:`cone_edges`."""
+    a, m = offset.shape
+    cw, ccw = cone_edges(rel.reshape(4, a * m), work[0].reshape(a * m), work[9].reshape(a * m), r)
+    return bounds_and_chords(cw.reshape(a, m), ccw.reshape(a, m), offset, work[0], todo, res, cos_table)
+
+
+
+@njit(cache=True)
+def run_changes(raw: BoolArray) -> IntArray:
+    """Where the circular rows of a (W, N) bool mask change value.
+
+    Returns (W, N + 2) int64: per row the number c of changes, the value (0/1) at the first
+    change, then the c change positions in increasing order (line i where
+    ``raw[i] != raw[i - 1]``, line 0 compared with line N - 1)."""
+    w_n, n = raw.shape
+    out = np.zeros((w_n, n + 2), dtype=np.int64)
+    for w in range(w_n):
+        c = 0
+        prev = raw[w, n - 1]
+        for i in range(n):
+            v = raw[w, i]
+            if v != prev:
+                if c == 0:
+                    out[w, 1] = 1 if v else 0
+                out[w, 2 + c] = i
+                c += 1
+            prev = v
+        out[w, 0] = c
+    return out
+
+
+@njit(cache=True)
+def ahead_nearest(angles: Array, d: Array, heading: float, half_angle: float) -> tuple[float, int]:
+    """The nearest range (m) among the lines within ``half_angle`` (rad) of ``heading`` (rad; inf
+    when none) and the index of the line nearest in angle to the heading (the first of equal
+    ones). ``angles`` (N,) rad, ``d`` (N,) m; the angle gap is
+    ``|((angle - heading + pi) mod 2 pi) - pi|`` as numpy's remainder computes it."""
+    two_pi = 2.0 * np.pi
+    nearest = np.inf
+    k_best = 0
+    gap_best = np.inf
+    for i in range(angles.shape[0]):
+        gap = abs((angles[i] - heading + np.pi) % two_pi - np.pi)
+        if gap <= half_angle and d[i] < nearest:
+            nearest = d[i]
+        if i == 0 or gap < gap_best:
+            gap_best = gap
+            k_best = i
+    return nearest, k_best
