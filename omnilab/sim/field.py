@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from omnilab.geometry import Pose2, box_corners, polygon_edges, ray_edges
 from omnilab.params import Params, ParamsError, check_nonnegative, check_positive
+from omnilab.sim.raycast import cast_rays
 
 
 class LayoutError(ValueError):
@@ -360,7 +361,27 @@ def exact_ranges(
     Returns (obstacle ranges, boundary-line ranges), ``inf`` where nothing lies within
     ``max_range``. Obstacles are the black boxes' footprints; the boundary is the inner edge of
     each red line (y = +-(boundary_y - line_width/2)) between the end lines. This is the
-    simulator's exact range sensor and the synthetic camera's ground truth.
+    simulator's exact range sensor and the synthetic camera's ground truth. Compiled
+    (:func:`omnilab.sim.raycast.cast_rays`); bit for bit :func:`exact_ranges_reference`.
+    """
+    world_angles = np.asarray(angles, dtype=float) + pose.theta
+    a, e, k = layout.edges
+    fs = layout.field
+    return cast_rays(float(pose.x), float(pose.y), np.cos(world_angles), np.sin(world_angles),
+                     np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(e, dtype=float), int(k),
+                     float(fs.boundary_y - fs.line_width / 2), float(fs.end_line_x), float(max_range))
+
+
+def exact_ranges_reference(
+    layout: Layout, pose: Pose2, angles: NDArray[np.float64], max_range: float = 4.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """True floor distances (m) from ``pose`` along robot-frame ``angles`` (N,) rad.
+
+    Returns (obstacle ranges, boundary-line ranges), ``inf`` where nothing lies within
+    ``max_range``. Obstacles are the black boxes' footprints; the boundary is the inner edge of
+    each red line (y = +-(boundary_y - line_width/2)) between the end lines. This is the
+    simulator's exact range sensor and the synthetic camera's ground truth. The numpy form
+    (:func:`omnilab.geometry.ray_edges`), kept as the reference of :func:`exact_ranges`.
     """
     angles = np.asarray(angles, dtype=float)
     world_angles = angles + pose.theta

@@ -1,0 +1,110 @@
+"""The compiled fast paths (omnilab.planning.kernels, omnilab.sim.raycast) against their numpy
+reference forms: bit for bit, as the planner's decisions must not depend on which one ran."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from omnilab.geometry import Pose2
+from omnilab.planning.apf import APFParams, Repulsors, apf_protect
+from omnilab.planning.idwa import (
+    IDWAParams,
+    _square_cones,
+    _square_terms,
+    circular_runs,
+    classify_lines,
+    classify_windows,
+    merge_runs,
+)
+from omnilab.planning.kernels import ahead_nearest
+from omnilab.scan import Scan, line_angles
+from omnilab.sim.field import Layout, exact_ranges, exact_ranges_reference, generate_layout
+
+N = 120
+ranges_st = st.lists(st.one_of(st.just(math.inf), st.floats(0.05, 4.0)), min_size=N, max_size=N)
+
+
+@settings(max_examples=60)
+@given(ranges=ranges_st, far=st.floats(0.3, 3.0), near=st.floats(0.3, 3.0),
+       free=st.integers(1, 6), blocked=st.integers(1, 4))
+def test_classify_windows_is_the_numpy_run_finding(ranges, far, near, free, blocked) -> None:
+    p = IDWAParams(min_free_run=free, min_blocked_run=blocked)
+    d = np.array(ranges)
+    for (mask, runs), dist in zip(classify_windows(d, (far, near), p), (far, near)):
+        raw = circular_runs(d < dist)
+        assert runs == merge_runs(raw, N, free, blocked)
+        assert np.array_equal(mask, classify_lines(d, dist, free, blocked))
+
+
+@settings(max_examples=60)
+@given(ranges=ranges_st, heading=st.floats(-4.0, 4.0), half=st.floats(0.01, 3.2))
+def test_ahead_nearest_is_the_numpy_expression(ranges, heading, half) -> None:
+    angles, d = line_angles(N), np.array(ranges)
+    rel = np.abs((angles - heading + math.pi) % (2 * math.pi) - math.pi)
+    ahead, k = ahead_nearest(angles, d, heading, half)
+    assert ahead == float(np.minimum.reduce(d, initial=math.inf, where=rel <= half))
+    assert k == int(rel.argmin())
+
+
+def _literal_cones(d, terms, r):
+    """The square rule's cone clipping as numpy expressions (the form before the kernels)."""
+    rel = np.arctan2(terms[:4], d + terms[4:8])
+    half_pi = 0.5 * np.pi
+    floor = (d * terms[8] <= r) * half_pi
+    return (np.maximum(np.minimum(rel.max(axis=0), half_pi), floor),
+            np.maximum(np.minimum(-rel.min(axis=0), half_pi), floor))
+
+
+def test_square_cones_are_the_numpy_expressions() -> None:
+    rng = np.random.default_rng(7)
+    a = rng.uniform(-math.pi, math.pi, (5, 40))
+    d = rng.uniform(0.0, 3.0, (5, 40))
+    d[0, :5] = [0.0, 0.1, 0.2, 0.3, 0.32]  # within the body and around its edge
+    for r in (0.1, 0.325):
+        terms = _square_terms(np.cos(a), np.sin(a), r)
+        for got, want in zip(_square_cones(d, terms, r), _literal_cones(d, terms, r)):
+            assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def _literal_protect(v_new, scan, p):
+    """apf_protect's paper form with the closest repulsion, as array expressions."""
+    kinds = [(scan.ranges, 1.0), (scan.boundary, p.boundary_gain)] if p.boundary_gain != 0 else [(scan.ranges, 1.0)]
+    lines = [(k, g, r) for r, g in kinds for k in [int(r.argmin())] if r[k] <= p.safe_distance]
+    rep = Repulsors(np.array([scan.angles[k] for k, _, _ in lines], dtype=float),
+                    np.array([r[k] for k, _, r in lines], dtype=float), np.zeros(len(lines), np.int8),
+                    np.array([g for _, g, _ in lines], dtype=float))
+    gain = p.beta_omni * p.speed * rep.gain * (rep.distances - p.safe_distance)
+    forces = gain[:, None] * rep.directions
+    return p.alpha * v_new + (forces.sum(axis=0) if forces.size else np.zeros(2)), forces
+
+
+@settings(max_examples=60)
+@given(ranges=ranges_st, bound=ranges_st, v=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3)),
+       gain=st.sampled_from([0.0, 0.5, 1.0]))
+def test_closest_protection_is_the_array_form(ranges, bound, v, gain) -> None:
+    p = APFParams(boundary_gain=gain)
+    scan = Scan.from_ranges(np.array(ranges), np.array(bound))
+    velocity, dbg = apf_protect(np.array(v), scan, p)
+    want, forces = _literal_protect(np.array(v), scan, p)
+    assert np.array_equal(velocity, want) and np.array_equal(dbg.forces, forces)
+    assert np.array_equal(dbg.force, want)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 11])
+def test_exact_ranges_are_the_numpy_ray_cast(seed) -> None:
+    lay = generate_layout(seed)
+    rng = np.random.default_rng(seed)
+    poses = [Pose2(float(lay.centers[0, 0]), float(lay.centers[0, 1]), 0.3)]  # inside a box: all 0
+    poses += [Pose2(float(rng.uniform(-3, 3)), float(rng.uniform(-1.5, 1.5)), float(rng.uniform(-4, 4)))
+              for _ in range(40)]
+    empty = Layout(np.zeros((0, 2)), np.zeros(0), lay.size, lay.height, lay.field, None)
+    for layout in (lay, empty):
+        for pose in poses:
+            for n, max_range in ((120, 4.0), (7, 1.0), (360, 10.0)):
+                got = exact_ranges(layout, pose, line_angles(n), max_range)
+                want = exact_ranges_reference(layout, pose, line_angles(n), max_range)
+                assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert np.all(exact_ranges(lay, poses[0], line_angles(N))[0] == 0.0)
