@@ -108,3 +108,31 @@ def test_exact_ranges_are_the_numpy_ray_cast(seed) -> None:
                 want = exact_ranges_reference(layout, pose, line_angles(n), max_range)
                 assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
     assert np.all(exact_ranges(lay, poses[0], line_angles(N))[0] == 0.0)
+
+
+def test_records_built_without_init_hold_every_field() -> None:
+    """make_record's records (the planners' debug records) carry exactly their dataclass fields
+    and are what the generated __init__ builds from the same values."""
+    import dataclasses
+
+    from omnilab.planning.methods import load_method_params
+    from omnilab.planning.spa import SPA
+
+    spa = SPA(load_method_params("spa"))
+    lay = generate_layout(2)
+    seen = {}
+    for x in np.linspace(-2.0, 1.8, 6):
+        pose = Pose2(float(x), 0.0, 0.0)
+        r, b = exact_ranges(lay, pose, line_angles(N))
+        dbg = spa.step(Scan.from_ranges(r, b), pose.to_local(lay.field.destination[None])[0],
+                       np.array([0.2, 0.0, 0.0]), 0.05).debug
+        idwa = dbg.inner
+        for rec in (dbg, dbg.apf, dbg.apf.repulsors, idwa, idwa.window1, idwa.window2,
+                    *idwa.window1.areas, *idwa.window2.areas):
+            seen[type(rec).__name__] = rec
+    assert set(seen) == {"ProtectedDebug", "ApfDebug", "Repulsors", "IDWADebug", "WindowResult", "FreeArea"}
+    for rec in seen.values():
+        names = [f.name for f in dataclasses.fields(rec)]
+        assert sorted(vars(rec)) == sorted(names)
+        again = type(rec)(**{k: getattr(rec, k) for k in names})
+        assert all(getattr(again, k) is getattr(rec, k) for k in names)

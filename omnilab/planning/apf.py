@@ -48,7 +48,7 @@ from omnilab.params import (
     check_positive,
     check_range,
 )
-from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command
+from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command, make_record
 from omnilab.scan import Scan
 
 if TYPE_CHECKING:
@@ -128,8 +128,8 @@ def repulsors(scan: Scan, params: APFParams) -> Repulsors:
                 dists.append(dk)
                 kind_c.append(kind)
                 gains.append(params.boundary_gain if kind == BOUNDARY else 1.0)
-        return Repulsors(angles=np.array(angles, dtype=float), distances=np.array(dists, dtype=float),
-                         kind=np.array(kind_c, dtype=np.int8), gain=np.array(gains, dtype=float))
+        return make_record(Repulsors, angles=np.array(angles, dtype=float), distances=np.array(dists, dtype=float),
+                           kind=np.array(kind_c, dtype=np.int8), gain=np.array(gains, dtype=float))
     angles, dists, kind_list = [], [], []
     for kind in kinds:
         ranges = scan.boundary if kind == BOUNDARY else scan.ranges
@@ -261,10 +261,10 @@ def _protect_closest(v_new: Array, scan: Scan, params: APFParams) -> tuple[Array
         forces[i] = fx, fy
         rx, ry = (fx, fy) if i == 0 else (rx + fx, ry + fy)
     attraction, force = np.array([ax, ay]), np.array([ax + rx, ay + ry])
-    debug = ApfDebug(attraction=attraction, repulsion=np.array([rx, ry]), forces=forces, repulsors=rep, force=force,
-                     velocity=force.copy(), form=params.form,
-                     local_minimum=_local_minimum(attraction, force, params.local_min_ratio),
-                     turn=_turn(attraction, force))
+    debug = make_record(ApfDebug, attraction=attraction, repulsion=np.array([rx, ry]), forces=forces, repulsors=rep,
+                        force=force, velocity=force.copy(), form=params.form,
+                        local_minimum=_local_minimum(attraction, force, params.local_min_ratio),
+                        turn=_turn(attraction, force), oscillating=False, stalled=False, flips=0)
     return debug.velocity, debug
 
 

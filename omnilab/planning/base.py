@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from omnilab.params import Params, check_positive
 from omnilab.scan import Scan
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,19 @@ def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> C
         scale = limits.max_speed / speed
         vx, vy = vx * scale, vy * scale
     return Command(vx, vy, min(max(omega, -limits.max_omega), limits.max_omega))
+
+
+def make_record(cls: type[T], **fields: Any) -> T:
+    """An instance of the frozen dataclass ``cls`` holding ``fields`` (every field, by name).
+
+    The same object ``cls(**fields)`` builds, without the generated ``__init__``'s one
+    ``object.__setattr__`` per field (a 15-field debug record costs a few microseconds that
+    way, several of them every control period): one update of the instance dict. Only for
+    records without ``__post_init__`` (no validation is skipped); tests/test_kernels.py checks
+    each record type the planners build this way."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
 
 
 @dataclass(frozen=True, eq=False)

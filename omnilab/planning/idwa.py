@@ -92,14 +92,14 @@ from omnilab.params import (
     check_positive,
     check_range,
 )
-from omnilab.planning.base import Command, PlanResult, VelocityLimits
+from omnilab.planning.base import Command, PlanResult, VelocityLimits, make_record
 from omnilab.planning.kernels import (
     ahead_nearest,
     bounds_and_chords,
     cone_edges,
     gather_lines,
     gather_square_lines,
-    run_changes,
+    merged_runs,
     square_bounds_and_chords,
 )
 from omnilab.scan import Scan
@@ -398,7 +398,8 @@ def _area_record(s: int, length: int, a_s: float, t_rel: float, c_rel: float, ha
         else:  # second case: theta_V clears; report the obstacle line closest to it
             gl, gr = abs(bind_hi[0] - (a_s + t_rel)), abs((a_s + t_rel) - bind_lo[0])
             bind_angle, bind_distance = bind_hi if gl <= gr else bind_lo
-    return FreeArea(
+    return make_record(
+        FreeArea,
         start=s, n_lines=length, first_angle=_wrap(a_s), last_angle=_wrap(a_s + (length - 1) * res),
         width=width, chord=chord, lo=_wrap(a_s + lo_w) if math.isfinite(lo_w) else lo_w,
         hi=_wrap(a_s + hi_w) if math.isfinite(hi_w) else hi_w,
@@ -678,25 +679,18 @@ def classify(d: Array, distance: float, p: IDWAParams) -> tuple[NDArray[np.bool_
 
 
 def classify_windows(d: Array, distances: tuple[float, ...], p: IDWAParams) -> list[tuple[NDArray[np.bool_], Runs]]:
-    """:func:`classify` for several windows at once: one compiled pass (:func:`omnilab.planning.kernels.run_changes`) finds the circular runs
-    of every window's raw blocked mask (W, N); the short runs are then merged per window
-    (:func:`merge_runs`). A window whose runs need no merging keeps its raw mask."""
-    n = d.shape[0]
+    """:func:`classify` for several windows at once: one compiled pass
+    (:func:`omnilab.planning.kernels.merged_runs`) finds the circular runs of every window's
+    raw blocked mask (W, N) and merges their short runs as :func:`merge_runs` does."""
     raw = d[None, :] < np.array(distances)[:, None]  # (W, N)
-    changes = run_changes(raw).tolist()  # per window: count, value at the first change, positions
+    runs_a, masks = merged_runs(raw, p.min_free_run, p.min_blocked_run)
+    flat = runs_a.tolist()
     out = []
+    pos = len(distances)
     for w in range(len(distances)):
-        row = changes[w]
-        c = row[0]
-        if c == 0:
-            runs: Runs = ([0], [n], [bool(raw[w, 0])])
-        else:
-            starts = row[2:2 + c]
-            lengths = [b - a for a, b in zip(starts, starts[1:])] + [starts[0] + n - starts[-1]]
-            v0 = row[1] == 1
-            runs = (starts, lengths, [v0, not v0] * (c // 2))  # a circular mask changes an even number of times
-        merged = merge_runs(runs, n, p.min_free_run, p.min_blocked_run)
-        out.append((raw[w] if merged is runs else runs_mask(merged, n), merged))
+        seg = flat[pos:pos + 3 * flat[w]]
+        pos += 3 * flat[w]
+        out.append((masks[w], (seg[0::3], seg[1::3], [v == 1 for v in seg[2::3]])))
     return out
 
 
@@ -713,7 +707,9 @@ def run_window(
     areas = free_areas(d, runs, distance, angle0, res, center, half_sector, target, p, bounds)
     chosen = choose_area(areas, previous, p, res)
     heading = areas[chosen].heading if chosen >= 0 else target
-    return WindowResult(name, center, half_sector, distance, target, blocked, tuple(areas), chosen, heading, widened)
+    return make_record(WindowResult, name=name, center=center, half_sector=half_sector, distance=distance,
+                       target=target, blocked=blocked, areas=tuple(areas), chosen=chosen, heading=heading,
+                       widened=widened)
 
 
 @dataclass(frozen=True, eq=False)
@@ -837,8 +833,8 @@ def idwa_plan(
             omega = min(max(omega, float(vel[2]) - step), float(vel[2]) + step)
     v_cmd = clamp_command(float(v_xy[0]), float(v_xy[1]), omega, limits)
     scored = tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (w1, w2) for i, a in enumerate(w.areas))
-    return IDWADebug(
-        goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
+    return make_record(
+        IDWADebug, goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
         theta_V=theta_v, theta_Vnew=heading, theta_min=theta_min, theta_R=theta_r, D_R=d_r,
         deflected=deflected, fallback=fallback, ahead_distance=ahead, speed=speed, v_desired=v_des,
         v_command=np.array(v_cmd), omega=omega, areas_scored=scored,

@@ -177,30 +177,6 @@ def square_bounds_and_chords(rel: Array, work: Array, offset: IntArray, todo: In
 
 
 @njit(cache=True)
-def run_changes(raw: BoolArray) -> IntArray:
-    """Where the circular rows of a (W, N) bool mask change value.
-
-    Returns (W, N + 2) int64: per row the number c of changes, the value (0/1) at the first
-    change, then the c change positions in increasing order (line i where
-    ``raw[i] != raw[i - 1]``, line 0 compared with line N - 1)."""
-    w_n, n = raw.shape
-    out = np.zeros((w_n, n + 2), dtype=np.int64)
-    for w in range(w_n):
-        c = 0
-        prev = raw[w, n - 1]
-        for i in range(n):
-            v = raw[w, i]
-            if v != prev:
-                if c == 0:
-                    out[w, 1] = 1 if v else 0
-                out[w, 2 + c] = i
-                c += 1
-            prev = v
-        out[w, 0] = c
-    return out
-
-
-@njit(cache=True)
 def ahead_nearest(angles: Array, d: Array, heading: float, half_angle: float) -> tuple[float, int]:
     """The nearest range (m) among the lines within ``half_angle`` (rad) of ``heading`` (rad; inf
     when none) and the index of the line nearest in angle to the heading (the first of equal
@@ -218,3 +194,90 @@ def ahead_nearest(angles: Array, d: Array, heading: float, half_angle: float) ->
             gap_best = gap
             k_best = i
     return nearest, k_best
+
+
+@njit(cache=True)
+def _flip_short(starts: IntArray, lengths: IntArray, values: IntArray, m: int, n: int, value: int,
+                min_len: int) -> tuple[IntArray, IntArray, IntArray, int]:
+    """:func:`omnilab.planning.idwa._flip_short` on the first ``m`` entries of run arrays."""
+    if m < 2:
+        return starts, lengths, values, m
+    vals = values[:m].copy()
+    changed = False
+    for k in range(m):
+        if values[k] == value and lengths[k] < min_len:
+            vals[k] = 1 - values[k]
+            changed = True
+    if not changed:
+        return starts, lengths, values, m
+    out_s = np.empty(m, dtype=np.int64)
+    out_l = np.empty(m, dtype=np.int64)
+    out_v = np.empty(m, dtype=np.int64)
+    c = 0
+    for k in range(m):
+        if c > 0 and out_v[c - 1] == vals[k]:
+            out_l[c - 1] += lengths[k]
+        else:
+            out_s[c] = starts[k]
+            out_l[c] = lengths[k]
+            out_v[c] = vals[k]
+            c += 1
+    if c > 1 and out_v[0] == out_v[c - 1]:  # the circle closes: the last run joins the first
+        out_s[0] = out_s[c - 1]
+        out_l[0] += out_l[c - 1]
+        c -= 1
+    if c == 1:
+        out_s[0] = 0
+        out_l[0] = n
+    return out_s, out_l, out_v, c
+
+
+@njit(cache=True)
+def merged_runs(raw: BoolArray, min_free_run: int, min_blocked_run: int) -> tuple[IntArray, BoolArray]:
+    """The circular runs of each row of a (W, N) blocked mask, short runs merged as
+    :func:`omnilab.planning.idwa.merge_runs` merges them (blocked runs shorter than
+    ``min_blocked_run`` become free, then free runs shorter than ``min_free_run`` blocked).
+
+    Returns ``runs`` (W + 3 R,) int64: the W run counts, then each window's runs as
+    (start, length, value 0/1) triples in :func:`omnilab.planning.idwa.merge_runs`' order; and
+    the (W, N) mask the merged runs describe."""
+    w_n, n = raw.shape
+    per_window = []
+    total = 0
+    mask = np.empty((w_n, n), dtype=np.bool_)
+    for w in range(w_n):
+        starts = np.empty(n, dtype=np.int64)
+        m = 0
+        for i in range(n):
+            if raw[w, i] != raw[w, i - 1]:  # i - 1 = -1: line N - 1
+                starts[m] = i
+                m += 1
+        lengths = np.empty(max(m, 1), dtype=np.int64)
+        values = np.empty(max(m, 1), dtype=np.int64)
+        if m == 0:
+            starts[0] = 0
+            lengths[0] = n
+            values[0] = 1 if raw[w, 0] else 0
+            m = 1
+        else:
+            for k in range(m):
+                lengths[k] = (starts[k + 1] if k + 1 < m else starts[0] + n) - starts[k]
+                values[k] = 1 if raw[w, starts[k]] else 0
+        s1, l1, v1, m1 = _flip_short(starts, lengths, values, m, n, 1, min_blocked_run)
+        s2, l2, v2, m2 = _flip_short(s1, l1, v1, m1, n, 0, min_free_run)
+        for k in range(m2):
+            for t in range(l2[k]):
+                mask[w, (s2[k] + t) % n] = v2[k] == 1
+        per_window.append((s2, l2, v2, m2))
+        total += m2
+    runs = np.empty(w_n + 3 * total, dtype=np.int64)
+    pos = w_n
+    for w in range(w_n):
+        s2, l2, v2, m2 = per_window[w]
+        runs[w] = m2
+        for k in range(m2):
+            runs[pos] = s2[k]
+            runs[pos + 1] = l2[k]
+            runs[pos + 2] = v2[k]
+            pos += 3
+    return runs, mask

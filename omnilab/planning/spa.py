@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from omnilab.params import Params
 from omnilab.planning.apf import ApfDebug, APFParams, apf_protect
-from omnilab.planning.base import Command, Planner, PlanResult, VelocityLimits
+from omnilab.planning.base import Command, Planner, PlanResult, VelocityLimits, make_record
 from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, limited_command, velocity_window
 from omnilab.scan import Scan
 
@@ -77,7 +77,8 @@ class SPA:
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
         cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, velocity_robot, dt,
                                        self.params.apf, self.limits, self.params.accel_window)
-        return PlanResult(cmd, ProtectedDebug(d, apf_dbg, d.v_desired, v_prot, cmd.as_array()))
+        return PlanResult(cmd, make_record(ProtectedDebug, inner=d, apf=apf_dbg, v_new=d.v_desired,
+                                           v_protected=v_prot, command=cmd.as_array()))
 
 
 class Protected:
