@@ -6,7 +6,8 @@ time per SPA step (time.process_time, less sensitive to other processes). For th
 the benchmark keeps a straightforward reference of the width computation (Eq. 11 with Python
 loops over the i*j line pairs of every free area), timed in the same run against the vectorised
 :func:`omnilab.planning.idwa.chord_width` on the same areas, and the area-by-area
-:func:`~omnilab.planning.idwa.free_areas_reference` against the batched ``free_areas``.
+:func:`~omnilab.planning.idwa.free_areas_reference` against ``free_areas`` (one batch of every
+area's geometry through the compiled kernels of :mod:`omnilab.planning.kernels`).
 
     .venv/bin/python benchmarks/spa_step.py
 """
@@ -95,7 +96,7 @@ def main() -> None:
         assert abs(reference_width(*p) - chord_width(*p)[0]) < 1e-9
     ref_ms = median_ms(lambda p: reference_width(*p), pairs)
     vec_ms = median_ms(lambda p: chord_width(*p), pairs)
-    # Free areas of window I, batched over areas against the area-by-area reference.
+    # Free areas of window I: the compiled batch against the area-by-area numpy reference.
     p = spa.params.idwa
     windows = []
     for scan, goal in cases:

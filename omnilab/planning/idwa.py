@@ -70,8 +70,12 @@ One control period, as the paper builds it:
    within ``max_alpha * dt`` of the current yaw rate and within ``max_omega``. The headings the
    windows remember (the hysteresis) are turned back by the yaw since the last step.
 
-Everything is vectorised over scan lines; the small loops run over free areas (a handful).
-Scans must have evenly spaced lines (:func:`omnilab.scan.line_angles`).
+The per-step geometry (runs of both windows, the areas' bounding lines, cones, bounds and chords,
+the ahead cone) runs in compiled kernels (:mod:`omnilab.planning.kernels`) that do exactly the
+floating-point operations of the array expressions they replaced (bit-identical results); the
+small Python loops run over free areas (a handful). :func:`free_areas_reference` keeps the
+straightforward area-by-area numpy form. Scans must have evenly spaced lines
+(:func:`omnilab.scan.line_angles`).
 """
 
 from __future__ import annotations
