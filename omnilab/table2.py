@@ -213,6 +213,13 @@ def _fmt(x: float, digits: int = 2) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _pct(rate: float) -> str:
+    """A rate (0..1) in per cent with one decimal where it has one: 199/200 is "99.5", never
+    rounded up to "100"."""
+    text = f"{100 * rate:.1f}"
+    return text[:-2] if text.endswith(".0") else text
+
+
 def table2_markdown(table: Table2) -> str:
     """The table as markdown: ours (mean +- std, Wilson 95 % interval) beside the paper's."""
     head = ["", *(label(r.method) for r in table.rows)]
@@ -235,7 +242,7 @@ def table2_markdown(table: Table2) -> str:
     add("Stability, paper", [p.stability if p else "" for p in paper])
     add("Efficiency, ours", [f"{r.efficiency} ({_fmt(r.path_efficiency)})" for r in table.rows])
     add("Efficiency, paper", [p.efficiency if p else "" for p in paper])
-    add("Success rate, ours", [f"{100 * r.success_rate:.0f} % [{100 * r.success_lo:.0f}, {100 * r.success_hi:.0f}]"
+    add("Success rate, ours", [f"{_pct(r.success_rate)} % [{100 * r.success_lo:.0f}, {100 * r.success_hi:.0f}]"
                                f" ({r.successes}/{r.n})" for r in table.rows])
     add("Success rate, paper", [f"{100 * p.success_rate:.0f} % (n=20)" if p else "" for p in paper])
     add("Contact / boundary / stuck / timeout", [

@@ -287,6 +287,14 @@ def test_table_files_hold_our_numbers_and_the_papers(tmp_path):
     assert len(list(csv.DictReader(paths["trials"].open()))) == 2
 
 
+def test_success_rate_is_never_rounded_up_to_100():
+    from omnilab.table2 import table2_markdown
+
+    trials = [_fake(i, "success", 18.0, 4.6) for i in range(199)] + [_fake(199, "contact", 7.0, 1.0, contacts=1)]
+    md = table2_markdown(table_from_results(trials, methods=("spa",)))
+    assert "| 99.5 % [97, 100] (199/200) |" in md  # Wilson: [97.2, 99.9] %
+
+
 def test_trial_params_validate_by_name():
     with pytest.raises(ValueError, match="latency"):
         TrialParams(latency=-0.1)
