@@ -291,23 +291,17 @@ def generate_layout(
         cyaw = rng.uniform(-np.pi / 4, np.pi / 4, batch) if rules.random_yaw else np.zeros(batch)
         ok = _box_point_distance(cand, cyaw, size[0], keep_out).min(axis=1) >= rules.start_clearance
         cand, cyaw = cand[ok], cyaw[ok]
+        # Sequential acceptance: candidate i is kept when it keeps the gap to every box kept
+        # before it (each kept box's gaps to all candidates, not all candidate pairs).
         chosen: list[int] = []
-        if rules.random_yaw:
-            fits = _box_box_distance(cand, cyaw, cand, cyaw, size[0]) >= rules.min_gap
-            for i in range(cand.shape[0]):
-                if len(chosen) == rules.n_obstacles:
-                    break
-                if fits[i, chosen].all():
-                    chosen.append(i)
-        else:  # the same test, with the gaps to each accepted box only (not all candidate pairs)
-            rows: list[list[bool]] = []  # per accepted box: does candidate i keep the gap to it?
-            for i in range(cand.shape[0]):
-                if len(chosen) == rules.n_obstacles:
-                    break
-                if all(row[i] for row in rows):
-                    chosen.append(i)
-                    rows.append((_box_box_distance(cand, cyaw, cand[i:i + 1], cyaw[i:i + 1], size[0])[:, 0]
-                                 >= rules.min_gap).tolist())
+        rows: list[list[bool]] = []  # per kept box: does candidate i keep the gap to it?
+        for i in range(cand.shape[0]):
+            if len(chosen) == rules.n_obstacles:
+                break
+            if all(row[i] for row in rows):
+                chosen.append(i)
+                rows.append((_box_box_distance(cand, cyaw, cand[i:i + 1], cyaw[i:i + 1], size[0])[:, 0]
+                             >= rules.min_gap).tolist())
         best = max(best, len(chosen))
         if len(chosen) == rules.n_obstacles:
             centers, yaws = cand[chosen].reshape(-1, 2), cyaw[chosen]
