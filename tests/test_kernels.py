@@ -136,3 +136,67 @@ def test_records_built_without_init_hold_every_field() -> None:
         assert sorted(vars(rec)) == sorted(names)
         again = type(rec)(**{k: getattr(rec, k) for k in names})
         assert all(getattr(again, k) is getattr(rec, k) for k in names)
+
+
+def _same(a, b) -> bool:
+    """Bit-for-bit equality of records, tuples, arrays and floats (NaN equals NaN; the sign of
+    zero and the Python type count)."""
+    import dataclasses
+
+    if isinstance(a, np.ndarray):
+        return (isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape
+                and a.tobytes() == b.tobytes())
+    if isinstance(a, float):
+        return type(b) is float and (math.isnan(a) and math.isnan(b) or
+                                     (a == b and math.copysign(1.0, a) == math.copysign(1.0, b)))
+    if isinstance(a, tuple):
+        return isinstance(b, tuple) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if dataclasses.is_dataclass(a):
+        return type(a) is type(b) and all(_same(getattr(a, f.name), getattr(b, f.name))
+                                          for f in dataclasses.fields(a))
+    return type(a) is type(b) and a == b
+
+
+angle_st = st.floats(-math.pi, math.pi)
+
+
+@settings(max_examples=150, deadline=None)
+@given(ranges=ranges_st, far=st.floats(0.3, 3.0), near=st.floats(0.3, 3.0), theta_v=angle_st,
+       prev1=st.one_of(st.none(), angle_st), prev2=st.one_of(st.none(), angle_st),
+       deflection=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
+       choice=st.sampled_from(["paper", "team"]), chord=st.integers(1, 15), free=st.integers(1, 6),
+       blocked=st.integers(1, 4), half1=st.floats(0.2, 2.0), wide=st.floats(0.0, 1.2),
+       half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]))
+def test_compiled_windows_are_the_python_looks(ranges, far, near, theta_v, prev1, prev2, deflection, heading,
+                                                 choice, chord, free, blocked, half1, wide, half2, hyst) -> None:
+    """plan_windows (area_todo, window_looks) builds the records the Python looks build (run_window
+    on area_bounds' dicts, free_areas, choose_area, the fallback), bit for bit."""
+    from omnilab.planning.idwa import plan_windows, plan_windows_reference
+
+    p = IDWAParams(deflection=deflection, heading_rule=heading, choice_rule=choice, chord_lines=chord,
+                   min_free_run=free, min_blocked_run=blocked, far_half_sector=half1,
+                   far_wide_half_sector=min(half1 + wide, math.pi), near_half_sector=half2, hysteresis=hyst)
+    near, far = min(near, far), max(near, far)
+    angles = line_angles(N)
+    d = np.array(ranges)
+    args = (d, far, near, theta_v, float(angles[0]), 2 * math.pi / N, (prev1, prev2), p)
+    assert _same(plan_windows(*args), plan_windows_reference(*args))
+
+
+def test_compiled_windows_on_simulated_scans() -> None:
+    """The same on the simulator's scans (the real mix of free areas), with and without hysteresis."""
+    from omnilab.planning.idwa import plan_windows, plan_windows_reference
+
+    angles = line_angles(N)
+    for seed in (0, 4):
+        lay = generate_layout(seed)
+        for x in np.linspace(-2.0, 1.8, 10):
+            pose = Pose2(float(x), 0.2 * math.sin(3 * x), 0.1 * x)
+            r, b = exact_ranges(lay, pose, angles)
+            d = np.minimum(r, b)
+            goal = pose.to_local(lay.field.destination[None])[0]
+            tv = math.atan2(goal[1], goal[0])
+            for p in (IDWAParams(), IDWAParams(deflection="square", chord_lines=5)):
+                for prev in ((None, None), (tv + 0.3, tv - 0.1)):
+                    args = (d, p.far_distance, p.near_distance, tv, float(angles[0]), 2 * math.pi / N, prev, p)
+                    assert _same(plan_windows(*args), plan_windows_reference(*args))

@@ -72,10 +72,13 @@ One control period, as the paper builds it:
 
 The per-step geometry (runs of both windows, the areas' bounding lines, cones, bounds and chords,
 the ahead cone) runs in compiled kernels (:mod:`omnilab.planning.kernels`) that do exactly the
-floating-point operations of the array expressions they replaced (bit-identical results); the
-small Python loops run over free areas (a handful). :func:`free_areas_reference` keeps the
-straightforward area-by-area numpy form. Scans must have evenly spaced lines
-(:func:`omnilab.scan.line_angles`).
+floating-point operations of the array expressions they replaced (bit-identical results), and so
+do the looks of both windows (the areas meeting each sector, their headings and costs, the choice
+with its hysteresis, the widened look and the fallback: :func:`plan_windows`, one kernel a step);
+Python builds the debug records from the kernels' arrays. The same looks in Python
+(:func:`plan_windows_reference`: :func:`run_window`, :func:`free_areas`, :func:`choose_area`)
+and :func:`free_areas_reference`, the straightforward area-by-area numpy form, are kept for the
+tests. Scans must have evenly spaced lines (:func:`omnilab.scan.line_angles`).
 """
 
 from __future__ import annotations
@@ -99,17 +102,21 @@ from omnilab.params import (
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, make_record
 from omnilab.planning.kernels import (
     ahead_nearest,
+    area_todo,
     bounds_and_chords,
     cone_edges,
     gather_lines,
     gather_square_lines,
     merged_runs,
     square_bounds_and_chords,
+    window_looks,
 )
 from omnilab.scan import Scan
 
 Array = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
+_NO_ROWS = np.empty((0, 11))  # no bounded area: the (0, 11) rows of window_looks' f
+_NO_ROWS.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -428,6 +435,32 @@ def _chord_cosines(n: int, res: float, k_max: int) -> Array:
     return table
 
 
+def _bounds_rows(d: Array, todo_a: NDArray[np.int64], dists: Array, angle0: float, res: float,
+                 p: IDWAParams) -> Array:
+    """The compiled part of :func:`area_bounds`: for the (A, 6) ``todo_a`` rows (window, run
+    index, s, length, kr, kl) of windows at distances ``dists`` (W,) m, the raw (A, 11) rows of
+    :func:`omnilab.planning.kernels.bounds_and_chords` (angles rad relative to each area's first
+    line, distances m). The bounding lines of all areas are padded to the longest side (at most
+    ``chord_lines``) by repeating their last line (duplicates change no min or max); the rules'
+    transcendental functions run in numpy between the kernels."""
+    n = d.shape[0]
+    big_k = int(todo_a[:, 4:].max())
+    d = np.ascontiguousarray(d, dtype=float)
+    offset = np.empty((todo_a.shape[0], 2 * big_k), dtype=np.int64)
+    r = p.robot_half_width + p.clearance
+    cosines = _chord_cosines(n, res, p.chord_lines)
+    if p.deflection == "square":  # the lines' distance-free terms from the cached table
+        work = np.empty((10, todo_a.shape[0], 2 * big_k))
+        gather_square_lines(d, dists, todo_a, _square_table(n, angle0, res, r, p.chord_lines), p.chord_lines,
+                            offset, work)
+        return square_bounds_and_chords(np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res, cosines)
+    d_rl = np.empty((todo_a.shape[0], 2 * big_k))
+    gather_lines(d, dists, todo_a, offset, d_rl)
+    cw, ccw = deflection_angles(d_rl, offset * res + (angle0 + todo_a[:, 2:3] * res), r, p.deflection, side=0)
+    return bounds_and_chords(np.ascontiguousarray(cw), np.ascontiguousarray(ccw), offset, d_rl, todo_a, res,
+                             cosines)
+
+
 def area_bounds(d: Array, windows: list[tuple[Runs, float]], angle0: float, res: float,
                 p: IDWAParams) -> list[dict[int, Bounds]]:
     """The geometry of every bounded free area of several windows, in one batch (Eqs. 10-14).
@@ -443,7 +476,6 @@ def area_bounds(d: Array, windows: list[tuple[Runs, float]], angle0: float, res:
     their last line (duplicates change no min or max) and computed at once (A x K lines,
     A x K x K chords). A window with nothing blocked has no bounded area (an empty dict).
     """
-    n = d.shape[0]
     todo = []  # (window, run index, s, length, kr, kl)
     for w, ((starts, lengths, values), _) in enumerate(windows):
         m = len(starts)
@@ -459,25 +491,9 @@ def area_bounds(d: Array, windows: list[tuple[Runs, float]], angle0: float, res:
     out: list[dict[int, Bounds]] = [{} for _ in windows]
     if not todo:
         return out
-    big_k = max(max(t[4:]) for t in todo)
     todo_a = np.array(todo, dtype=np.int64)
     dists = np.array([dist for _, dist in windows], dtype=float)
-    d = np.ascontiguousarray(d, dtype=float)
-    # Each side padded to K lines by repeating its last line (duplicates change no min or max).
-    offset = np.empty((len(todo), 2 * big_k), dtype=np.int64)
-    r = p.robot_half_width + p.clearance
-    cosines = _chord_cosines(n, res, p.chord_lines)
-    if p.deflection == "square":  # the lines' distance-free terms from the cached table
-        work = np.empty((10, len(todo), 2 * big_k))
-        gather_square_lines(d, dists, todo_a, _square_table(n, angle0, res, r, p.chord_lines), p.chord_lines,
-                            offset, work)
-        f = square_bounds_and_chords(np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res, cosines)
-    else:
-        d_rl = np.empty((len(todo), 2 * big_k))
-        gather_lines(d, dists, todo_a, offset, d_rl)
-        cw, ccw = deflection_angles(d_rl, offset * res + (angle0 + todo_a[:, 2:3] * res), r, p.deflection, side=0)
-        f = bounds_and_chords(np.ascontiguousarray(cw), np.ascontiguousarray(ccw), offset, d_rl, todo_a, res,
-                              cosines)
+    f = _bounds_rows(d, todo_a, dists, angle0, res, p)
     for (w, k, _, length, _, _), (lo, hi, w2, a_ir, d_ir, a_il, d_il, a_ci, d_ci, a_cj, d_cj) in zip(todo, f.tolist()):
         if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
             lo = hi = 0.5 * (lo + hi)
@@ -767,6 +783,73 @@ def limited_command(vx: float, vy: float, omega: float, limits: VelocityLimits) 
     return Command(*clamp_command(vx, vy, omega, limits))
 
 
+def plan_windows_reference(
+    d: Array, far: float, near: float, theta_v: float, angle0: float, res: float,
+    previous: tuple[float | None, float | None], p: IDWAParams,
+) -> tuple[WindowResult, WindowResult, float, str]:
+    """The two dynamic windows of one step in Python (:func:`run_window` look by look, on
+    :func:`area_bounds`' dicts): window I (``far`` m) around the target direction ``theta_v``
+    (rad), widened when it chose nothing, window II (``near`` m) around window I's heading, and
+    when window II chose nothing the widest area of the whole circle. Returns (window I, window
+    II, the heading theta_Vnew rad, the fallback: "" or "no area in window II"). The pipeline
+    runs the compiled :func:`plan_windows`; the tests check both give the same records."""
+    fallback = ""
+    # Both windows' runs in one pass, and the geometry of all their free areas in one batch.
+    c1, c2 = classify_windows(d, (far, near), p)
+    b1, b2 = area_bounds(d, [(c1[1], far), (c2[1], near)], angle0, res, p)
+    w1 = run_window("I", d, angle0, res, far, theta_v, p.far_half_sector, theta_v, previous[0], p, c1, b1)
+    if w1.chosen < 0 and p.far_wide_half_sector > p.far_half_sector:
+        w1 = run_window("I", d, angle0, res, far, theta_v, p.far_wide_half_sector, theta_v, previous[0], p, c1, b1,
+                        widened=True)
+    w2 = run_window("II", d, angle0, res, near, w1.heading, p.near_half_sector, w1.heading, previous[1], p, c2, b2)
+    if w2.chosen >= 0:
+        heading = w2.areas[w2.chosen].heading
+    else:
+        # Nothing wide enough near: take the widest free area of the whole circle, creeping.
+        fallback = "no area in window II"
+        wide = run_window("II", d, angle0, res, near, w1.heading, math.pi, w1.heading, None, p, c2, b2)
+        if wide.areas:
+            best = max(wide.areas, key=lambda a: (a.width if math.isfinite(a.width) else 1e9, -a.cost))
+            heading = best.heading
+        else:
+            heading = w1.heading
+    return w1, w2, heading, fallback
+
+
+def plan_windows(
+    d: Array, far: float, near: float, theta_v: float, angle0: float, res: float,
+    previous: tuple[float | None, float | None], p: IDWAParams,
+) -> tuple[WindowResult, WindowResult, float, str]:
+    """:func:`plan_windows_reference` compiled: one pass finds both windows' merged runs
+    (:func:`omnilab.planning.kernels.merged_runs`), one batch their bounded areas' geometry
+    (:func:`_bounds_rows`), one kernel every look of both windows
+    (:func:`omnilab.planning.kernels.window_looks`); the records are built from its arrays.
+    ``d`` (N,) m effective ranges, line ``k`` at ``angle0 + k res`` (rad), ``previous`` the
+    headings (rad) both windows chose last (None: no hysteresis)."""
+    dists = np.array((far, near))
+    runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
+    todo_a = area_todo(runs_a, 2, p.chord_lines)
+    f = _bounds_rows(d, todo_a, dists, angle0, res, p) if todo_a.shape[0] else _NO_ROWS
+    prev1, prev2 = previous
+    area_i, area_f, info_i, info_f = window_looks(
+        runs_a, todo_a, f, d.shape[0], angle0, res, theta_v, prev1 is not None, 0.0 if prev1 is None else prev1,
+        prev2 is not None, 0.0 if prev2 is None else prev2, p.far_half_sector, p.far_wide_half_sector,
+        p.near_half_sector, p.hysteresis, p.required_width, p.heading_rule == "team", p.choice_rule == "team")
+    n1, n2, c1, c2, widened, fell_back = info_i.tolist()
+    h1, half1, h2, heading = info_f.tolist()
+    chords = area_f[:, 9:].reshape(-1, 2, 2)
+    areas = [make_record(FreeArea, start=st, n_lines=ln, first_angle=fa, last_angle=la, width=wd, chord=chords[q],
+                         lo=lo, hi=hi, heading=hd, cost=co, wide_enough=we == 1, bind_angle=ba, bind_distance=bd,
+                         deflected=de == 1)
+             for q, ((st, ln, we, de), (fa, la, wd, lo, hi, hd, co, ba, bd, *_)) in
+             enumerate(zip(area_i[:n1 + n2].tolist(), area_f[:n1 + n2].tolist()))]
+    w1 = make_record(WindowResult, name="I", center=theta_v, half_sector=half1, distance=far, target=theta_v,
+                     blocked=masks[0], areas=tuple(areas[:n1]), chosen=c1, heading=h1, widened=widened == 1)
+    w2 = make_record(WindowResult, name="II", center=h1, half_sector=p.near_half_sector, distance=near, target=h1,
+                     blocked=masks[1], areas=tuple(areas[n1:]), chosen=c2, heading=h2, widened=False)
+    return w1, w2, heading, "no area in window II" if fell_back else ""
+
+
 def idwa_plan(
     scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p: IDWAParams,
     limits: VelocityLimits, previous: tuple[float | None, float | None] = (None, None),
@@ -787,26 +870,7 @@ def idwa_plan(
     # Obstacles beyond the target do not block the way to it.
     far = min(p.far_distance, max(p.near_distance, dist_goal + p.robot_half_width))
     near = min(p.near_distance, max(2.0 * p.robot_half_width, dist_goal + p.robot_half_width))
-    # Both windows' runs in one pass, and the geometry of all their free areas in one batch.
-    c1, c2 = classify_windows(d, (far, near), p)
-    b1, b2 = area_bounds(d, [(c1[1], far), (c2[1], near)], angle0, res, p)
-    w1 = run_window("I", d, angle0, res, far, theta_v, p.far_half_sector, theta_v, previous[0], p, c1, b1)
-    if w1.chosen < 0 and p.far_wide_half_sector > p.far_half_sector:
-        w1 = run_window("I", d, angle0, res, far, theta_v, p.far_wide_half_sector, theta_v, previous[0], p, c1, b1,
-                        widened=True)
-    w2 = run_window("II", d, angle0, res, near, w1.heading, p.near_half_sector, w1.heading, previous[1], p, c2, b2)
-    fallback = ""
-    if w2.chosen >= 0:
-        heading = w2.areas[w2.chosen].heading
-    else:
-        # Nothing wide enough near: take the widest free area of the whole circle, creeping.
-        fallback = "no area in window II"
-        wide = run_window("II", d, angle0, res, near, w1.heading, math.pi, w1.heading, None, p, c2, b2)
-        if wide.areas:
-            best = max(wide.areas, key=lambda a: (a.width if math.isfinite(a.width) else 1e9, -a.cost))
-            heading = best.heading
-        else:
-            heading = w1.heading
+    w1, w2, heading, fallback = plan_windows(d, far, near, theta_v, angle0, res, previous, p)
     # Eq. 14's record: the window whose heading was deflected (II before I), else II's binding line.
     deflected, theta_min, d_r, w_ref = False, math.nan, math.inf, w2
     for w in (w2, w1):

@@ -281,3 +281,255 @@ def merged_runs(raw: BoolArray, min_free_run: int, min_blocked_run: int) -> tupl
             runs[pos + 2] = v2[k]
             pos += 3
     return runs, mask
+
+
+@njit(cache=True)
+def area_todo(runs: IntArray, w_n: int, chord_lines: int) -> IntArray:
+    """The bounded free areas of the ``w_n`` windows of :func:`merged_runs`' ``runs``: (A, 6) rows
+    ``(window, run index, first line s, length, kr, kl)`` in window then run order, as
+    :func:`omnilab.planning.idwa.area_bounds` lists them (``kr``, ``kl`` the lines of the right and
+    left bounding obstacles taken into Eq. 11, at most ``chord_lines``). A window with one run
+    (nothing blocked, or nothing free) has none."""
+    count = 0
+    pos = w_n
+    for w in range(w_n):
+        m = runs[w]
+        if m > 1:
+            for k in range(m):
+                if runs[pos + 3 * k + 2] == 0:
+                    count += 1
+        pos += 3 * m
+    todo = np.empty((count, 6), dtype=np.int64)
+    q = 0
+    pos = w_n
+    for w in range(w_n):
+        m = runs[w]
+        if m > 1:
+            for k in range(m):
+                if runs[pos + 3 * k + 2] != 0:
+                    continue
+                len_prev = runs[pos + 3 * ((k - 1 + m) % m) + 1]
+                len_next = runs[pos + 3 * ((k + 1) % m) + 1]
+                kb = len_prev if m > 2 else len_next // 2
+                kb_l = len_next if m > 2 else max(1, len_next - kb)
+                todo[q, 0] = w
+                todo[q, 1] = k
+                todo[q, 2] = runs[pos + 3 * k]
+                todo[q, 3] = runs[pos + 3 * k + 1]
+                todo[q, 4] = max(1, min(chord_lines, kb))
+                todo[q, 5] = max(1, min(chord_lines, kb_l))
+                q += 1
+        pos += 3 * m
+    return todo
+
+
+@njit(cache=True)
+def _pmax(a: float, b: float) -> float:
+    """Python's ``max(a, b)`` on floats (the first unless the second is greater)."""
+    return b if b > a else a
+
+
+@njit(cache=True)
+def _pmin(a: float, b: float) -> float:
+    """Python's ``min(a, b)`` on floats (the first unless the second is smaller)."""
+    return b if b < a else a
+
+
+@njit(cache=True)
+def _wrap(a: float) -> float:
+    """:func:`omnilab.planning.idwa._wrap`: ``(a + pi) % 2 pi - pi`` with Python's float modulo."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@njit(cache=True)
+def _look(runs: IntArray, pos: int, m: int, row_of: IntArray, f: Array, todo: IntArray, n: int, angle0: float,
+          res: float, center: float, half_sector: float, target: float, has_prev: bool, previous: float,
+          hysteresis: float, required_width: float, heading_team: bool, choice_team: bool,
+          area_i: IntArray, area_f: Array, row0: int) -> tuple[int, int]:
+    """One look of one window: :func:`omnilab.planning.idwa.free_areas` (the areas meeting the
+    sector, :func:`omnilab.planning.idwa._area_record` each) then
+    :func:`omnilab.planning.idwa.choose_area`, with the same floating-point operations. Writes
+    the areas from row ``row0`` of ``area_i`` (start, n_lines, wide_enough, deflected) and
+    ``area_f`` (first_angle, last_angle, width, lo, hi, heading, cost, bind_angle,
+    bind_distance, then the chord's (2, 2) points, NaN when unbounded); returns (number of
+    areas, chosen index or -1)."""
+    nan = np.nan
+    inf = np.inf
+    count = 0
+    for k in range(m):
+        if runs[pos + 3 * k + 2] != 0:
+            continue
+        s = runs[pos + 3 * k]
+        length = runs[pos + 3 * k + 1]
+        a_s = angle0 + s * res
+        mid = 0.5 * (length - 1) * res
+        c_rel = _wrap(center - a_s - mid) + mid
+        t_rel = _wrap(target - a_s - mid) + mid
+        if length == n:
+            lo_s, hi_s = c_rel - half_sector, c_rel + half_sector
+        else:
+            lo_s, hi_s = _pmax(0.0, c_rel - half_sector), _pmin((length - 1) * res, c_rel + half_sector)
+        if lo_s > hi_s + 1e-12:
+            continue
+        row = row0 + count
+        if m == 1:  # nothing blocked anywhere: one unbounded area
+            bounded = False
+            lo, hi, width = c_rel - half_sector, c_rel + half_sector, inf
+            for c in range(4):
+                area_f[row, 9 + c] = nan
+            b_lo_a = b_lo_d = b_hi_a = b_hi_d = nan
+        else:
+            bounded = True
+            q = row_of[k]
+            lo, hi = f[q, 0], f[q, 1]
+            if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
+                lo = hi = 0.5 * (lo + hi)
+            if (length + 1) * res > np.pi:  # the chord would pass behind the robot: never narrow
+                width = inf
+                for c in range(4):
+                    area_f[row, 9 + c] = nan
+            else:
+                width = np.sqrt(_pmax(f[q, 2], 0.0))
+                ar, dri, al, dlj = a_s + f[q, 7], f[q, 8], a_s + f[q, 9], f[q, 10]
+                area_f[row, 9] = dri * np.cos(ar)
+                area_f[row, 10] = dri * np.sin(ar)
+                area_f[row, 11] = dlj * np.cos(al)
+                area_f[row, 12] = dlj * np.sin(al)
+            b_lo_a, b_lo_d = a_s + f[q, 3], f[q, 4]
+            b_hi_a, b_hi_d = a_s + f[q, 5], f[q, 6]
+        # _area_record
+        lo_w, hi_w = _pmax(lo, c_rel - half_sector), _pmin(hi, c_rel + half_sector)
+        feasible = lo_w <= hi_w
+        if heading_team and not (np.isinf(lo) or np.isinf(hi)):
+            h_rel = 0.5 * (lo_w + hi_w) if feasible else 0.5 * (lo + hi)
+        else:
+            h_rel = _pmin(_pmax(t_rel, lo_w), hi_w) if feasible else 0.5 * (lo + hi)
+        deflected = False
+        bind_angle, bind_distance = nan, inf
+        if bounded:
+            if feasible and t_rel > hi_w and hi_w == hi:  # Eq. 14, first case, left obstacle
+                deflected, bind_angle, bind_distance = True, b_hi_a, b_hi_d
+            elif feasible and t_rel < lo_w and lo_w == lo:  # first case, right obstacle
+                deflected, bind_angle, bind_distance = True, b_lo_a, b_lo_d
+            else:  # second case: theta_V clears; report the obstacle line closest to it
+                gl, gr = abs(b_hi_a - (a_s + t_rel)), abs((a_s + t_rel) - b_lo_a)
+                if gl <= gr:
+                    bind_angle, bind_distance = b_hi_a, b_hi_d
+                else:
+                    bind_angle, bind_distance = b_lo_a, b_lo_d
+        area_i[row, 0] = s
+        area_i[row, 1] = length
+        area_i[row, 2] = 1 if (feasible and width >= required_width) else 0
+        area_i[row, 3] = 1 if deflected else 0
+        area_f[row, 0] = _wrap(a_s)
+        area_f[row, 1] = _wrap(a_s + (length - 1) * res)
+        area_f[row, 2] = width
+        area_f[row, 3] = _wrap(a_s + lo_w) if np.isfinite(lo_w) else lo_w
+        area_f[row, 4] = _wrap(a_s + hi_w) if np.isfinite(hi_w) else hi_w
+        area_f[row, 5] = _wrap(a_s + h_rel)
+        area_f[row, 6] = abs(h_rel - t_rel)
+        area_f[row, 7] = _wrap(bind_angle) if np.isfinite(bind_angle) else bind_angle
+        area_f[row, 8] = bind_distance
+        count += 1
+        if m == 1:
+            break
+    # choose_area
+    best = -1
+    best_score = 0.0
+    for i in range(count):
+        row = row0 + i
+        if area_i[row, 2] == 0:
+            continue
+        score = -area_i[row, 1] * res if choice_team else area_f[row, 6]
+        if best < 0 or score < best_score:
+            best, best_score = i, score
+    if best < 0 or not has_prev:
+        return count, best
+    for i in range(count):
+        row = row0 + i
+        if area_i[row, 2] == 0:
+            continue
+        score = -area_i[row, 1] * res if choice_team else area_f[row, 6]
+        rel = (previous - area_f[row, 0] + 0.5 * res) % (2.0 * np.pi)
+        if rel <= area_i[row, 1] * res and score <= best_score + hysteresis:
+            return count, i
+    return count, best
+
+
+@njit(cache=True)
+def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float, res: float, theta_v: float,
+                 has_prev1: bool, prev1: float, has_prev2: bool, prev2: float, half1: float, half1_wide: float,
+                 half2: float, hysteresis: float, required_width: float, heading_team: bool,
+                 choice_team: bool) -> tuple[IntArray, Array, IntArray, Array]:
+    """Every look of one IDWA step's two windows (:func:`omnilab.planning.idwa.idwa_plan`): window
+    I (runs of window 0) around ``theta_v`` over ``half1``, widened to ``half1_wide`` when it
+    chose nothing (and ``half1_wide > half1``); window II (window 1) around window I's heading
+    over ``half2``; when window II chose nothing, the fallback look over pi (no hysteresis) and
+    its widest area. ``todo``, ``f`` the bounded areas of both windows (:func:`area_todo`, then
+    :func:`bounds_and_chords` or :func:`square_bounds_and_chords`: the raw rows, before
+    :func:`omnilab.planning.idwa.area_bounds`' post-processing, which is done here). Angles rad,
+    robot frame.
+
+    Returns the areas of window I's final look then window II's (``area_i`` (cap, 4),
+    ``area_f`` (cap, 13), see :func:`_look`), ``info_i`` = (areas of I, areas of II, chosen in
+    I, chosen in II, I widened, fallback taken) and ``info_f`` = (I's heading, I's half sector,
+    II's heading, the final heading theta_Vnew)."""
+    w_n = 2
+    m1 = runs[0]
+    m2 = runs[1]
+    pos1 = w_n
+    pos2 = w_n + 3 * m1
+    row_of1 = np.full(m1, -1, dtype=np.int64)
+    row_of2 = np.full(m2, -1, dtype=np.int64)
+    for q in range(todo.shape[0]):
+        if todo[q, 0] == 0:
+            row_of1[todo[q, 1]] = q
+        else:
+            row_of2[todo[q, 1]] = q
+    cap = 2 * m1 + 2 * m2 + 2
+    area_i = np.zeros((cap, 4), dtype=np.int64)
+    area_f = np.zeros((cap, 13))
+    info_i = np.zeros(6, dtype=np.int64)
+    info_f = np.zeros(4)
+    n1, c1 = _look(runs, pos1, m1, row_of1, f, todo, n, angle0, res, theta_v, half1, theta_v, has_prev1, prev1,
+                   hysteresis, required_width, heading_team, choice_team, area_i, area_f, 0)
+    half = half1
+    if c1 < 0 and half1_wide > half1:
+        half = half1_wide
+        info_i[4] = 1
+        n1, c1 = _look(runs, pos1, m1, row_of1, f, todo, n, angle0, res, theta_v, half1_wide, theta_v, has_prev1,
+                       prev1, hysteresis, required_width, heading_team, choice_team, area_i, area_f, 0)
+    h1 = area_f[c1, 5] if c1 >= 0 else theta_v
+    n2, c2 = _look(runs, pos2, m2, row_of2, f, todo, n, angle0, res, h1, half2, h1, has_prev2, prev2,
+                   hysteresis, required_width, heading_team, choice_team, area_i, area_f, n1)
+    h2 = area_f[n1 + c2, 5] if c2 >= 0 else h1
+    if c2 >= 0:
+        heading = h2
+    else:
+        info_i[5] = 1
+        row0 = n1 + n2
+        n3, _ = _look(runs, pos2, m2, row_of2, f, todo, n, angle0, res, h1, np.pi, h1, False, 0.0,
+                      hysteresis, required_width, heading_team, choice_team, area_i, area_f, row0)
+        if n3 > 0:  # the widest area: max by (width, or 1e9 when unbounded; -cost), the first of equals
+            best = row0
+            for r in range(row0 + 1, row0 + n3):
+                wb = area_f[best, 2] if np.isfinite(area_f[best, 2]) else 1e9
+                wr = area_f[r, 2] if np.isfinite(area_f[r, 2]) else 1e9
+                if wr != wb:
+                    better = wr > wb
+                else:
+                    better = -area_f[r, 6] > -area_f[best, 6]
+                if better:
+                    best = r
+            heading = area_f[best, 5]
+        else:
+            heading = h1
+    info_i[0] = n1
+    info_i[1] = n2
+    info_i[2] = c1
+    info_i[3] = c2
+    info_f[0] = h1
+    info_f[1] = half
+    info_f[2] = h2
+    info_f[3] = heading
+    return area_i, area_f, info_i, info_f
