@@ -116,20 +116,9 @@ class Repulsors:
 def repulsors(scan: Scan, params: APFParams) -> Repulsors:
     """The lines within d_s that repel: the closest obstacle and the closest boundary line
     (``repulsion="closest"``) or all of them (``"all"``)."""
+    if params.repulsion == "closest":
+        return _closest_repulsors(scan, params)[0]
     kinds = (OBSTACLE, BOUNDARY) if params.boundary_gain != 0 else (OBSTACLE,)
-    if params.repulsion == "closest":  # one argmin per kind: the first closest line, if within d_s
-        angles, dists, kind_c, gains = [], [], [], []
-        for kind in kinds:
-            ranges = scan.boundary if kind == BOUNDARY else scan.ranges
-            k = int(ranges.argmin())
-            dk = float(ranges[k])
-            if dk <= params.safe_distance:
-                angles.append(float(scan.angles[k]))
-                dists.append(dk)
-                kind_c.append(kind)
-                gains.append(params.boundary_gain if kind == BOUNDARY else 1.0)
-        return make_record(Repulsors, angles=np.array(angles, dtype=float), distances=np.array(dists, dtype=float),
-                           kind=np.array(kind_c, dtype=np.int8), gain=np.array(gains, dtype=float))
     angles, dists, kind_list = [], [], []
     for kind in kinds:
         ranges = scan.boundary if kind == BOUNDARY else scan.ranges
@@ -140,6 +129,24 @@ def repulsors(scan: Scan, params: APFParams) -> Repulsors:
     kind_a = np.concatenate(kind_list)
     return Repulsors(angles=np.concatenate(angles), distances=np.concatenate(dists), kind=kind_a,
                      gain=np.where(kind_a == BOUNDARY, params.boundary_gain, 1.0))
+
+
+def _closest_repulsors(scan: Scan, params: APFParams) -> tuple[Repulsors, list[float], list[float]]:
+    """:func:`repulsors` with ``repulsion="closest"`` (one argmin per kind: the first closest line,
+    if within d_s), and the repulsors' distances (m) and gains as lists of floats."""
+    angles, dists, kind_c, gains = [], [], [], []
+    for kind in ((OBSTACLE, BOUNDARY) if params.boundary_gain != 0 else (OBSTACLE,)):
+        ranges = scan.boundary if kind == BOUNDARY else scan.ranges
+        k = int(ranges.argmin())
+        dk = float(ranges[k])
+        if dk <= params.safe_distance:
+            angles.append(float(scan.angles[k]))
+            dists.append(dk)
+            kind_c.append(kind)
+            gains.append(params.boundary_gain if kind == BOUNDARY else 1.0)
+    rep = make_record(Repulsors, angles=np.array(angles, dtype=float), distances=np.array(dists, dtype=float),
+                      kind=np.array(kind_c, dtype=np.int8), gain=np.array(gains, dtype=float))
+    return rep, dists, gains
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,23 +256,24 @@ def _protect_closest(v_new: Array, scan: Scan, params: APFParams) -> tuple[Array
     (the closest obstacle line and the closest boundary line)."""
     vx, vy = v_new.tolist()
     ax, ay = params.alpha * vx, params.alpha * vy
-    rep = repulsors(scan, params)
-    k = rep.distances.shape[0]
-    directions = rep.directions
+    rep, dists, gains = _closest_repulsors(scan, params)
     base = params.beta_omni * params.speed
-    forces = np.empty((k, 2))
+    flat: list[float] = []
     rx = ry = 0.0
-    for i, (g, dist, (cx, cy)) in enumerate(zip(rep.gain.tolist(), rep.distances.tolist(), directions.tolist())):
+    for i, (g, dist, (cx, cy)) in enumerate(zip(gains, dists, rep.directions.tolist())):
         gain = base * g * (dist - params.safe_distance)
         fx, fy = gain * cx, gain * cy
-        forces[i] = fx, fy
+        flat += (fx, fy)
         rx, ry = (fx, fy) if i == 0 else (rx + fx, ry + fy)
-    attraction, force = np.array([ax, ay]), np.array([ax + rx, ay + ry])
-    debug = make_record(ApfDebug, attraction=attraction, repulsion=np.array([rx, ry]), forces=forces, repulsors=rep,
-                        force=force, velocity=force.copy(), form=params.form,
-                        local_minimum=_local_minimum(attraction, force, params.local_min_ratio),
+    fx, fy = ax + rx, ay + ry
+    attraction, force = np.array([ax, ay]), np.array([fx, fy])
+    att, f = np.hypot([ax, fx], [ay, fy]).tolist()  # _local_minimum's norms
+    velocity = np.array([fx, fy])
+    debug = make_record(ApfDebug, attraction=attraction, repulsion=np.array([rx, ry]),
+                        forces=np.array(flat, dtype=float).reshape(-1, 2), repulsors=rep, force=force,
+                        velocity=velocity, form=params.form, local_minimum=att > 0 and f < params.local_min_ratio * att,
                         turn=_turn(attraction, force), oscillating=False, stalled=False, flips=0)
-    return debug.velocity, debug
+    return velocity, debug
 
 
 class OscillationMonitor:

@@ -109,6 +109,8 @@ from omnilab.planning.kernels import (
     gather_square_lines,
     merged_runs,
     square_bounds_and_chords,
+    square_looks,
+    square_prepare,
     window_looks,
 )
 from omnilab.scan import Scan
@@ -759,12 +761,19 @@ class IDWADebug:
 def velocity_window(v_des: Array, v_now: Array, max_accel: float, dt: float) -> Array:
     """(2,) m/s: the velocity nearest ``v_des`` reachable from ``v_now`` within ``max_accel * dt``
     (the dynamic window V_d of Eq. 3 for a translating omnidirectional base)."""
-    dvx, dvy = float(v_des[0]) - float(v_now[0]), float(v_des[1]) - float(v_now[1])
+    return np.array(velocity_step(float(v_des[0]), float(v_des[1]), float(v_now[0]), float(v_now[1]), max_accel, dt))
+
+
+def velocity_step(vx: float, vy: float, vx_now: float, vy_now: float, max_accel: float,
+                  dt: float) -> tuple[float, float]:
+    """:func:`velocity_window` on floats: (vx, vy) m/s, the velocity nearest the desired
+    ``(vx, vy)`` reachable from ``(vx_now, vy_now)`` within ``max_accel`` (m/s^2) ``* dt`` (s)."""
+    dvx, dvy = vx - vx_now, vy - vy_now
     n = math.hypot(dvx, dvy)
     lim = max_accel * dt
     if n > lim:
         dvx, dvy = dvx * (lim / n), dvy * (lim / n)
-    return np.array([float(v_now[0]) + dvx, float(v_now[1]) + dvy])
+    return vx_now + dvx, vy_now + dvy
 
 
 def clamp_command(vx: float, vy: float, omega: float, limits: VelocityLimits) -> tuple[float, float, float]:
@@ -827,14 +836,24 @@ def plan_windows(
     ``d`` (N,) m effective ranges, line ``k`` at ``angle0 + k res`` (rad), ``previous`` the
     headings (rad) both windows chose last (None: no hysteresis)."""
     dists = np.array((far, near))
-    runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
-    todo_a = area_todo(runs_a, 2, p.chord_lines)
-    f = _bounds_rows(d, todo_a, dists, angle0, res, p) if todo_a.shape[0] else _NO_ROWS
     prev1, prev2 = previous
-    area_i, area_f, info_i, info_f = window_looks(
-        runs_a, todo_a, f, d.shape[0], angle0, res, theta_v, prev1 is not None, 0.0 if prev1 is None else prev1,
-        prev2 is not None, 0.0 if prev2 is None else prev2, p.far_half_sector, p.far_wide_half_sector,
-        p.near_half_sector, p.hysteresis, p.required_width, p.heading_rule == "team", p.choice_rule == "team")
+    looks = (d.shape[0], angle0, theta_v, prev1 is not None, 0.0 if prev1 is None else prev1, prev2 is not None,
+             0.0 if prev2 is None else prev2, p.far_half_sector, p.far_wide_half_sector, p.near_half_sector,
+             p.hysteresis, p.required_width, p.heading_rule == "team", p.choice_rule == "team")
+    if p.deflection == "square":  # two kernels around numpy's arctan2
+        r = p.robot_half_width + p.clearance
+        runs_a, masks, todo_a, offset, work = square_prepare(
+            d, dists, p.min_free_run, p.min_blocked_run, p.chord_lines,
+            _square_table(d.shape[0], angle0, res, r, p.chord_lines))
+        area_i, area_f, info_i, info_f = square_looks(
+            np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res, _chord_cosines(d.shape[0], res, p.chord_lines),
+            runs_a, *looks)
+    else:
+        runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
+        todo_a = area_todo(runs_a, 2, p.chord_lines)
+        f = _bounds_rows(d, todo_a, dists, angle0, res, p) if todo_a.shape[0] else _NO_ROWS
+        n, *rest = looks
+        area_i, area_f, info_i, info_f = window_looks(runs_a, todo_a, f, n, angle0, res, *rest[1:])
     n1, n2, c1, c2, widened, fell_back = info_i.tolist()
     h1, half1, h2, heading = info_f.tolist()
     chords = area_f[:, 9:].reshape(-1, 2, 2)
@@ -858,12 +877,13 @@ def idwa_plan(
     goal = np.asarray(goal_robot, dtype=float).reshape(2)
     vel = np.asarray(velocity_robot, dtype=float).reshape(3)
     gx, gy = goal.tolist()
-    if not all(map(math.isfinite, (gx, gy, *vel.tolist()))):
+    vx_now, vy_now, omega_now = vel.tolist()
+    if not all(map(math.isfinite, (gx, gy, vx_now, vy_now, omega_now))):
         raise ValueError(f"goal_robot and velocity_robot must be finite, got {goal}, {vel}")
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt}")
     d = effective_ranges(scan, p.boundary_as_obstacle)
-    res = TWO_PI / scan.n
+    res = TWO_PI / d.shape[0]
     angle0 = float(scan.angles[0])
     dist_goal = math.hypot(gx, gy)
     theta_v = math.atan2(gy, gx)  # Eq. 13, signed
@@ -890,16 +910,18 @@ def idwa_plan(
     if dist_goal < p.goal_tolerance:
         speed, fallback = 0.0, "at goal"
     speed = min(speed, limits.max_speed)
-    v_des = omni_velocity(heading, speed)
-    v_xy = velocity_window(v_des, vel[:2], limits.max_accel, dt) if p.accel_window else v_des
+    vx, vy = speed * math.cos(heading), speed * math.sin(heading)  # Eq. 9 (omni_velocity)
+    v_des = np.array([vx, vy])
+    if p.accel_window:
+        vx, vy = velocity_step(vx, vy, vx_now, vy_now, limits.max_accel, dt)
     omega = p.omega
     if p.align_gain > 0.0 and speed > 0.0:  # turn a face square to the heading (section 6)
         quarter = 0.5 * math.pi
         omega += p.align_gain * (heading - quarter * round(heading / quarter))
         if p.accel_window:
             step = limits.max_alpha * dt
-            omega = min(max(omega, float(vel[2]) - step), float(vel[2]) + step)
-    v_cmd = clamp_command(float(v_xy[0]), float(v_xy[1]), omega, limits)
+            omega = min(max(omega, omega_now - step), omega_now + step)
+    v_cmd = clamp_command(vx, vy, omega, limits)
     scored = tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (w1, w2) for i, a in enumerate(w.areas))
     return make_record(
         IDWADebug, goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,

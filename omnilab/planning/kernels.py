@@ -533,3 +533,47 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
     info_f[2] = h2
     info_f[3] = heading
     return area_i, area_f, info_i, info_f
+
+
+@njit(cache=True)
+def square_prepare(d: Array, dists: Array, min_free_run: int, min_blocked_run: int, chord_lines: int,
+                   table: Array) -> tuple[IntArray, BoolArray, IntArray, IntArray, Array]:
+    """The square rule's first half of one step's windows in one call: the merged runs and
+    masks of the windows at ``dists`` (W,) m (:func:`merged_runs` of ``d < dist``), their
+    bounded areas (:func:`area_todo`) and those areas' lines and ``arctan2`` operands
+    (:func:`gather_square_lines`, ``table`` with ``k_max = chord_lines``). Returns (runs, masks,
+    todo, offset, work); numpy's ``arctan2`` of ``work[1:5], work[5:9]`` then goes to
+    :func:`square_looks`."""
+    w_n = dists.shape[0]
+    n = d.shape[0]
+    raw = np.empty((w_n, n), dtype=np.bool_)
+    for w in range(w_n):
+        for i in range(n):
+            raw[w, i] = d[i] < dists[w]
+    runs, masks = merged_runs(raw, min_free_run, min_blocked_run)
+    todo = area_todo(runs, w_n, chord_lines)
+    big_k = 1
+    for q in range(todo.shape[0]):
+        big_k = max(big_k, todo[q, 4], todo[q, 5])
+    offset = np.empty((todo.shape[0], 2 * big_k), dtype=np.int64)
+    work = np.empty((10, todo.shape[0], 2 * big_k))
+    if todo.shape[0]:
+        gather_square_lines(d, dists, todo, table, chord_lines, offset, work)
+    return runs, masks, todo, offset, work
+
+
+@njit(cache=True)
+def square_looks(rel: Array, work: Array, offset: IntArray, todo: IntArray, r: float, res: float,
+                 cos_table: Array, runs: IntArray, n: int, angle0: float, theta_v: float, has_prev1: bool,
+                 prev1: float, has_prev2: bool, prev2: float, half1: float, half1_wide: float, half2: float,
+                 hysteresis: float, required_width: float, heading_team: bool,
+                 choice_team: bool) -> tuple[IntArray, Array, IntArray, Array]:
+    """The square rule's second half: :func:`square_bounds_and_chords` of :func:`square_prepare`'s
+    areas (``rel`` (4, A, 2 K) rad numpy's ``arctan2`` of its operands), then
+    :func:`window_looks`."""
+    if todo.shape[0]:
+        f = square_bounds_and_chords(rel, work, offset, todo, r, res, cos_table)
+    else:
+        f = np.empty((0, 11))
+    return window_looks(runs, todo, f, n, angle0, res, theta_v, has_prev1, prev1, has_prev2, prev2, half1,
+                        half1_wide, half2, hysteresis, required_width, heading_team, choice_team)

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from omnilab.params import Params
 from omnilab.planning.apf import ApfDebug, APFParams, apf_protect
 from omnilab.planning.base import Command, Planner, PlanResult, VelocityLimits, make_record
-from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, limited_command, velocity_window
+from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, limited_command, velocity_step
 from omnilab.scan import Scan
 
 Array = NDArray[np.float64]
@@ -53,10 +53,11 @@ def protect(v_new: Array, omega: float, scan: Scan, velocity_robot: Array, dt: f
     """APF protection of a proposed velocity ``v_new`` (2,) m/s, then the velocity window and the
     limits. Returns (command, APF debug, protected velocity (2,))."""
     v_prot, dbg = apf_protect(v_new, scan, apf)
-    v_xy = v_prot
+    vx, vy = v_prot.tolist()
     if accel_window:
-        v_xy = velocity_window(v_prot, np.asarray(velocity_robot, dtype=float)[:2], limits.max_accel, dt)
-    return limited_command(float(v_xy[0]), float(v_xy[1]), float(omega), limits), dbg, v_prot
+        vx_now, vy_now = np.asarray(velocity_robot, dtype=float)[:2].tolist()
+        vx, vy = velocity_step(vx, vy, vx_now, vy_now, limits.max_accel, dt)
+    return limited_command(vx, vy, float(omega), limits), dbg, v_prot
 
 
 class SPA:
