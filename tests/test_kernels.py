@@ -179,7 +179,7 @@ def test_compiled_windows_are_the_python_looks(ranges, far, near, theta_v, prev1
     near, far = min(near, far), max(near, far)
     angles = line_angles(N)
     d = np.array(ranges)
-    args = (d, far, near, theta_v, float(angles[0]), 2 * math.pi / N, (prev1, prev2), p)
+    args = (d, angles, far, near, theta_v, (prev1, prev2), p)
     assert _same(plan_windows(*args), plan_windows_reference(*args))
 
 
@@ -198,5 +198,5 @@ def test_compiled_windows_on_simulated_scans() -> None:
             tv = math.atan2(goal[1], goal[0])
             for p in (IDWAParams(), IDWAParams(deflection="square", chord_lines=5)):
                 for prev in ((None, None), (tv + 0.3, tv - 0.1)):
-                    args = (d, p.far_distance, p.near_distance, tv, float(angles[0]), 2 * math.pi / N, prev, p)
+                    args = (d, angles, p.far_distance, p.near_distance, tv, prev, p)
                     assert _same(plan_windows(*args), plan_windows_reference(*args))

@@ -101,6 +101,8 @@ from omnilab.params import (
 )
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, make_record
 from omnilab.planning.kernels import (
+    AREA_ROW,
+    LOOKS_HEADER,
     ahead_nearest,
     area_todo,
     bounds_and_chords,
@@ -793,15 +795,19 @@ def limited_command(vx: float, vy: float, omega: float, limits: VelocityLimits) 
 
 
 def plan_windows_reference(
-    d: Array, far: float, near: float, theta_v: float, angle0: float, res: float,
+    d: Array, angles: Array, far: float, near: float, theta_v: float,
     previous: tuple[float | None, float | None], p: IDWAParams,
-) -> tuple[WindowResult, WindowResult, float, str]:
+) -> tuple[WindowResult, WindowResult, float, str, float, int]:
     """The two dynamic windows of one step in Python (:func:`run_window` look by look, on
     :func:`area_bounds`' dicts): window I (``far`` m) around the target direction ``theta_v``
     (rad), widened when it chose nothing, window II (``near`` m) around window I's heading, and
-    when window II chose nothing the widest area of the whole circle. Returns (window I, window
-    II, the heading theta_Vnew rad, the fallback: "" or "no area in window II"). The pipeline
-    runs the compiled :func:`plan_windows`; the tests check both give the same records."""
+    when window II chose nothing the widest area of the whole circle; ``d`` (N,) m the effective
+    ranges of the lines at ``angles`` (N,) rad (evenly spaced), ``previous`` the headings (rad)
+    both windows chose last (None: no hysteresis). Returns (window I, window II, the heading
+    theta_Vnew rad, the fallback: "" or "no area in window II", and :func:`ahead_nearest` of the
+    heading: the nearest range ahead m, the line nearest the heading). The pipeline runs the
+    compiled :func:`plan_windows`; the tests check both give the same records."""
+    angle0, res = float(angles[0]), TWO_PI / d.shape[0]
     fallback = ""
     # Both windows' runs in one pass, and the geometry of all their free areas in one batch.
     c1, c2 = classify_windows(d, (far, near), p)
@@ -822,51 +828,54 @@ def plan_windows_reference(
             heading = best.heading
         else:
             heading = w1.heading
-    return w1, w2, heading, fallback
+    return w1, w2, heading, fallback, *ahead_nearest(angles, d, heading, p.ahead_half_angle)
 
 
 def plan_windows(
-    d: Array, far: float, near: float, theta_v: float, angle0: float, res: float,
+    d: Array, angles: Array, far: float, near: float, theta_v: float,
     previous: tuple[float | None, float | None], p: IDWAParams,
-) -> tuple[WindowResult, WindowResult, float, str]:
-    """:func:`plan_windows_reference` compiled: one pass finds both windows' merged runs
-    (:func:`omnilab.planning.kernels.merged_runs`), one batch their bounded areas' geometry
-    (:func:`_bounds_rows`), one kernel every look of both windows
-    (:func:`omnilab.planning.kernels.window_looks`); the records are built from its arrays.
-    ``d`` (N,) m effective ranges, line ``k`` at ``angle0 + k res`` (rad), ``previous`` the
-    headings (rad) both windows chose last (None: no hysteresis)."""
+) -> tuple[WindowResult, WindowResult, float, str, float, int]:
+    """:func:`plan_windows_reference` compiled: one pass finds both windows' merged runs and
+    their bounded areas' lines (:func:`omnilab.planning.kernels.square_prepare`, or
+    :func:`~omnilab.planning.kernels.merged_runs` and :func:`_bounds_rows` for the other
+    deflection rules), one kernel the areas' geometry and every look of both windows
+    (:func:`omnilab.planning.kernels.square_looks`, :func:`~omnilab.planning.kernels.window_looks`);
+    the records are built from its one output array."""
+    n = d.shape[0]
+    angle0, res = float(angles[0]), TWO_PI / n
     dists = np.array((far, near))
     prev1, prev2 = previous
-    looks = (d.shape[0], angle0, theta_v, prev1 is not None, 0.0 if prev1 is None else prev1, prev2 is not None,
+    looks = (theta_v, prev1 is not None, 0.0 if prev1 is None else prev1, prev2 is not None,
              0.0 if prev2 is None else prev2, p.far_half_sector, p.far_wide_half_sector, p.near_half_sector,
-             p.hysteresis, p.required_width, p.heading_rule == "team", p.choice_rule == "team")
+             p.hysteresis, p.required_width, p.heading_rule == "team", p.choice_rule == "team", angles, d,
+             p.ahead_half_angle)
     if p.deflection == "square":  # two kernels around numpy's arctan2
         r = p.robot_half_width + p.clearance
-        runs_a, masks, todo_a, offset, work = square_prepare(
-            d, dists, p.min_free_run, p.min_blocked_run, p.chord_lines,
-            _square_table(d.shape[0], angle0, res, r, p.chord_lines))
-        area_i, area_f, info_i, info_f = square_looks(
-            np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res, _chord_cosines(d.shape[0], res, p.chord_lines),
-            runs_a, *looks)
+        runs_a, masks, todo_a, offset, work = square_prepare(d, dists, p.min_free_run, p.min_blocked_run,
+                                                             p.chord_lines, _square_table(n, angle0, res, r, p.chord_lines))
+        out = square_looks(np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res,
+                           _chord_cosines(n, res, p.chord_lines), runs_a, n, angle0, *looks)
     else:
         runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
         todo_a = area_todo(runs_a, 2, p.chord_lines)
         f = _bounds_rows(d, todo_a, dists, angle0, res, p) if todo_a.shape[0] else _NO_ROWS
-        n, *rest = looks
-        area_i, area_f, info_i, info_f = window_looks(runs_a, todo_a, f, n, angle0, res, *rest[1:])
-    n1, n2, c1, c2, widened, fell_back = info_i.tolist()
-    h1, half1, h2, heading = info_f.tolist()
-    chords = area_f[:, 9:].reshape(-1, 2, 2)
-    areas = [make_record(FreeArea, start=st, n_lines=ln, first_angle=fa, last_angle=la, width=wd, chord=chords[q],
-                         lo=lo, hi=hi, heading=hd, cost=co, wide_enough=we == 1, bind_angle=ba, bind_distance=bd,
-                         deflected=de == 1)
-             for q, ((st, ln, we, de), (fa, la, wd, lo, hi, hd, co, ba, bd, *_)) in
-             enumerate(zip(area_i[:n1 + n2].tolist(), area_f[:n1 + n2].tolist()))]
+        out = window_looks(runs_a, todo_a, f, n, angle0, res, *looks)
+    vals = out.tolist()
+    n1, n2, c1, c2, widened, fell_back, h1, half1, h2, heading, ahead, k_line = vals[:LOOKS_HEADER]
+    n1, n2, c1, c2 = int(n1), int(n2), int(c1), int(c2)
+    chords = out[LOOKS_HEADER:].reshape(n1 + n2, AREA_ROW)[:, 13:].reshape(n1 + n2, 2, 2)
+    areas = []
+    for q in range(n1 + n2):
+        st, ln, we, de, fa, la, wd, lo, hi, hd, co, ba, bd = vals[LOOKS_HEADER + AREA_ROW * q:
+                                                                  LOOKS_HEADER + AREA_ROW * q + 13]
+        areas.append(make_record(FreeArea, start=int(st), n_lines=int(ln), first_angle=fa, last_angle=la, width=wd,
+                                 chord=chords[q], lo=lo, hi=hi, heading=hd, cost=co, wide_enough=we == 1.0,
+                                 bind_angle=ba, bind_distance=bd, deflected=de == 1.0))
     w1 = make_record(WindowResult, name="I", center=theta_v, half_sector=half1, distance=far, target=theta_v,
-                     blocked=masks[0], areas=tuple(areas[:n1]), chosen=c1, heading=h1, widened=widened == 1)
+                     blocked=masks[0], areas=tuple(areas[:n1]), chosen=c1, heading=h1, widened=widened == 1.0)
     w2 = make_record(WindowResult, name="II", center=h1, half_sector=p.near_half_sector, distance=near, target=h1,
                      blocked=masks[1], areas=tuple(areas[n1:]), chosen=c2, heading=h2, widened=False)
-    return w1, w2, heading, "no area in window II" if fell_back else ""
+    return w1, w2, heading, "no area in window II" if fell_back else "", ahead, int(k_line)
 
 
 def idwa_plan(
@@ -883,14 +892,12 @@ def idwa_plan(
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt}")
     d = effective_ranges(scan, p.boundary_as_obstacle)
-    res = TWO_PI / d.shape[0]
-    angle0 = float(scan.angles[0])
     dist_goal = math.hypot(gx, gy)
     theta_v = math.atan2(gy, gx)  # Eq. 13, signed
     # Obstacles beyond the target do not block the way to it.
     far = min(p.far_distance, max(p.near_distance, dist_goal + p.robot_half_width))
     near = min(p.near_distance, max(2.0 * p.robot_half_width, dist_goal + p.robot_half_width))
-    w1, w2, heading, fallback = plan_windows(d, far, near, theta_v, angle0, res, previous, p)
+    w1, w2, heading, fallback, ahead, k_line = plan_windows(d, scan.angles, far, near, theta_v, previous, p)
     # Eq. 14's record: the window whose heading was deflected (II before I), else II's binding line.
     deflected, theta_min, d_r, w_ref = False, math.nan, math.inf, w2
     for w in (w2, w1):
@@ -901,7 +908,6 @@ def idwa_plan(
         theta_min, d_r = w_ref.areas[w_ref.chosen].bind_angle, w_ref.areas[w_ref.chosen].bind_distance
     theta_r = abs(_wrap(w_ref.target - theta_min)) if math.isfinite(theta_min) else math.nan
     # Speed: the configured speed, slowed when something is close ahead.
-    ahead, k_line = ahead_nearest(scan.angles, d, heading, p.ahead_half_angle)
     frac = min(max((ahead - p.stop_distance) / (p.slow_distance - p.stop_distance), 0.0), 1.0)
     speed = p.min_speed + (p.speed - p.min_speed) * frac
     # Never aim straight into a line blocked within the safe distance.

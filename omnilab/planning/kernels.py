@@ -24,6 +24,8 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
+LOOKS_HEADER = 12  # values before the areas in window_looks' output
+AREA_ROW = 17  # values of one area in window_looks' output
 
 
 @njit(cache=True)
@@ -460,7 +462,7 @@ def _look(runs: IntArray, pos: int, m: int, row_of: IntArray, f: Array, todo: In
 def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float, res: float, theta_v: float,
                  has_prev1: bool, prev1: float, has_prev2: bool, prev2: float, half1: float, half1_wide: float,
                  half2: float, hysteresis: float, required_width: float, heading_team: bool,
-                 choice_team: bool) -> tuple[IntArray, Array, IntArray, Array]:
+                 choice_team: bool, angles: Array, d: Array, ahead_half_angle: float) -> Array:
     """Every look of one IDWA step's two windows (:func:`omnilab.planning.idwa.idwa_plan`): window
     I (runs of window 0) around ``theta_v`` over ``half1``, widened to ``half1_wide`` when it
     chose nothing (and ``half1_wide > half1``); window II (window 1) around window I's heading
@@ -470,10 +472,13 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
     :func:`omnilab.planning.idwa.area_bounds`' post-processing, which is done here). Angles rad,
     robot frame.
 
-    Returns the areas of window I's final look then window II's (``area_i`` (cap, 4),
-    ``area_f`` (cap, 13), see :func:`_look`), ``info_i`` = (areas of I, areas of II, chosen in
-    I, chosen in II, I widened, fallback taken) and ``info_f`` = (I's heading, I's half sector,
-    II's heading, the final heading theta_Vnew)."""
+    Then :func:`ahead_nearest` of the final heading on the lines ``angles`` (N,) rad, ranges
+    ``d`` (N,) m. Returns one float array (small integers are exact in it): a header of
+    :data:`LOOKS_HEADER` values (areas of I, areas of II, chosen in I, chosen in II, I widened,
+    fallback taken, I's heading, I's half sector, II's heading, the final heading theta_Vnew,
+    the nearest range ahead, the line nearest the heading), then window I's final look's
+    areas and window II's, :data:`AREA_ROW` values each (start, n_lines, wide_enough,
+    deflected, then :func:`_look`'s 13 floats)."""
     w_n = 2
     m1 = runs[0]
     m2 = runs[1]
@@ -489,14 +494,14 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
     cap = 2 * m1 + 2 * m2 + 2
     area_i = np.zeros((cap, 4), dtype=np.int64)
     area_f = np.zeros((cap, 13))
-    info_i = np.zeros(6, dtype=np.int64)
-    info_f = np.zeros(4)
+    widened = 0
+    fell_back = 0
     n1, c1 = _look(runs, pos1, m1, row_of1, f, todo, n, angle0, res, theta_v, half1, theta_v, has_prev1, prev1,
                    hysteresis, required_width, heading_team, choice_team, area_i, area_f, 0)
     half = half1
     if c1 < 0 and half1_wide > half1:
         half = half1_wide
-        info_i[4] = 1
+        widened = 1
         n1, c1 = _look(runs, pos1, m1, row_of1, f, todo, n, angle0, res, theta_v, half1_wide, theta_v, has_prev1,
                        prev1, hysteresis, required_width, heading_team, choice_team, area_i, area_f, 0)
     h1 = area_f[c1, 5] if c1 >= 0 else theta_v
@@ -506,7 +511,7 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
     if c2 >= 0:
         heading = h2
     else:
-        info_i[5] = 1
+        fell_back = 1
         row0 = n1 + n2
         n3, _ = _look(runs, pos2, m2, row_of2, f, todo, n, angle0, res, h1, np.pi, h1, False, 0.0,
                       hysteresis, required_width, heading_team, choice_team, area_i, area_f, row0)
@@ -524,15 +529,27 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
             heading = area_f[best, 5]
         else:
             heading = h1
-    info_i[0] = n1
-    info_i[1] = n2
-    info_i[2] = c1
-    info_i[3] = c2
-    info_f[0] = h1
-    info_f[1] = half
-    info_f[2] = h2
-    info_f[3] = heading
-    return area_i, area_f, info_i, info_f
+    ahead, k_line = ahead_nearest(angles, d, heading, ahead_half_angle)
+    out = np.empty(LOOKS_HEADER + AREA_ROW * (n1 + n2))
+    out[0] = n1
+    out[1] = n2
+    out[2] = c1
+    out[3] = c2
+    out[4] = widened
+    out[5] = fell_back
+    out[6] = h1
+    out[7] = half
+    out[8] = h2
+    out[9] = heading
+    out[10] = ahead
+    out[11] = k_line
+    for q in range(n1 + n2):
+        base = LOOKS_HEADER + AREA_ROW * q
+        for c in range(4):
+            out[base + c] = area_i[q, c]
+        for c in range(13):
+            out[base + 4 + c] = area_f[q, c]
+    return out
 
 
 @njit(cache=True)
@@ -566,8 +583,8 @@ def square_prepare(d: Array, dists: Array, min_free_run: int, min_blocked_run: i
 def square_looks(rel: Array, work: Array, offset: IntArray, todo: IntArray, r: float, res: float,
                  cos_table: Array, runs: IntArray, n: int, angle0: float, theta_v: float, has_prev1: bool,
                  prev1: float, has_prev2: bool, prev2: float, half1: float, half1_wide: float, half2: float,
-                 hysteresis: float, required_width: float, heading_team: bool,
-                 choice_team: bool) -> tuple[IntArray, Array, IntArray, Array]:
+                 hysteresis: float, required_width: float, heading_team: bool, choice_team: bool,
+                 angles: Array, d: Array, ahead_half_angle: float) -> Array:
     """The square rule's second half: :func:`square_bounds_and_chords` of :func:`square_prepare`'s
     areas (``rel`` (4, A, 2 K) rad numpy's ``arctan2`` of its operands), then
     :func:`window_looks`."""
@@ -576,4 +593,5 @@ def square_looks(rel: Array, work: Array, offset: IntArray, todo: IntArray, r: f
     else:
         f = np.empty((0, 11))
     return window_looks(runs, todo, f, n, angle0, res, theta_v, has_prev1, prev1, has_prev2, prev2, half1,
-                        half1_wide, half2, hysteresis, required_width, heading_team, choice_team)
+                        half1_wide, half2, hysteresis, required_width, heading_team, choice_team, angles, d,
+                        ahead_half_angle)
