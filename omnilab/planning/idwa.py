@@ -851,10 +851,10 @@ def plan_windows(
              p.ahead_half_angle)
     if p.deflection == "square":  # two kernels around numpy's arctan2
         r = p.robot_half_width + p.clearance
-        runs_a, masks, todo_a, offset, work = square_prepare(d, dists, p.min_free_run, p.min_blocked_run,
-                                                             p.chord_lines, _square_table(n, angle0, res, r, p.chord_lines))
-        out = square_looks(np.arctan2(work[1:5], work[5:9]), work, offset, todo_a, r, res,
-                           _chord_cosines(n, res, p.chord_lines), runs_a, n, angle0, *looks)
+        state, masks, work = square_prepare(d, dists, p.min_free_run, p.min_blocked_run, p.chord_lines,
+                                            _square_table(n, angle0, res, r, p.chord_lines))
+        out = square_looks(np.arctan2(work[1:5], work[5:9]), work, state, r, res, _chord_cosines(n, res, p.chord_lines),
+                           n, angle0, *looks)
     else:
         runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
         todo_a = area_todo(runs_a, 2, p.chord_lines)

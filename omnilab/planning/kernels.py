@@ -554,13 +554,16 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
 
 @njit(cache=True)
 def square_prepare(d: Array, dists: Array, min_free_run: int, min_blocked_run: int, chord_lines: int,
-                   table: Array) -> tuple[IntArray, BoolArray, IntArray, IntArray, Array]:
+                   table: Array) -> tuple[IntArray, BoolArray, Array]:
     """The square rule's first half of one step's windows in one call: the merged runs and
     masks of the windows at ``dists`` (W,) m (:func:`merged_runs` of ``d < dist``), their
     bounded areas (:func:`area_todo`) and those areas' lines and ``arctan2`` operands
-    (:func:`gather_square_lines`, ``table`` with ``k_max = chord_lines``). Returns (runs, masks,
-    todo, offset, work); numpy's ``arctan2`` of ``work[1:5], work[5:9]`` then goes to
-    :func:`square_looks`."""
+    (:func:`gather_square_lines`, ``table`` with ``k_max = chord_lines``).
+
+    Returns (state, masks (W, N), work (10, A, 2 K)): ``state`` packs the runs (R values), the
+    (A, 6) todo rows and the (A, 2 K) line offsets as ``(R, A, 2 K, runs..., todo..., offset...)``
+    (one array to box instead of three); numpy's ``arctan2`` of ``work[1:5], work[5:9]`` then
+    goes to :func:`square_looks` with ``state`` and ``work``."""
     w_n = dists.shape[0]
     n = d.shape[0]
     raw = np.empty((w_n, n), dtype=np.bool_)
@@ -569,26 +572,37 @@ def square_prepare(d: Array, dists: Array, min_free_run: int, min_blocked_run: i
             raw[w, i] = d[i] < dists[w]
     runs, masks = merged_runs(raw, min_free_run, min_blocked_run)
     todo = area_todo(runs, w_n, chord_lines)
+    a = todo.shape[0]
     big_k = 1
-    for q in range(todo.shape[0]):
+    for q in range(a):
         big_k = max(big_k, todo[q, 4], todo[q, 5])
-    offset = np.empty((todo.shape[0], 2 * big_k), dtype=np.int64)
-    work = np.empty((10, todo.shape[0], 2 * big_k))
-    if todo.shape[0]:
+    r_n = runs.shape[0]
+    state = np.empty(3 + r_n + 6 * a + 2 * big_k * a, dtype=np.int64)
+    state[0] = r_n
+    state[1] = a
+    state[2] = 2 * big_k
+    state[3:3 + r_n] = runs
+    state[3 + r_n:3 + r_n + 6 * a] = todo.reshape(6 * a)
+    offset = state[3 + r_n + 6 * a:].reshape((a, 2 * big_k))
+    work = np.empty((10, a, 2 * big_k))
+    if a:
         gather_square_lines(d, dists, todo, table, chord_lines, offset, work)
-    return runs, masks, todo, offset, work
+    return state, masks, work
 
 
 @njit(cache=True)
-def square_looks(rel: Array, work: Array, offset: IntArray, todo: IntArray, r: float, res: float,
-                 cos_table: Array, runs: IntArray, n: int, angle0: float, theta_v: float, has_prev1: bool,
-                 prev1: float, has_prev2: bool, prev2: float, half1: float, half1_wide: float, half2: float,
-                 hysteresis: float, required_width: float, heading_team: bool, choice_team: bool,
-                 angles: Array, d: Array, ahead_half_angle: float) -> Array:
+def square_looks(rel: Array, work: Array, state: IntArray, r: float, res: float, cos_table: Array, n: int,
+                 angle0: float, theta_v: float, has_prev1: bool, prev1: float, has_prev2: bool, prev2: float,
+                 half1: float, half1_wide: float, half2: float, hysteresis: float, required_width: float,
+                 heading_team: bool, choice_team: bool, angles: Array, d: Array, ahead_half_angle: float) -> Array:
     """The square rule's second half: :func:`square_bounds_and_chords` of :func:`square_prepare`'s
-    areas (``rel`` (4, A, 2 K) rad numpy's ``arctan2`` of its operands), then
-    :func:`window_looks`."""
-    if todo.shape[0]:
+    areas (``rel`` (4, A, 2 K) rad numpy's ``arctan2`` of its operands, ``state`` its packed runs,
+    todo rows and offsets), then :func:`window_looks`."""
+    r_n, a, m = state[0], state[1], state[2]
+    runs = state[3:3 + r_n]
+    todo = state[3 + r_n:3 + r_n + 6 * a].reshape((a, 6))
+    offset = state[3 + r_n + 6 * a:3 + r_n + 6 * a + a * m].reshape((a, m))
+    if a:
         f = square_bounds_and_chords(rel, work, offset, todo, r, res, cos_table)
     else:
         f = np.empty((0, 11))
