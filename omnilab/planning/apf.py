@@ -266,14 +266,19 @@ def _protect_closest(v_new: Array, scan: Scan, params: APFParams) -> tuple[Array
         flat += (fx, fy)
         rx, ry = (fx, fy) if i == 0 else (rx + fx, ry + fy)
     fx, fy = ax + rx, ay + ry
-    attraction, force = np.array([ax, ay]), np.array([fx, fy])
-    att, f = np.hypot([ax, fx], [ay, fy]).tolist()  # _local_minimum's norms
-    velocity = np.array([fx, fy])
-    debug = make_record(ApfDebug, attraction=attraction, repulsion=np.array([rx, ry]),
-                        forces=np.array(flat, dtype=float).reshape(-1, 2), repulsors=rep, force=force,
-                        velocity=velocity, form=params.form, local_minimum=att > 0 and f < params.local_min_ratio * att,
-                        turn=_turn(attraction, force), oscillating=False, stalled=False, flips=0)
-    return velocity, debug
+    # attraction, repulsion, force, velocity and the forces: views of one array
+    vec = np.array([ax, ay, rx, ry, fx, fy, fx, fy, *flat])
+    attraction, force = vec[0:2], vec[4:6]
+    att, f = np.hypot(vec[0:5:4], vec[1:6:4]).tolist()  # _local_minimum's norms of (ax, ay), (fx, fy)
+    if (ax == 0 and ay == 0) or (fx == 0 and fy == 0):  # _turn
+        turn = 0.0
+    else:
+        turn = float(np.arctan2(ax * fy - ay * fx, attraction @ force))
+    debug = make_record(ApfDebug, attraction=attraction, repulsion=vec[2:4], forces=vec[8:].reshape(-1, 2),
+                        repulsors=rep, force=force, velocity=vec[6:8], form=params.form,
+                        local_minimum=att > 0 and f < params.local_min_ratio * att, turn=turn, oscillating=False,
+                        stalled=False, flips=0)
+    return debug.velocity, debug
 
 
 class OscillationMonitor:
