@@ -7,7 +7,9 @@ the benchmark keeps a straightforward reference of the width computation (Eq. 11
 loops over the i*j line pairs of every free area), timed in the same run against the vectorised
 :func:`omnilab.planning.idwa.chord_width` on the same areas, and the area-by-area
 :func:`~omnilab.planning.idwa.free_areas_reference` against ``free_areas`` (one batch of every
-area's geometry through the compiled kernels of :mod:`omnilab.planning.kernels`).
+area's geometry through the compiled kernels of :mod:`omnilab.planning.kernels`), and both
+windows' looks of a step in Python (:func:`~omnilab.planning.idwa.plan_windows_reference`)
+against the compiled :func:`~omnilab.planning.idwa.plan_windows` that SPA runs.
 
     .venv/bin/python benchmarks/spa_step.py
 """
@@ -28,6 +30,8 @@ from omnilab.planning.idwa import (
     effective_ranges,
     free_areas,
     free_areas_reference,
+    plan_windows,
+    plan_windows_reference,
 )
 from omnilab.planning.methods import load_method_params
 from omnilab.planning.spa import SPA
@@ -106,6 +110,11 @@ def main() -> None:
         windows.append((d, runs, p.far_distance, 0.0, scan.resolution, t, p.far_half_sector, t, p))
     fa_ms = median_ms(lambda w: free_areas(*w), windows)
     fa_ref_ms = median_ms(lambda w: free_areas_reference(*w), windows)
+    # Both windows' looks of one step (SPA's parameters, no hysteresis).
+    looks = [(w[0], cases[i][0].angles, p.far_distance, p.near_distance, w[5], (None, None), p)
+             for i, w in enumerate(windows)]
+    pw_ms = median_ms(lambda a: plan_windows(*a), looks)
+    pw_ref_ms = median_ms(lambda a: plan_windows_reference(*a), looks)
     print(f"scans: {len(cases)} (120 lines each)")
     print(f"spa_step_ms_median: {spa_ms:.3f} ms")
     print(f"idwa_step_ms_median: {idwa_ms:.3f} ms")
@@ -116,6 +125,9 @@ def main() -> None:
     print(f"free_areas_ms_median: {fa_ms:.3f} ms")
     print(f"free_areas_reference_ms_median: {fa_ref_ms:.3f} ms")
     print(f"free_areas_speedup: {fa_ref_ms / fa_ms:.2f} x")
+    print(f"plan_windows_ms_median: {pw_ms:.3f} ms")
+    print(f"plan_windows_reference_ms_median: {pw_ref_ms:.3f} ms")
+    print(f"plan_windows_speedup: {pw_ref_ms / pw_ms:.2f} x")
 
 
 if __name__ == "__main__":

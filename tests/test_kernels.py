@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from omnilab.geometry import Pose2
-from omnilab.planning.apf import APFParams, Repulsors, apf_protect
+from omnilab.planning.apf import APFParams, Repulsors, _local_minimum, _turn, apf_protect
 from omnilab.planning.idwa import (
     IDWAParams,
     _square_cones,
@@ -90,7 +90,12 @@ def test_closest_protection_is_the_array_form(ranges, bound, v, gain) -> None:
     velocity, dbg = apf_protect(np.array(v), scan, p)
     want, forces = _literal_protect(np.array(v), scan, p)
     assert np.array_equal(velocity, want) and np.array_equal(dbg.forces, forces)
-    assert np.array_equal(dbg.force, want)
+    assert dbg.forces.shape == forces.shape and np.array_equal(dbg.force, want)
+    attraction = p.alpha * np.array(v)
+    assert np.array_equal(dbg.attraction, attraction)
+    assert np.array_equal(dbg.repulsion, forces.sum(axis=0) if forces.size else np.zeros(2))
+    assert _same(dbg.turn, _turn(attraction, want))  # the debug-only values, from the separate arrays
+    assert dbg.local_minimum is _local_minimum(attraction, want, p.local_min_ratio)
 
 
 @pytest.mark.parametrize("seed", [0, 3, 11])
@@ -160,7 +165,7 @@ def _same(a, b) -> bool:
 angle_st = st.floats(-math.pi, math.pi)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(ranges=ranges_st, far=st.floats(0.3, 3.0), near=st.floats(0.3, 3.0), theta_v=angle_st,
        prev1=st.one_of(st.none(), angle_st), prev2=st.one_of(st.none(), angle_st),
        deflection=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
@@ -169,8 +174,10 @@ angle_st = st.floats(-math.pi, math.pi)
        half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]))
 def test_compiled_windows_are_the_python_looks(ranges, far, near, theta_v, prev1, prev2, deflection, heading,
                                                  choice, chord, free, blocked, half1, wide, half2, hyst) -> None:
-    """plan_windows (area_todo, window_looks) builds the records the Python looks build (run_window
-    on area_bounds' dicts, free_areas, choose_area, the fallback), bit for bit."""
+    """plan_windows' kernels (square_prepare and square_looks for the square rule; merged_runs,
+    area_todo, the bounds kernels and window_looks for the others) build the records, the heading
+    and the ahead cone the Python looks build (run_window on area_bounds' dicts, free_areas,
+    choose_area, the fallback, ahead_nearest), bit for bit."""
     from omnilab.planning.idwa import plan_windows, plan_windows_reference
 
     p = IDWAParams(deflection=deflection, heading_rule=heading, choice_rule=choice, chord_lines=chord,

@@ -5,10 +5,17 @@ arrays far too small for numpy's per-call overhead (a microsecond or two per cal
 step). These kernels do the gathering, the clearance cones' clipping, the admissible-heading
 bounds and Eq. 11's chord search in loops, with exactly the floating-point operations (same
 operands, same order, no fast-math) of the numpy expressions they replace, so the results are
-bit for bit those of the array form. The transcendental functions (``arctan2`` of the square
-rule, ``arctan`` / ``arcsin`` of the other rules, the cached cosine and corner tables) stay in
-numpy: numpy's vectorised ``arctan2`` and libm's differ in the last bit for some arguments, and
-the planner's decisions must not depend on which one ran.
+bit for bit those of the array form. :func:`window_looks` does every look of a step's two
+windows (the areas meeting each sector, Eq. 14's heading clipped into them, the costs, the
+choice with its hysteresis, window I widened, the fallback) with the operations of the Python
+looks (:func:`omnilab.planning.idwa.plan_windows_reference`), Python's ``max``, ``min`` and float
+``%`` included; :func:`square_prepare` and :func:`square_looks` wrap one step of the square rule
+(the tuned SPA's) into two calls around numpy's ``arctan2``. The transcendental functions
+(``arctan2`` of the square rule, ``arctan`` / ``arcsin`` of the other rules, the cached cosine
+and corner tables) stay in numpy: numpy's vectorised ``arctan2`` and libm's differ in the last
+bit for some arguments, and the planner's decisions must not depend on which one ran. Only the
+chord's two points (debug values) take a scalar ``cos`` / ``sin`` here: libm's, as :mod:`math`'s
+in the Python form.
 
 Compiled with ``cache=True`` (the machine code is kept next to this file, in ``__pycache__``),
 so only the first import after a change compiles (a few seconds); every signature is fixed
