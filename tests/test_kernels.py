@@ -174,8 +174,8 @@ angle_st = st.floats(-math.pi, math.pi)
        half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]))
 def test_compiled_windows_are_the_python_looks(ranges, far, near, theta_v, prev1, prev2, deflection, heading,
                                                  choice, chord, free, blocked, half1, wide, half2, hyst) -> None:
-    """plan_windows' kernels (square_prepare and square_looks for the square rule; merged_runs,
-    area_todo, the bounds kernels and window_looks for the others) build the records, the heading
+    """plan_windows' kernels (merged_runs, square_gather and square_looks for the square rule;
+    merged_runs, area_todo, the bounds kernels and window_looks for the others) build the records, the heading
     and the ahead cone the Python looks build (run_window on area_bounds' dicts, free_areas,
     choose_area, the fallback, ahead_nearest), bit for bit."""
     from omnilab.planning.idwa import plan_windows, plan_windows_reference

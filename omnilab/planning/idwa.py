@@ -111,8 +111,8 @@ from omnilab.planning.kernels import (
     gather_square_lines,
     merged_runs,
     square_bounds_and_chords,
+    square_gather,
     square_looks,
-    square_prepare,
     window_looks,
 )
 from omnilab.scan import Scan
@@ -835,9 +835,9 @@ def plan_windows(
     d: Array, angles: Array, far: float, near: float, theta_v: float,
     previous: tuple[float | None, float | None], p: IDWAParams,
 ) -> tuple[WindowResult, WindowResult, float, str, float, int]:
-    """:func:`plan_windows_reference` compiled: one pass finds both windows' merged runs and
-    their bounded areas' lines (:func:`omnilab.planning.kernels.square_prepare`, or
-    :func:`~omnilab.planning.kernels.merged_runs` and :func:`_bounds_rows` for the other
+    """:func:`plan_windows_reference` compiled: one pass finds both windows' merged runs
+    (:func:`omnilab.planning.kernels.merged_runs`), one their bounded areas' lines
+    (:func:`~omnilab.planning.kernels.square_gather`, or :func:`_bounds_rows` for the other
     deflection rules), one kernel the areas' geometry and every look of both windows
     (:func:`omnilab.planning.kernels.square_looks`, :func:`~omnilab.planning.kernels.window_looks`);
     the records are built from its one output array."""
@@ -851,8 +851,8 @@ def plan_windows(
              p.ahead_half_angle)
     if p.deflection == "square":  # two kernels around numpy's arctan2
         r = p.robot_half_width + p.clearance
-        state, masks, work = square_prepare(d, dists, p.min_free_run, p.min_blocked_run, p.chord_lines,
-                                            _square_table(n, angle0, res, r, p.chord_lines))
+        runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
+        state, work = square_gather(d, dists, runs_a, p.chord_lines, _square_table(n, angle0, res, r, p.chord_lines))
         out = square_looks(np.arctan2(work[1:5], work[5:9]), work, state, r, res, _chord_cosines(n, res, p.chord_lines),
                            n, angle0, *looks)
     else:

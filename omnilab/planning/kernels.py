@@ -9,8 +9,8 @@ bit for bit those of the array form. :func:`window_looks` does every look of a s
 windows (the areas meeting each sector, Eq. 14's heading clipped into them, the costs, the
 choice with its hysteresis, window I widened, the fallback) with the operations of the Python
 looks (:func:`omnilab.planning.idwa.plan_windows_reference`), Python's ``max``, ``min`` and float
-``%`` included; :func:`square_prepare` and :func:`square_looks` wrap one step of the square rule
-(the tuned SPA's) into two calls around numpy's ``arctan2``. The transcendental functions
+``%`` included; :func:`square_gather` and :func:`square_looks` wrap the rest of one step of the
+square rule (the tuned SPA's) into two calls around numpy's ``arctan2``. The transcendental functions
 (``arctan2`` of the square rule, ``arctan`` / ``arcsin`` of the other rules, the cached cosine
 and corner tables) stay in numpy: numpy's vectorised ``arctan2`` and libm's differ in the last
 bit for some arguments, and the planner's decisions must not depend on which one ran. Only the
@@ -491,51 +491,66 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
     m2 = runs[1]
     pos1 = w_n
     pos2 = w_n + 3 * m1
-    row_of1 = np.full(m1, -1, dtype=np.int64)
-    row_of2 = np.full(m2, -1, dtype=np.int64)
+    row_of1 = np.empty(m1, dtype=np.int64)  # the todo row of each run (-1: none)
+    row_of2 = np.empty(m2, dtype=np.int64)
+    for k in range(m1):
+        row_of1[k] = -1
+    for k in range(m2):
+        row_of2[k] = -1
     for q in range(todo.shape[0]):
         if todo[q, 0] == 0:
             row_of1[todo[q, 1]] = q
         else:
             row_of2[todo[q, 1]] = q
     cap = 2 * m1 + 2 * m2 + 2
-    area_i = np.zeros((cap, 4), dtype=np.int64)
-    area_f = np.zeros((cap, 13))
+    area_i = np.empty((cap, 4), dtype=np.int64)  # every row _look reports is written in full
+    area_f = np.empty((cap, 13))
     widened = 0
     fell_back = 0
-    n1, c1 = _look(runs, pos1, m1, row_of1, f, todo, n, angle0, res, theta_v, half1, theta_v, has_prev1, prev1,
-                   hysteresis, required_width, heading_team, choice_team, area_i, area_f, 0)
+    n1 = c1 = n2 = c2 = 0
     half = half1
-    if c1 < 0 and half1_wide > half1:
-        half = half1_wide
-        widened = 1
-        n1, c1 = _look(runs, pos1, m1, row_of1, f, todo, n, angle0, res, theta_v, half1_wide, theta_v, has_prev1,
-                       prev1, hysteresis, required_width, heading_team, choice_team, area_i, area_f, 0)
-    h1 = area_f[c1, 5] if c1 >= 0 else theta_v
-    n2, c2 = _look(runs, pos2, m2, row_of2, f, todo, n, angle0, res, h1, half2, h1, has_prev2, prev2,
-                   hysteresis, required_width, heading_team, choice_team, area_i, area_f, n1)
-    h2 = area_f[n1 + c2, 5] if c2 >= 0 else h1
-    if c2 >= 0:
-        heading = h2
-    else:
-        fell_back = 1
-        row0 = n1 + n2
-        n3, _ = _look(runs, pos2, m2, row_of2, f, todo, n, angle0, res, h1, np.pi, h1, False, 0.0,
-                      hysteresis, required_width, heading_team, choice_team, area_i, area_f, row0)
-        if n3 > 0:  # the widest area: max by (width, or 1e9 when unbounded; -cost), the first of equals
-            best = row0
-            for r in range(row0 + 1, row0 + n3):
-                wb = area_f[best, 2] if np.isfinite(area_f[best, 2]) else 1e9
-                wr = area_f[r, 2] if np.isfinite(area_f[r, 2]) else 1e9
-                if wr != wb:
-                    better = wr > wb
-                else:
-                    better = -area_f[r, 6] > -area_f[best, 6]
-                if better:
-                    best = r
-            heading = area_f[best, 5]
+    h1 = h2 = heading = theta_v
+    # The looks in order, through one call site of _look (one copy of its code to compile):
+    # 0 window I, 1 window I widened, 2 window II, 3 the fallback over pi.
+    for look in range(4):
+        if look == 1 and not (c1 < 0 and half1_wide > half1):
+            continue
+        if look == 3 and c2 >= 0:
+            break
+        first = look < 2
+        pos, m, row_of = (pos1, m1, row_of1) if first else (pos2, m2, row_of2)
+        center = theta_v if first else h1
+        hs = half1 if look == 0 else (half1_wide if look == 1 else (half2 if look == 2 else np.pi))
+        has_prev = (has_prev1 if first else has_prev2) and look < 3
+        prev = prev1 if first else prev2
+        row0 = 0 if first else (n1 if look == 2 else n1 + n2)
+        count, chosen = _look(runs, pos, m, row_of, f, todo, n, angle0, res, center, hs, center, has_prev, prev,
+                              hysteresis, required_width, heading_team, choice_team, area_i, area_f, row0)
+        if first:
+            n1, c1 = count, chosen
+            if look == 1:
+                half = half1_wide
+                widened = 1
+            h1 = area_f[c1, 5] if c1 >= 0 else theta_v
+        elif look == 2:
+            n2, c2 = count, chosen
+            h2 = area_f[n1 + c2, 5] if c2 >= 0 else h1
+            heading = h2
         else:
+            fell_back = 1
             heading = h1
+            if count > 0:  # the widest area: max by (width, or 1e9 when unbounded; -cost), the first of equals
+                best = row0
+                for r in range(row0 + 1, row0 + count):
+                    wb = area_f[best, 2] if np.isfinite(area_f[best, 2]) else 1e9
+                    wr = area_f[r, 2] if np.isfinite(area_f[r, 2]) else 1e9
+                    if wr != wb:
+                        better = wr > wb
+                    else:
+                        better = -area_f[r, 6] > -area_f[best, 6]
+                    if better:
+                        best = r
+                heading = area_f[best, 5]
     ahead, k_line = ahead_nearest(angles, d, heading, ahead_half_angle)
     out = np.empty(LOOKS_HEADER + AREA_ROW * (n1 + n2))
     out[0] = n1
@@ -560,41 +575,45 @@ def window_looks(runs: IntArray, todo: IntArray, f: Array, n: int, angle0: float
 
 
 @njit(cache=True)
-def square_prepare(d: Array, dists: Array, min_free_run: int, min_blocked_run: int, chord_lines: int,
-                   table: Array) -> tuple[IntArray, BoolArray, Array]:
-    """The square rule's first half of one step's windows in one call: the merged runs and
-    masks of the windows at ``dists`` (W,) m (:func:`merged_runs` of ``d < dist``), their
-    bounded areas (:func:`area_todo`) and those areas' lines and ``arctan2`` operands
-    (:func:`gather_square_lines`, ``table`` with ``k_max = chord_lines``).
+def square_gather(d: Array, dists: Array, runs: IntArray, chord_lines: int,
+                  table: Array) -> tuple[IntArray, Array]:
+    """The square rule's lines of one step's bounded areas in one call: :func:`area_todo` of the
+    windows' :func:`merged_runs` ``runs`` (windows at ``dists`` (W,) m), then
+    :func:`gather_square_lines` (``table`` with ``k_max = chord_lines``).
 
-    Returns (state, masks (W, N), work (10, A, 2 K)): ``state`` packs the runs (R values), the
-    (A, 6) todo rows and the (A, 2 K) line offsets as ``(R, A, 2 K, runs..., todo..., offset...)``
-    (one array to box instead of three); numpy's ``arctan2`` of ``work[1:5], work[5:9]`` then
-    goes to :func:`square_looks` with ``state`` and ``work``."""
+    Returns (state, work (10, A, 2 K)): ``state`` packs the runs (R values), the (A, 6) todo
+    rows and the (A, 2 K) line offsets as ``(R, A, 2 K, runs..., todo..., offset...)`` (one
+    array to box instead of three); numpy's ``arctan2`` of ``work[1:5], work[5:9]`` then goes to
+    :func:`square_looks` with ``state`` and ``work``. (:func:`merged_runs` stays a call of its
+    own: compiled into this kernel it would be optimised again, seconds more of compile time.)"""
     w_n = dists.shape[0]
-    n = d.shape[0]
-    raw = np.empty((w_n, n), dtype=np.bool_)
-    for w in range(w_n):
-        for i in range(n):
-            raw[w, i] = d[i] < dists[w]
-    runs, masks = merged_runs(raw, min_free_run, min_blocked_run)
     todo = area_todo(runs, w_n, chord_lines)
     a = todo.shape[0]
     big_k = 1
     for q in range(a):
-        big_k = max(big_k, todo[q, 4], todo[q, 5])
+        if todo[q, 4] > big_k:
+            big_k = todo[q, 4]
+        if todo[q, 5] > big_k:
+            big_k = todo[q, 5]
     r_n = runs.shape[0]
-    state = np.empty(3 + r_n + 6 * a + 2 * big_k * a, dtype=np.int64)
+    head = 3 + r_n + 6 * a
+    state = np.empty(head + 2 * big_k * a, dtype=np.int64)
     state[0] = r_n
     state[1] = a
     state[2] = 2 * big_k
-    state[3:3 + r_n] = runs
-    state[3 + r_n:3 + r_n + 6 * a] = todo.reshape(6 * a)
-    offset = state[3 + r_n + 6 * a:].reshape((a, 2 * big_k))
+    for i in range(r_n):  # element loops: slice assignment costs seconds of compile time
+        state[3 + i] = runs[i]
+    for q in range(a):
+        for c in range(6):
+            state[3 + r_n + 6 * q + c] = todo[q, c]
+    offset = np.empty((a, 2 * big_k), dtype=np.int64)
     work = np.empty((10, a, 2 * big_k))
     if a:
         gather_square_lines(d, dists, todo, table, chord_lines, offset, work)
-    return state, masks, work
+        for q in range(a):
+            for j in range(2 * big_k):
+                state[head + 2 * big_k * q + j] = offset[q, j]
+    return state, work
 
 
 @njit(cache=True)
@@ -602,7 +621,7 @@ def square_looks(rel: Array, work: Array, state: IntArray, r: float, res: float,
                  angle0: float, theta_v: float, has_prev1: bool, prev1: float, has_prev2: bool, prev2: float,
                  half1: float, half1_wide: float, half2: float, hysteresis: float, required_width: float,
                  heading_team: bool, choice_team: bool, angles: Array, d: Array, ahead_half_angle: float) -> Array:
-    """The square rule's second half: :func:`square_bounds_and_chords` of :func:`square_prepare`'s
+    """The square rule's second half: :func:`square_bounds_and_chords` of :func:`square_gather`'s
     areas (``rel`` (4, A, 2 K) rad numpy's ``arctan2`` of its operands, ``state`` its packed runs,
     todo rows and offsets), then :func:`window_looks`."""
     r_n, a, m = state[0], state[1], state[2]
