@@ -18,8 +18,10 @@ chord's two points (debug values) take a scalar ``cos`` / ``sin`` here: libm's, 
 in the Python form.
 
 Compiled with ``cache=True`` (the machine code is kept next to this file, in ``__pycache__``),
-so only the first import after a change compiles (a few seconds); every signature is fixed
-(float64 and int64 arrays, C-contiguous) so nothing recompiles for new shapes.
+so only the first run after a change compiles (about ten seconds for an SPA step's kernels);
+every signature is fixed (float64 and int64 arrays, C-contiguous) so nothing recompiles for new
+shapes. Slice assignments and several call sites of one big kernel cost seconds of compile time
+each; the kernels here avoid them.
 """
 
 from __future__ import annotations
