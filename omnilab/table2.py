@@ -246,8 +246,8 @@ def table2_markdown(table: Table2) -> str:
                                f" ({r.successes}/{r.n})" for r in table.rows])
     add("Success rate, paper", [f"{100 * p.success_rate:.0f} % (n=20)" if p else "" for p in paper])
     add("Contact / boundary / stuck / timeout", [
-        f"{100 * r.contact_rate:.0f} / {100 * r.boundary_rate:.0f} / {100 * r.stuck_rate:.0f} / "
-        f"{100 * r.timeout_rate:.0f} %" for r in table.rows])
+        f"{_pct(r.contact_rate)} / {_pct(r.boundary_rate)} / {_pct(r.stuck_rate)} / {_pct(r.timeout_rate)} %"
+        for r in table.rows])
     add("Min clearance (m), median", [_fmt(r.clearance_median, 3) for r in table.rows])
     add("Heading-rate RMS (rad/s)", [_fmt(r.heading_rate_rms) for r in table.rows])
     add("Speed-change RMS (m/s^2)", [_fmt(r.speed_change_rms) for r in table.rows])

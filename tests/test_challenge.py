@@ -293,6 +293,7 @@ def test_success_rate_is_never_rounded_up_to_100():
     trials = [_fake(i, "success", 18.0, 4.6) for i in range(199)] + [_fake(199, "contact", 7.0, 1.0, contacts=1)]
     md = table2_markdown(table_from_results(trials, methods=("spa",)))
     assert "| 99.5 % [97, 100] (199/200) |" in md  # Wilson: [97.2, 99.9] %
+    assert "| 0.5 / 0 / 0 / 0 % |" in md  # one contact in 200: not rounded down to 0
 
 
 def test_trial_params_validate_by_name():
