@@ -83,15 +83,19 @@ def two_obstacles(left_start: float) -> dict[float, float]:
     return lines
 
 
-def test_fig18_width_is_the_shortest_of_the_nine_chords() -> None:
-    lines = two_obstacles(30.0)
-    scan = scan_with(lines)
+def window_one_gaps(scan: Scan) -> list:
+    """Window I's free areas (default parameters, target straight ahead) narrower than 60 lines."""
     p = IDWAParams()
     d = np.asarray(scan.ranges)
     _, runs = classify(d, p.far_distance, p)
     areas = free_areas(d, runs, p.far_distance, float(scan.angles[0]), scan.resolution, 0.0,
                        p.far_half_sector, 0.0, p)
-    gap = [a for a in areas if a.n_lines < 60]
+    return [a for a in areas if a.n_lines < 60]
+
+
+def test_fig18_width_is_the_shortest_of_the_nine_chords() -> None:
+    lines = two_obstacles(30.0)
+    gap = window_one_gaps(scan_with(lines))
     assert len(gap) == 1 and gap[0].start == 0 and gap[0].n_lines == 10  # lines 0..27 deg
     # By hand: the 3 x 3 distances between the points of R (R_i) and L (L_j), law of cosines.
     by_hand = {}
@@ -108,18 +112,12 @@ def test_fig18_width_is_the_shortest_of_the_nine_chords() -> None:
 
 
 def test_gap_narrower_than_the_robot_is_refused() -> None:
-    lines = two_obstacles(24.0)  # chord 2 sin(13.5 deg) = 0.467 m < 0.5 m
-    scan = scan_with(lines)
-    p = IDWAParams()
-    d = np.asarray(scan.ranges)
-    _, runs = classify(d, p.far_distance, p)
-    areas = free_areas(d, runs, p.far_distance, float(scan.angles[0]), scan.resolution, 0.0,
-                       p.far_half_sector, 0.0, p)
-    gap = [a for a in areas if a.n_lines < 60]
+    scan = scan_with(two_obstacles(24.0))  # chord 2 sin(13.5 deg) = 0.467 m < 0.5 m
+    gap = window_one_gaps(scan)
     assert gap[0].width == pytest.approx(2 * math.sin(13.5 * DEG), abs=1e-9)
     assert not gap[0].wide_enough
     # The target straight ahead lies behind the narrow gap: IDWA must go round, not through.
-    dbg = IDWA(p, LIMITS).plan(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05)
+    dbg = IDWA(IDWAParams(), LIMITS).plan(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05)
     h = dbg.theta_Vnew / DEG
     assert not (-9.0 <= h <= 30.0), h
 

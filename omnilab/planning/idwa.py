@@ -849,14 +849,13 @@ def plan_windows(
              0.0 if prev2 is None else prev2, p.far_half_sector, p.far_wide_half_sector, p.near_half_sector,
              p.hysteresis, p.required_width, p.heading_rule == "team", p.choice_rule == "team", angles, d,
              p.ahead_half_angle)
+    runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
     if p.deflection == "square":  # two kernels around numpy's arctan2
         r = p.robot_half_width + p.clearance
-        runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
         state, work = square_gather(d, dists, runs_a, p.chord_lines, _square_table(n, angle0, res, r, p.chord_lines))
         out = square_looks(np.arctan2(work[1:5], work[5:9]), work, state, r, res, _chord_cosines(n, res, p.chord_lines),
                            n, angle0, *looks)
     else:
-        runs_a, masks = merged_runs(d[None, :] < dists[:, None], p.min_free_run, p.min_blocked_run)
         todo_a = area_todo(runs_a, 2, p.chord_lines)
         f = _bounds_rows(d, todo_a, dists, angle0, res, p) if todo_a.shape[0] else _NO_ROWS
         out = window_looks(runs_a, todo_a, f, n, angle0, res, *looks)
@@ -916,8 +915,8 @@ def idwa_plan(
     if dist_goal < p.goal_tolerance:
         speed, fallback = 0.0, "at goal"
     speed = min(speed, limits.max_speed)
-    vx, vy = speed * math.cos(heading), speed * math.sin(heading)  # Eq. 9 (omni_velocity)
-    v_des = np.array([vx, vy])
+    v_des = omni_velocity(heading, speed)  # Eq. 9
+    vx, vy = v_des.tolist()
     if p.accel_window:
         vx, vy = velocity_step(vx, vy, vx_now, vy_now, limits.max_accel, dt)
     omega = p.omega

@@ -301,16 +301,10 @@ def area_todo(runs: IntArray, w_n: int, chord_lines: int) -> IntArray:
     :func:`omnilab.planning.idwa.area_bounds` lists them (``kr``, ``kl`` the lines of the right and
     left bounding obstacles taken into Eq. 11, at most ``chord_lines``). A window with one run
     (nothing blocked, or nothing free) has none."""
-    count = 0
-    pos = w_n
+    total = 0
     for w in range(w_n):
-        m = runs[w]
-        if m > 1:
-            for k in range(m):
-                if runs[pos + 3 * k + 2] == 0:
-                    count += 1
-        pos += 3 * m
-    todo = np.empty((count, 6), dtype=np.int64)
+        total += runs[w]
+    todo = np.empty((total, 6), dtype=np.int64)  # at most one row per run
     q = 0
     pos = w_n
     for w in range(w_n):
@@ -331,7 +325,7 @@ def area_todo(runs: IntArray, w_n: int, chord_lines: int) -> IntArray:
                 todo[q, 5] = max(1, min(chord_lines, kb_l))
                 q += 1
         pos += 3 * m
-    return todo
+    return todo[:q].copy()
 
 
 @njit(cache=True)

@@ -379,14 +379,8 @@ def exact_ranges(
 def exact_ranges_reference(
     layout: Layout, pose: Pose2, angles: NDArray[np.float64], max_range: float = 4.0
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """True floor distances (m) from ``pose`` along robot-frame ``angles`` (N,) rad.
-
-    Returns (obstacle ranges, boundary-line ranges), ``inf`` where nothing lies within
-    ``max_range``. Obstacles are the black boxes' footprints; the boundary is the inner edge of
-    each red line (y = +-(boundary_y - line_width/2)) between the end lines. This is the
-    simulator's exact range sensor and the synthetic camera's ground truth. The numpy form
-    (:func:`omnilab.geometry.ray_edges`), kept as the reference of :func:`exact_ranges`.
-    """
+    """:func:`exact_ranges` in numpy (:func:`omnilab.geometry.ray_edges`): the same arguments and
+    results, kept as the reference the compiled form is tested against."""
     angles = np.asarray(angles, dtype=float)
     world_angles = angles + pose.theta
     ranges, _ = ray_edges(pose.xy, world_angles, *layout.edges, max_range=max_range)
