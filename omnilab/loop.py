@@ -1,0 +1,185 @@
+"""The one run loop: a frame source, the :class:`~omnilab.pipeline.Pipeline`, a command sink, hooks.
+
+Every run of omnilab (a simulator trial, the replay of a recorded run, the real robot) is this
+loop with a different (source, sink) pair; the loop never knows which::
+
+    tick = source.next()              -> Tick (time, newest usable Frame, goal, velocity) | None
+    result = pipeline.step(frame ...) -> PipelineResult                     (pure, per frame)
+    for hook in hooks: hook.step(Step)                   viz logger, recorder, metrics, progress
+    sink.apply(command, tick)         -> True when the run is over   sim world | base | nothing
+
+========================  ==============================  ==================================
+pair                      source                          sink
+========================  ==============================  ==================================
+simulator                 ``omnilab.sim.trial``           the same object (steps the world)
+replay                    a recorded run                  :class:`NullSink` (open loop)
+robot                     camera + base odometry          the base driver
+========================  ==============================  ==================================
+
+A tick without a new frame re-plans on the last scan (the planner runs at the control rate,
+vision once per frame); before the first usable frame the command is a stop. Rerun logging and
+recording are hooks the caller attaches; nothing below this module imports either.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from omnilab.geometry import Pose2
+from omnilab.pipeline import Pipeline, PipelineResult
+from omnilab.planning.base import STOP, Command
+from omnilab.scan import Scan
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Frame:
+    """One frame of a source: an image or an already measured scan, with its times."""
+
+    data: Scan | NDArray[np.uint8]  # a Scan, or a (H, W, 3) uint8 BGR camera image
+    index: int  # the source's frame counter (the heartbeat: it must advance)
+    capture_time: float  # s, on the run's clock, when the frame was taken
+    usable_time: float  # s, when the pipeline may use it (capture + latency)
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Tick:
+    """What a source hands the loop once per control period.
+
+    ``goal_robot`` and ``velocity_robot`` are what the robot *believes* (odometry on the robot,
+    the recorded values in a replay); ``truth`` is a source's ground truth (the simulator's true
+    pose) for hooks and metrics only: the pipeline never sees it. ``extras`` carries whatever else
+    a source measured this tick (wheel encoder counts, IMU yaw) for hooks such as the recorder.
+    """
+
+    index: int  # control tick counter
+    time: float  # s, the run's clock at this tick
+    frame: Frame | None  # the newest usable frame; None while there is none yet
+    goal_robot: NDArray[np.float64]  # (2,) m, the goal in the robot frame
+    velocity_robot: NDArray[np.float64]  # (3,) (vx m/s, vy m/s, omega rad/s), robot frame
+    period: float  # s, the control period this tick plans for
+    pose: Pose2 | None = None  # believed world pose, when the source knows one
+    truth: Any = None  # the source's ground truth (sim: the true Pose2); never seen by the pipeline
+    extras: Mapping[str, Any] = field(default_factory=dict)  # e.g. {"encoders": ..., "imu_yaw": ...}
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Step:
+    """One control tick as the hooks see it."""
+
+    tick: Tick
+    result: PipelineResult | None  # None while no frame is usable yet
+    command: Command  # what was handed to the sink
+    new_frame: bool  # the pipeline saw this tick's frame for the first time (vision ran)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a run is, handed to every hook before the first tick (recorders write it first)."""
+
+    source: str  # "sim", "replay", "robot", ...
+    config: Mapping[str, Any] = field(default_factory=dict)  # the effective run configuration (plain data)
+    config_hash: str = ""  # a short hash of ``config``
+    layout: Any = None  # omnilab.sim.field.Layout of a simulator run
+    calibration: Any = None  # omnilab.calibration.Calibration the vision stage uses, if any
+    method: str = ""  # the planner's name
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """How a run ended."""
+
+    outcome: str  # the sink's or the source's word ("success", "contact", "end of recording", ...)
+    ticks: int  # control ticks run
+    frames: int  # distinct frames the pipeline saw
+    wall_time: float  # s
+
+
+@runtime_checkable
+class Source(Protocol):
+    """Yields one :class:`Tick` per control period; None when the run is over."""
+
+    outcome: str | None  # why the run ended, when the source ended it
+
+    def next(self) -> Tick | None: ...
+
+
+@runtime_checkable
+class Sink(Protocol):
+    """Takes the command of each tick; returns True when the run is over."""
+
+    outcome: str | None  # why the run ended, when the sink ended it
+
+    def apply(self, command: Command, tick: Tick) -> bool: ...
+
+
+class Hook:
+    """A per-tick observer of a run (a logger, a recorder, a progress bar). Override any of these."""
+
+    def start(self, info: RunInfo) -> None:
+        """Before the first tick."""
+
+    def step(self, step: Step) -> None:
+        """After the pipeline, before the sink applies the command."""
+
+    def end(self, summary: RunSummary) -> None:
+        """After the last tick, also when the run stopped on an exception."""
+
+
+class NullSink:
+    """A sink that drives nothing (a replay is open loop: the motion comes from the recording)."""
+
+    outcome: str | None = None
+
+    def apply(self, command: Command, tick: Tick) -> bool:
+        return False
+
+
+def run_loop(source: Source, pipeline: Pipeline, sink: Sink, hooks: Sequence[Hook] = (),
+             info: RunInfo | None = None, *, reset: bool = True) -> RunSummary:
+    """Run ``source`` through ``pipeline`` into ``sink`` until one of them ends the run.
+
+    ``hooks`` see every tick (:meth:`Hook.step`) and the start and end of the run; ``end`` is
+    called on every exit path, so a recorder closes its file after an exception or a Ctrl-C too.
+    ``reset`` forgets the planner's state first (a new run).
+    """
+    t0 = _time.perf_counter()
+    if reset:
+        pipeline.reset()
+    info = info or RunInfo(source=type(source).__name__)
+    for h in hooks:
+        h.start(info)
+    ticks = frames = 0
+    last_index: int | None = None
+    last_scan: Scan | None = None
+    outcome = "interrupted"
+    try:
+        while (tick := source.next()) is not None:
+            result = None
+            command = STOP
+            frame = tick.frame
+            new_frame = frame is not None and frame.index != last_index
+            if frame is not None:
+                data = frame.data if new_frame or last_scan is None else last_scan
+                result = pipeline.step(data, tick.goal_robot, tick.velocity_robot, tick.period,
+                                       time=frame.capture_time)
+                last_scan, last_index = result.scan, frame.index
+                frames += new_frame
+                command = result.command
+            step = Step(tick, result, command, new_frame)
+            for h in hooks:
+                h.step(step)
+            ticks += 1
+            if sink.apply(command, tick):
+                break
+        outcome = sink.outcome or source.outcome or "ended"
+    finally:
+        summary = RunSummary(outcome, ticks, frames, _time.perf_counter() - t0)
+        for h in hooks:
+            h.end(summary)
+    return summary
