@@ -18,15 +18,17 @@ import os
 import statistics
 import time
 
-from omnilab.sim.challenge import TrialParams, run_jobs, run_trial, trial_jobs
+from omnilab.batch import run_batch
+from omnilab.runfile import RunConfig
+from omnilab.sim.trial import run_jobs_rows, run_trial, trial_jobs
 from omnilab.table2 import METHODS, table2, write_table2
 
 
-def realtime_x(method: str, perception: str, seeds: list[int], params: TrialParams) -> tuple[float, list[str]]:
+def realtime_x(method: str, perception: str, seeds: list[int], params: RunConfig) -> tuple[float, list[str]]:
     ratios, outcomes = [], []
     for seed in seeds:
         t0 = time.perf_counter()
-        r = run_trial(seed, method, perception, params)  # type: ignore[arg-type]
+        r = run_trial(params.replace(method=method, perception=perception, planner=None).with_seed(seed))
         wall = time.perf_counter() - t0
         ratios.append(r.metrics.time / wall)
         outcomes.append(f"{seed}:{r.outcome}:{r.metrics.time:.1f}s/{wall:.2f}s")
@@ -39,20 +41,20 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count(), help="processes for the tables")
     ap.add_argument("--out", default=None, help="also write the 4 x 200 table (CSV, markdown, PNGs) here")
     args = ap.parse_args()
-    params = TrialParams()
+    params = RunConfig()
 
-    run_trial(0, "spa", "exact", params)  # warm up imports and caches
+    run_trial(params.with_seed(0))  # warm up imports and caches
     exact_x, exact_runs = realtime_x("spa", "exact", [1, 2, 3, 4, 5], params)
     camera_x, camera_runs = realtime_x("spa", "camera", [1, 2], params)
     print(f"# exact trials (seed:outcome:sim/wall): {' '.join(exact_runs)}")
     print(f"# camera trials: {' '.join(camera_runs)}")
 
-    jobs = trial_jobs(METHODS, list(range(100, 106)), "exact", params)
+    jobs = trial_jobs(params, METHODS, list(range(100, 106)))
     t0 = time.perf_counter()
-    run_jobs(jobs, workers=1, progress=False)
+    run_batch(jobs, run_jobs_rows, workers=1, progress=False)
     t_ref = time.perf_counter() - t0
     t0 = time.perf_counter()
-    run_jobs(jobs, workers=args.workers, progress=False)
+    run_batch(jobs, run_jobs_rows, workers=args.workers, progress=False)
     t_par = time.perf_counter() - t0
     print(f"# {len(jobs)} jobs: one process {t_ref:.1f} s, {args.workers} workers {t_par:.1f} s")
 
@@ -61,7 +63,7 @@ def main() -> None:
     print(f"table2_parallel_speedup: {t_ref / t_par:.2f} x")
     if not args.quick:
         t0 = time.perf_counter()
-        table = table2(METHODS, n_trials=200, perception="exact", workers=args.workers, progress=False)
+        table = table2(params, METHODS, seeds=range(200), workers=args.workers, progress=False)
         wall = time.perf_counter() - t0
         rates = ", ".join(f"{r.method} {100 * r.success_rate:.1f} %" for r in table.rows)
         print(f"# 4 x 200 exact: {rates}")

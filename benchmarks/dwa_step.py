@@ -162,9 +162,11 @@ def arc_ms(scan, vel, dt, params, limits, reps):
 def run_poses(layout, params, limits, every=10):
     """(pose, velocity) every ``every``-th control tick of a closed-loop DWA run on ``layout``."""
     from omnilab.planning.dwa import DWA
-    from omnilab.sim.challenge import TrialParams, run_trial
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import run_trial
 
-    result = run_trial(layout, DWA(params, limits), "exact", TrialParams(time_limit=30.0))
+    cfg = RunConfig(method="dwa", speed=limits.max_speed).updated(time_limit=30.0)
+    result = run_trial(cfg, layout=layout, planner=DWA(params, limits))
     return [(Pose2(*result.poses[i]), result.commands[i - 1] if i else np.zeros(3))
             for i in range(0, len(result.poses), every)]
 

@@ -40,8 +40,7 @@ from omnilab.params import Params, ParamsError, check_finite, check_positive, ch
 
 Array = NDArray[np.float64]
 
-DATA_DIR = Path(__file__).resolve().parent.parent / "data"
-DEFAULT_CALIBRATION_PATH = DATA_DIR / "calibration_default.json"
+DEFAULT_CALIBRATION = "calibration_default.json"  # in omnilab/data (omnilab.data.path)
 
 
 @dataclass(frozen=True)
@@ -304,5 +303,7 @@ def lookup_table(cal: Calibration) -> FloorLUT:
 
 
 def load_calibration(path: str | Path | None = None) -> Calibration:
-    """Load a calibration file (JSON/YAML); the bundled default when ``path`` is None."""
-    return Calibration.load(DEFAULT_CALIBRATION_PATH if path is None else path)
+    """Load a calibration file (JSON/YAML); the packaged default when ``path`` is None."""
+    from omnilab import data
+
+    return Calibration.load(data.path(DEFAULT_CALIBRATION) if path is None else path)

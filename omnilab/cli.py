@@ -1,11 +1,15 @@
-"""The ``omnilab`` command: the main job, one challenge trial, the paper's Table 2, sweeps.
+"""The ``omnilab`` command: the main job, one trial, the paper's Table 2, sweeps, run files.
 
     omnilab demo --out out                    calibrate from a marker scene, then SPA with the camera
-    omnilab challenge --method spa --seed 7 --perception camera --rrd run.rrd
-    omnilab table2 --trials 200 [--perception exact|camera] [--workers N] [--scheduler ADDR] [--out DIR]
-    omnilab sweep speed|timing|noise --trials 20 [--methods spa,apf] [--out DIR]
+    omnilab challenge --config run.yaml --set idwa.far_distance=3.0 --rrd run.rrd
+    omnilab table2 --config run.yaml --trials 200 --out out/table2 [--resume]
+    omnilab sweep --set speed=0.25,0.5,1.0 --set apf.beta_omni=1,2 --methods spa --trials 50
+    omnilab config show [--config run.yaml] [--set k=v]
 
-Every option is explained by ``omnilab <command> --help``.
+Every run is described by a run file (:mod:`omnilab.runfile`); ``--set`` overrides any field of
+it, and ``--method``, ``--seed``, ``--perception``, ``--speed`` and ``--calibration`` are
+shorthands for the commonest ones. Errors are one line naming the option or file and exit with
+status 2 (``--debug`` shows the traceback). ``omnilab <command> --help`` explains each option.
 """
 
 from __future__ import annotations
@@ -15,120 +19,163 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from omnilab.sim.challenge import PERCEPTIONS, TrialParams, TrialResult
+from omnilab.params import ParamsError
+from omnilab.planning.methods import METHOD_NAMES, PAPER_METHODS
+from omnilab.runfile import PERCEPTIONS, RunConfig, grid, load_run_config
 
-METHOD_CHOICES = ("spa", "dwa_apf", "apf", "dwa", "straight")
 DEMO_SEED = 7  # the demo's default layout
 
 
-def _add_trial_options(p: argparse.ArgumentParser, defaults: TrialParams) -> None:
-    g = p.add_argument_group("trial parameters (TrialParams)")
-    g.add_argument("--time-limit", type=float, default=defaults.time_limit, metavar="S",
-                   help="simulated seconds before a trial is a timeout (default %(default)s)")
-    g.add_argument("--max-speed", type=float, default=defaults.max_speed, metavar="M_S",
-                   help="translational speed limit of the planner in m/s (paper: 0.25; default %(default)s)")
-    g.add_argument("--control-rate", type=float, default=defaults.control_rate, metavar="HZ",
-                   help="planner/command rate in Hz (team: 10-50; default %(default)s)")
-    g.add_argument("--fps", type=float, default=defaults.camera_fps, metavar="HZ",
-                   help="camera (or range sensor) frame rate in Hz (team: 15; default %(default)s)")
-    g.add_argument("--latency", type=float, default=defaults.latency, metavar="S",
-                   help="capture-to-command latency in s (default %(default)s)")
-    g.add_argument("--range-noise", type=float, default=defaults.range_noise, metavar="M",
-                   help="exact mode: std of range noise in m (default %(default)s)")
-    g.add_argument("--dropout", type=float, default=defaults.dropout, metavar="P",
-                   help="exact mode: probability a scan line sees nothing (default %(default)s)")
-    g.add_argument("--image-noise", type=float, default=defaults.image_noise, metavar="GREY",
-                   help="camera mode: std of pixel noise in grey levels (default %(default)s)")
-    g.add_argument("--lighting", type=float, default=defaults.lighting, metavar="A",
-                   help="camera mode: uneven-lighting amplitude 0..0.8 (default %(default)s)")
-    g.add_argument("--calibration", type=Path, default=None, metavar="FILE",
-                   help="camera mode: calibration JSON the vision stage uses (e.g. one fitted in "
-                        "notebook 01); default: the simulated camera's true model")
+class UsageError(Exception):
+    """A command-line mistake: printed as one line, exit status 2."""
 
 
-def _trial_params(args: argparse.Namespace, **extra: object) -> TrialParams:
-    if getattr(args, "calibration", None) is not None and "calibration" not in extra:
-        from omnilab.calibration import load_calibration
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the usage block is for ``--help``)."""
 
-        extra["calibration"] = load_calibration(args.calibration)
-    return TrialParams(time_limit=args.time_limit, max_speed=args.max_speed, control_rate=args.control_rate,
-                       camera_fps=args.fps, latency=args.latency, range_noise=args.range_noise,
-                       dropout=args.dropout, image_noise=args.image_noise, lighting=args.lighting,
-                       **extra)  # type: ignore[arg-type]
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(name: str, minimum: int = 1):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {value}")
+        return value
+    return parse
 
 
 def _methods(text: str) -> tuple[str, ...]:
     out = tuple(m.strip() for m in text.split(",") if m.strip())
-    bad = [m for m in out if m not in METHOD_CHOICES]
+    bad = [m for m in out if m not in METHOD_NAMES]
     if bad or not out:
-        raise argparse.ArgumentTypeError(f"unknown method(s) {bad}: choose from {', '.join(METHOD_CHOICES)}")
+        raise argparse.ArgumentTypeError(f"unknown method(s) {bad}: choose from {', '.join(METHOD_NAMES)}")
     return out
 
 
+def _add_config_options(p: argparse.ArgumentParser, method: bool = True) -> None:
+    g = p.add_argument_group("the run (a run file, then overrides; `omnilab config show` prints the result)")
+    g.add_argument("--config", type=Path, default=None, metavar="FILE",
+                   help="run file (YAML/JSON) with the method, its parameters and every setting")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                   help="override one field, e.g. idwa.far_distance=3.0 or latency=0.1 (repeatable)")
+    if method:
+        g.add_argument("--method", choices=METHOD_NAMES, default=None, help="= --set method=NAME")
+    g.add_argument("--seed", type=_positive_int("--seed", 0), default=None,
+                   help="layout, simulator and sensor seed (= --set layout.seed=N)")
+    g.add_argument("--perception", choices=PERCEPTIONS, default=None,
+                   help="exact: the simulator's ray cast; camera: render + vision")
+    g.add_argument("--speed", type=float, default=None, metavar="M_S",
+                   help="the one speed in m/s: the method's cruise speed and the limit (paper: 0.25)")
+    g.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+                   help="calibration the vision stage uses (e.g. one fitted in notebook 01)")
+
+
+def _config(args: argparse.Namespace, **defaults: Any) -> RunConfig:
+    """The run of ``args``: the file, the shorthands, then every --set, in that order."""
+    sets: list[Any] = [(k, v) for k, v in defaults.items() if v is not None]
+    for key, attr in (("method", "method"), ("layout.seed", "seed"), ("perception", "perception"),
+                      ("speed", "speed")):
+        value = getattr(args, attr, None)
+        if value is not None:
+            sets.append((key, value))
+    if getattr(args, "calibration", None) is not None:
+        if not args.calibration.is_file():
+            raise UsageError(f"--calibration {args.calibration}: no such file")
+        sets.append(("calibration", str(args.calibration.resolve())))
+    if args.config is not None and not args.config.is_file():
+        raise UsageError(f"--config {args.config}: no such file")
+    return load_run_config(args.config, [*sets, *args.sets])
+
+
+def _add_batch_options(p: argparse.ArgumentParser, trials: int) -> None:
+    g = p.add_argument_group("the batch")
+    g.add_argument("--trials", type=_positive_int("--trials"), default=trials, metavar="N",
+                   help="layouts per method: seeds FIRST..FIRST+N-1 (default %(default)s)")
+    g.add_argument("--first-seed", type=_positive_int("--first-seed", 0), default=0, metavar="FIRST",
+                   help="first seed (default 0)")
+    g.add_argument("--methods", type=_methods, default=PAPER_METHODS,
+                   help=f"comma-separated methods (default {','.join(PAPER_METHODS)})")
+    g.add_argument("--workers", type=_positive_int("--workers"), default=None, metavar="N",
+                   help="local worker processes (default: all cores; 1 = no pool)")
+    g.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="run on this Dask scheduler (e.g. tcp://host:8786) instead of local processes")
+    g.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
+                   help="output directory; every finished trial is appended to DIR/trials.jsonl "
+                        "(default %(default)s)")
+    g.add_argument("--resume", action="store_true",
+                   help="keep the trials DIR already holds for this configuration, run the rest")
+    g.add_argument("--overwrite", action="store_true",
+                   help="discard results of another configuration in DIR instead of refusing")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def viewer_hint(path: Path) -> str:
+    """How to open a recording with the viewer that is installed beside this Python."""
+    rerun = Path(sys.executable).with_name("rerun")
+    return f"{rerun if rerun.exists() else 'rerun'} {path}"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="omnilab",
         description="SPA obstacle avoidance (Li et al. 2019) on a simulated omnidirectional robot "
                     "with a hyperbolic-mirror camera: the FIRA avoidance challenge and the paper's Table 2.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    d = TrialParams()
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("demo", help="the main job: calibrate, then SPA in camera mode, .rrd + PNG",
                        description="Calibrate the camera from a rendered marker scene (the simulated camera "
                                    "is mounted slightly off the nominal model), then run SPA on a default "
-                                   "layout in camera perception mode with the fitted calibration; print the "
-                                   "trial's metrics, write DIR/demo.rrd (Rerun recording of the whole run) "
-                                   "and DIR/demo_trajectory.png.")
+                                   "layout in camera perception mode with the fitted calibration (or the one "
+                                   "given with --calibration); print the trial's metrics, write "
+                                   "DIR/demo.rrd (Rerun recording of the whole run) and DIR/demo_trajectory.png.")
     p.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
                    help="output directory (default %(default)s)")
-    p.add_argument("--seed", type=int, default=DEMO_SEED, help="layout seed (default %(default)s)")
-    p.add_argument("--method", choices=METHOD_CHOICES, default="spa", help="planner (default %(default)s)")
-    p.add_argument("--image-every", type=int, default=3, metavar="K",
+    p.add_argument("--image-every", type=_positive_int("--image-every"), default=3, metavar="K",
                    help="log every K-th camera frame as JPEG to keep the .rrd small (default %(default)s)")
-    _add_trial_options(p, d)
+    _add_config_options(p)
 
     p = sub.add_parser("challenge", help="one avoidance-challenge trial",
-                       description="Run one trial of one method on the layout of SEED and print its metrics.")
-    p.add_argument("--method", choices=METHOD_CHOICES, default="spa", help="planner (default %(default)s)")
-    p.add_argument("--seed", type=int, default=DEMO_SEED,
-                   help="layout, simulator and sensor seed (default %(default)s)")
-    p.add_argument("--perception", choices=PERCEPTIONS, default="exact",
-                   help="exact: the simulator's ray cast; camera: render + vision (default %(default)s)")
+                       description="Run one trial and print its metrics.")
     p.add_argument("--rrd", type=Path, default=None, metavar="FILE",
-                   help="write a Rerun recording of every frame to FILE (open with: rerun FILE)")
+                   help="write a Rerun recording of every frame to FILE")
     p.add_argument("--png", type=Path, default=None, metavar="FILE", help="write the trajectory as a PNG")
-    p.add_argument("--image-every", type=int, default=1, metavar="K",
+    p.add_argument("--image-every", type=_positive_int("--image-every"), default=1, metavar="K",
                    help="with --rrd, log every K-th camera frame (default %(default)s)")
-    _add_trial_options(p, d)
+    _add_config_options(p)
 
-    for name, help_ in (("table2", "the paper's Table 2: four methods on the same layouts"),
-                        ("sweep", "Table 2 over a list of parameter sets (same seeds at each)")):
-        p = sub.add_parser(name, help=help_, description=help_ + ". Writes CSV, markdown and PNG figures.")
-        if name == "sweep":
-            p.add_argument("kind", choices=("speed", "timing", "noise"),
-                           help="speed: 0.25-1.0 m/s; timing: camera FPS x latency; noise: range noise")
-        p.add_argument("--trials", type=int, default=200 if name == "table2" else 20, metavar="N",
-                       help="layouts per method: seeds FIRST..FIRST+N-1 (default %(default)s)")
-        p.add_argument("--first-seed", type=int, default=0, metavar="FIRST", help="first seed (default 0)")
-        p.add_argument("--methods", type=_methods, default=("spa", "dwa_apf", "apf", "dwa"),
-                       help="comma-separated methods (default spa,dwa_apf,apf,dwa)")
-        p.add_argument("--perception", choices=PERCEPTIONS, default="exact",
-                       help="perception mode (default %(default)s)")
-        p.add_argument("--workers", type=int, default=None, metavar="N",
-                       help="local worker processes (default: all cores; 1 = no pool)")
-        p.add_argument("--scheduler", default=None, metavar="ADDR",
-                       help="run on this Dask scheduler (e.g. tcp://host:8786) instead of local processes")
-        p.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
-                       help="output directory (default %(default)s)")
-        p.add_argument("--no-progress", action="store_true", help="no progress bar")
-        _add_trial_options(p, d)
+    p = sub.add_parser("table2", help="the paper's Table 2: four methods on the same layouts",
+                       description="The paper's Table 2: every method on the same layouts with the run's "
+                                   "settings. Writes the trials (JSON lines, as they finish), CSV, markdown, "
+                                   "the effective configuration and PNG figures into --out.")
+    _add_config_options(p, method=False)
+    _add_batch_options(p, 200)
+
+    p = sub.add_parser("sweep", help="Table 2 over a grid of parameter values (same seeds at each point)",
+                       description="Every combination of the listed values (--set KEY=V1,V2,...; several "
+                                   "--set make a grid), each run on the same seeds; one table per point.")
+    _add_config_options(p, method=False)
+    _add_batch_options(p, 20)
+
+    p = sub.add_parser("config", help="run files: print the effective configuration",
+                       description="Print the run's configuration with every default filled in (what a run "
+                                   "with these options would use, and records).")
+    p.add_argument("action", choices=("show",), help="show: print it")
+    p.add_argument("--format", choices=("yaml", "json"), default="yaml", help="(default %(default)s)")
+    _add_config_options(p)
     return parser
 
 
-def print_metrics(result: TrialResult, file=None) -> None:
+def print_metrics(result: Any, file=None) -> None:
     """The trial's metrics, one per line, as ``name: value unit``."""
     file = file or sys.stdout
     m = result.metrics
@@ -151,21 +198,25 @@ def print_metrics(result: TrialResult, file=None) -> None:
 
 
 def cmd_challenge(args: argparse.Namespace) -> int:
-    from omnilab.sim.challenge import run_trial
+    from omnilab.runfile import config_hash
+    from omnilab.sim.trial import run_trial
 
-    params = _trial_params(args)
-    rec = None
+    cfg = _config(args)
+    hooks, rec = [], None
     if args.rrd is not None:
         from omnilab import viz
-        from omnilab.viz.challenge import demo_blueprint
+        from omnilab.viz.challenge import TrialLogger, demo_blueprint
 
-        rec = viz.new_recording(f"challenge_{args.method}_{args.seed}", args.rrd)
+        rec = viz.new_recording(f"challenge_{cfg.method}_{cfg.seed}", args.rrd)
         rec.send_blueprint(demo_blueprint())
-    result = run_trial(args.seed, args.method, args.perception, params, rec=rec, log_image_every=args.image_every)
+        hooks.append(logger := TrialLogger(rec, image_every=args.image_every))
+    result = run_trial(cfg, hooks=hooks)
     print_metrics(result)
+    print(f"config_hash: {config_hash(cfg)}")
     if rec is not None:
+        logger.log_result(result)
         viz.close(rec)
-        print(f"rerun recording: {args.rrd}")
+        print(f"rerun recording: {args.rrd} (open with: {viewer_hint(args.rrd)})")
     if args.png is not None:
         from omnilab.viz.challenge import plot_trajectories
 
@@ -184,82 +235,122 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from omnilab import viz
     from omnilab.calibration import load_calibration
     from omnilab.calibration_fit import MARKER_RADIUS, calibrate_from_scene, default_markers
-    from omnilab.sim.challenge import run_trial
     from omnilab.sim.render import render_marker_scene
-    from omnilab.viz.challenge import demo_blueprint, log_calibration_scene, plot_trajectories
+    from omnilab.sim.trial import run_trial
+    from omnilab.viz.challenge import (
+        TrialLogger,
+        demo_blueprint,
+        log_calibration_scene,
+        plot_trajectories,
+    )
 
     t0 = time.perf_counter()
+    cfg = _config(args, perception="camera", **{"layout.seed": DEMO_SEED})
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     rrd = out / "demo.rrd"
     rec = viz.new_recording("demo", rrd)
     rec.send_blueprint(demo_blueprint())
-    # 1. Calibrate: a rendered marker scene seen by the (slightly mis-mounted) camera.
-    nominal = load_calibration()
-    truth = demo_camera(nominal)
-    markers = default_markers()
-    scene = render_marker_scene(truth, markers, MARKER_RADIUS)
-    fit = calibrate_from_scene(scene.image, markers, nominal, fit_tilt=True)
-    print(f"calibration: {fit.summary()}")
-    if not fit.success:
-        print(f"calibration failed: {fit.message}", file=sys.stderr)
-        return 1
-    log_calibration_scene(rec, scene.image, fit, markers)
-    # 2. SPA in camera mode, seeing through the fitted calibration.
-    params = _trial_params(args, calibration=fit.calibration, camera_calibration=truth)
-    result = run_trial(args.seed, args.method, "camera", params, rec=rec, log_image_every=args.image_every)
+    truth = cfg.camera_calibration or demo_camera(load_calibration())
+    if cfg.calibration is None:
+        # 1. Calibrate: a rendered marker scene seen by the (slightly mis-mounted) camera.
+        markers = default_markers()
+        scene = render_marker_scene(truth, markers, MARKER_RADIUS)
+        fit = calibrate_from_scene(scene.image, markers, load_calibration(), fit_tilt=True)
+        print(f"calibration: {fit.summary()}")
+        if not fit.success:
+            print(f"calibration failed: {fit.message}", file=sys.stderr)
+            return 1
+        log_calibration_scene(rec, scene.image, fit, markers)
+        cfg = cfg.replace(calibration=fit.calibration)
+    else:
+        print(f"calibration: {args.calibration} (given; no fit)")
+    # 2. SPA in camera mode, seeing through the fitted (or given) calibration.
+    cfg = cfg.replace(camera_calibration=truth)
+    logger = TrialLogger(rec, image_every=args.image_every)
+    result = run_trial(cfg, hooks=[logger])
+    logger.log_result(result)
     print_metrics(result)
     viz.close(rec)
     png = plot_trajectories([result], out / "demo_trajectory.png",
                             title=f"demo: {result.method}, camera perception, seed {result.seed}: {result.outcome}")
-    print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: rerun {rrd})")
+    print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: {viewer_hint(rrd)})")
     print(f"trajectory: {png}")
     print(f"demo_wall_time: {time.perf_counter() - t0:.1f} s")
     return 0
 
 
-def cmd_table2(args: argparse.Namespace, sweep_kind: str | None = None) -> int:
-    from omnilab.sim import challenge as ch
-    from omnilab.table2 import sweep, table2, write_table2
+def _batch_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    return {"workers": args.workers, "scheduler_address": args.scheduler, "resume": args.resume,
+            "overwrite": args.overwrite, "progress": not args.no_progress}
 
-    params = _trial_params(args)
-    seeds = list(range(args.first_seed, args.first_seed + args.trials))
+
+def cmd_table2(args: argparse.Namespace) -> int:
+    from omnilab.table2 import table2, write_table2
+    from omnilab.viz.challenge import table2_figures
+
+    cfg = _config(args)
+    seeds = range(args.first_seed, args.first_seed + args.trials)
     t0 = time.perf_counter()
-    if sweep_kind is None:
-        table = table2(args.methods, perception=args.perception, seeds=seeds, workers=args.workers,
-                       scheduler_address=args.scheduler, params=params, progress=not args.no_progress)
-        paths = write_table2(table, args.out)
-        print(table.to_markdown())
-        for k, v in paths.items():
-            print(f"{k}: {v}")
-        print(f"ordering by success rate: {' > '.join(table.ordering())}")
-        print(f"table2_wall_time: {time.perf_counter() - t0:.1f} s")
-        return 130 if table.interrupted else 0
-    points = {"speed": ch.speed_sweep, "timing": ch.timing_sweep, "noise": ch.noise_sweep}[sweep_kind](base=params)
-    tables = sweep(points, args.methods, seeds, args.perception, workers=args.workers,
-                   scheduler_address=args.scheduler, progress=not args.no_progress)
-    for label_, table in tables:
-        safe = label_.replace("=", "").replace(",", "_")
-        write_table2(table, args.out, stem=f"sweep_{sweep_kind}_{safe}", figures=False)
-        rates = ", ".join(f"{r.method} {100 * r.success_rate:.0f} % ({_fmt_time(r.time_mean)})" for r in table.rows)
+    table = table2(cfg, args.methods, seeds, args.out, **_batch_kwargs(args))
+    paths = write_table2(table, args.out)
+    if not table.interrupted:
+        paths.update(table2_figures(table, args.out))
+    print(table.to_markdown())
+    for k, v in paths.items():
+        print(f"{k}: {v}")
+    print(f"ordering by success rate: {' > '.join(table.ordering())}")
+    print(f"table2_wall_time: {time.perf_counter() - t0:.1f} s")
+    return 130 if table.interrupted else 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from omnilab.table2 import sweep, write_table2
+
+    listed = [s for s in args.sets if "," in s.partition("=")[2]]
+    if not listed:
+        raise UsageError("sweep: give at least one --set KEY=V1,V2,... to sweep over")
+    args.sets = [s for s in args.sets if s not in listed]
+    cfg = _config(args)
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    t0 = time.perf_counter()
+    tables = sweep(cfg, grid(listed), args.methods, seeds, args.out, **_batch_kwargs(args))
+    for i, (label_, table) in enumerate(tables):
+        write_table2(table, args.out, stem=f"sweep_{i:02d}")
+        rates = ", ".join(f"{r.method} {100 * r.success_rate:.1f} % [{100 * r.success_lo:.0f}, "
+                          f"{100 * r.success_hi:.0f}] ({_fmt_time(r.time_mean)})" for r in table.rows)
         print(f"{label_}: {rates}")
     print(f"sweep_wall_time: {time.perf_counter() - t0:.1f} s")
     return 130 if tables and tables[0][1].interrupted else 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    cfg = _config(args)
+    print(cfg.dumps(".json" if args.format == "json" else ".yaml"), end="")
+    return 0
 
 
 def _fmt_time(t: float) -> str:
     return "no success" if not np.isfinite(t) else f"{t:.1f} s"
 
 
+COMMANDS = (("demo", cmd_demo), ("challenge", cmd_challenge), ("table2", cmd_table2), ("sweep", cmd_sweep),
+            ("config", cmd_config))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command == "demo":
-        return cmd_demo(args)
-    if args.command == "challenge":
-        return cmd_challenge(args)
-    if args.command == "table2":
-        return cmd_table2(args)
-    return cmd_table2(args, sweep_kind=args.kind)
+    try:
+        return dict(COMMANDS)[args.command](args)
+    except (UsageError, ParamsError, FileNotFoundError, NotADirectoryError, PermissionError,
+            ValueError) as exc:
+        if args.debug:
+            raise
+        print(f"omnilab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"omnilab {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -168,21 +168,58 @@ def dump_text(data: dict[str, Any], suffix: str) -> str:
     raise ParamsError(f"unknown parameter file type {suffix!r}: use .json, .yaml or .yml")
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (YAML keeps the last)."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: set = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise json.JSONDecodeError(f"duplicate key {k!r}", "", 0)
+        out[k] = v
+    return out
+
+
+def parse_mapping_text(text: str, suffix: str, where: str) -> dict[str, Any]:
+    """A JSON or YAML mapping from ``text`` (``suffix`` picks the format); duplicate keys and
+    anything but a mapping at top level are refused with ``where`` (a file name) in the message."""
+    try:
+        if suffix == ".json":
+            data = json.loads(text, object_pairs_hook=_unique_pairs)
+        elif suffix in (".yaml", ".yml"):
+            data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+        else:
+            raise ParamsError(f"{where}: unknown file type {suffix!r}: use .json, .yaml or .yml")
+    except json.JSONDecodeError as exc:
+        raise ParamsError(f"{where}: not valid JSON: {exc.msg} (line {exc.lineno})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        line = f" (line {mark.line + 1})" if mark is not None else ""
+        raise ParamsError(f"{where}: not valid YAML: {problem}{line}") from None
+    if not isinstance(data, dict):
+        raise ParamsError(f"{where}: expected a mapping at top level, got {type(data).__name__}")
+    return data
+
+
 def load_mapping(path: str | Path) -> dict[str, Any]:
-    """Read a JSON or YAML mapping, with errors that name the file."""
+    """Read a JSON or YAML mapping, with errors that name the file (duplicate keys refused)."""
     path = Path(path)
     if not path.is_file():
         raise ParamsError(f"parameter file not found: {path}")
-    text = path.read_text()
-    try:
-        if path.suffix == ".json":
-            data = json.loads(text)
-        elif path.suffix in (".yaml", ".yml"):
-            data = yaml.safe_load(text)
-        else:
-            raise ParamsError(f"{path}: unknown file type {path.suffix!r}: use .json, .yaml or .yml")
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ParamsError(f"{path}: not valid {path.suffix[1:].upper()}: {exc}") from None
-    if not isinstance(data, dict):
-        raise ParamsError(f"{path}: expected a mapping at top level, got {type(data).__name__}")
-    return data
+    return parse_mapping_text(path.read_text(), path.suffix, str(path))

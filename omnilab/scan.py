@@ -6,6 +6,10 @@ distance (m) to the first obstacle along it and the distance to the first red bo
 ``inf`` means nothing was seen along that line within ``max_range``. The vision stage, the
 simulator's exact ray cast and recorded runs all produce this one type, so the planners never
 know where a scan came from.
+
+The lines are evenly spaced, ``2 pi / N`` apart, index 0 at the robot's front, counter-clockwise
+(:func:`line_angles`): every producer here makes them so, and the planners rely on it (the
+IDWA's windows count lines to measure angles). A scan with other angles is refused.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from numpy.typing import NDArray
 from omnilab.geometry import polar_to_cartesian
 
 DEFAULT_LINES = 120  # the team's 120 lines, 3 degrees apart
+ANGLE_TOLERANCE = 1e-9  # rad, how far a scan's line angle may lie from line_angles(n)
 
 
 def line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
@@ -49,6 +54,11 @@ class Scan:
         if not np.isfinite(angles).all():
             raise ValueError("Scan.angles must be finite")
         n = angles.shape[0]
+        off = (angles - line_angles(n) + np.pi) % (2.0 * np.pi) - np.pi
+        if np.abs(off).max() > ANGLE_TOLERANCE:
+            i = int(np.argmax(np.abs(off)))
+            raise ValueError(f"Scan.angles must be {n} evenly spaced lines, 2 pi / {n} apart from index 0 at "
+                             f"the front, counter-clockwise (line_angles({n})); line {i} is off by {off[i]:.3g} rad")
         angles.setflags(write=False)
         object.__setattr__(self, "angles", angles)
         for name in ("ranges", "boundary"):

@@ -5,6 +5,11 @@ efficiency numbers, over the successful trials (as the paper reports them for th
 arrived; "Fail"/"Worst" when none arrived), the success rate with its 95 % Wilson
 score interval, contacts, minimum clearance, stability and efficiency (numbers and the paper's
 words, :mod:`omnilab.sim.metrics`), next to the paper's values (20 real trials each).
+
+Trials run as a batch (:mod:`omnilab.batch`): each finished trial is a row appended to
+``OUT/trials.jsonl`` as it finishes, so an interrupted table keeps what it ran and ``resume``
+finishes it. Tables are aggregated from those rows. Figures are drawn by the caller
+(:mod:`omnilab.viz.challenge`), not here.
 """
 
 from __future__ import annotations
@@ -14,21 +19,17 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from omnilab.sim.challenge import (
-    TrialBatch,
-    TrialParams,
-    TrialResult,
-    run_jobs,
-    sweep_jobs,
-    trial_jobs,
-)
+from omnilab.batch import BatchResult, run_batch
+from omnilab.planning.methods import PAPER_METHODS, method
+from omnilab.runfile import RunConfig, apply_sets, config_hash, provenance
 from omnilab.sim.metrics import WORDS, efficiency_word, stability_word
+from omnilab.sim.trial import metrics_of, run_jobs_rows, trial_jobs
 
-METHODS = ("spa", "dwa_apf", "apf", "dwa")
-LABELS = (("spa", "SPA"), ("dwa_apf", "DWA+APF"), ("apf", "APF"), ("dwa", "DWA"))
+METHODS = PAPER_METHODS
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 
 
@@ -52,8 +53,8 @@ PAPER_TABLE2 = (
 )
 
 
-def label(method: str) -> str:
-    return dict(LABELS).get(method, method)
+def label(name: str) -> str:
+    return method(name).label
 
 
 def paper_row(method: str) -> PaperRow | None:
@@ -100,6 +101,7 @@ class Table2Row:
     time_efficiency: float  # 1, mean over successful trials
     stability: str
     efficiency: str
+    errors: int = 0  # trials that raised (not counted in n)
 
 
 def _mean_std(x: list[float]) -> tuple[float, float]:
@@ -109,8 +111,20 @@ def _mean_std(x: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
-def aggregate(method: str, results: Sequence[TrialResult]) -> Table2Row:
-    """One method's row from its trials."""
+@dataclass(frozen=True)
+class _Trial:
+    outcome: str
+    metrics: Any
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+def aggregate(method: str, rows: Sequence[dict[str, Any]]) -> Table2Row:
+    """One method's row from its trials' rows (error rows are counted, not aggregated)."""
+    errors = sum(r["status"] != "ok" for r in rows)
+    results = [_Trial(r["outcome"], metrics_of(r)) for r in rows if r["status"] == "ok"]
     n = len(results)
     ok = [r for r in results if r.success]
     k = len(ok)
@@ -136,28 +150,27 @@ def aggregate(method: str, results: Sequence[TrialResult]) -> Table2Row:
         clearance_median=float(np.median([r.metrics.min_clearance for r in results])) if n else float("nan"),
         turning_per_m=turn, heading_rate_rms=h, speed_change_rms=s, path_efficiency=pe,
         time_efficiency=te, stability=stability_word(turn, k > 0), efficiency=efficiency_word(pe, k > 0),
+        errors=errors,
     )
 
 
 @dataclass(frozen=True, eq=False)
 class Table2:
-    """The reproduced table: one row per method, the trials behind it and how they were run."""
+    """The reproduced table: one row per method, the trials' rows behind it and how they ran."""
 
     rows: tuple[Table2Row, ...]
-    perception: str
-    params: TrialParams
+    config: RunConfig  # the base configuration (each method with its own planner parameters)
     seeds: tuple[int, ...]
-    batch: TrialBatch
+    trials: tuple[dict[str, Any], ...]  # the batch's rows of this table
+    interrupted: bool = False
+    requested: int = 0  # trials asked for
 
     @property
-    def interrupted(self) -> bool:
-        return self.batch.interrupted
+    def perception(self) -> str:
+        return self.config.perception
 
     def row(self, method: str) -> Table2Row:
         return next(r for r in self.rows if r.method == method)
-
-    def results(self, method: str) -> tuple[TrialResult, ...]:
-        return tuple(r for r in self.batch.results if r.method == method)
 
     def ordering(self) -> tuple[str, ...]:
         """Methods from the highest success rate to the lowest (ties keep the table order)."""
@@ -167,46 +180,45 @@ class Table2:
         return table2_markdown(self)
 
 
-def table_from_results(results: Sequence[TrialResult], methods: Sequence[str] = METHODS,
-                       perception: str = "exact", params: TrialParams | None = None,
-                       batch: TrialBatch | None = None) -> Table2:
-    """Aggregate finished trials (any order) into a :class:`Table2`."""
-    rows = tuple(aggregate(m, [r for r in results if r.method == m]) for m in methods)
-    seeds = tuple(sorted({r.seed for r in results}))
-    batch = batch or TrialBatch(tuple(), tuple(results), False, 0.0, len(results))
-    return Table2(rows, perception, params or TrialParams(), seeds, batch)
+def table_from_rows(rows: Sequence[dict[str, Any]], cfg: RunConfig, methods: Sequence[str] = METHODS,
+                    interrupted: bool = False, requested: int | None = None) -> Table2:
+    """Aggregate finished trials' rows (any order) into a :class:`Table2`."""
+    table = tuple(aggregate(m, [r for r in rows if r["method"] == m]) for m in methods)
+    seeds = tuple(sorted({int(r["seed"]) for r in rows}))
+    return Table2(table, cfg, seeds, tuple(rows), interrupted, len(rows) if requested is None else requested)
 
 
-def table2(methods: Sequence[str] = METHODS, n_trials: int = 20, perception: str = "exact",
-           seeds: Sequence[int] | None = None, workers: int | None = None,
-           scheduler_address: str | None = None, params: TrialParams | None = None,
-           progress: bool | None = None) -> Table2:
-    """Run every method on the same ``n_trials`` layouts (``seeds``, default 0..n-1) and
-    aggregate. Local processes by default (``workers``), a Dask cluster with
-    ``scheduler_address``. Ctrl-C keeps the finished trials (``Table2.interrupted``)."""
-    seeds = tuple(int(s) for s in (range(n_trials) if seeds is None else seeds))
-    params = params or TrialParams()
-    jobs = trial_jobs(methods, seeds, perception, params)
-    batch = run_jobs(jobs, workers=workers, scheduler_address=scheduler_address, progress=progress,
-                     desc=f"table2 {perception}")
-    return table_from_results(batch.results, methods, perception, params, batch)
-
-
-def sweep(points: Sequence[tuple[str, TrialParams]], methods: Sequence[str] = METHODS,
-          seeds: Sequence[int] = range(20), perception: str = "exact", workers: int | None = None,
-          scheduler_address: str | None = None, progress: bool | None = None) -> tuple[tuple[str, Table2], ...]:
-    """A sweep: every (label, parameter set) of ``points`` (e.g. :func:`~omnilab.sim.challenge.speed_sweep`)
-    run on the same ``seeds``, all trials in one parallel batch; one :class:`Table2` per point."""
+def _seeds(seeds: Sequence[int]) -> tuple[int, ...]:
     seeds = tuple(int(s) for s in seeds)
-    batch = run_jobs(sweep_jobs(points, methods, seeds, perception), workers=workers,
-                     scheduler_address=scheduler_address, progress=progress, desc="sweep")
-    out = []
-    for label_, p in points:
-        pairs = [(j, r) for j, r in zip(batch.jobs, batch.results) if j.tag == label_]
-        part = TrialBatch(tuple(j for j, _ in pairs), tuple(r for _, r in pairs), batch.interrupted,
-                          batch.wall_time, len(methods) * len(seeds))
-        out.append((label_, table_from_results(part.results, methods, perception, p, part)))
-    return tuple(out)
+    if not seeds:
+        raise ValueError("a table needs at least one seed")
+    return seeds
+
+
+def table2(cfg: RunConfig | None = None, methods: Sequence[str] = METHODS, seeds: Sequence[int] = range(20),
+           out: str | Path | None = None, **batch: Any) -> Table2:
+    """Run every method on the same layouts (``seeds``) with ``cfg``'s settings and aggregate.
+    ``batch`` goes to :func:`omnilab.batch.run_batch` (workers, scheduler_address, resume,
+    overwrite, progress); ``out`` keeps every finished trial in ``out/trials.jsonl``."""
+    cfg = cfg or RunConfig()
+    jobs = trial_jobs(cfg, methods, _seeds(seeds))
+    result = run_batch(jobs, run_jobs_rows, out, desc=f"table2 {cfg.perception}", **batch)
+    return table_from_rows(result.rows, cfg, methods, result.interrupted, result.requested)
+
+
+def sweep(cfg: RunConfig | None, points: Sequence[tuple[str, list[tuple[str, Any]]]],
+          methods: Sequence[str] = METHODS, seeds: Sequence[int] = range(20), out: str | Path | None = None,
+          **batch: Any) -> tuple[tuple[str, Table2], ...]:
+    """A sweep: every (label, overrides) point of ``points`` (:func:`omnilab.runfile.grid`) applied
+    to ``cfg`` and run on the same ``seeds``, all trials in one batch; one :class:`Table2` a point."""
+    cfg = cfg or RunConfig()
+    seeds = _seeds(seeds)
+    configs = [(label_, RunConfig.from_dict(apply_sets(cfg.to_dict(), pairs))) for label_, pairs in points]
+    jobs = [j for label_, c in configs for j in trial_jobs(c, methods, seeds, tag=label_)]
+    result: BatchResult = run_batch(jobs, run_jobs_rows, out, desc="sweep", **batch)
+    return tuple((label_, table_from_rows([r for r in result.rows if r["tag"] == label_], c, methods,
+                                          result.interrupted, len(methods) * len(seeds)))
+                 for label_, c in configs)
 
 
 def _fmt(x: float, digits: int = 2) -> str:
@@ -251,14 +263,18 @@ def table2_markdown(table: Table2) -> str:
     add("Min clearance (m), median", [_fmt(r.clearance_median, 3) for r in table.rows])
     add("Heading-rate RMS (rad/s)", [_fmt(r.heading_rate_rms) for r in table.rows])
     add("Speed-change RMS (m/s^2)", [_fmt(r.speed_change_rms) for r in table.rows])
-    p = table.params
+    c = table.config
+    t, tr = c.timing, c.trial
     note = (f"\n{table.perception} perception, {len(table.seeds)} layouts per method, "
-            f"max speed {p.max_speed:g} m/s, control {p.control_rate:g} Hz, frames {p.camera_fps:g} Hz, "
-            f"latency {p.latency:g} s, time limit {p.time_limit:g} s, stuck after {p.stall_time:g} s within "
-            f"{p.stall_distance:g} m. Success interval: 95 % Wilson. "
-            f"Words: {', '.join(WORDS)} (omnilab.sim.metrics).")
+            f"speed {c.speed:g} m/s, control {t.control_rate:g} Hz, frames {t.camera_fps:g} Hz, "
+            f"latency {t.latency:g} s, time limit {tr.time_limit:g} s, stuck after {tr.stall_time:g} s within "
+            f"{tr.stall_distance:g} m. Success interval: 95 % Wilson. "
+            f"Words: {', '.join(WORDS)} (omnilab.sim.metrics). Configuration {config_hash(c)}.")
+    errors = sum(r.errors for r in table.rows)
+    if errors:
+        note += f" {errors} trial(s) raised an error (see the trials file)."
     if table.interrupted:
-        note += f" INTERRUPTED: {len(table.batch.results)} of {table.batch.requested} trials finished."
+        note += f" INTERRUPTED: {len(table.trials)} of {table.requested} trials finished."
     return "\n".join(lines) + "\n" + note + "\n"
 
 
@@ -280,39 +296,36 @@ def write_csv(table: Table2, path: str | Path) -> Path:
     return path
 
 
-def write_trials_csv(results: Sequence[TrialResult], path: str | Path) -> Path:
-    """One line per trial: seed, method, outcome and the metrics."""
+def write_trials_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """One line per trial: seed, method, outcome (or the error) and the metrics."""
     path = Path(path)
+    ok = [r for r in rows if r["status"] == "ok"]
+    names = list(ok[0]["metrics"]) if ok else []
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        names = None
-        for r in results:
-            d = asdict(r.metrics)
-            if names is None:
-                names = list(d)
-                w.writerow(["seed", "method", "perception", "outcome", *names, "wall_time"])
-            w.writerow([r.seed, r.method, r.perception, r.outcome, *(d[k] for k in names), r.wall_time])
+        w.writerow(["seed", "method", "perception", "status", "outcome", *names, "wall_time", "error"])
+        for r in rows:
+            m = r.get("metrics") or {}
+            w.writerow([r["seed"], r["method"], r["perception"], r["status"], r.get("outcome", ""),
+                        *(m.get(k, "") for k in names), r.get("wall_time", ""), r.get("error", "")])
     return path
 
 
-def write_table2(table: Table2, out_dir: str | Path, stem: str = "table2", figures: bool = True) -> dict[str, Path]:
-    """CSV, markdown, per-trial CSV and (optionally) the two figures into ``out_dir``."""
+def write_table2(table: Table2, out_dir: str | Path, stem: str = "table2") -> dict[str, Path]:
+    """CSV, markdown, per-trial CSV and the effective configuration (YAML, with the version and
+    hash) into ``out_dir``."""
+    import yaml
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {
         "csv": write_csv(table, out / f"{stem}_{table.perception}.csv"),
-        "trials": write_trials_csv(table.batch.results, out / f"{stem}_{table.perception}_trials.csv"),
+        "trials": write_trials_csv(table.trials, out / f"{stem}_{table.perception}_trials.csv"),
     }
     md = out / f"{stem}_{table.perception}.md"
     md.write_text(table2_markdown(table))
     paths["markdown"] = md
-    if figures and table.batch.results:
-        from omnilab.viz.challenge import plot_success_rates, plot_trajectories
-
-        seed = table.seeds[0]
-        per_method = {m: next((r for r in table.results(m) if r.seed == seed), None) for m in
-                      (r.method for r in table.rows)}
-        paths["trajectories"] = plot_trajectories(
-            [r for r in per_method.values() if r is not None], out / f"{stem}_{table.perception}_trajectories.png")
-        paths["success"] = plot_success_rates(table, out / f"{stem}_{table.perception}_success.png")
+    cfg = out / f"{stem}_{table.perception}_config.yaml"
+    cfg.write_text(yaml.safe_dump(provenance(table.config), sort_keys=False))
+    paths["config"] = cfg
     return paths

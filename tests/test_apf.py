@@ -9,10 +9,11 @@ from hypothesis import strategies as st
 
 from omnilab.geometry import Pose2
 from omnilab.params import ParamsError
-from omnilab.planning.apf import APF, APFParams, apf_protect, field_forces, khatib_forces
+from omnilab.planning.apf import APF, APFParams, apf_protect, khatib_forces
 from omnilab.planning.base import VelocityLimits
 from omnilab.scan import Scan, line_angles
 from omnilab.sim.field import Layout, exact_ranges
+from omnilab.viz.planning_figures import field_forces
 
 N = 120
 ANGLES = line_angles(N)

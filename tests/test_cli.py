@@ -18,7 +18,7 @@ def _subparsers(parser):
 
 def test_every_option_of_every_command_has_help():
     subs = _subparsers(build_parser())
-    assert set(subs) == {"demo", "challenge", "table2", "sweep"}
+    assert {"demo", "challenge", "table2", "sweep", "config"} <= set(subs)
     for name, sub in subs.items():
         for action in sub._actions:
             assert action.help, f"omnilab {name}: option {action.option_strings or action.dest} has no help"
@@ -39,7 +39,7 @@ def test_bad_method_is_refused_by_name(capsys):
 
 def test_challenge_prints_metrics_and_writes_the_png(tmp_path, capsys):
     png = tmp_path / "t.png"
-    assert main(["challenge", "--method", "straight", "--seed", "1", "--time-limit", "2", "--png", str(png)]) == 0
+    assert main(["challenge", "--method", "straight", "--seed", "1", "--set", "time_limit=2", "--png", str(png)]) == 0
     out = capsys.readouterr().out
     assert "outcome: " in out and "path_length: " in out
     assert png.stat().st_size > 1000
@@ -47,7 +47,7 @@ def test_challenge_prints_metrics_and_writes_the_png(tmp_path, capsys):
 
 def test_demo_recording_verifies_and_holds_camera_markers_and_field(tmp_path, capsys):
     # A short demo (3 s of simulated time): the calibration, then SPA in camera mode.
-    assert main(["demo", "--out", str(tmp_path), "--time-limit", "3", "--image-every", "2"]) == 0
+    assert main(["demo", "--out", str(tmp_path), "--set", "time_limit=3", "--image-every", "2"]) == 0
     out = capsys.readouterr().out
     assert "calibration: 192 markers" in out and "outcome: " in out
     rrd = tmp_path / "demo.rrd"
@@ -64,10 +64,71 @@ def test_demo_recording_verifies_and_holds_camera_markers_and_field(tmp_path, ca
         assert needed in entities, f"{needed} missing from the demo recording: {sorted(entities)}"
 
 
-def test_sweep_runs_every_point_on_the_same_seeds(tmp_path, capsys):
-    assert main(["sweep", "noise", "--trials", "1", "--methods", "straight", "--workers", "1",
-                 "--time-limit", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+def test_sweep_runs_every_point_of_the_grid_on_the_same_seeds(tmp_path, capsys):
+    assert main(["sweep", "--set", "range_noise=0,0.05", "--set", "speed=0.5,1", "--trials", "1",
+                 "--methods", "straight", "--workers", "1", "--set", "time_limit=1", "--out", str(tmp_path),
+                 "--no-progress"]) == 0
     out = capsys.readouterr().out
-    for label in ("noise=0:", "noise=0.02:", "noise=0.05:", "noise=0.1:"):
+    for label in ("range_noise=0,speed=0.5:", "range_noise=0,speed=1:", "range_noise=0.05,speed=0.5:",
+                  "range_noise=0.05,speed=1:"):
         assert label in out
-    assert len(list(tmp_path.glob("sweep_noise_*.csv"))) == 8  # table + trials per point
+    assert len(list(tmp_path.glob("sweep_*_exact.csv"))) == 4
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["table2", "--trials", "0"], "--trials must be >= 1"),
+    (["table2", "--workers", "0"], "--workers must be >= 1"),
+    (["challenge", "--seed", "-1"], "--seed must be >= 0"),
+    (["challenge", "--set", "idwa.far_distanc=3"], "planner.idwa.far_distanc"),
+    (["challenge", "--set", "nonsense=3"], "--set nonsense: no such field"),
+    (["challenge", "--config", "/nonexistent/run.yaml"], "--config /nonexistent/run.yaml: no such file"),
+    (["demo", "--calibration", "/nonexistent/cal.json"], "--calibration /nonexistent/cal.json: no such file"),
+    (["challenge", "--set", "idwa.speed=0.9"], "the speed is set once"),
+    (["sweep", "--methods", "straight"], "give at least one --set KEY=V1,V2"),
+])
+def test_cli_errors_are_one_line_naming_the_option_with_status_2(argv, needle):
+    done = subprocess.run([sys.executable, "-m", "omnilab", *argv], capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert needle in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_debug_shows_the_traceback():
+    done = subprocess.run([sys.executable, "-m", "omnilab", "--debug", "challenge", "--set", "nonsense=3"],
+                          capture_output=True, text=True)
+    assert done.returncode != 0 and "Traceback" in done.stderr
+
+
+def test_bad_run_files_are_refused_with_the_file_and_the_field(tmp_path):
+    cases = {
+        "unknown.yaml": ("method: spa\nplanner:\n  idwa:\n    far_distanse: 3\n", "planner.idwa.far_distanse"),
+        "dup.yaml": ("speed: 0.3\nspeed: 0.4\n", "duplicate key 'speed' (line 2)"),
+        "type.yaml": ("timing:\n  control_rate: fast\n", "timing.control_rate must be a number"),
+        "method.yaml": ("method: bug2\n", "unknown method 'bug2'"),
+        "list.yaml": ("- 1\n- 2\n", "expected a mapping at top level"),
+    }
+    for name, (text, needle) in cases.items():
+        path = tmp_path / name
+        path.write_text(text)
+        done = subprocess.run([sys.executable, "-m", "omnilab", "config", "show", "--config", str(path)],
+                              capture_output=True, text=True)
+        assert done.returncode == 2 and needle in done.stderr, (name, done.stderr)
+        assert name in done.stderr or name == "method.yaml", (name, done.stderr)
+
+
+def test_config_show_prints_a_file_that_reruns_the_same_configuration(tmp_path):
+    from omnilab.runfile import config_hash, load_run_config
+
+    out = subprocess.run([sys.executable, "-m", "omnilab", "config", "show", "--method", "apf", "--speed", "0.5",
+                          "--set", "apf.safe_distance=0.7", "--set", "latency=0.1"],
+                         capture_output=True, text=True, check=True).stdout
+    path = tmp_path / "run.yaml"
+    path.write_text(out)
+    cfg = load_run_config(path)
+    assert cfg.method == "apf" and cfg.speed == 0.5 and cfg.limits.max_speed == 0.5
+    assert cfg.planner.apf.safe_distance == 0.7 and cfg.planner.apf.speed == 0.5
+    assert cfg.timing.latency == 0.1
+    again = load_run_config(None, [("method", "apf"), ("speed", 0.5), ("apf.safe_distance", 0.7),
+                                   ("latency", 0.1)])
+    assert config_hash(cfg) == config_hash(again)

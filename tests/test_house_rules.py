@@ -34,3 +34,90 @@ def test_no_mutable_module_level_config() -> None:
                 if isinstance(value, ast.Dict | ast.List | ast.Set | ast.DictComp | ast.ListComp | ast.SetComp):
                     offenders.append(f"{p.relative_to(PACKAGE)}:{node.lineno}")
     assert offenders == [], f"mutable module-level containers: {offenders}"
+
+
+# The layers of design.md, lowest first. A module may import its own layer and those below it,
+# never one above. A module named ``cli`` or ``*_cli`` belongs to the top layer.
+LAYERS = (
+    ("omnilab", "omnilab.params", "omnilab.geometry", "omnilab.testing", "omnilab.data"),
+    ("omnilab.calibration", "omnilab.calibration_fit", "omnilab.scan", "omnilab.bfs", "omnilab.health",
+     "omnilab.robot.kinematics", "omnilab.sim.field", "omnilab.sim.raycast", "omnilab.sim.metrics"),
+    ("omnilab.vision", "omnilab.planning", "omnilab.selfmask"),
+    ("omnilab.pipeline",),
+    ("omnilab.loop", "omnilab.runfile"),
+    ("omnilab.sim", "omnilab.robot", "omnilab.recording"),
+    ("omnilab.batch", "omnilab.table2"),
+    ("omnilab.viz", "omnilab.notebook"),
+    ("omnilab.cli", "omnilab.__main__"),
+)
+
+
+def _module(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _layer(module: str) -> int:
+    if module.rsplit(".", 1)[-1] == "cli" or module.endswith("_cli"):
+        return len(LAYERS) - 1
+    best, rank = "", None
+    for i, names in enumerate(LAYERS):
+        for name in names:
+            if (module == name or module.startswith(name + ".")) and len(name) > len(best):
+                best, rank = name, i
+    assert rank is not None, f"{module} is in no layer of test_house_rules.LAYERS: add it"
+    return rank
+
+
+def _omnilab_imports(path: Path) -> set[str]:
+    """Every omnilab module ``path`` imports, at module level or inside functions."""
+    tree = ast.parse(path.read_text())
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.split(".")[0] == "omnilab")
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module.split(".")[0] == "omnilab":
+                out.add(node.module)
+    return out
+
+
+def test_imports_point_downwards_only() -> None:
+    upward = []
+    for p in sorted(PACKAGE.rglob("*.py")):
+        me = _module(p)
+        for target in _omnilab_imports(p):
+            if _layer(target) > _layer(me):
+                upward.append(f"{me} (layer {_layer(me)}) imports {target} (layer {_layer(target)})")
+    assert upward == [], "imports that point upwards:\n" + "\n".join(upward)
+
+
+def test_no_import_cycles_between_modules() -> None:
+    graph = {_module(p): {t for t in _omnilab_imports(p)} for p in PACKAGE.rglob("*.py")}
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for nxt in graph.get(node, ()):
+            if nxt not in graph or nxt == node or node.startswith(nxt + ".") or nxt.startswith(node + "."):
+                continue  # a package and its own modules, or not a module of ours
+            if state.get(nxt) == 1:
+                cycles.append(" -> ".join([*stack[stack.index(nxt):], nxt]))
+            elif nxt not in state:
+                visit(nxt, [*stack, nxt])
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    assert cycles == [], "import cycles:\n" + "\n".join(cycles)
+
+
+def test_only_cli_notebooks_and_benchmarks_import_viz() -> None:
+    offenders = [_module(p) for p in PACKAGE.rglob("*.py")
+                 if _layer(_module(p)) < _layer("omnilab.viz")
+                 and any(t == "omnilab.viz" or t.startswith("omnilab.viz.") for t in _omnilab_imports(p))]
+    assert offenders == [], f"modules below viz that import it: {offenders}"

@@ -1,4 +1,4 @@
-"""The four methods of Table 2 by name, with their parameters from data/methods/*.yaml."""
+"""The method registry: every method by name, with its packaged parameters, label and colour."""
 
 import numpy as np
 import pytest
@@ -9,9 +9,11 @@ from omnilab.planning.base import Planner, VelocityLimits
 from omnilab.planning.dwa import DWA
 from omnilab.planning.methods import (
     METHOD_NAMES,
-    default_params_path,
+    METHODS,
+    PAPER_METHODS,
     load_method_params,
     make_planner,
+    method,
     params_class,
 )
 from omnilab.planning.spa import SPA
@@ -21,10 +23,12 @@ N = 120
 
 
 def test_every_method_by_name_from_its_file() -> None:
-    assert METHOD_NAMES == ("spa", "dwa_apf", "apf", "dwa")
+    assert PAPER_METHODS == ("spa", "dwa_apf", "apf", "dwa")
+    assert METHOD_NAMES == (*PAPER_METHODS, "straight")
+    assert len({m.colour for m in METHODS}) == len(METHODS)  # figures tell them apart
+    assert [method(n).label for n in PAPER_METHODS] == ["SPA", "DWA+APF", "APF", "DWA"]
     scan = Scan.from_ranges(np.full(N, np.inf))
     for name in METHOD_NAMES:
-        assert default_params_path(name).is_file()
         planner = make_planner(name)
         assert isinstance(planner, Planner)
         assert planner.name == name
@@ -42,7 +46,7 @@ def test_limits_are_passed_on() -> None:
 
 
 def test_unknown_method_names_the_choices() -> None:
-    with pytest.raises(ValueError, match="spa, dwa_apf, apf, dwa"):
+    with pytest.raises(ValueError, match="spa, dwa_apf, apf, dwa, straight"):
         make_planner("bug2")
 
 

@@ -37,3 +37,13 @@ def test_scan_arrays_are_read_only():
     s = Scan.from_ranges(np.ones(8))
     with pytest.raises(ValueError):
         s.ranges[0] = 2.0
+
+
+def test_scan_refuses_angles_that_are_not_evenly_spaced_from_the_front():
+    n = 12
+    good = line_angles(n)
+    Scan(angles=good + 2 * np.pi, ranges=np.ones(n), boundary=np.full(n, np.inf))  # the same lines, unwrapped
+    for bad, where in ((np.roll(good, 1), "evenly spaced"), (-good, "counter-clockwise"),
+                       (np.where(np.arange(n) == 5, good + 0.01, good), "line 5 is off by 0.01 rad")):
+        with pytest.raises(ValueError, match=where):
+            Scan(angles=bad, ranges=np.ones(n), boundary=np.full(n, np.inf))

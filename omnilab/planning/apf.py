@@ -35,7 +35,7 @@ import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,9 +50,6 @@ from omnilab.params import (
 )
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command, make_record
 from omnilab.scan import Scan
-
-if TYPE_CHECKING:
-    from omnilab.sim.field import Layout
 
 Array = NDArray[np.float64]
 
@@ -342,37 +339,3 @@ class APF:
         debug = self.monitor.update(khatib_forces(goal_robot, scan, self.params))
         command: Command = limit_command(np.array([debug.velocity[0], debug.velocity[1], 0.0]), self.limits)
         return PlanResult(command=command, debug=debug)
-
-
-def field_forces(layout: Layout, goal_world: Array, params: APFParams, xs: Array, ys: Array,
-                 n_lines: int = 120, max_range: float = 4.0) -> tuple[Array, Array]:
-    """Khatib's force F (Eqs. 5.1-5.3) on a robot (heading +x) at each grid point of the field.
-
-    ``xs`` (nx,), ``ys`` (ny,) world coordinates (m); returns forces (ny, nx, 2) m/s in the world
-    frame (robot heading +x, so robot frame = world frame) and a (ny, nx) mask of local minima.
-    Each point sees the exact scan :func:`omnilab.sim.field.exact_ranges` would give it; points
-    inside an obstacle get NaN. (A teaching figure, not a hot path: one ray cast per point.)
-    """
-    from omnilab.geometry import Pose2, points_in_polygons
-    from omnilab.scan import line_angles
-    from omnilab.sim.field import exact_ranges
-
-    xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
-    goal = np.asarray(goal_world, dtype=float).reshape(2)
-    angles = line_angles(n_lines)
-    forces = np.full((ys.size, xs.size, 2), np.nan)
-    minima = np.zeros((ys.size, xs.size), dtype=bool)
-    gx, gy = np.meshgrid(xs, ys)
-    grid = np.stack([gx.ravel(), gy.ravel()], axis=-1)
-    inside = points_in_polygons(grid, layout.corners()).any(axis=1) if layout.n else np.zeros(len(grid), bool)
-    for idx, (x, y) in enumerate(grid):
-        if inside[idx]:
-            continue
-        pose = Pose2(float(x), float(y), 0.0)
-        ranges, boundary = exact_ranges(layout, pose, angles, max_range)
-        scan = Scan(angles=angles, ranges=ranges, boundary=boundary, max_range=max_range)
-        debug = khatib_forces(goal - pose.xy, scan, params)
-        i, j = divmod(idx, xs.size)
-        forces[i, j] = debug.force
-        minima[i, j] = debug.local_minimum
-    return forces, minima

@@ -1,36 +1,40 @@
-"""The four methods of the paper's Table 2, selectable by name, with parameters from data/.
+"""The method registry: every planner a run can name, with its parameters, label and colour.
 
-========== ============================================================ ========================
-name       method                                                       parameters
-========== ============================================================ ========================
-``spa``    the paper's SPA: IDWA, then the APF protection (Eqs. 6-8)     data/methods/spa.yaml
-``dwa_apf`` the original DWA (Fox 1997) with the same APF protection     data/methods/dwa_apf.yaml
-``apf``    the APF only (Khatib; Eqs. 5.1-5.3)                          data/methods/apf.yaml
-``dwa``    the DWA only                                                 data/methods/dwa.yaml
-========== ============================================================ ========================
+========== ============================================================ ==========================
+name       method                                                       default parameters
+========== ============================================================ ==========================
+``spa``    the paper's SPA: IDWA, then the APF protection (Eqs. 6-8)     omnilab/data/methods/spa.yaml
+``dwa_apf`` the original DWA (Fox 1997) with the same APF protection     .../dwa_apf.yaml
+``apf``    the APF only (Khatib; Eqs. 5.1-5.3)                          .../apf.yaml
+``dwa``    the DWA only                                                 .../dwa.yaml
+``straight`` a baseline, not the paper's: straight at the goal, blind   (no parameters)
+========== ============================================================ ==========================
 
-Each file is a mapping of sections (``idwa``, ``dwa``, ``apf``) loaded into the frozen
-dataclasses below; an unknown or missing field is refused with a message naming it.
+Each parameter file is a mapping of sections (``idwa``, ``dwa``, ``apf``) loaded into the
+method's frozen dataclass; an unknown or missing field is refused with a message naming it.
+The command line, the tables, the figures and the notebooks all read names, labels and colours
+from :data:`METHODS`, nowhere else.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from omnilab.params import Params, ParamsError
 from omnilab.planning.apf import APF, APFParams
 from omnilab.planning.base import Planner, VelocityLimits
+from omnilab.planning.baselines import GoStraight, StraightParams
 from omnilab.planning.dwa import DWA, DWAParams
 from omnilab.planning.spa import SPA, Protected, SPAParams
-
-METHOD_NAMES = ("spa", "dwa_apf", "apf", "dwa")
-METHODS_DIR = Path(__file__).resolve().parent.parent.parent / "data" / "methods"
 
 
 @dataclass(frozen=True)
 class DWAAPFParams(Params):
-    """The original DWA and the APF protection on its output (data/methods/dwa_apf.yaml)."""
+    """The original DWA and the APF protection on its output (methods/dwa_apf.yaml)."""
 
     dwa: DWAParams = field(default_factory=DWAParams)  # the classic DWA (Fox 1997)
     apf: APFParams = field(default_factory=APFParams)  # the protection (Eqs. 6-8), as SPA's
@@ -39,36 +43,89 @@ class DWAAPFParams(Params):
 
 @dataclass(frozen=True)
 class APFOnlyParams(Params):
-    """The APF only (data/methods/apf.yaml)."""
+    """The APF only (methods/apf.yaml)."""
 
     apf: APFParams = field(default_factory=APFParams)  # Khatib's field, Eqs. 5.1-5.3
 
 
 @dataclass(frozen=True)
 class DWAOnlyParams(Params):
-    """The DWA only (data/methods/dwa.yaml)."""
+    """The DWA only (methods/dwa.yaml)."""
 
     dwa: DWAParams = field(default_factory=DWAParams)  # the classic DWA (Fox 1997)
 
 
+def _spa(p: SPAParams, limits: VelocityLimits) -> Planner:
+    return SPA(p, limits)
+
+
+def _dwa_apf(p: DWAAPFParams, limits: VelocityLimits) -> Planner:
+    return Protected(DWA(p.dwa, limits, name="dwa"), p.apf, limits, name="dwa_apf", accel_window=p.accel_window)
+
+
+def _apf(p: APFOnlyParams, limits: VelocityLimits) -> Planner:
+    return APF(p.apf, limits, name="apf")
+
+
+def _dwa(p: DWAOnlyParams, limits: VelocityLimits) -> Planner:
+    return DWA(p.dwa, limits, name="dwa")
+
+
+def _straight(p: StraightParams, limits: VelocityLimits) -> Planner:
+    return GoStraight(p, limits)
+
+
+@dataclass(frozen=True)
+class Method:
+    """One entry of the registry."""
+
+    name: str  # what runs, files and the command line call it
+    label: str  # what tables and figures print
+    colour: tuple[int, int, int]  # RGB in figures and recordings
+    params_type: type[Params]  # its parameter dataclass
+    build: Callable[[Any, VelocityLimits], Planner]  # (params, limits) -> planner
+    paper: bool = True  # one of the paper's Table 2 methods
+    description: str = ""
+
+    def default_params(self) -> Params:
+        """Its packaged parameter file (``omnilab/data/methods/<name>.yaml``), or the dataclass
+        defaults for a method that has none."""
+        if not self.paper:
+            return self.params_type()
+        from omnilab import data
+
+        return load_params_file(self.params_type, data.path("methods", f"{self.name}.yaml"))
+
+
+METHODS: tuple[Method, ...] = (
+    Method("spa", "SPA", (230, 60, 40), SPAParams, _spa,
+           description="the paper's SPA: improved DWA (two windows, free areas), then the APF protection"),
+    Method("dwa_apf", "DWA+APF", (40, 120, 230), DWAAPFParams, _dwa_apf,
+           description="the original DWA (Fox 1997) with the same APF protection"),
+    Method("apf", "APF", (240, 170, 20), APFOnlyParams, _apf, description="the APF only (Khatib)"),
+    Method("dwa", "DWA", (150, 60, 200), DWAOnlyParams, _dwa, description="the DWA only (Fox 1997)"),
+    Method("straight", "straight", (255, 140, 0), StraightParams, _straight, paper=False,
+           description="a baseline: straight at the goal at full speed, seeing nothing"),
+)
+METHOD_NAMES = tuple(m.name for m in METHODS)  # every method a run can name
+PAPER_METHODS = tuple(m.name for m in METHODS if m.paper)  # Table 2's four, in the paper's order
+
+
+def method(name: str) -> Method:
+    """The registry entry of ``name``; an unknown name is refused with the choices."""
+    for m in METHODS:
+        if m.name == name:
+            return m
+    raise ParamsError(f"unknown method {name!r}: choose one of {', '.join(METHOD_NAMES)}")
+
+
 def params_class(name: str) -> type[Params]:
     """The parameter dataclass of method ``name``."""
-    classes = {"spa": SPAParams, "dwa_apf": DWAAPFParams, "apf": APFOnlyParams, "dwa": DWAOnlyParams}
-    if name not in classes:
-        raise ValueError(f"unknown method {name!r}: choose one of {', '.join(METHOD_NAMES)}")
-    return classes[name]
+    return method(name).params_type
 
 
-def default_params_path(name: str) -> Path:
-    """data/methods/<name>.yaml."""
-    params_class(name)
-    return METHODS_DIR / f"{name}.yaml"
-
-
-def load_method_params(name: str, params_path: str | Path | None = None) -> Params:
-    """The parameters of method ``name`` from ``params_path`` (default data/methods/<name>.yaml)."""
-    cls = params_class(name)
-    path = Path(params_path) if params_path is not None else default_params_path(name)
+def load_params_file(cls: type[Params], path: str | Path) -> Params:
+    """Parameters of type ``cls`` from a file; errors name the file."""
     try:
         return cls.load(path)
     except ParamsError as exc:
@@ -76,25 +133,47 @@ def load_method_params(name: str, params_path: str | Path | None = None) -> Para
         raise ParamsError(msg if str(path) in msg else f"{path}: {msg}") from None
 
 
+def load_method_params(name: str, params_path: str | Path | None = None) -> Params:
+    """The parameters of method ``name`` from ``params_path`` (default: its packaged file)."""
+    m = method(name)
+    return m.default_params() if params_path is None else load_params_file(m.params_type, params_path)
+
+
+def with_speed(p: Params, speed: float) -> Params:
+    """``p`` with every field named ``speed`` (m/s, a method's cruise speed), in nested parameter
+    sets too, set to ``speed``: the run's one speed reaches every part of a method."""
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(p):
+        value = getattr(p, f.name)
+        if f.name == "speed" and isinstance(value, float):
+            changes[f.name] = float(speed)
+        elif isinstance(value, Params):
+            changes[f.name] = with_speed(value, speed)
+    return p.replace(**changes) if changes else p
+
+
+def speed_fields(p: Params, prefix: str = "") -> list[tuple[str, float]]:
+    """(dotted name, value) of every field named ``speed`` in ``p`` and its nested sets."""
+    out: list[tuple[str, float]] = []
+    for f in dataclasses.fields(p):
+        value = getattr(p, f.name)
+        if f.name == "speed" and isinstance(value, float):
+            out.append((prefix + f.name, value))
+        elif isinstance(value, Params):
+            out.extend(speed_fields(value, f"{prefix}{f.name}."))
+    return out
+
+
 def build_planner(name: str, params: Params, limits: VelocityLimits | None = None) -> Planner:
     """The planner of method ``name`` from already loaded ``params`` (see :func:`params_class`)."""
-    cls = params_class(name)
-    if not isinstance(params, cls):
-        raise TypeError(f"method {name!r} needs {cls.__name__}, got {type(params).__name__}")
-    limits = limits or VelocityLimits()
-    if isinstance(params, SPAParams):
-        return SPA(params, limits)
-    if isinstance(params, DWAAPFParams):
-        return Protected(DWA(params.dwa, limits, name="dwa"), params.apf, limits, name="dwa_apf",
-                         accel_window=params.accel_window)
-    if isinstance(params, APFOnlyParams):
-        return APF(params.apf, limits, name="apf")
-    assert isinstance(params, DWAOnlyParams)
-    return DWA(params.dwa, limits, name="dwa")
+    m = method(name)
+    if not isinstance(params, m.params_type):
+        raise TypeError(f"method {name!r} needs {m.params_type.__name__}, got {type(params).__name__}")
+    return m.build(params, limits or VelocityLimits())
 
 
 def make_planner(name: str, params_path: str | Path | None = None,
                  limits: VelocityLimits | None = None) -> Planner:
     """A planner for one of :data:`METHOD_NAMES` with its parameters from ``params_path``
-    (default data/methods/<name>.yaml) and ``limits`` (default :class:`VelocityLimits`)."""
+    (default: its packaged file) and ``limits`` (default :class:`VelocityLimits`)."""
     return build_planner(name, load_method_params(name, params_path), limits)

@@ -178,6 +178,7 @@ class Odometry:
         self._time = world.time
         self._true_yaw = world.yaw
         self.imu_yaw = self.pose.theta  # rad, IMU heading estimate (unwrapped)
+        self.velocity_robot = np.zeros(3)  # (3,) believed (vx, vy m/s, omega rad/s) over the last period
 
     def update(self, world: World) -> Pose2:
         """Read the encoders and the gyro now; returns the new estimated pose (world frame)."""
@@ -195,6 +196,9 @@ class Odometry:
         if p.yaw_random_walk > 0:
             d_yaw += float(self.rng.standard_normal()) * p.yaw_random_walk * math.sqrt(max(dt, 0.0))
         self.imu_yaw += d_yaw
-        self.pose = integrate_odometry(self.pose, counts_to_wheel_angle(self.base, dc),
-                                       d_yaw if p.use_imu_yaw else None, self.base)
+        d_wheel = counts_to_wheel_angle(self.base, dc)
+        self.pose = integrate_odometry(self.pose, d_wheel, d_yaw if p.use_imu_yaw else None, self.base)
+        if dt > 0:  # the mean body velocity of the period, as the encoders and the gyro saw it
+            v = fk_matrix(self.base) @ d_wheel / dt
+            self.velocity_robot = np.array([v[0], v[1], d_yaw / dt if p.use_imu_yaw else v[2]])
         return self.pose

@@ -19,16 +19,18 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import yaml
 
 from omnilab import viz
+from omnilab.loop import Hook, RunInfo, Step
+from omnilab.planning.methods import METHOD_NAMES
+from omnilab.planning.methods import method as method_entry
 from omnilab.sim.field import Layout
 
-METHOD_COLOURS = (("spa", (230, 60, 40)), ("dwa_apf", (40, 120, 230)), ("apf", (240, 170, 20)),
-                  ("dwa", (150, 60, 200)))
 
-
-def method_colour(method: str) -> tuple[int, int, int]:
-    return dict(METHOD_COLOURS).get(method, (255, 140, 0))
+def method_colour(name: str) -> tuple[int, int, int]:
+    """The registry's colour of method ``name`` (orange for a planner it does not know)."""
+    return method_entry(name).colour if name in METHOD_NAMES else (255, 140, 0)
 
 
 def _optional(module: str, name: str) -> Any:
@@ -40,53 +42,68 @@ def _optional(module: str, name: str) -> Any:
     return getattr(mod, name, None)
 
 
-class TrialLogger:
-    """Logs one trial to ``rec`` tick by tick (see :meth:`log_step`).
+class TrialLogger(Hook):
+    """A run-loop hook that logs a run to ``rec`` tick by tick (see :meth:`step`).
 
     ``suffix`` ("" or e.g. "_spa") is appended to the ``field``/``robot``/``camera``/``plots``
     roots; ``image_every`` logs the camera frame (JPEG) every k-th new frame only and the vision
     masks every ``mask_every * image_every``-th (they are uncompressed), to keep the recording
-    small; scan lines, scan points and the planner's debug are logged at every tick. ``cal`` (the
-    calibration vision uses, camera mode) also draws SPA's windows over the camera image.
+    small; scan lines, scan points and the planner's debug are logged at every tick. The field,
+    the method's colour, the calibration (to draw SPA's windows over the camera image) and the
+    run's effective configuration come from the :class:`~omnilab.loop.RunInfo` at the start.
     """
 
-    def __init__(self, rec: rr.RecordingStream, layout: Layout, method: str = "", suffix: str = "",
-                 image_every: int = 1, robot_size: float = 0.45, jpeg_quality: int = 80,
-                 mask_every: int = 5, cal: Any = None) -> None:
+    def __init__(self, rec: rr.RecordingStream, suffix: str = "", image_every: int = 1,
+                 robot_size: float = 0.45, jpeg_quality: int = 80, mask_every: int = 5) -> None:
         self.rec = rec
-        self.method = method
         self.field = viz.FIELD + suffix
         self.robot = viz.ROBOT + suffix
         self.camera = viz.CAMERA + suffix
         self.plots = viz.PLOTS + suffix
         self.image_every = max(1, int(image_every))
+        self.mask_every = max(1, int(mask_every)) * self.image_every
         self.robot_size = robot_size
         self.jpeg_quality = jpeg_quality
-        self.colour = method_colour(method)
+        self.method = ""
+        self.colour = method_colour("")
+        self.cal = None
         self._frames = 0
-        viz.log_field(rec, layout, root=self.field)
-        self.mask_every = max(1, int(mask_every)) * self.image_every
+        self._path: list[tuple[float, float]] = []
         self._log_vision = _optional("vision", "log_vision")
         self._log_plan = _optional("planning", "log_plan_result")
         self._log_spa = _optional("idwa", "log_spa")
-        self.cal = cal
+
+    def start(self, info: RunInfo) -> None:
+        rec = self.rec
+        self.method = info.method
+        self.colour = method_colour(info.method)
+        self.cal = info.calibration
+        if info.layout is not None:
+            viz.log_field(rec, info.layout, root=self.field)
+        if info.config:
+            text = (f"**{info.method}** ({info.source}), configuration `{info.config_hash}`\n\n"
+                    f"```yaml\n{yaml.safe_dump(dict(info.config), sort_keys=False)}```")
+            rec.log(f"{self.field}/config", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
         log_classes = _optional("vision", "log_mask_classes")
         if log_classes is not None:
             log_classes(rec, f"{self.camera}/masks")
 
-    def log_step(self, step: Any) -> None:
-        """One control tick (a :class:`omnilab.sim.challenge.TrialStep`)."""
-        rec = self.rec
-        viz.set_frame(rec, step.index, step.time)
-        viz.log_robot(rec, step.pose, self.robot_size, path=f"{self.field}/robot")
-        viz.log_path(rec, step.trajectory, path=f"{self.field}/path", color=self.colour)
+    def step(self, step: Step) -> None:
+        """One control tick of the run loop."""
+        rec, tick = self.rec, step.tick
+        pose = tick.truth if tick.truth is not None else tick.pose
+        viz.set_frame(rec, tick.index, tick.time)
+        if pose is not None:
+            self._path.append((pose.x, pose.y))
+            viz.log_robot(rec, pose, self.robot_size, path=f"{self.field}/robot")
+            viz.log_path(rec, np.asarray(self._path), path=f"{self.field}/path", color=self.colour)
         res = step.result
         frame_no = -1
-        if step.image is not None:
+        if step.new_frame and not hasattr(tick.frame.data, "ranges"):  # a camera image, not a Scan
             frame_no = self._frames
             if frame_no % self.image_every == 0:
                 rec.log(f"{self.camera}/image",
-                        rr.Image(step.image, color_model="BGR").compress(jpeg_quality=self.jpeg_quality))
+                        rr.Image(tick.frame.data, color_model="BGR").compress(jpeg_quality=self.jpeg_quality))
             self._frames += 1
         if res is None:
             return
@@ -96,10 +113,10 @@ class TrialLogger:
             rec.log(f"{self.robot}/scan", rr.Points2D(pts, radii=0.02, colors=[[255, 0, 255]]))
             rec.log(f"{self.robot}/boundary", rr.Points2D(scan.boundary_points(), radii=0.015,
                                                           colors=[viz.rgb("red")]))
-        if len(pts):
-            rec.log(f"{self.field}/scan", rr.Points2D(step.pose.to_world(pts), radii=0.02,
+        if len(pts) and pose is not None:
+            rec.log(f"{self.field}/scan", rr.Points2D(pose.to_world(pts), radii=0.02,
                                                       colors=[[255, 60, 60]]))
-        c = res.command
+        c = step.command
         rec.log(f"{self.robot}/command", rr.Arrows2D(origins=[[0.0, 0.0]], vectors=[[c.vx, c.vy]],
                                                      colors=[self.colour]))
         rec.log(f"{self.plots}/speed", rr.Scalars(c.speed))
@@ -233,11 +250,22 @@ def trajectory_figure(results: Sequence[Any], title: str | None = None) -> Any:
     return fig
 
 
+def _caption(fig: Any, cfg: Any) -> None:
+    """The configuration's hash and the software version under a figure (so a PNG can be rerun)."""
+    from omnilab import __version__
+    from omnilab.runfile import config_hash
+
+    fig.text(0.01, 0.005, f"omnilab {__version__}, configuration {config_hash(cfg)}", fontsize=7,
+             color="grey", ha="left", va="bottom")
+
+
 def plot_trajectories(results: Sequence[Any], path: str | Path, title: str | None = None) -> Path:
-    """Save :func:`trajectory_figure` as a PNG."""
+    """Save :func:`trajectory_figure` as a PNG (captioned with the first trial's configuration)."""
     import matplotlib.pyplot as plt
 
     fig = trajectory_figure(results, title)
+    if results:
+        _caption(fig, results[0].config)
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -277,7 +305,23 @@ def plot_success_rates(table: Any, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig = success_figure(table)
+    _caption(fig, table.config)
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def table2_figures(table: Any, out_dir: str | Path, stem: str = "table2") -> dict[str, Path]:
+    """The table's two figures into ``out_dir``: the methods' paths on its first layout (the
+    paper's Fig. 26; those trials are run again here, which costs a few seconds) and the
+    success rates."""
+    from omnilab.sim.trial import run_methods
+
+    out = Path(out_dir)
+    paths = {"success": plot_success_rates(table, out / f"{stem}_{table.perception}_success.png")}
+    if table.seeds:
+        runs = run_methods(table.config.with_seed(table.seeds[0]), [r.method for r in table.rows])
+        paths["trajectories"] = plot_trajectories(list(runs.values()),
+                                                  out / f"{stem}_{table.perception}_trajectories.png")
+    return paths

@@ -348,24 +348,3 @@ def plot_spa_step(scan: Scan, goal_robot: Array, params: Any, limits: Any = None
     plot_protection(scan, res.debug, ax=a2)
     fig.tight_layout()
     return fig
-
-
-def log_trial_step(rec: rr.RecordingStream, step: Any, robot_size: float = 0.45,
-                   safe_distance: float | None = None) -> None:
-    """A closed-loop tick (:class:`omnilab.sim.challenge.TrialStep`) of SPA or DWA + APF: the robot
-    and its path on the field, the planner's windows, areas, headings and forces in the robot frame."""
-    from omnilab import viz
-
-    viz.set_frame(rec, step.index, step.time)
-    viz.log_robot(rec, step.pose, robot_size)
-    viz.log_path(rec, step.trajectory)
-    if step.result is None:
-        return
-    scan = step.result.scan
-    rec.log(f"{ROBOT}/scan", rr.Points2D(scan.points(), radii=0.02, colors=[[255, 0, 255]]))
-    rec.log(f"{ROBOT}/boundary", rr.Points2D(scan.boundary_points(), radii=0.015, colors=[[210, 30, 30]]))
-    debug = step.result.plan.debug
-    if isinstance(debug, ProtectedDebug):
-        log_spa(rec, debug, safe_distance=safe_distance)
-    elif isinstance(debug, IDWADebug):
-        log_idwa(rec, debug)

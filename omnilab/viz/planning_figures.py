@@ -6,7 +6,7 @@
 - :func:`potential_field_figure`: Khatib's force field over the challenge field (Eqs. 5.1-5.3),
   with local minima marked and, optionally, robot paths.
 - :func:`apf_forces_figure`: the forces on the robot for one scan (robot frame), for either form.
-- :class:`PlanTrace` (an ``on_step`` callback for ``run_trial``) and :func:`apf_trace_figure`: the
+- :class:`PlanTrace` (a run-loop hook for ``run_trial``) and :func:`apf_trace_figure`: the
   APF's force, turning angle and local-minimum / oscillation flags along a closed-loop run.
 
 Every function returns the matplotlib Figure (nothing is shown or saved here).
@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.planning.apf import APFParams, apf_protect, field_forces, khatib_forces
+from omnilab.loop import Hook, Step
+from omnilab.planning.apf import APFParams, apf_protect, khatib_forces
 from omnilab.planning.base import VelocityLimits
 from omnilab.planning.dwa import DWADebug, DWAParams, dwa_plan, evaluate_samples, obstacle_points
 from omnilab.scan import Scan
@@ -140,6 +141,40 @@ def _field_outline(ax: Any, layout: Layout) -> None:
     ax.set_ylabel("y (m)")
 
 
+def field_forces(layout: Layout, goal_world: NDArray[np.float64], params: APFParams, xs: NDArray[np.float64], ys: NDArray[np.float64],
+                 n_lines: int = 120, max_range: float = 4.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Khatib's force F (Eqs. 5.1-5.3) on a robot (heading +x) at each grid point of the field.
+
+    ``xs`` (nx,), ``ys`` (ny,) world coordinates (m); returns forces (ny, nx, 2) m/s in the world
+    frame (robot heading +x, so robot frame = world frame) and a (ny, nx) mask of local minima.
+    Each point sees the exact scan :func:`omnilab.sim.field.exact_ranges` would give it; points
+    inside an obstacle get NaN. (A teaching figure, not a hot path: one ray cast per point.)
+    """
+    from omnilab.geometry import Pose2, points_in_polygons
+    from omnilab.scan import line_angles
+    from omnilab.sim.field import exact_ranges
+
+    xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+    goal = np.asarray(goal_world, dtype=float).reshape(2)
+    angles = line_angles(n_lines)
+    forces = np.full((ys.size, xs.size, 2), np.nan)
+    minima = np.zeros((ys.size, xs.size), dtype=bool)
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+    inside = points_in_polygons(grid, layout.corners()).any(axis=1) if layout.n else np.zeros(len(grid), bool)
+    for idx, (x, y) in enumerate(grid):
+        if inside[idx]:
+            continue
+        pose = Pose2(float(x), float(y), 0.0)
+        ranges, boundary = exact_ranges(layout, pose, angles, max_range)
+        scan = Scan(angles=angles, ranges=ranges, boundary=boundary, max_range=max_range)
+        debug = khatib_forces(goal - pose.xy, scan, params)
+        i, j = divmod(idx, xs.size)
+        forces[i, j] = debug.force
+        minima[i, j] = debug.local_minimum
+    return forces, minima
+
+
 def potential_field_figure(layout: Layout, params: APFParams | None = None,
                            goal_world: NDArray[np.float64] | None = None, spacing: float = 0.15,
                            paths: Sequence[tuple[str, NDArray[np.float64]]] = ()) -> Any:
@@ -210,17 +245,17 @@ def apf_forces_figure(scan: Scan, goal_robot: NDArray[np.float64], params: APFPa
     return fig
 
 
-class PlanTrace:
-    """Collects (time s, plan debug record) at every control tick: pass it as ``run_trial``'s
-    ``on_step``."""
+class PlanTrace(Hook):
+    """A run-loop hook collecting (time s, plan debug record) at every control tick: pass it in
+    ``run_trial``'s ``hooks``."""
 
     def __init__(self) -> None:
         self.times: list[float] = []
         self.debugs: list[Any] = []
 
-    def __call__(self, step: Any) -> None:
+    def step(self, step: Step) -> None:
         if step.result is not None:
-            self.times.append(float(step.time))
+            self.times.append(float(step.tick.time))
             self.debugs.append(step.result.plan.debug)
 
 

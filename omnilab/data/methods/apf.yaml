@@ -4,6 +4,5 @@ apf:
   alpha: 1.0
   beta: 16.0
   safe_distance: 0.6
-  speed: 0.25
   repulsion: closest
   boundary_gain: 1.0

@@ -1,6 +1,7 @@
-"""Closed-loop trials, their metrics, Table 2 aggregation, parallel and Dask execution."""
+"""Closed-loop trials on the run loop, their metrics, Table 2 aggregation from trial rows."""
 
 import csv
+import json
 import math
 from concurrent.futures import ProcessPoolExecutor
 
@@ -9,10 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from omnilab.geometry import Pose2, box_corners
+from omnilab.geometry import box_corners
 from omnilab.planning.base import Command, PlanResult, VelocityLimits
-from omnilab.sim import challenge as ch
-from omnilab.sim.challenge import TrialJob, TrialParams, run_jobs, run_trial
+from omnilab.runfile import RunConfig
 from omnilab.sim.field import Layout
 from omnilab.sim.metrics import (
     TrialMetrics,
@@ -23,9 +23,22 @@ from omnilab.sim.metrics import (
     stability_word,
     turning_per_metre,
 )
-from omnilab.table2 import aggregate, table2, table_from_results, wilson_interval, write_table2
+from omnilab.sim.trial import TrialJob, TrialResult, run_jobs_rows, run_trial, trial_jobs
+from omnilab.table2 import aggregate, table2, table_from_rows, wilson_interval, write_table2
 
-FAST = TrialParams(time_limit=8.0, max_speed=1.0)
+
+def cfg(method: str = "straight", speed: float = 1.0, seed: int = 0, **trial) -> RunConfig:
+    """A run of ``method`` at ``speed``; ``trial``/``timing``/``noise`` fields by name."""
+    c = RunConfig(method=method, speed=speed).with_seed(seed)
+    for section in ("trial", "timing", "noise"):
+        part = getattr(c, section)
+        mine = {k: v for k, v in trial.items() if k in part.__dataclass_fields__}
+        if mine:
+            c = c.replace(**{section: part.replace(**mine)})
+    return c
+
+
+FAST = cfg(time_limit=8.0)
 
 
 def empty_layout() -> Layout:
@@ -127,7 +140,7 @@ def test_paper_numbers_map_to_the_paper_words():
 # --- trials ---------------------------------------------------------------------------------------
 
 def test_a_robot_driven_into_a_box_fails_with_the_contact_recorded():
-    r = run_trial(one_box(-1.0, 0.0), "straight", "exact", FAST)
+    r = run_trial(FAST, layout=one_box(-1.0, 0.0))
     assert r.outcome == "contact" and not r.success
     assert r.metrics.contacts >= 1 and r.metrics.max_impulse > 0
     assert r.metrics.min_clearance == pytest.approx(0.0, abs=5e-3)
@@ -139,11 +152,10 @@ def test_a_robot_driven_into_a_box_fails_with_the_contact_recorded():
 
 
 def test_straight_run_on_an_empty_field_reaches_the_destination_in_the_expected_time():
-    p = FAST
-    r = run_trial(empty_layout(), "straight", "exact", p)
+    r = run_trial(FAST, layout=empty_layout())
     assert r.outcome == "success" and r.metrics.contacts == 0
     # Accelerate at 1 m/s^2 to 1 m/s (0.5 m in 1 s), then cruise: 4.2 - 0.15 m to go.
-    dist = 4.2 - p.goal_tolerance
+    dist = 4.2 - FAST.trial.goal_tolerance
     expected = 1.0 + (dist - 0.5) / 1.0
     assert r.metrics.time == pytest.approx(expected, abs=0.15)
     assert r.metrics.path_length == pytest.approx(dist, abs=0.03)
@@ -153,87 +165,61 @@ def test_straight_run_on_an_empty_field_reaches_the_destination_in_the_expected_
 
 
 def test_sideways_drive_crosses_the_boundary_and_standing_still_times_out():
-    r = run_trial(empty_layout(), Fixed(0.0, 1.0), "exact", FAST)
+    r = run_trial(FAST, layout=empty_layout(), planner=Fixed(0.0, 1.0))
     assert r.outcome == "boundary"
     # The footprint's left edge (y + 0.225) passed the line at 1.5 m.
     assert r.poses[-1, 1] + 0.225 >= 1.5 - 0.03
-    r = run_trial(empty_layout(), Fixed(0.0, 0.0), "exact", TrialParams(time_limit=1.0))
+    r = run_trial(cfg(time_limit=1.0), layout=empty_layout(), planner=Fixed(0.0, 0.0))
     assert r.outcome == "timeout" and r.metrics.time == pytest.approx(1.0, abs=1e-6)
     # Standing still longer than stall_time is "stuck", declared stall_time after the start.
-    r = run_trial(empty_layout(), Fixed(0.0, 0.0), "exact", TrialParams(time_limit=5.0, stall_time=2.0))
+    r = run_trial(cfg(time_limit=5.0, stall_time=2.0), layout=empty_layout(), planner=Fixed(0.0, 0.0))
     assert r.outcome == "stuck" and r.metrics.time == pytest.approx(2.0, abs=1e-6)
     # Creeping at 0.04 m/s covers 0.08 m in 2 s: below 0.10 m, stuck; 0.06 m/s is not.
-    p = TrialParams(time_limit=4.0, stall_time=2.0)
-    assert run_trial(empty_layout(), Fixed(0.04, 0.0), "exact", p).outcome == "stuck"
-    assert run_trial(empty_layout(), Fixed(0.06, 0.0), "exact", p).outcome == "timeout"
+    p = cfg(time_limit=4.0, stall_time=2.0)
+    assert run_trial(p, layout=empty_layout(), planner=Fixed(0.04, 0.0)).outcome == "stuck"
+    assert run_trial(p, layout=empty_layout(), planner=Fixed(0.06, 0.0)).outcome == "timeout"
 
 
 def test_latency_and_frame_rate_are_respected():
-    p = TrialParams(time_limit=1.0, latency=0.3, camera_fps=10.0, control_rate=20.0)
-    r = run_trial(empty_layout(), "straight", "exact", p)
+    p = cfg(time_limit=1.0, latency=0.3, camera_fps=10.0, control_rate=20.0)
+    r = run_trial(p, layout=empty_layout())
     moving = r.commands[:-1, 0] > 0
     t = r.times[:-1]
     assert not moving[t < 0.3 - 1e-9].any() and moving[t >= 0.3 - 1e-9].all()
     assert r.frames == 11  # captures at 0, 0.1, ..., 1.0 s (the last as the time runs out)
 
 
-def _noisy_job(seed: int) -> TrialJob:
-    return TrialJob(seed, "straight", "exact", FAST.replace(range_noise=0.05, dropout=0.1))
+def _run(job: TrialJob) -> TrialResult:
+    return run_trial(job.config)
 
 
 def test_same_seed_gives_the_same_trial_in_another_process():
-    jobs = [_noisy_job(3), _noisy_job(4)]
-    here = [ch.run_job(j) for j in jobs]
+    noisy = cfg(time_limit=8.0, range_noise=0.05, dropout=0.1)
+    jobs = [TrialJob(noisy.with_seed(3)), TrialJob(noisy.with_seed(4))]
+    here = [_run(j) for j in jobs]
     with ProcessPoolExecutor(max_workers=2) as ex:
-        there = list(ex.map(ch.run_job, jobs))
+        there = list(ex.map(_run, jobs))
     assert all(a.same_as(b) for a, b in zip(here, there))
     assert not here[0].same_as(here[1])
 
 
 def test_camera_trial_is_the_same_in_another_process():
     # Short, with pixel noise and uneven lighting: render -> vision -> SPA, all seeded.
-    p = TrialParams(time_limit=1.0, image_noise=4.0, lighting=0.3)
-    job = TrialJob(11, "spa", "camera", p)
-    here = ch.run_job(job)
+    job = TrialJob(cfg("spa", 0.25, 11, time_limit=1.0, image_noise=4.0, lighting=0.3).replace(perception="camera"))
+    here = _run(job)
     with ProcessPoolExecutor(max_workers=1) as ex:
-        there = ex.submit(ch.run_job, job).result()
+        there = ex.submit(_run, job).result()
     assert here.frames == 16 and here.same_as(there)
     assert np.abs(here.commands).sum() > 0  # it did drive
 
 
-def test_results_do_not_depend_on_the_number_of_workers_and_keep_job_order():
-    jobs = [TrialJob(s, m, "exact", FAST) for m in ("straight",) for s in (5, 1, 3)]
-    one = run_jobs(jobs, workers=1)
-    two = run_jobs(jobs, workers=2)
-    assert [r.seed for r in two.results] == [5, 1, 3]
-    assert all(a.same_as(b) for a, b in zip(one.results, two.results))
-
-
-def test_ctrl_c_keeps_the_finished_trials(monkeypatch):
-    calls = []
-    real = ch.run_job_group
-
-    def interrupt_second(group):
-        calls.append(group)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(group)
-
-    monkeypatch.setattr(ch, "run_job_group", interrupt_second)
-    jobs = [TrialJob(s, "straight", "exact", FAST) for s in (1, 2, 3)]
-    batch = run_jobs(jobs, workers=1)
-    assert batch.interrupted and batch.requested == 3
-    assert [r.seed for r in batch.results] == [1]
-
-
-def test_dask_cluster_gives_the_same_table_as_local_processes():
-    distributed = pytest.importorskip("distributed")
-    local = table2(("straight",), n_trials=3, workers=2, params=FAST)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
-        remote = table2(("straight",), n_trials=3, scheduler_address=cluster.scheduler_address, params=FAST)
-    assert all(ch._same_fields(a, b) for a, b in zip(remote.rows, local.rows))
-    assert all(a.same_as(b) for a, b in zip(local.batch.results, remote.batch.results))
+def test_a_trial_that_raises_is_an_error_row_and_the_others_run():
+    good = TrialJob(FAST.with_seed(1))
+    bad = TrialJob(FAST.replace(layout=FAST.layout.replace(file="/nonexistent/layout.yaml")))
+    rows = run_jobs_rows([bad, good])
+    assert rows[0]["status"] == "error" and "layout.yaml" in rows[0]["error"]
+    assert rows[1]["status"] == "ok" and rows[1]["seed"] == 1
+    assert rows[1]["key"] == good.key and rows[1]["config_hash"] == good.config_hash
 
 
 # --- Table 2 aggregation --------------------------------------------------------------------------
@@ -246,9 +232,10 @@ def _fake(seed, outcome, time, length, h=0.2, contacts=0, clearance=0.1, turn=0.
                      max_impulse=2.0 * contacts, min_clearance=clearance, turning_per_m=turn,
                      heading_rate_rms=h,
                      speed_change_rms=0.1, final_distance=0.1 if ok else 2.0)
-    z = np.zeros((1, 3))
-    return ch.TrialResult(seed, "spa", "exact", outcome, m, np.zeros(1), z, z, z, (), empty_layout(),
-                          TrialParams())
+    from dataclasses import asdict
+
+    return {"key": f"spa/{seed}", "config_hash": "x", "status": "ok", "tag": "", "seed": seed,
+            "method": "spa", "perception": "exact", "outcome": outcome, "metrics": asdict(m)}
 
 
 def test_aggregation_against_hand_computed_values():
@@ -276,65 +263,99 @@ def test_aggregation_against_hand_computed_values():
 
 def test_table_files_hold_our_numbers_and_the_papers(tmp_path):
     trials = [_fake(0, "success", 18.0, 4.6), _fake(1, "contact", 7.0, 1.0, contacts=1)]
-    table = table_from_results(trials, methods=("spa",))
+    table = table_from_rows(trials, RunConfig(), methods=("spa",))
     paths = write_table2(table, tmp_path)
     rows = list(csv.DictReader(paths["csv"].open()))
     assert rows[0]["method"] == "spa" and float(rows[0]["success_rate"]) == 0.5
     assert float(rows[0]["paper_success_rate"]) == 0.95 and float(rows[0]["paper_time"]) == 19.0
     md = paths["markdown"].read_text()
     assert "50 % [" in md and "95 % (n=20)" in md and "4.75" in md
-    assert paths["trajectories"].stat().st_size > 1000 and paths["success"].stat().st_size > 1000
     assert len(list(csv.DictReader(paths["trials"].open()))) == 2
+    assert "config_hash:" in paths["config"].read_text()
 
 
 def test_success_rate_is_never_rounded_up_to_100():
     from omnilab.table2 import table2_markdown
 
     trials = [_fake(i, "success", 18.0, 4.6) for i in range(199)] + [_fake(199, "contact", 7.0, 1.0, contacts=1)]
-    md = table2_markdown(table_from_results(trials, methods=("spa",)))
+    md = table2_markdown(table_from_rows(trials, RunConfig(), methods=("spa",)))
     assert "| 99.5 % [97, 100] (199/200) |" in md  # Wilson: [97.2, 99.9] %
     assert "| 0.5 / 0 / 0 / 0 % |" in md  # one contact in 200: not rounded down to 0
 
 
 def test_trial_params_validate_by_name():
-    with pytest.raises(ValueError, match="latency"):
-        TrialParams(latency=-0.1)
-    with pytest.raises(ValueError, match="perception"):
-        run_trial(empty_layout(), "straight", "lidar", FAST)  # type: ignore[arg-type]
-    assert Pose2  # noqa: B018 (used by the module under test)
+    from omnilab.params import ParamsError
+    from omnilab.runfile import TimingParams, TrialParams
+
+    with pytest.raises(ParamsError, match="latency"):
+        TimingParams(latency=-0.1)
+    with pytest.raises(ParamsError, match="perception"):
+        RunConfig(perception="lidar")  # type: ignore[arg-type]
+    with pytest.raises(ParamsError, match="localisation"):
+        TrialParams(localisation="gps")  # type: ignore[arg-type]
 
 
-def test_speed_sweep_sets_the_limit_and_every_methods_cruise_speed():
-    from omnilab.planning.methods import load_method_params
-
-    points = ch.speed_sweep((0.25, 1.0))
-    assert [label for label, _ in points] == ["speed=0.25", "speed=1"]
-    fast = points[1][1]
-    assert fast.max_speed == 1.0 and fast.cruise_speed == 1.0
-    spa = load_method_params("spa")
-    changed = ch.with_speed(spa, 0.7)
-    assert changed.idwa.speed == 0.7 and changed.apf.speed == 0.7
-    assert changed.idwa.far_distance == spa.idwa.far_distance  # nothing else moves
-    jobs = ch.sweep_jobs(points, ("spa", "apf"), (1, 2))
-    assert len(jobs) == 8 and {j.tag for j in jobs} == {"speed=0.25", "speed=1"}
+def test_one_speed_sets_the_limit_and_every_cruise_speed_of_the_method():
+    spa = RunConfig(method="spa", speed=0.7)
+    assert spa.limits.max_speed == 0.7
+    assert spa.planner.idwa.speed == 0.7 and spa.planner.apf.speed == 0.7
+    assert spa.planner.idwa.far_distance == RunConfig().planner.idwa.far_distance  # nothing else moves
+    planner = spa.build_planner()
+    assert planner.limits.max_speed == 0.7
+    # ... and reaches the trial: a faster run on the same layout arrives sooner.
+    slow, fast = (run_trial(cfg("spa", v, 90001, time_limit=60.0)) for v in (0.25, 0.5))
+    assert slow.success and fast.success and fast.metrics.time < 0.75 * slow.metrics.time
 
 
 def test_odometry_localisation_without_noise_follows_the_true_run():
-    true = run_trial(empty_layout(), "straight", "exact", FAST)
-    odo = run_trial(empty_layout(), "straight", "exact", FAST.replace(localisation="odometry"))
+    true = run_trial(FAST, layout=empty_layout())
+    odo = run_trial(cfg(time_limit=8.0, localisation="odometry"), layout=empty_layout())
     assert odo.outcome == "success"
     # Dead reckoning from quantised encoder counts drifts by well under a centimetre over 4 m.
     assert np.abs(odo.poses[-1, :2] - true.poses[-1, :2]).max() < 0.01
-    with pytest.raises(ValueError, match="localisation"):
-        TrialParams(localisation="gps")
+
+
+def test_odometry_localisation_gives_the_planner_the_odometry_velocity():
+    from omnilab.loop import Hook
+
+    class Velocities(Hook):
+        def __init__(self):
+            self.seen = []
+
+        def step(self, step):
+            self.seen.append(np.array(step.tick.velocity_robot))
+
+    hook = Velocities()
+    odo = run_trial(cfg(time_limit=3.0, localisation="odometry", odometry_count_noise=3.0), layout=empty_layout(),
+                    hooks=[hook])
+    seen = np.array(hook.seen)
+    # The believed velocity is the encoders' (noisy counts), not the simulator's true one...
+    t = odo.v_world[: len(seen), 0]
+    assert not np.array_equal(seen[5:, 0], t[5:])
+    # ... and still close to it once moving at 1 m/s (count noise of 3 counts in 0.05 s).
+    assert np.abs(seen[-10:, 0] - 1.0).max() < 0.1
 
 
 def test_sweep_tables_hold_only_their_own_points_trials():
     from omnilab.table2 import sweep
 
-    points = [("slow", FAST.replace(max_speed=0.5)), ("fast", FAST)]
-    tables = sweep(points, ("straight",), seeds=(1, 2), workers=1)
+    tables = sweep(FAST, [("slow", [("speed", 0.5)]), ("fast", [("speed", 1.0)])], ("straight",), seeds=(1, 2),
+                   workers=1)
     assert [label for label, _ in tables] == ["slow", "fast"]
-    for (_, p), (_, t) in zip(points, tables):
-        assert [r.seed for r in t.results("straight")] == [1, 2]
-        assert all(r.params == p for r in t.results("straight"))
+    for speed, (_, t) in zip((0.5, 1.0), tables):
+        assert sorted(int(r["seed"]) for r in t.trials) == [1, 2]
+        assert t.config.speed == speed
+    # Straight at the goal hits the same box on each seed; at twice the speed, sooner.
+    slow, fast = ([r["metrics"]["time"] for r in sorted(t.trials, key=lambda r: r["seed"])] for _, t in tables)
+    assert all(s > f + 0.2 for s, f in zip(slow, fast))
+
+
+def test_table2_on_two_workers_equals_one_worker():
+    one = table2(FAST, ("straight", "apf"), seeds=(5, 1, 3), workers=1)
+    two = table2(FAST, ("straight", "apf"), seeds=(5, 1, 3), workers=2)
+    key = lambda r: r["key"]  # noqa: E731
+    a, b = sorted(one.trials, key=key), sorted(two.trials, key=key)
+    assert [r["key"] for r in a] == [r["key"] for r in b]
+    same = json.dumps  # NaN == NaN in their text
+    assert all(same(x["metrics"]) == same(y["metrics"]) and x["outcome"] == y["outcome"] for x, y in zip(a, b))
+    assert [j.key for j in trial_jobs(FAST, ("straight",), (5, 1))] == ["|straight|exact|5", "|straight|exact|1"]

@@ -14,7 +14,6 @@ apf:
   alpha: 1.0
   beta_omni: 1.0
   safe_distance: 0.6
-  speed: 0.25
   form: paper
   repulsion: closest
   boundary_gain: 1.0

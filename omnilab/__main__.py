@@ -1,0 +1,5 @@
+"""``python -m omnilab`` is the ``omnilab`` command."""
+
+from omnilab.cli import main
+
+raise SystemExit(main())

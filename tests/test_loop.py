@@ -1,0 +1,98 @@
+"""The run loop on a scripted source: what it plans on, what the sink and hooks get, how it ends."""
+
+import numpy as np
+import pytest
+
+from omnilab.loop import Frame, Hook, NullSink, Tick, run_loop
+from omnilab.pipeline import Pipeline
+from omnilab.planning.base import STOP, VelocityLimits
+from omnilab.planning.baselines import GoStraight
+from omnilab.scan import Scan
+
+
+class Script:
+    """A source that hands out ``frames[k]`` (or None) at tick k, then ends."""
+
+    outcome = None
+
+    def __init__(self, frames):
+        self.frames = frames
+        self.k = 0
+
+    def next(self):
+        if self.k == len(self.frames):
+            self.outcome = "end of script"
+            return None
+        t = Tick(self.k, 0.1 * self.k, self.frames[self.k], np.array([2.0, 0.0]), np.zeros(3), 0.1)
+        self.k += 1
+        return t
+
+
+class Sink:
+    outcome = None
+
+    def __init__(self, stop_after=None):
+        self.commands = []
+        self.stop_after = stop_after
+
+    def apply(self, command, tick):
+        self.commands.append(command)
+        if self.stop_after is not None and len(self.commands) == self.stop_after:
+            self.outcome = "sink said so"
+            return True
+        return False
+
+
+class Seen(Hook):
+    def __init__(self):
+        self.calls = []
+
+    def start(self, info):
+        self.calls.append(("start", info.source))
+
+    def step(self, step):
+        self.calls.append(("step", step.tick.index, step.new_frame, None if step.result is None else step.result.scan))
+
+    def end(self, summary):
+        self.calls.append(("end", summary.outcome, summary.ticks, summary.frames))
+
+
+def scan(r: float) -> Scan:
+    return Scan.from_ranges(np.full(8, r))
+
+
+def test_stop_before_the_first_frame_then_replan_on_the_last_scan():
+    a, b = Frame(scan(1.0), 0, 0.0, 0.0), Frame(scan(2.0), 1, 0.2, 0.2)
+    source, sink, hook = Script([None, a, a, b]), Sink(), Seen()
+    summary = run_loop(source, Pipeline(GoStraight(limits=VelocityLimits(max_speed=0.5))), sink, [hook])
+    assert sink.commands[0] == STOP
+    assert all(c.vx == pytest.approx(0.5) for c in sink.commands[1:])
+    steps = [c for c in hook.calls if c[0] == "step"]
+    assert [s[2] for s in steps] == [False, True, False, True]  # frame a is new once, b once
+    assert steps[2][3] is steps[1][3]  # tick 2 re-plans on tick 1's scan
+    assert hook.calls[0] == ("start", "Script") and hook.calls[-1] == ("end", "end of script", 4, 2)
+    assert (summary.outcome, summary.ticks, summary.frames) == ("end of script", 4, 2)
+
+
+def test_the_sink_ends_the_run_and_its_word_wins():
+    f = Frame(scan(1.0), 0, 0.0, 0.0)
+    sink = Sink(stop_after=2)
+    summary = run_loop(Script([f] * 5), Pipeline(GoStraight()), sink)
+    assert len(sink.commands) == 2 and summary.outcome == "sink said so"
+    assert run_loop(Script([f]), Pipeline(GoStraight()), NullSink()).outcome == "end of script"
+
+
+def test_hooks_see_the_end_when_the_planner_raises():
+    class Broken:
+        name, limits = "broken", VelocityLimits()
+
+        def reset(self):
+            pass
+
+        def step(self, *args):
+            raise RuntimeError("planner bug")
+
+    hook = Seen()
+    with pytest.raises(RuntimeError, match="planner bug"):
+        run_loop(Script([Frame(scan(1.0), 0, 0.0, 0.0)]), Pipeline(Broken()), Sink(), [hook])
+    assert hook.calls[-1] == ("end", "interrupted", 0, 0)

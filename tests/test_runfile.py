@@ -1,0 +1,73 @@
+"""Run files: one file describes a run; overrides, grids, the one speed, hashes."""
+
+import pytest
+
+from omnilab.params import ParamsError
+from omnilab.runfile import RunConfig, config_hash, grid, load_run_config, parse_set, resolve_key
+
+
+def test_a_saved_run_loads_back_to_the_same_configuration(tmp_path):
+    cfg = RunConfig(method="dwa_apf", speed=0.6, perception="camera").with_seed(12).updated(
+        ("dwa.predict_time", 2.0), latency=0.05, range_noise=0.01)
+    for suffix in (".yaml", ".json"):
+        back = load_run_config(cfg.save(tmp_path / f"run{suffix}"))
+        assert back.to_dict() == cfg.to_dict() and config_hash(back) == config_hash(cfg)
+    assert cfg.planner.dwa.predict_time == 2.0 and cfg.timing.latency == 0.05 and cfg.noise.range_noise == 0.01
+    assert config_hash(cfg) != config_hash(cfg.with_seed(13))
+
+
+def test_a_partial_planner_section_is_merged_over_the_packaged_file(tmp_path):
+    path = tmp_path / "run.yaml"
+    path.write_text("method: spa\nplanner:\n  idwa:\n    far_distance: 3.0\n")
+    cfg = load_run_config(path)
+    packaged = RunConfig(method="spa").planner
+    assert cfg.planner.idwa.far_distance == 3.0
+    assert cfg.planner.idwa.align_gain == packaged.idwa.align_gain == 2.0  # from spa.yaml, not the default 0
+    assert cfg.planner.apf == packaged.apf
+
+
+def test_override_keys_resolve_to_their_sections():
+    assert resolve_key("idwa.far_distance", "spa") == ["planner", "idwa", "far_distance"]
+    assert resolve_key("dwa.alpha", "dwa_apf") == ["planner", "dwa", "alpha"]
+    assert resolve_key("latency", "spa") == ["timing", "latency"]
+    assert resolve_key("time_limit", "spa") == ["trial", "time_limit"]
+    assert resolve_key("dropout", "spa") == ["noise", "dropout"]
+    assert resolve_key("layout.seed", "spa") == ["layout", "seed"]
+    with pytest.raises(ParamsError, match="idwa.far_distance: no such field"):
+        resolve_key("idwa.far_distance", "apf")  # the APF has no IDWA
+
+
+def test_the_speed_is_set_once():
+    cfg = RunConfig(speed=0.8)
+    assert cfg.limits.max_speed == 0.8 and cfg.planner.idwa.speed == 0.8 and cfg.planner.apf.speed == 0.8
+    assert "max_speed" not in cfg.to_dict()["limits"] and "speed" not in cfg.to_dict()["planner"]["idwa"]
+    assert load_run_config(sets=["apf.speed=0.25"]).speed == 0.25  # the same value is no conflict
+    for bad in ("apf.speed=0.5", "limits.max_speed=0.5"):
+        with pytest.raises(ParamsError, match="the speed is set once"):
+            load_run_config(sets=[bad])
+
+
+def test_a_grid_is_every_combination_in_order():
+    points = grid(["speed=0.25,0.5", "idwa.near_distance=0.6,0.7,0.85"])
+    assert [label for label, _ in points] == [
+        "speed=0.25,idwa.near_distance=0.6", "speed=0.25,idwa.near_distance=0.7",
+        "speed=0.25,idwa.near_distance=0.85", "speed=0.5,idwa.near_distance=0.6",
+        "speed=0.5,idwa.near_distance=0.7", "speed=0.5,idwa.near_distance=0.85"]
+    assert points[4][1] == [("speed", 0.5), ("idwa.near_distance", 0.7)]
+    assert parse_set("trial.localisation=odometry") == ("trial.localisation", ["odometry"])
+    assert parse_set("idwa.deflection=atan,square") == ("idwa.deflection", ["atan", "square"])
+    with pytest.raises(ParamsError, match="KEY=VALUE"):
+        parse_set("speed")
+    with pytest.raises(ParamsError, match="one value expected"):
+        load_run_config(sets=["speed=0.25,0.5"])
+
+
+def test_a_calibration_file_in_a_run_file_is_read_relative_to_it(tmp_path):
+    from omnilab.calibration import load_calibration
+
+    cal = load_calibration().replace(cx=301.0)
+    cal.save(tmp_path / "mine.json")
+    (tmp_path / "run.yaml").write_text("perception: camera\ncalibration: mine.json\n")
+    cfg = load_run_config(tmp_path / "run.yaml")
+    assert cfg.calibration.cx == 301.0
+    assert cfg.build_vision().cal.cx == 301.0
