@@ -62,8 +62,11 @@ STOP = Command()
 def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> Command:
     """Clamp (vx, vy, omega) into ``limits``; anything non-finite becomes a stop.
 
-    Three numbers: plain floats and :mod:`math` (numpy only to accept any 3-element input); the
-    speed norm is ``np.hypot``'s, so results are bit-identical to the array form."""
+    The one limiter: every command a planner gives out passes here. It is exact at the limit:
+    ``hypot(vx, vy) <= max_speed`` holds in floating point (scaling by ``max_speed / speed`` can
+    leave the norm one ulp above; then both components step one ulp towards zero until it does
+    not). Three numbers: plain floats and :mod:`math` (numpy only to accept any 3-element input);
+    the speed norm is ``np.hypot``'s, as in the planners' array forms."""
     if isinstance(v, Command):
         vx, vy, omega = v.vx, v.vy, v.omega
     else:
@@ -74,6 +77,8 @@ def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> C
     if speed > limits.max_speed:
         scale = limits.max_speed / speed
         vx, vy = vx * scale, vy * scale
+        while float(np.hypot(vx, vy)) > limits.max_speed:  # at most a step or two
+            vx, vy = math.nextafter(vx, 0.0), math.nextafter(vy, 0.0)
     return Command(vx, vy, min(max(omega, -limits.max_omega), limits.max_omega))
 
 
