@@ -1,0 +1,130 @@
+"""One tick's pipeline decision as plain data: what a recording stores and what a diff compares.
+
+:func:`decision_record` reads the debug records the planners return (nothing is recomputed):
+
+- ``command``: (vx m/s, vy m/s, omega rad/s), what the pipeline handed the sink;
+- ``heading``: rad, robot frame, the direction finally chosen: IDWA's ``theta_Vnew`` (Eq. 14)
+  for SPA, the protected velocity's direction for the APF methods, the command's for the DWA;
+- ``headings``: every heading the method computed on the way (target ``theta_V``, window I's,
+  window II's, IDWA's ``theta_Vnew``, the protected velocity's, the command's);
+- ``areas``: for the IDWA, the free area chosen in each dynamic window (first line index,
+  number of lines, first/last angle rad, width m: Eq. 11's chord) or None when none was chosen;
+- ``limits_met``: which limits shaped the command this tick (``"max_speed"``, ``"max_omega"``,
+  ``"accel_window"``) and ``fallback``: the IDWA's fallback, "frame unusable", "no frame yet";
+- ``nearest``: m, the nearest obstacle on the scan (``null`` when nothing is seen).
+
+Every float is kept exactly (the JSON round trip of :mod:`omnilab.recording.schema` is exact),
+so decisions of a replay compare bit for bit with the recorded ones.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from omnilab.recording.schema import num, nums
+
+COMPARED = ("command", "heading", "headings", "areas")  # what "the same decision" means
+
+
+def _area(window: Any) -> dict[str, Any] | None:
+    if window is None or window.chosen < 0:
+        return None
+    a = window.areas[window.chosen]
+    return {"start": int(a.start), "n_lines": int(a.n_lines), "first_angle": num(a.first_angle),
+            "last_angle": num(a.last_angle), "width": num(a.width), "heading": num(a.heading)}
+
+
+def _direction(v: Any) -> float | None:
+    vx, vy = float(v[0]), float(v[1])
+    return math.atan2(vy, vx) if (vx or vy) else None
+
+
+def decision_record(tick_index: int, frame_index: int | None, command: Any, result: Any,
+                    limits: Any = None, dt: float | None = None,
+                    velocity: Any = None) -> dict[str, Any]:
+    """The decision of one tick as a JSON-ready dict (see the module docstring).
+
+    ``command``: the Command handed to the sink; ``result``: the PipelineResult (None before the
+    first usable frame); ``limits``: the planner's VelocityLimits (to say which ones were met);
+    ``dt`` s and ``velocity`` (3,) the tick's period and velocity (for the acceleration window).
+    """
+    cmd = [float(command.vx), float(command.vy), float(command.omega)]
+    out: dict[str, Any] = {"tick": int(tick_index), "frame": frame_index, "command": cmd,
+                           "method": "", "heading": _direction(cmd), "headings": {}, "areas": {},
+                           "limits_met": [], "fallback": "", "ok": True, "nearest": None}
+    if result is None:
+        out["fallback"] = "no frame yet"
+        return out
+    out["nearest"] = num(result.scan.nearest()[0])
+    out["timings"] = {k: float(v) for k, v in result.timings}
+    vision = result.vision
+    if vision is not None and not getattr(vision, "ok", True):
+        out["ok"] = False
+        out["fallback"] = "frame unusable"
+    debug = result.plan.debug
+    inner = getattr(debug, "inner", None)
+    idwa = inner if hasattr(inner, "theta_Vnew") else (debug if hasattr(debug, "theta_Vnew") else None)
+    headings: dict[str, float | None] = {}
+    if idwa is not None:
+        headings.update(target=num(idwa.theta_V), window1=num(idwa.window1.heading),
+                        window2=num(idwa.window2.heading), theta_Vnew=num(idwa.theta_Vnew))
+        out["areas"] = {"I": _area(idwa.window1), "II": _area(idwa.window2)}
+        out["fallback"] = out["fallback"] or idwa.fallback
+        out["heading"] = num(idwa.theta_Vnew)
+        out["method"] = "idwa"
+    if hasattr(debug, "v_protected"):
+        headings["protected"] = _direction(debug.v_protected)
+        headings["proposed"] = _direction(debug.v_new)
+        out["method"] = "spa" if idwa is not None else "dwa_apf"
+        if idwa is None:
+            out["heading"] = headings["protected"]
+        out["local_minimum"] = bool(debug.apf.local_minimum)
+    elif hasattr(debug, "local_minimum"):  # the APF alone
+        headings["protected"] = _direction(debug.velocity)
+        out["heading"] = headings["protected"]
+        out["method"] = "apf"
+        out["local_minimum"] = bool(debug.local_minimum)
+    elif hasattr(debug, "braking"):  # the DWA alone
+        out["method"] = "dwa"
+        out["dwa_chosen"] = int(debug.chosen)
+        if debug.braking:
+            out["fallback"] = out["fallback"] or f"braking: {debug.reason}"
+    elif isinstance(debug, str):
+        out["fallback"] = out["fallback"] or debug
+    headings["command"] = _direction(cmd)
+    out["headings"] = headings
+    out["limits_met"] = limits_met(cmd, debug, limits, dt, velocity)
+    return out
+
+
+def limits_met(cmd: list[float], debug: Any, limits: Any, dt: float | None, velocity: Any) -> list[str]:
+    """Which limits the command sits on: its speed at ``max_speed``, its yaw rate at
+    ``max_omega``, its change from ``velocity`` at ``max_accel * dt`` (to 1e-9 relative)."""
+    if limits is None:
+        return []
+    out = []
+    speed = math.hypot(cmd[0], cmd[1])
+    if speed > 0 and abs(speed - limits.max_speed) <= 1e-9 * limits.max_speed:
+        out.append("max_speed")
+    if cmd[2] and abs(abs(cmd[2]) - limits.max_omega) <= 1e-9 * limits.max_omega:
+        out.append("max_omega")
+    if dt is not None and velocity is not None:
+        v = np.asarray(velocity, dtype=float)
+        lim = limits.max_accel * dt
+        if lim > 0 and abs(math.hypot(cmd[0] - v[0], cmd[1] - v[1]) - lim) <= 1e-9 * max(lim, 1e-12):
+            out.append("accel_window")
+    return out
+
+
+def same_decision(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Bit-for-bit equality of what :data:`COMPARED` names."""
+    return all(a.get(k) == b.get(k) for k in COMPARED)
+
+
+def scan_lists(scan: Any) -> dict[str, Any]:
+    """A Scan as JSON-ready lists (inf as None)."""
+    return {"angles": nums(scan.angles), "ranges": nums(scan.ranges), "boundary": nums(scan.boundary),
+            "max_range": float(scan.max_range), "scan_time": float(scan.time)}

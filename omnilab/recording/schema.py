@@ -1,0 +1,295 @@
+"""The file format of a recorded run: an MCAP file, its channels and their schemas.
+
+What a viewer (Foxglove, Rerun's ``rerun mcap convert``, ROS 2 tooling) understands is written in
+Foxglove's well-known protobuf schemas; what only omnilab knows goes in its own channels, JSON
+messages with a declared JSON schema (``jsonschema`` encoding), so any MCAP reader can decode them.
+
+=======================  ==========================  ==========================================
+topic                    schema                      one message ...
+=======================  ==========================  ==========================================
+``/camera/image``        ``foxglove.RawImage``       per camera frame: lossless BGR (``bgr8``);
+                                                     the MCAP ``sequence`` is the frame index
+``/scan``                ``foxglove.LaserScan``      per frame: the scan the planner saw (m)
+``/robot/pose``          ``foxglove.PoseInFrame``    per tick: the pose in the ``field`` frame
+``/robot/path``          ``foxglove.PosesInFrame``   at the end: the whole path
+``/omnilab/config``      ``omnilab.Config``          at the start: the effective configuration
+``/omnilab/calibration`` ``omnilab.Calibration``     at the start: the calibration vision used
+``/omnilab/layout``      ``omnilab.Layout``          at the start (simulator runs): obstacles
+``/omnilab/frame``       ``omnilab.Frame``           per frame: index, times; exact-mode scans
+``/omnilab/tick``        ``omnilab.Tick``            per tick: times, goal, velocity, pose,
+                                                     encoder counts, IMU yaw
+``/omnilab/decision``    ``omnilab.Decision``        per tick: the pipeline's decision
+``/omnilab/sent``        ``omnilab.Sent``            per tick: what was sent to the base
+``/omnilab/end``         ``omnilab.End``             at a clean stop: outcome, drops, counts
+=======================  ==========================  ==========================================
+
+Times: MCAP ``log_time`` is the run's clock in nanoseconds (simulated time from 0 in the
+simulator, the robot's monotonic clock from the start of the run on the robot); the wall-clock
+start is in the ``omnilab`` metadata record. Units are SI (m, s, rad). Distances that are
+infinite ("nothing seen") are written as JSON ``null``; every other float is written with
+Python's shortest round-trip representation, so a number read back is bit-identical.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+PROFILE = "omnilab"
+FORMAT_VERSION = 1
+
+CAMERA = "/camera/image"
+SCAN = "/scan"
+POSE = "/robot/pose"
+PATH = "/robot/path"
+CONFIG = "/omnilab/config"
+CALIBRATION = "/omnilab/calibration"
+LAYOUT = "/omnilab/layout"
+FRAME = "/omnilab/frame"
+TICK = "/omnilab/tick"
+DECISION = "/omnilab/decision"
+SENT = "/omnilab/sent"
+END = "/omnilab/end"
+
+WORLD_FRAME = "field"  # Foxglove frame_id of the world (field) frame
+ROBOT_FRAME = "robot"
+CAMERA_FRAME = "camera"
+
+_NUM = {"type": ["number", "null"]}
+_VEC = {"type": "array", "items": _NUM}
+_OBJ = {"type": "object"}
+_POSE = {"type": ["array", "null"], "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+         "description": "(x m, y m, theta rad) in the field frame"}
+
+JSON_SCHEMAS: dict[str, dict[str, Any]] = {
+    "omnilab.Config": {
+        "title": "omnilab.Config", "type": "object",
+        "description": "The effective configuration of the run: enough to rerun it.",
+        "properties": {"source": {"type": "string"}, "method": {"type": "string"},
+                       "config": _OBJ, "config_hash": {"type": "string"},
+                       "format_version": {"type": "integer"}},
+        "required": ["source", "config"],
+    },
+    "omnilab.Calibration": {
+        "title": "omnilab.Calibration", "type": "object",
+        "description": "omnilab.calibration.Calibration.to_dict(): mirror model, image size (px), centre.",
+    },
+    "omnilab.Layout": {
+        "title": "omnilab.Layout", "type": "object",
+        "description": "omnilab.sim.field.Layout.to_dict(): obstacle centres (m), yaw (rad), field.",
+    },
+    "omnilab.Frame": {
+        "title": "omnilab.Frame", "type": "object",
+        "description": "One frame of the source. kind 'image': the pixels are on /camera/image with "
+                       "MCAP sequence = index; kind 'scan': the scan is here (ranges m, null = nothing seen).",
+        "properties": {"index": {"type": "integer"}, "kind": {"enum": ["image", "scan"]},
+                       "capture_time": {"type": "number"}, "usable_time": {"type": "number"},
+                       "ranges": _VEC, "boundary": _VEC, "angles": _VEC, "max_range": _NUM,
+                       "width": {"type": "integer"}, "height": {"type": "integer"}},
+        "required": ["index", "kind", "capture_time", "usable_time"],
+    },
+    "omnilab.Tick": {
+        "title": "omnilab.Tick", "type": "object",
+        "description": "One control tick: what the source handed the pipeline.",
+        "properties": {"index": {"type": "integer"}, "time": {"type": "number"},
+                       "frame": {"type": ["integer", "null"]}, "new_frame": {"type": "boolean"},
+                       "capture_time": _NUM, "usable_time": _NUM,
+                       "goal_robot": _VEC, "velocity_robot": _VEC, "period": {"type": "number"},
+                       "pose": _POSE, "truth": _POSE,
+                       "encoders": {"type": ["array", "null"]}, "imu_yaw": _NUM},
+        "required": ["index", "time", "frame", "goal_robot", "velocity_robot", "period"],
+    },
+    "omnilab.Decision": {
+        "title": "omnilab.Decision", "type": "object",
+        "description": "One tick's pipeline decision (omnilab.recording.decision).",
+        "properties": {"tick": {"type": "integer"}, "frame": {"type": ["integer", "null"]},
+                       "command": _VEC, "method": {"type": "string"}, "heading": _NUM,
+                       "headings": _OBJ, "areas": _OBJ, "limits_met": {"type": "array"},
+                       "fallback": {"type": "string"}, "ok": {"type": "boolean"},
+                       "nearest": _NUM, "timings": _OBJ},
+        "required": ["tick", "command"],
+    },
+    "omnilab.Sent": {
+        "title": "omnilab.Sent", "type": "object",
+        "description": "What was handed to the base at a tick (robot frame, m/s and rad/s).",
+        "properties": {"tick": {"type": "integer"}, "time": {"type": "number"},
+                       "command": _VEC, "command_wall": {"type": "number"}, "wire": {}},
+        "required": ["tick", "time", "command"],
+    },
+    "omnilab.End": {
+        "title": "omnilab.End", "type": "object",
+        "description": "How the run and the recording ended.",
+        "properties": {"outcome": {"type": "string"}, "ticks": {"type": "integer"},
+                       "frames": {"type": "integer"}, "wall_time": {"type": "number"},
+                       "dropped_ticks": {"type": "integer"}, "dropped_frames": {"type": "integer"},
+                       "dropped_tick_indices": {"type": "array"}, "written_ticks": {"type": "integer"},
+                       "written_frames": {"type": "integer"}, "error": {"type": "string"}},
+        "required": ["outcome", "dropped_ticks"],
+    },
+}
+
+OMNILAB_CHANNELS = {CONFIG: "omnilab.Config", CALIBRATION: "omnilab.Calibration",
+                    LAYOUT: "omnilab.Layout", FRAME: "omnilab.Frame", TICK: "omnilab.Tick",
+                    DECISION: "omnilab.Decision", SENT: "omnilab.Sent", END: "omnilab.End"}
+FOXGLOVE_CHANNELS = {CAMERA: "foxglove.RawImage", SCAN: "foxglove.LaserScan",
+                     POSE: "foxglove.PoseInFrame", PATH: "foxglove.PosesInFrame"}
+
+
+# ----------------------------------------------------------------------------- JSON encoding
+
+
+def num(x: float) -> float | None:
+    """A float for JSON: non-finite becomes None (read back as inf by :func:`unnum`)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def nums(a: Any) -> list[float | None]:
+    """A float array for JSON, inf/NaN as None."""
+    arr = np.asarray(a, dtype=float).ravel()
+    if np.isfinite(arr).all():
+        return arr.tolist()
+    return [v if math.isfinite(v) else None for v in arr.tolist()]
+
+
+def unnum(x: float | None) -> float:
+    return math.inf if x is None else float(x)
+
+
+def unnums(a: list[float | None] | None) -> NDArray[np.float64]:
+    if a is None:
+        return np.zeros(0)
+    return np.array([math.inf if v is None else v for v in a], dtype=float)
+
+
+def encode_json(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def decode_json(data: bytes) -> Any:
+    return json.loads(data)
+
+
+# ----------------------------------------------------------------------------- Foxglove protobuf
+
+
+def _descriptor_set(message_cls: Any) -> bytes:
+    """The FileDescriptorSet of a protobuf message class and its dependencies (an MCAP
+    ``protobuf`` schema)."""
+    from google.protobuf import descriptor_pb2
+
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd: Any) -> None:
+        if fd.name in seen:
+            return
+        seen.add(fd.name)
+        for dep in fd.dependencies:
+            add(dep)
+        fd.CopyToProto(fds.file.add())
+
+    add(message_cls.DESCRIPTOR.file)
+    return fds.SerializeToString()
+
+
+@cache
+def foxglove_classes() -> dict[str, Any]:
+    """Schema name -> protobuf message class of the Foxglove schemas used here."""
+    from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+    from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+    return {"foxglove.RawImage": RawImage, "foxglove.LaserScan": LaserScan,
+            "foxglove.PoseInFrame": PoseInFrame, "foxglove.PosesInFrame": PosesInFrame}
+
+
+def schema_data(name: str) -> tuple[str, bytes]:
+    """(schema encoding, schema bytes) of a schema name."""
+    if name in JSON_SCHEMAS:
+        return "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode()
+    return "protobuf", _descriptor_set(foxglove_classes()[name])
+
+
+def _stamp(msg: Any, t: float) -> None:
+    msg.timestamp.FromNanoseconds(to_ns(t))
+
+
+def to_ns(t: float) -> int:
+    """Seconds on the run's clock to MCAP nanoseconds (never negative)."""
+    return max(0, int(round(float(t) * 1e9)))
+
+
+def raw_image(image: NDArray[np.uint8], t: float) -> bytes:
+    """A (H, W, 3) uint8 BGR image as a ``foxglove.RawImage`` (``bgr8``, lossless)."""
+    h, w = image.shape[:2]
+    msg = foxglove_classes()["foxglove.RawImage"](
+        frame_id=CAMERA_FRAME, width=w, height=h, encoding="bgr8", step=3 * w,
+        data=np.ascontiguousarray(image).tobytes())
+    _stamp(msg, t)
+    return msg.SerializeToString()
+
+
+def decode_raw_image(data: bytes) -> NDArray[np.uint8]:
+    """A ``foxglove.RawImage`` back to (H, W, 3) uint8 BGR (bgr8, rgb8 and mono8 accepted)."""
+    msg = foxglove_classes()["foxglove.RawImage"]()
+    msg.ParseFromString(data)
+    return raw_to_bgr(msg.data, msg.width, msg.height, msg.step, msg.encoding)
+
+
+def raw_to_bgr(data: bytes, width: int, height: int, step: int, encoding: str) -> NDArray[np.uint8]:
+    """Raw image bytes (a ROS ``sensor_msgs/Image`` or a ``foxglove.RawImage``) to BGR uint8."""
+    channels = {"bgr8": 3, "rgb8": 3, "mono8": 1, "8uc1": 1, "8uc3": 3, "bgra8": 4, "rgba8": 4}
+    enc = encoding.lower()
+    if enc not in channels:
+        raise ValueError(f"image encoding {encoding!r} is not supported (use one of {', '.join(channels)})")
+    c = channels[enc]
+    buf = np.frombuffer(data, dtype=np.uint8)
+    step = step or width * c
+    if buf.size < step * height or step < width * c:
+        raise ValueError(f"image data has {buf.size} bytes, {width}x{height} {encoding} needs {step * height}")
+    img = buf[: step * height].reshape(height, step)[:, : width * c].reshape(height, width, c)
+    if enc in ("rgb8", "rgba8"):
+        img = img[:, :, 2::-1]
+    elif c == 4:
+        img = img[:, :, :3]
+    elif c == 1:
+        img = np.repeat(img, 3, axis=2)
+    return np.ascontiguousarray(img)
+
+
+def laser_scan(angles: NDArray[np.float64], ranges: NDArray[np.float64], t: float) -> bytes:
+    """A scan as a ``foxglove.LaserScan`` in the robot frame (evenly spaced lines from index 0)."""
+    n = len(ranges)
+    a0 = float(angles[0])
+    msg = foxglove_classes()["foxglove.LaserScan"](
+        frame_id=ROBOT_FRAME, start_angle=a0, end_angle=a0 + 2.0 * math.pi * (n - 1) / n,
+        ranges=np.asarray(ranges, dtype=float).tolist())
+    _stamp(msg, t)
+    return msg.SerializeToString()
+
+
+def _set_pose(p: Any, x: float, y: float, theta: float) -> None:
+    p.position.x, p.position.y, p.position.z = float(x), float(y), 0.0
+    p.orientation.z, p.orientation.w = math.sin(theta / 2.0), math.cos(theta / 2.0)
+
+
+def pose_in_frame(x: float, y: float, theta: float, t: float) -> bytes:
+    msg = foxglove_classes()["foxglove.PoseInFrame"](frame_id=WORLD_FRAME)
+    _stamp(msg, t)
+    _set_pose(msg.pose, x, y, theta)
+    return msg.SerializeToString()
+
+
+def poses_in_frame(poses: NDArray[np.float64], t: float) -> bytes:
+    msg = foxglove_classes()["foxglove.PosesInFrame"](frame_id=WORLD_FRAME)
+    _stamp(msg, t)
+    for x, y, th in np.asarray(poses, dtype=float).reshape(-1, 3):
+        _set_pose(msg.poses.add(), x, y, th)
+    return msg.SerializeToString()

@@ -1,0 +1,242 @@
+"""The recording format: written by omnilab, read back by omnilab and by tools not written here
+(the ``mcap`` library's own indexed reader and protobuf decoding, ``rerun mcap check`` and
+``rerun mcap convert``), cut short at random offsets, dropped ticks, bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from recording_support import record_glide
+
+from omnilab.planning.base import VelocityLimits
+from omnilab.recording import Recorder, RecordingError, read_recording
+from omnilab.recording import schema as S
+from omnilab.recording.replay import DecisionCollector
+from omnilab.recording.writer import RecorderError
+
+RERUN = shutil.which("rerun") or str(Path(os.sys.executable).with_name("rerun"))
+
+
+@pytest.fixture(scope="module")
+def camera_run(tmp_path_factory):
+    """A camera-mode recording with small chunks (many chunk boundaries to cut between)."""
+    path = tmp_path_factory.mktemp("rec") / "camera.mcap"
+    col = DecisionCollector(VelocityLimits())
+    src = record_glide(path, camera=True, hooks=(col,), chunk_size=64 * 1024, ticks=30)
+    return path, src, col
+
+
+@pytest.fixture(scope="module")
+def exact_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "exact.mcap"
+    col = DecisionCollector(VelocityLimits())
+    src = record_glide(path, camera=False, hooks=(col,))
+    return path, src, col
+
+
+def test_round_trip_is_exact(camera_run, exact_run):
+    """Images, scans, ticks and decisions read back are what the run handed the hooks, bit for bit."""
+    for path, src, col in (camera_run, exact_run):
+        rec = read_recording(path)
+        assert rec.complete and rec.lost_bytes == 0 and not rec.warnings
+        assert rec.frame_indices == sorted(src.fed)
+        for i, fed in src.fed.items():
+            if rec.kind == "camera":
+                assert np.array_equal(rec.image(i), fed)
+            else:
+                got = rec.scan(i)
+                assert np.array_equal(got.ranges, fed.ranges) and np.array_equal(got.boundary, fed.boundary)
+        assert rec.decisions == col.decisions
+        assert [t["index"] for t in rec.ticks] == list(range(len(col.decisions)))
+        assert rec.ticks[3]["encoders"] == [3, -3, 6]
+        assert rec.end["dropped_ticks"] == 0 and rec.end["outcome"] == "end"
+    assert read_recording(camera_run[0]).kind == "camera"
+    assert read_recording(exact_run[0]).kind == "exact"
+
+
+def _independent_chunk_ends(path: Path) -> list[tuple[int, int]]:
+    """(end offset, camera messages) of each chunk, from the mcap library's own summary index."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        cam = next(c.id for c in summary.channels.values() if c.topic == S.CAMERA)
+        out = []
+        for ci in summary.chunk_indexes:
+            f.seek(ci.chunk_start_offset + 1 + 8)  # opcode, record length
+            records = breakup_chunk(Chunk.read(ReadDataStream(f)))
+            n = sum(isinstance(r, Message) and r.channel_id == cam for r in records)
+            out.append((ci.chunk_start_offset + ci.chunk_length, n))
+    return out
+
+
+def test_truncated_file_reads_up_to_its_last_complete_chunk(camera_run, tmp_path):
+    """Cut at 25 random byte offsets: reading never fails, keeps exactly the camera frames of the
+    chunks that end before the cut (counted from the complete file's index by the mcap library),
+    every kept image is bit-identical, and it says how many bytes were lost."""
+    path, src, _ = camera_run
+    data = path.read_bytes()
+    chunk_ends = _independent_chunk_ends(path)
+    assert len(chunk_ends) >= 5
+    rng = np.random.default_rng(11)
+    cuts = sorted(set(rng.integers(len(S.PROFILE), len(data) - 1, size=25).tolist()))
+    for cut in cuts:
+        cut_path = tmp_path / f"cut_{cut}.mcap"
+        cut_path.write_bytes(data[:cut])
+        try:
+            rec = read_recording(cut_path)
+        except RecordingError as exc:  # cut inside the header or the schemas: nothing to read
+            assert cut < chunk_ends[0][0] and "no channels" in str(exc) or "not an omnilab" in str(exc)
+            continue
+        expected = sum(n for end, n in chunk_ends if end <= cut)
+        assert not rec.complete
+        assert len([i for i in rec.frame_indices if i in rec._images]) == expected, cut
+        assert rec.lost_bytes == cut - rec.readable_bytes and rec.lost_bytes >= 0
+        assert any("incomplete" in w for w in rec.warnings)
+        for i in rec.frame_indices[:3]:
+            if i in rec._images:
+                assert np.array_equal(rec.image(i), src.fed[i])
+        assert "INCOMPLETE" in rec.summary()
+
+
+def test_a_plain_mcap_reader_lists_the_channels_and_decodes_the_frames(camera_run):
+    """The mcap library's indexed reader with protobuf classes built from the file's own schema
+    (google.protobuf's message factory, no omnilab code) and the JSON schemas (jsonschema)."""
+    import jsonschema
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from mcap.reader import make_reader
+
+    path, src, _ = camera_run
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert {S.CAMERA, S.SCAN, S.POSE, S.TICK, S.DECISION, S.CONFIG, S.END} <= topics
+        images, decisions = [], 0
+        classes = {}
+        for schema, channel, msg in reader.iter_messages():
+            if schema.encoding == "protobuf":
+                if schema.id not in classes:
+                    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+                    pool = descriptor_pool.DescriptorPool()
+                    for fd in fds.file:
+                        pool.Add(fd)
+                    classes[schema.id] = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+                m = classes[schema.id].FromString(msg.data)
+                if channel.topic == S.CAMERA:
+                    assert m.encoding == "bgr8"
+                    images.append((msg.sequence, np.frombuffer(m.data, np.uint8).reshape(m.height, m.width, 3)))
+            else:
+                assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+                obj = json.loads(msg.data)
+                jsonschema.validate(obj, json.loads(schema.data))
+                decisions += channel.topic == S.DECISION
+    assert decisions == 30
+    assert [i for i, _ in images] == sorted(src.fed)
+    assert all(np.array_equal(img, src.fed[i]) for i, img in images)
+
+
+def _rerun(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, RERUN_ANALYTICS="off")
+    return subprocess.run([RERUN, *args], capture_output=True, text=True, timeout=120, env=env)
+
+
+def test_rerun_mcap_check_passes(camera_run, exact_run):
+    for path, _, _ in (camera_run, exact_run):
+        out = _rerun("mcap", "check", str(path))
+        assert out.returncode == 0, out.stderr
+        rows = [line.split() for line in out.stdout.splitlines() if line.split()[:1] in (["ok"], ["warn"], ["error"])]
+        assert {r[-2] for r in rows} >= {S.TICK, S.DECISION, S.POSE}
+        assert all(r[0] == "ok" and r[-1] == "—" for r in rows), out.stdout
+
+
+def test_rerun_mcap_convert_shows_the_camera_frames(camera_run, tmp_path):
+    """``rerun mcap convert`` makes an .rrd whose /camera/image entity holds every frame's pixels."""
+    from rerun.chunk import RrdReader
+
+    path, src, _ = camera_run
+    rrd = tmp_path / "camera.rrd"
+    out = _rerun("mcap", "convert", str(path), "-o", str(rrd))
+    assert out.returncode == 0, out.stderr
+    store = RrdReader(rrd).stream().collect()
+    frames = []
+    for chunk in store.stream():
+        if str(chunk.entity_path) != S.CAMERA or chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        buf = rb.column("Image:buffer")
+        fmt = rb.column("Image:format")
+        t = rb.column("message_log_time")
+        for k in range(rb.num_rows):
+            f = fmt[k].as_py()[0]
+            pixels = np.asarray(buf[k].as_py()[0], dtype=np.uint8).reshape(f["height"], f["width"], 3)
+            frames.append((t[k].as_py(), pixels))
+    frames.sort(key=lambda x: x[0])
+    fed = [src.fed[i] for i in sorted(src.fed)]
+    assert len(frames) == len(fed)
+    assert all(np.array_equal(p, img) for (_, p), img in zip(frames, fed))
+
+
+def test_full_queue_drops_visibly(tmp_path, monkeypatch):
+    """A writer slower than the loop: ticks are dropped, counted, reported, written into the file."""
+    slow = Recorder._write
+
+    def slow_write(self, item):
+        time.sleep(0.01)
+        slow(self, item)
+
+    monkeypatch.setattr(Recorder, "_write", slow_write)
+    path = tmp_path / "slow.mcap"
+    record_glide(path, camera=False, queue_size=1, ticks=40)
+    rec = read_recording(path)
+    dropped = rec.end["dropped_ticks"]
+    assert dropped > 0
+    assert len(rec.ticks) + dropped == 40
+    assert sorted({t["index"] for t in rec.ticks} | set(rec.end["dropped_tick_indices"])) == list(range(40))
+    assert rec.metadata["omnilab.end"]["dropped_ticks"] == str(dropped)
+    assert any("dropped" in w for w in rec.warnings)
+
+
+def test_reading_never_modifies_the_file(camera_run):
+    path = camera_run[0]
+    before = (hashlib.sha256(path.read_bytes()).hexdigest(), path.stat().st_mtime_ns)
+    rec = read_recording(path)
+    rec.image(rec.frame_indices[-1])
+    after = (hashlib.sha256(path.read_bytes()).hexdigest(), path.stat().st_mtime_ns)
+    assert before == after
+
+
+def test_bad_input_is_named(tmp_path, exact_run):
+    with pytest.raises(RecordingError, match="not found"):
+        read_recording(tmp_path / "nothing.mcap")
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello, this is not MCAP\n")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        read_recording(text)
+    # an MCAP file of someone else's: no omnilab channel, no camera
+    from mcap.writer import Writer
+
+    other = tmp_path / "other.mcap"
+    with open(other, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/chatter", "json", sid)
+        w.add_message(cid, 0, b"{}", 0)
+        w.finish()
+    with pytest.raises(RecordingError, match="not an omnilab recording.*/chatter"):
+        read_recording(other)
+    # refuses to overwrite a recording
+    with pytest.raises(RecorderError, match="refusing to overwrite"):
+        record_glide(exact_run[0], camera=False)
