@@ -72,7 +72,7 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
         "description": "The effective configuration of the run: enough to rerun it.",
         "properties": {"source": {"type": "string"}, "method": {"type": "string"},
                        "config": _OBJ, "config_hash": {"type": "string"},
-                       "format_version": {"type": "integer"}},
+                       "format_version": {"type": "integer"}, "notes": _OBJ},
         "required": ["source", "config"],
     },
     "omnilab.Calibration": {

@@ -71,12 +71,13 @@ class Recorder(Hook):
     ``queue_size``: ticks that may wait for the writer thread before new ones are dropped;
     ``chunk_period`` s: the longest a chunk stays open; ``chunk_size`` bytes: a chunk is also closed
     when it grows past this; ``limits``: the planner's VelocityLimits, to record which limits a
-    command met (default: taken from the run's configuration when it has them).
+    command met (default: taken from the run's configuration when it has them); ``notes``: plain
+    data kept beside the configuration (an importer's source).
     """
 
     def __init__(self, path: str | Path, *, queue_size: int = 64, chunk_period: float = 1.0,
                  chunk_size: int = 4 * 1024 * 1024, fsync: bool = True, overwrite: bool = False,
-                 limits: Any = None, compression: str = "zstd") -> None:
+                 limits: Any = None, compression: str = "zstd", notes: dict[str, Any] | None = None) -> None:
         if queue_size < 1:
             raise ValueError(f"queue_size must be >= 1, got {queue_size}")
         if not chunk_period > 0:
@@ -91,6 +92,7 @@ class Recorder(Hook):
         self.overwrite = bool(overwrite)
         self.limits = limits
         self.compression = compression
+        self.notes = dict(notes or {})
         self.dropped_ticks = 0
         self.dropped_frames = 0
         self.dropped_tick_indices: list[int] = []
@@ -142,6 +144,8 @@ class Recorder(Hook):
             self.limits = _limits_from_config(info.config)
         config = {"source": info.source, "method": info.method, "config": _plain(dict(info.config)),
                   "config_hash": info.config_hash, "format_version": S.FORMAT_VERSION}
+        if self.notes:
+            config["notes"] = _plain(self.notes)
         self._add(S.CONFIG, 0.0, S.encode_json(config))
         if info.calibration is not None:
             self._add(S.CALIBRATION, 0.0, S.encode_json(info.calibration.to_dict()))
