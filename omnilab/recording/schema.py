@@ -60,84 +60,86 @@ WORLD_FRAME = "field"  # Foxglove frame_id of the world (field) frame
 ROBOT_FRAME = "robot"
 CAMERA_FRAME = "camera"
 
-_NUM = {"type": ["number", "null"]}
-_VEC = {"type": "array", "items": _NUM}
-_OBJ = {"type": "object"}
-_POSE = {"type": ["array", "null"], "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
-         "description": "(x m, y m, theta rad) in the field frame"}
 
-JSON_SCHEMAS: dict[str, dict[str, Any]] = {
-    "omnilab.Config": {
-        "title": "omnilab.Config", "type": "object",
-        "description": "The effective configuration of the run: enough to rerun it.",
-        "properties": {"source": {"type": "string"}, "method": {"type": "string"},
-                       "config": _OBJ, "config_hash": {"type": "string"},
-                       "format_version": {"type": "integer"}, "notes": _OBJ},
-        "required": ["source", "config"],
-    },
-    "omnilab.Calibration": {
-        "title": "omnilab.Calibration", "type": "object",
-        "description": "omnilab.calibration.Calibration.to_dict(): mirror model, image size (px), centre.",
-    },
-    "omnilab.Layout": {
-        "title": "omnilab.Layout", "type": "object",
-        "description": "omnilab.sim.field.Layout.to_dict(): obstacle centres (m), yaw (rad), field.",
-    },
-    "omnilab.Frame": {
-        "title": "omnilab.Frame", "type": "object",
-        "description": "One frame of the source. kind 'image': the pixels are on /camera/image with "
-                       "MCAP sequence = index; kind 'scan': the scan is here (ranges m, null = nothing seen).",
-        "properties": {"index": {"type": "integer"}, "kind": {"enum": ["image", "scan"]},
-                       "capture_time": {"type": "number"}, "usable_time": {"type": "number"},
-                       "ranges": _VEC, "boundary": _VEC, "angles": _VEC, "max_range": _NUM,
-                       "width": {"type": "integer"}, "height": {"type": "integer"}},
-        "required": ["index", "kind", "capture_time", "usable_time"],
-    },
-    "omnilab.Tick": {
-        "title": "omnilab.Tick", "type": "object",
-        "description": "One control tick: what the source handed the pipeline.",
-        "properties": {"index": {"type": "integer"}, "time": {"type": "number"},
-                       "frame": {"type": ["integer", "null"]}, "new_frame": {"type": "boolean"},
-                       "capture_time": _NUM, "usable_time": _NUM,
-                       "goal_robot": _VEC, "velocity_robot": _VEC, "period": {"type": "number"},
-                       "pose": _POSE, "truth": _POSE,
-                       "encoders": {"type": ["array", "null"]}, "imu_yaw": _NUM},
-        "required": ["index", "time", "frame", "goal_robot", "velocity_robot", "period"],
-    },
-    "omnilab.Decision": {
-        "title": "omnilab.Decision", "type": "object",
-        "description": "One tick's pipeline decision (omnilab.recording.decision).",
-        "properties": {"tick": {"type": "integer"}, "frame": {"type": ["integer", "null"]},
-                       "command": _VEC, "method": {"type": "string"}, "heading": _NUM,
-                       "headings": _OBJ, "areas": _OBJ, "limits_met": {"type": "array"},
-                       "fallback": {"type": "string"}, "ok": {"type": "boolean"},
-                       "nearest": _NUM, "timings": _OBJ},
-        "required": ["tick", "command"],
-    },
-    "omnilab.Sent": {
-        "title": "omnilab.Sent", "type": "object",
-        "description": "What was handed to the base at a tick (robot frame, m/s and rad/s).",
-        "properties": {"tick": {"type": "integer"}, "time": {"type": "number"},
-                       "command": _VEC, "command_wall": {"type": "number"}, "wire": {}},
-        "required": ["tick", "time", "command"],
-    },
-    "omnilab.End": {
-        "title": "omnilab.End", "type": "object",
-        "description": "How the run and the recording ended.",
-        "properties": {"outcome": {"type": "string"}, "ticks": {"type": "integer"},
-                       "frames": {"type": "integer"}, "wall_time": {"type": "number"},
-                       "dropped_ticks": {"type": "integer"}, "dropped_frames": {"type": "integer"},
-                       "dropped_tick_indices": {"type": "array"}, "written_ticks": {"type": "integer"},
-                       "written_frames": {"type": "integer"}, "error": {"type": "string"}},
-        "required": ["outcome", "dropped_ticks"],
-    },
-}
+def json_schemas() -> dict[str, dict[str, Any]]:
+    """Schema name -> the JSON Schema of each omnilab channel (a fresh copy)."""
+    num_ = {"type": ["number", "null"]}
+    vec_ = {"type": "array", "items": num_}
+    obj_ = {"type": "object"}
+    pose_ = {"type": ["array", "null"], "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+             "description": "(x m, y m, theta rad) in the field frame"}
+    return {
+        "omnilab.Config": {
+            "title": "omnilab.Config", "type": "object",
+            "description": "The effective configuration of the run: enough to rerun it.",
+            "properties": {"source": {"type": "string"}, "method": {"type": "string"},
+                           "config": obj_, "config_hash": {"type": "string"},
+                           "format_version": {"type": "integer"}, "notes": obj_},
+            "required": ["source", "config"],
+        },
+        "omnilab.Calibration": {
+            "title": "omnilab.Calibration", "type": "object",
+            "description": "omnilab.calibration.Calibration.to_dict(): mirror model, image size (px), centre.",
+        },
+        "omnilab.Layout": {
+            "title": "omnilab.Layout", "type": "object",
+            "description": "omnilab.sim.field.Layout.to_dict(): obstacle centres (m), yaw (rad), field.",
+        },
+        "omnilab.Frame": {
+            "title": "omnilab.Frame", "type": "object",
+            "description": "One frame of the source. kind 'image': the pixels are on /camera/image with "
+                           "MCAP sequence = index; kind 'scan': the scan is here (ranges m, null = nothing seen).",
+            "properties": {"index": {"type": "integer"}, "kind": {"enum": ["image", "scan"]},
+                           "capture_time": {"type": "number"}, "usable_time": {"type": "number"},
+                           "ranges": vec_, "boundary": vec_, "angles": vec_, "max_range": num_,
+                           "width": {"type": "integer"}, "height": {"type": "integer"}},
+            "required": ["index", "kind", "capture_time", "usable_time"],
+        },
+        "omnilab.Tick": {
+            "title": "omnilab.Tick", "type": "object",
+            "description": "One control tick: what the source handed the pipeline.",
+            "properties": {"index": {"type": "integer"}, "time": {"type": "number"},
+                           "frame": {"type": ["integer", "null"]}, "new_frame": {"type": "boolean"},
+                           "capture_time": num_, "usable_time": num_,
+                           "goal_robot": vec_, "velocity_robot": vec_, "period": {"type": "number"},
+                           "pose": pose_, "truth": pose_,
+                           "encoders": {"type": ["array", "null"]}, "imu_yaw": num_},
+            "required": ["index", "time", "frame", "goal_robot", "velocity_robot", "period"],
+        },
+        "omnilab.Decision": {
+            "title": "omnilab.Decision", "type": "object",
+            "description": "One tick's pipeline decision (omnilab.recording.decision).",
+            "properties": {"tick": {"type": "integer"}, "frame": {"type": ["integer", "null"]},
+                           "command": vec_, "method": {"type": "string"}, "heading": num_,
+                           "headings": obj_, "areas": obj_, "limits_met": {"type": "array"},
+                           "fallback": {"type": "string"}, "ok": {"type": "boolean"},
+                           "nearest": num_, "timings": obj_},
+            "required": ["tick", "command"],
+        },
+        "omnilab.Sent": {
+            "title": "omnilab.Sent", "type": "object",
+            "description": "What was handed to the base at a tick (robot frame, m/s and rad/s).",
+            "properties": {"tick": {"type": "integer"}, "time": {"type": "number"},
+                           "command": vec_, "command_wall": {"type": "number"}, "wire": {}},
+            "required": ["tick", "time", "command"],
+        },
+        "omnilab.End": {
+            "title": "omnilab.End", "type": "object",
+            "description": "How the run and the recording ended.",
+            "properties": {"outcome": {"type": "string"}, "ticks": {"type": "integer"},
+                           "frames": {"type": "integer"}, "wall_time": {"type": "number"},
+                           "dropped_ticks": {"type": "integer"}, "dropped_frames": {"type": "integer"},
+                           "dropped_tick_indices": {"type": "array"}, "written_ticks": {"type": "integer"},
+                           "written_frames": {"type": "integer"}, "error": {"type": "string"}},
+            "required": ["outcome", "dropped_ticks"],
+        },
+    }
 
-OMNILAB_CHANNELS = {CONFIG: "omnilab.Config", CALIBRATION: "omnilab.Calibration",
-                    LAYOUT: "omnilab.Layout", FRAME: "omnilab.Frame", TICK: "omnilab.Tick",
-                    DECISION: "omnilab.Decision", SENT: "omnilab.Sent", END: "omnilab.End"}
-FOXGLOVE_CHANNELS = {CAMERA: "foxglove.RawImage", SCAN: "foxglove.LaserScan",
-                     POSE: "foxglove.PoseInFrame", PATH: "foxglove.PosesInFrame"}
+# topic -> schema name, in the order the channels are registered
+CHANNELS = ((CAMERA, "foxglove.RawImage"), (SCAN, "foxglove.LaserScan"), (POSE, "foxglove.PoseInFrame"),
+            (PATH, "foxglove.PosesInFrame"), (CONFIG, "omnilab.Config"), (CALIBRATION, "omnilab.Calibration"),
+            (LAYOUT, "omnilab.Layout"), (FRAME, "omnilab.Frame"), (TICK, "omnilab.Tick"),
+            (DECISION, "omnilab.Decision"), (SENT, "omnilab.Sent"), (END, "omnilab.End"))
 
 
 # ----------------------------------------------------------------------------- JSON encoding
@@ -212,8 +214,9 @@ def foxglove_classes() -> dict[str, Any]:
 
 def schema_data(name: str) -> tuple[str, bytes]:
     """(schema encoding, schema bytes) of a schema name."""
-    if name in JSON_SCHEMAS:
-        return "jsonschema", json.dumps(JSON_SCHEMAS[name]).encode()
+    schemas = json_schemas()
+    if name in schemas:
+        return "jsonschema", json.dumps(schemas[name]).encode()
     return "protobuf", _descriptor_set(foxglove_classes()[name])
 
 

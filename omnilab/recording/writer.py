@@ -99,6 +99,7 @@ class Recorder(Hook):
         self.written_ticks = 0
         self.written_frames = 0
         self.chunks_closed = 0
+        self.writer_cpu = 0.0  # s, CPU time the writer thread spent (serialising, compressing, writing)
         self.error: BaseException | None = None
         self.summary: RunSummary | None = None
         self._queue: queue.Queue = queue.Queue(maxsize=self.queue_size)
@@ -133,11 +134,11 @@ class Recorder(Hook):
         w = Writer(self._file, chunk_size=self.chunk_size, compression=comp)
         w.start(profile=S.PROFILE, library="omnilab")
         schema_ids: dict[str, int] = {}
-        for topic, name in {**S.FOXGLOVE_CHANNELS, **S.OMNILAB_CHANNELS}.items():
+        for topic, name in S.CHANNELS:
             if name not in schema_ids:
                 encoding, data = S.schema_data(name)
                 schema_ids[name] = w.register_schema(name, encoding, data)
-            enc = "json" if name in S.JSON_SCHEMAS else "protobuf"
+            enc = "json" if name.startswith("omnilab.") else "protobuf"
             self._channels[topic] = w.register_channel(topic, enc, schema_ids[name])
         self._writer = w
         if self.limits is None:
@@ -268,6 +269,13 @@ class Recorder(Hook):
         self.chunks_closed += 1
 
     def _run(self) -> None:
+        c0 = _time.thread_time()
+        try:
+            self._loop()
+        finally:
+            self.writer_cpu = _time.thread_time() - c0
+
+    def _loop(self) -> None:
         last_flush = _time.monotonic()
         pending = False
         while True:

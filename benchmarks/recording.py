@@ -1,0 +1,168 @@
+"""Recording and replay: what recording costs the control loop, what it drops, how big the files
+are, and how fast a camera-mode recording replays.
+
+1. **Control-loop cost**: the time :meth:`Recorder.step` takes in the loop's thread, per tick
+   (median and p99, ms), in a paced camera-mode run (20 Hz control, 15 fps camera) where the
+   loop also runs the real pipeline (vision + SPA) on each frame. Goal: at most 1 ms on average.
+2. **Frames dropped at 15 and at 90 fps on one core**: the process pinned to one CPU
+   (``os.sched_setaffinity``), one new camera frame per tick at that rate, the pipeline run on
+   each frame in the loop's thread, the writer thread on the same core; drops counted by the
+   recorder. 90 fps is the GC655 camera's maximum.
+3. **File size per minute** of camera-mode recording (15 fps, 20 Hz ticks), for the synthetic
+   camera's clean images and for images with sensor noise (std 2 grey levels), which compress
+   less: a real camera's frames are nearer the second figure.
+4. **Replay speed** in camera mode (decode + vision + SPA, as fast as possible) as a multiple
+   of real time. Goal: at least 10 x.
+
+Frames are rendered by the synthetic camera along a straight glide past a few boxes (consecutive
+frames, as a camera sees them) and cycled for the paced runs.
+
+Run: .venv/bin/python benchmarks/recording.py [--seconds S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from recording_support import LAYOUT, Glide, glide_pipeline  # noqa: E402
+
+from omnilab.loop import Frame, Hook, RunInfo, RunSummary, Step, Tick  # noqa: E402
+from omnilab.planning.base import VelocityLimits  # noqa: E402
+from omnilab.recording import Recorder, read_recording  # noqa: E402
+from omnilab.sim.render import OmniCamera, RenderOptions  # noqa: E402
+
+
+def render_frames(n: int, noise: float, fps: float = 15.0) -> list[np.ndarray]:
+    glide = Glide(camera=True)
+    cam = OmniCamera(glide.cal, LAYOUT, RenderOptions(noise_std=noise, seed=3))
+    return [cam.render(glide.pose(k / fps), k / fps).image for k in range(n)]
+
+
+class NoHook(Hook):
+    """The reference: a hook that does nothing (what the machine's own jitter costs a call)."""
+
+    path = Path("/dev/null")
+    dropped_frames = written_frames = 0
+
+    def report(self) -> str:
+        return "no recorder"
+
+
+def paced_run(path: Path | None, images: list[np.ndarray], seconds: float, rate: float, fps: float,
+              pace: bool = True) -> tuple[Recorder, np.ndarray]:
+    """Ticks at ``rate`` Hz for ``seconds``, a new frame every 1/fps s, the pipeline run in the
+    loop; returns the recorder (a :class:`NoHook` when ``path`` is None) and the per-tick
+    (wall s, thread CPU s) of its ``step``."""
+    pipe = glide_pipeline(camera=True)
+    rec = Recorder(path, overwrite=True) if path is not None else NoHook()
+    glide = Glide(camera=False)
+    rec.start(RunInfo(source="benchmark", config={"limits": VelocityLimits().to_dict()}, method="spa",
+                      calibration=glide.cal, layout=LAYOUT))
+    costs = []
+    n_ticks = int(seconds * rate)
+    frame, result = None, None
+    t_start = time.perf_counter()
+    for k in range(n_ticks):
+        t = k / rate
+        if pace:
+            due = t_start + t
+            now = time.perf_counter()
+            if due > now:
+                time.sleep(due - now)
+        idx = int(np.floor(t * fps + 1e-9))
+        new = frame is None or frame.index != idx
+        if new:
+            frame = Frame(images[idx % len(images)], idx, idx / fps, idx / fps)
+        pose = glide.pose(t)
+        tick = Tick(k, t, frame, np.array([2.0 - pose.x, 0.0]), np.array([0.25, 0.0, 0.0]), 1 / rate,
+                    pose=pose, truth=pose)
+        result = pipe.step(frame.data if new else result.scan, tick.goal_robot, tick.velocity_robot,
+                           tick.period, time=frame.capture_time)
+        step = Step(tick, result, result.command, new)
+        c0, p0 = time.perf_counter(), time.thread_time()
+        rec.step(step)
+        costs.append((time.perf_counter() - c0, time.thread_time() - p0))
+    rec.end(RunSummary("benchmark", n_ticks, idx + 1, time.perf_counter() - t_start))
+    return rec, np.asarray(costs)
+
+
+def one_core() -> str:
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[-1]})
+    return f"cpu {cpus[-1]}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="length of each paced run (s)")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="omnilab_rec_bench_"))
+    clean = render_frames(90, 0.0)
+    noisy = render_frames(90, 2.0)
+    print(f"frames: {len(clean)} rendered, {clean[0].shape[1]}x{clean[0].shape[0]} px")
+
+    # 1 + 3: a paced camera-mode run, 20 Hz ticks, 15 fps camera
+    sizes = {}
+    _, ref = paced_run(None, clean, args.seconds, 20.0, 15.0)
+    for name, imgs in (("clean", clean), ("noisy", noisy)):
+        rec, costs = paced_run(tmp / f"run_{name}.mcap", imgs, args.seconds, 20.0, 15.0)
+        sizes[name] = rec.path.stat().st_size / args.seconds * 60.0 / 1e6
+        if name == "clean":
+            wall, cpu = costs[:, 0] * 1e3, costs[:, 1] * 1e3
+            cost = (statistics.median(wall), float(np.percentile(wall, 99)), float(wall.mean()),
+                    statistics.median(cpu), float(np.percentile(cpu, 99)), float(cpu.mean()))
+            writer_ms = rec.writer_cpu / len(costs) * 1e3
+            print(rec.report())
+
+    # 2: drops at 15 and 90 fps, pinned to one core
+    where = one_core()
+    drops = {}
+    for fps in (15.0, 90.0):
+        rec, _ = paced_run(tmp / f"fps{fps:.0f}.mcap", clean, args.seconds, fps, fps)
+        drops[fps] = (rec.dropped_frames, rec.written_frames + rec.dropped_frames)
+        print(f"{fps:.0f} fps on one core ({where}): {rec.report()}")
+    os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+
+    # 4: replay speed of the clean 15 fps recording (camera mode, as fast as possible)
+    replay_x = float("nan")
+    try:
+        from omnilab.recording.replay import replay
+        from omnilab.runfile import RunConfig
+
+        r = read_recording(tmp / "run_clean.mcap")
+        t0 = time.perf_counter()
+        res = replay(r, RunConfig(perception="camera"))
+        wall = time.perf_counter() - t0
+        replay_x = r.duration / wall
+        print(f"replay: {len(res.decisions)} ticks, {len(r.frame_indices)} frames, {r.duration:.1f} s recorded "
+              f"in {wall:.2f} s (default RunConfig, camera mode)")
+    except ImportError as exc:  # the run-file module is not there yet
+        print(f"replay: not measured ({exc})")
+
+    print(f"reference_hook_call_p99: {np.percentile(ref[:, 0], 99) * 1e3:.3f} ms (a hook doing nothing: "
+          "this machine's jitter)")
+    print(f"record_cost_median: {cost[0]:.3f} ms")
+    print(f"record_cost_p99: {cost[1]:.3f} ms")
+    print(f"record_cost_mean: {cost[2]:.3f} ms")
+    print(f"record_cost_cpu_median: {cost[3]:.3f} ms")
+    print(f"record_cost_cpu_p99: {cost[4]:.3f} ms")
+    print(f"record_cost_cpu_mean: {cost[5]:.3f} ms")
+    print(f"writer_thread_cpu_per_tick: {writer_ms:.3f} ms")
+    for fps, (d, n) in drops.items():
+        print(f"dropped_at_{fps:.0f}fps_one_core: {d} of {n} frames")
+    print(f"size_per_minute_clean: {sizes['clean']:.1f} MB")
+    print(f"size_per_minute_noisy: {sizes['noisy']:.1f} MB")
+    print(f"replay_speed_camera: {replay_x:.1f} x real time")
+
+
+if __name__ == "__main__":
+    main()
