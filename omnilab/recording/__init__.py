@@ -24,4 +24,4 @@ decided, not where the robot would have gone.
 from omnilab.recording.reader import Recording, RecordingError, read_recording
 from omnilab.recording.writer import Recorder
 
-__all__ = ["Recorder", "Recording", "RecordingError", "read_recording"]
+__all__ = ("Recorder", "Recording", "RecordingError", "read_recording")
