@@ -3,8 +3,8 @@
 :func:`decision_record` reads the debug records the planners return (nothing is recomputed):
 
 - ``command``: (vx m/s, vy m/s, omega rad/s), what the pipeline handed the sink;
-- ``heading``: rad, robot frame, the direction finally chosen: IDWA's ``theta_Vnew`` (Eq. 14)
-  for SPA, the protected velocity's direction for the APF methods, the command's for the DWA;
+- ``heading``: rad, robot frame, the direction the command sends the robot (None for a stop):
+  what the diff's "largest heading change" measures, whatever the method;
 - ``headings``: every heading the method computed on the way (target ``theta_V``, window I's,
   window II's, IDWA's ``theta_Vnew``, the protected velocity's, the command's);
 - ``areas``: for the IDWA, the free area chosen in each dynamic window (first line index,
@@ -73,18 +73,14 @@ def decision_record(tick_index: int, frame_index: int | None, command: Any, resu
                         window2=num(idwa.window2.heading), theta_Vnew=num(idwa.theta_Vnew))
         out["areas"] = {"I": _area(idwa.window1), "II": _area(idwa.window2)}
         out["fallback"] = out["fallback"] or idwa.fallback
-        out["heading"] = num(idwa.theta_Vnew)
         out["method"] = "idwa"
     if hasattr(debug, "v_protected"):
         headings["protected"] = _direction(debug.v_protected)
         headings["proposed"] = _direction(debug.v_new)
         out["method"] = "spa" if idwa is not None else "dwa_apf"
-        if idwa is None:
-            out["heading"] = headings["protected"]
         out["local_minimum"] = bool(debug.apf.local_minimum)
     elif hasattr(debug, "local_minimum"):  # the APF alone
         headings["protected"] = _direction(debug.velocity)
-        out["heading"] = headings["protected"]
         out["method"] = "apf"
         out["local_minimum"] = bool(debug.local_minimum)
     elif hasattr(debug, "braking"):  # the DWA alone

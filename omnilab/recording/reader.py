@@ -328,7 +328,7 @@ def check_calibration(rec: Recording, calibration: Any) -> list[str]:
     recorded frames' is an error (raised), other differences from the recorded calibration are
     warnings (returned, naming each field)."""
     size = rec.image_size()
-    if size is not None and calibration is not None and tuple(calibration.image_shape) != size:
+    if size is not None and calibration is not None and (int(calibration.image_height), int(calibration.image_width)) != size:
         raise RecordingError(
             f"{rec.path.name}: the recorded frames are {size[1]}x{size[0]} px but the calibration given is for "
             f"{calibration.image_width}x{calibration.image_height} px images")

@@ -150,7 +150,8 @@ class DecisionCollector(Hook):
 
 def replay_config(rec: Recording, config: Any = None, sets: Iterable[str | tuple[str, Any]] = ()) -> Any:
     """The RunConfig to replay with: ``config`` (a RunConfig, or a run file's path) or else the
-    recorded configuration, with ``sets`` (``"key=value"``, as ``--set``) applied."""
+    recorded configuration, with ``sets`` (``"key=value"``, as ``--set``) applied. A frames-only
+    recording without a configuration (an import) replays with the defaults in camera mode."""
     from omnilab.runfile import RunConfig, load_run_config
 
     if isinstance(config, RunConfig):
@@ -159,8 +160,11 @@ def replay_config(rec: Recording, config: Any = None, sets: Iterable[str | tuple
         return load_run_config(config, sets)
     recorded = (rec.config or {}).get("config")
     if not recorded:
-        raise RecordingError(f"{rec.path.name} has no recorded configuration ({S.CONFIG}): "
-                             "give one (--config FILE)")
+        if rec.ticks:
+            raise RecordingError(f"{rec.path.name} has no recorded configuration ({S.CONFIG}): "
+                                 "give one (--config FILE)")
+        # frames only (an import): the default run, seeing through the camera
+        return load_run_config(None, [("perception", "camera"), *sets])
     return load_run_config(None, sets, base=recorded)
 
 
@@ -229,3 +233,33 @@ def replay(rec: Recording, config: Any = None, sets: Iterable[str | tuple[str, A
     if source.skipped:
         warnings.append(f"{source.skipped} recorded ticks had no frame in the file and were skipped")
     return ReplayResult(collector.decisions, summary, cfg, warnings, source.skipped, collector.results)
+
+
+def closed_loop(rec: Recording, config: Any = None, sets: Iterable[str | tuple[str, Any]] = (), *,
+                record: Any = None, hooks: Sequence[Hook] = ()) -> tuple[Any, dict[str, Any]]:
+    """Rerun a simulator recording in closed loop: the recorded layout and seed (and the recorded
+    timing, unless ``config`` or ``sets`` change it) with the new parameters. Returns the new
+    TrialResult and the recorded run's ``{"outcome", "time"}``; ``record``: a path to record the
+    new run to."""
+    from omnilab.sim.field import Layout
+    from omnilab.sim.trial import run_trial
+
+    if rec.layout is None or not rec.source.startswith("sim"):
+        raise RecordingError(f"{rec.path.name} is not a simulator recording (source {rec.source or '?'!r}, "
+                             f"{'no' if rec.layout is None else 'a'} {S.LAYOUT} channel): --closed-loop "
+                             "needs the recorded layout")
+    cfg = replay_config(rec, config, sets)
+    recorded = (rec.config or {}).get("config") or {}
+    seed = (recorded.get("layout") or {}).get("seed")
+    if seed is not None:
+        cfg = cfg.with_seed(int(seed))
+    all_hooks = list(hooks)
+    recorder = None
+    if record is not None:
+        from omnilab.recording.writer import Recorder
+
+        recorder = Recorder(record)
+        all_hooks.append(recorder)
+    result = run_trial(cfg, layout=Layout.from_dict(rec.layout), hooks=all_hooks)
+    old = {"outcome": (rec.end or {}).get("outcome", "unknown (no end record)"), "time": rec.duration}
+    return result, old

@@ -1,0 +1,170 @@
+"""``omnilab info``, ``omnilab replay`` and ``omnilab import``: recorded runs on the command line.
+
+:func:`add_commands` adds the three sub-commands to the ``omnilab`` parser; each sets
+``args.func`` to its handler, which returns the exit code (0 ok, 2 bad input, named on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+BAD_INPUT = 2
+
+
+def add_commands(sub: Any) -> None:
+    """Add ``info``, ``replay`` and ``import`` to the sub-parsers ``sub`` of the omnilab CLI."""
+    p = sub.add_parser("info", help="what a recorded run (.mcap) holds",
+                       description="Print a recording's source, duration, channels, frames, drops and "
+                                   "configuration. Reads a file cut short too and says how much was lost.")
+    p.add_argument("file", type=Path, metavar="FILE")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("replay", help="replay a recorded run through the pipeline (open loop)",
+                       description="Feed the recorded frames, in order, through the pipeline of the recorded "
+                                   "configuration or of a new one. A replay is open loop: the robot's motion is "
+                                   "the recorded one, so new parameters show what the planner would have "
+                                   "decided, not where the robot would have gone (--closed-loop reruns a "
+                                   "simulator recording's layout, seed and timing with them).")
+    p.add_argument("file", type=Path, metavar="FILE")
+    p.add_argument("--config", type=Path, default=None, metavar="RUNFILE",
+                   help="replay with this run file instead of the recorded configuration")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                   help="override one setting, e.g. --set idwa.near_distance=0.7 (repeatable)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+                   help="camera recordings: see through this calibration instead of the recorded one")
+    p.add_argument("--diff", action="store_true",
+                   help="compare the replayed decisions with the recorded ones, tick by tick")
+    p.add_argument("--rrd", type=Path, default=None, metavar="OUT",
+                   help="write a Rerun recording with both decision sets side by side")
+    p.add_argument("--pace", choices=("fast", "recorded"), default="fast",
+                   help="as fast as possible (default) or at the recorded pace")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="simulator recordings: rerun the recorded layout, seed and timing in closed loop")
+    p.add_argument("--record", type=Path, default=None, metavar="OUT",
+                   help="with --closed-loop: record the new run to OUT (.mcap)")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("import", help="a ROS bag or a folder of images -> a recording of frames",
+                       description="Convert a ROS 2 bag (sqlite3 or MCAP), a ROS 1 .bag (image TOPIC) or a "
+                                   "folder of image files into an omnilab recording of frames only.")
+    p.add_argument("path", type=Path, metavar="BAG_OR_FOLDER")
+    p.add_argument("--topic", default=None, metavar="T", help="the image topic of a bag")
+    p.add_argument("--out", type=Path, required=True, metavar="OUT", help="the recording to write (.mcap)")
+    p.add_argument("--fps", type=float, default=15.0,
+                   help="image folders without times: frames per second (default %(default)s)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="FILE",
+                   help="store this calibration with the frames (what replays will see through)")
+    p.add_argument("--limit", type=int, default=None, metavar="N", help="import the first N frames only")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.set_defaults(func=cmd_import)
+
+
+def _bad(exc: BaseException) -> int:
+    print(f"error: {exc}", file=sys.stderr)
+    return BAD_INPUT
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    from omnilab.params import ParamsError
+    from omnilab.recording.importers import ImporterError
+    from omnilab.recording.reader import RecordingError
+    from omnilab.recording.writer import RecorderError
+
+    return (RecordingError, ParamsError, ImporterError, RecorderError, FileNotFoundError)
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from omnilab.recording.reader import read_recording
+
+    try:
+        rec = read_recording(args.file)
+    except _errors() as exc:
+        return _bad(exc)
+    print(rec.summary())
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from omnilab.calibration import load_calibration
+    from omnilab.recording.reader import read_recording
+
+    try:
+        rec = read_recording(args.file)
+        cal = load_calibration(args.calibration) if args.calibration is not None else None
+        if args.closed_loop:
+            return _closed_loop(rec, args)
+        return _open_loop(rec, args, cal)
+    except _errors() as exc:
+        return _bad(exc)
+
+
+def _open_loop(rec: Any, args: argparse.Namespace, cal: Any) -> int:
+    from omnilab.recording.diff import diff_decisions
+    from omnilab.recording.replay import replay
+
+    t0 = time.perf_counter()
+    res = replay(rec, args.config, args.sets, calibration=cal, pace=args.pace, keep_results=args.rrd is not None)
+    wall = time.perf_counter() - t0
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"recording: {rec.path} ({rec.kind}, {rec.source or '?'})")
+    print("open loop: the robot's motion is the recorded one (decisions only, not where it would have gone)")
+    print(f"ticks_replayed: {res.summary.ticks}")
+    print(f"frames_replayed: {res.summary.frames}")
+    print(f"wall_time: {wall:.2f} s")
+    print(f"realtime_x: {rec.duration / max(wall, 1e-9):.1f} x")
+    diff = None
+    if args.diff or args.rrd is not None:
+        if not rec.decisions:
+            print("diff: the recording holds no decisions (an import?): nothing to compare with")
+        else:
+            diff = diff_decisions(rec.decisions, res.decisions)
+            if args.diff:
+                print(diff.report())
+    if args.rrd is not None:
+        from omnilab.recording.diff import DecisionDiff
+        from omnilab.viz.replay import write_diff_rrd
+
+        a = rec.decisions if rec.decisions else res.decisions
+        d = diff if diff is not None else DecisionDiff(len(res.decisions), (), ticks=tuple(sorted(res.decisions)))
+        scans = {t: r.scan for t, r in res.results.items() if r is not None}
+        write_diff_rrd(args.rrd, rec, a, res.decisions, d, scans)
+        print(f"rerun recording: {args.rrd} (open with: rerun {args.rrd})")
+    return 0
+
+
+def _closed_loop(rec: Any, args: argparse.Namespace) -> int:
+    from omnilab.recording.replay import closed_loop
+
+    if args.diff or args.rrd is not None:
+        print("note: --diff and --rrd compare open-loop replays; --closed-loop reruns the trial instead",
+              file=sys.stderr)
+    result, old = closed_loop(rec, args.config, args.sets, record=args.record)
+    print(f"recording: {rec.path} (seed {result.seed}, {result.method}, {result.perception})")
+    print(f"recorded_outcome: {old.get('outcome', '?')}")
+    print(f"recorded_time: {old.get('time', float('nan')):.2f} s")
+    print(f"closed_loop_outcome: {result.outcome}")
+    print(f"closed_loop_time: {result.metrics.time:.2f} s")
+    print(f"closed_loop_path_length: {result.metrics.path_length:.3f} m")
+    print(f"closed_loop_min_clearance: {result.metrics.min_clearance:.3f} m")
+    if args.record is not None:
+        print(f"recording: {args.record}")
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from omnilab.calibration import load_calibration
+    from omnilab.recording.importers import import_any
+
+    try:
+        cal = load_calibration(args.calibration) if args.calibration is not None else None
+        res = import_any(args.path, args.out, topic=args.topic, fps=args.fps, calibration=cal,
+                         limit=args.limit, overwrite=args.overwrite)
+    except _errors() as exc:
+        return _bad(exc)
+    print(res.report())
+    return 0
