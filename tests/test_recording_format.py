@@ -240,3 +240,52 @@ def test_bad_input_is_named(tmp_path, exact_run):
     # refuses to overwrite a recording
     with pytest.raises(RecorderError, match="refusing to overwrite"):
         record_glide(exact_run[0], camera=False)
+
+
+CRASHING_RUN = r"""
+import sys, time
+sys.path.insert(0, sys.argv[2])
+import numpy as np
+from recording_support import Glide, glide_pipeline
+from omnilab.loop import RunInfo, run_loop, Hook
+from omnilab.recording import Recorder
+
+class Paced(Glide):
+    def next(self):
+        time.sleep(0.05)  # 20 Hz, in real time
+        return super().next()
+
+class Say(Hook):
+    def step(self, step):
+        print(step.tick.index, flush=True)
+
+src = Paced(camera=False, ticks=100000)
+run_loop(src, glide_pipeline(False), src, [Recorder(sys.argv[1], fsync=False), Say()], RunInfo(source="crash"))
+"""
+
+
+def test_a_killed_run_leaves_a_readable_file(tmp_path):
+    """A recording process killed with SIGKILL (no clean stop, no summary): the file reads up to
+    its last closed chunk, which is at most about a second (the chunk period) behind the last
+    tick the loop handed to the recorder."""
+    import signal
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", CRASHING_RUN, str(path), str(Path(__file__).parent)],
+                            stdout=subprocess.PIPE, text=True)
+    last = -1
+    t0 = time.monotonic()
+    for line in proc.stdout:
+        last = int(line)
+        if last >= 70 or time.monotonic() - t0 > 60:
+            break
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    rec = read_recording(path)
+    assert not rec.complete and rec.end is None
+    assert "did not stop cleanly" in rec.summary()
+    got = max(t["index"] for t in rec.ticks)
+    # 1 s of chunk period at 20 Hz, plus the queue and a loaded machine's slack
+    assert last - 20 - 15 <= got <= last, (got, last)
+    assert [t["index"] for t in rec.ticks] == list(range(got + 1))

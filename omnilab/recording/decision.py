@@ -124,3 +124,27 @@ def scan_lists(scan: Any) -> dict[str, Any]:
     """A Scan as JSON-ready lists (inf as None)."""
     return {"angles": nums(scan.angles), "ranges": nums(scan.ranges), "boundary": nums(scan.boundary),
             "max_range": float(scan.max_range), "scan_time": float(scan.time)}
+
+
+def describe(d: dict[str, Any]) -> str:
+    """A decision record in a few readable lines (degrees and m/s at this edge)."""
+    def deg(x: float | None) -> str:
+        return "-" if x is None else f"{math.degrees(x):+.1f} deg"
+
+    vx, vy, om = d["command"]
+    lines = [f"tick {d['tick']}, frame {d.get('frame')}: command vx {vx:+.3f} vy {vy:+.3f} m/s, "
+             f"omega {om:+.3f} rad/s (speed {math.hypot(vx, vy):.3f} m/s, heading {deg(d.get('heading'))})"]
+    h = d.get("headings") or {}
+    if h:
+        lines.append("headings: " + ", ".join(f"{k} {deg(v)}" for k, v in h.items()))
+    for w, a in (d.get("areas") or {}).items():
+        if a is None:
+            lines.append(f"window {w}: no free area chosen")
+        else:
+            width = "unbounded" if a["width"] is None else f"{a['width']:.2f} m wide"
+            lines.append(f"window {w}: area of {a['n_lines']} lines from {deg(a['first_angle'])} to "
+                         f"{deg(a['last_angle'])}, {width}, heading {deg(a['heading'])}")
+    nearest = d.get("nearest")
+    lines.append(f"nearest obstacle: {'none seen' if nearest is None else f'{nearest:.3f} m'}; limits met: "
+                 f"{', '.join(d.get('limits_met') or []) or 'none'}; fallback: {d.get('fallback') or 'none'}")
+    return "\n".join(lines)
