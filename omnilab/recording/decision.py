@@ -22,8 +22,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
 from omnilab.recording.schema import num, nums
 
 COMPARED = ("command", "heading", "headings", "areas")  # what "the same decision" means
@@ -108,9 +106,9 @@ def limits_met(cmd: list[float], debug: Any, limits: Any, dt: float | None, velo
     if cmd[2] and abs(abs(cmd[2]) - limits.max_omega) <= 1e-9 * limits.max_omega:
         out.append("max_omega")
     if dt is not None and velocity is not None:
-        v = np.asarray(velocity, dtype=float)
+        vx, vy = float(velocity[0]), float(velocity[1])
         lim = limits.max_accel * dt
-        if lim > 0 and abs(math.hypot(cmd[0] - v[0], cmd[1] - v[1]) - lim) <= 1e-9 * max(lim, 1e-12):
+        if lim > 0 and abs(math.hypot(cmd[0] - vx, cmd[1] - vy) - lim) <= 1e-9 * max(lim, 1e-12):
             out.append("accel_window")
     return out
 

@@ -12,8 +12,13 @@ so a long camera recording does not have to fit in memory uncompressed.
 
 from __future__ import annotations
 
+import io
 import math
+import struct
+import threading
+import zlib
 from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,9 +80,11 @@ class Recording:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     problem: str = ""  # why reading stopped early, if it did
-    _images: dict[int, tuple[int, int]] = field(default_factory=dict, repr=False)  # frame -> (chunk, msg)
+    _images: dict[int, tuple[int, int, int]] = field(default_factory=dict, repr=False)  # frame -> chunk, start, end
     _chunks: list[Any] = field(default_factory=list, repr=False)
-    _cache: OrderedDict = field(default_factory=OrderedDict, repr=False)
+    _cache: OrderedDict = field(default_factory=OrderedDict, repr=False)  # chunk -> Future of its bytes
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _pool: Any = field(default=None, repr=False)
 
     # ----------------------------------------------------------------- what it holds
 
@@ -131,17 +138,30 @@ class Recording:
         """The (H, W, 3) uint8 BGR camera frame ``index`` (read-only), as recorded."""
         if index not in self._images:
             raise KeyError(f"{self.path.name}: no camera image for frame {index}")
-        ci, mi = self._images[index]
-        if ci not in self._cache:
-            from mcap.records import Message
-            from mcap.stream_reader import breakup_chunk
-
-            self._cache[ci] = [r for r in breakup_chunk(self._chunks[ci]) if isinstance(r, Message)]
-            while len(self._cache) > 2:
-                self._cache.popitem(last=False)
-        img = S.decode_raw_image(self._cache[ci][mi].data)
+        ci, start, end = self._images[index]
+        img = S.decode_raw_image(self._chunk_bytes(ci).result()[start:end])
         img.setflags(write=False)
         return img
+
+    def prefetch(self, index: int) -> None:
+        """Start decompressing the chunk that holds camera frame ``index`` in a worker thread
+        (a replay asks for the next chunk while the pipeline works on this one)."""
+        if index in self._images:
+            self._chunk_bytes(self._images[index][0])
+
+    def _chunk_bytes(self, ci: int) -> Any:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with self._lock:
+            fut = self._cache.get(ci)
+            if fut is None:
+                if self._pool is None:
+                    self._pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks")
+                fut = self._pool.submit(_decompress, self._chunks[ci])
+                self._cache[ci] = fut
+                while len(self._cache) > 3:
+                    self._cache.popitem(last=False)
+            return fut
 
     def scan(self, index: int) -> Scan:
         """The Scan of frame ``index``: the recorded one (exact mode) or the one the planner saw
@@ -198,9 +218,10 @@ def _short(v: Any, n: int = 100) -> str:
 def read_recording(path: str | Path) -> Recording:
     """Read ``path`` (see the module docstring). Raises :class:`RecordingError` for a missing
     file, a file that is not MCAP, or one without any omnilab or camera channel."""
+    from mcap.data_stream import ReadDataStream
     from mcap.exceptions import McapError
     from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.stream_reader import StreamReader
 
     path = Path(path)
     if not path.is_file():
@@ -226,18 +247,27 @@ def read_recording(path: str | Path) -> Recording:
                 elif isinstance(r, Channel):
                     _add_channel(rec, by_id, schemas, r)
                 elif isinstance(r, Chunk):
-                    records = breakup_chunk(r, validate_crc=True)
+                    buf = _decompress(r)
+                    if r.uncompressed_crc and zlib.crc32(buf) != r.uncompressed_crc:
+                        raise ValueError(f"chunk {rec.chunks + 1} is corrupt (its CRC does not match)")
                     ci = len(rec._chunks)
                     rec._chunks.append(r)
-                    mi = 0
-                    for cr in records:
-                        if isinstance(cr, Schema):
-                            schemas[cr.id] = (cr.name, cr.encoding)
-                        elif isinstance(cr, Channel):
-                            _add_channel(rec, by_id, schemas, cr)
-                        elif isinstance(cr, Message):
-                            _message(rec, by_id.get(cr.channel_id), cr, ci, mi)
-                            mi += 1
+                    for opcode, start, end in _records(buf):
+                        if opcode == _MESSAGE:
+                            channel_id, sequence = struct.unpack_from("<HI", buf, start)
+                            ch = by_id.get(channel_id)
+                            if ch is not None and ch.topic == S.CAMERA:
+                                ch.messages += 1
+                                rec._images[int(sequence)] = (ci, start + 22, end)
+                            else:
+                                _message(rec, ch, buf[start + 22:end])
+                        elif opcode in (_SCHEMA, _CHANNEL):
+                            cr = (Schema if opcode == _SCHEMA else Channel).read(
+                                ReadDataStream(io.BytesIO(buf[start:end])))
+                            if opcode == _SCHEMA:
+                                schemas[cr.id] = (cr.name, cr.encoding)
+                            else:
+                                _add_channel(rec, by_id, schemas, cr)
                     rec.chunks += 1
                 elif isinstance(r, Metadata):
                     rec.metadata[r.name] = dict(r.metadata)
@@ -245,8 +275,15 @@ def read_recording(path: str | Path) -> Recording:
                     pass
                 elif isinstance(r, Footer):
                     rec.complete = True
-                elif isinstance(r, Message):  # an unchunked message
-                    _message(rec, by_id.get(r.channel_id), r, -1, -1, data=r.data)
+                elif isinstance(r, Message):  # an unchunked message (not written by omnilab)
+                    ch = by_id.get(r.channel_id)
+                    if ch is not None and ch.topic == S.CAMERA:
+                        ch.messages += 1
+                        rec._chunks.append(Chunk(compression="", data=r.data, message_start_time=0, message_end_time=0,
+                                                 uncompressed_crc=0, uncompressed_size=len(r.data)))
+                        rec._images[int(r.sequence)] = (len(rec._chunks) - 1, 0, len(r.data))
+                    else:
+                        _message(rec, ch, r.data)
                 rec.readable_bytes = counting.count
         except (McapError, EOFError, ValueError, OSError, KeyError) as exc:
             rec.problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
@@ -285,19 +322,14 @@ def _add_channel(rec: Recording, by_id: dict[int, ChannelInfo], schemas: dict, c
     by_id[ch.id] = info
 
 
-def _message(rec: Recording, ch: ChannelInfo | None, msg: Any, chunk: int, index: int,
-             data: bytes | None = None) -> None:
+def _message(rec: Recording, ch: ChannelInfo | None, data: bytes) -> None:
     if ch is None:
         return
     ch.messages += 1
-    topic = ch.topic
-    if topic == S.CAMERA:
-        if chunk >= 0:
-            rec._images[int(msg.sequence)] = (chunk, index)
-        return
     if ch.encoding != "json":
         return
-    obj = S.decode_json(msg.data)
+    topic = ch.topic
+    obj = S.decode_json(data)
     if topic == S.TICK:
         rec.ticks.append(obj)
     elif topic == S.DECISION:
@@ -314,6 +346,37 @@ def _message(rec: Recording, ch: ChannelInfo | None, msg: Any, chunk: int, index
         rec.layout = obj
     elif topic == S.END:
         rec.end = obj
+
+
+_MESSAGE, _SCHEMA, _CHANNEL = 0x05, 0x03, 0x04  # MCAP opcodes
+
+
+def _records(buf: bytes) -> Iterator[tuple[int, int, int]]:
+    """(opcode, content start, content end) of each record in a chunk's decompressed bytes."""
+    pos, n = 0, len(buf)
+    while pos + 9 <= n:
+        opcode, length = struct.unpack_from("<BQ", buf, pos)
+        start = pos + 9
+        end = start + length
+        if end > n:
+            raise ValueError("a record runs past the end of its chunk")
+        yield opcode, start, end
+        pos = end
+
+
+def _decompress(chunk: Any) -> bytes:
+    """A chunk's records, decompressed (zstd and lz4 release the GIL while they work)."""
+    if chunk.compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression == "":
+        return bytes(chunk.data)
+    raise ValueError(f"unknown chunk compression {chunk.compression!r}")
 
 
 def recorded_calibration(rec: Recording) -> Any:

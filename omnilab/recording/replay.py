@@ -96,6 +96,7 @@ class ReplaySource:
                 if self._frame is None or self._frame.index != idx:
                     self._frame = Frame(self.rec.frame_data(idx), int(idx), float(rec_tick["capture_time"]),
                                         float(rec_tick["usable_time"]))
+                    self.rec.prefetch(idx + 6)  # the chunk after this one, while the pipeline works
                 frame = self._frame
             self._wait(float(rec_tick["time"]))
             vel = rec_tick.get("velocity_robot")
