@@ -8,8 +8,10 @@
   relative to the first frame; the absolute start is kept in the recording.
 - :func:`import_folder`: a folder of image files (PNG, JPEG, BMP, TIFF). Times come from a
   ``timestamps.csv`` in the folder (lines ``file name,time in s``), else from file names that are
-  numbers (seconds; nanoseconds when larger than 1e12), else from ``fps``. Files are taken in
-  time order (name order without times); every image must have the same size.
+  times (a decimal number of seconds such as ``12.345.png``, or an integer of at least 1e9:
+  Unix seconds, nanoseconds when at least 1e12), else from ``fps`` (names like ``0001.png``
+  are frame numbers, not times). Files are taken in time order (name order without times);
+  every image must have the same size.
 
 The result replays like any recording (``omnilab replay``): a frames-only recording has no
 recorded ticks, so each frame becomes one tick (:mod:`omnilab.recording.replay`). JPEG frames
@@ -152,13 +154,21 @@ def _folder_times(folder: Path, files: list[Path], fps: float) -> list[int]:
         if missing:
             raise ImporterError(f"{table}: no time for {missing[0]} ({len(missing)} files without one)")
         return [int(round(stamps[p.name] * 1e9)) for p in files]
-    try:
-        values = [float(p.stem) for p in files]
-    except ValueError:
-        if not fps > 0:
-            raise ImporterError(f"fps must be > 0, got {fps}") from None
-        return [int(round(i / fps * 1e9)) for i in range(len(files))]
-    return [int(v) if v > 1e12 else int(round(v * 1e9)) for v in values]
+    def as_time(stem: str) -> int | None:
+        try:
+            v = float(stem)
+        except ValueError:
+            return None
+        if "." in stem:
+            return int(round(v * 1e9))
+        return int(v) if v >= 1e12 else (int(v) * 1_000_000_000 if v >= 1e9 else None)
+
+    times = [as_time(p.stem) for p in files]
+    if all(t is not None for t in times):
+        return times  # type: ignore[return-value]
+    if not fps > 0:
+        raise ImporterError(f"fps must be > 0, got {fps}")
+    return [int(round(i / fps * 1e9)) for i in range(len(files))]
 
 
 def write_frames(frames: Iterator[tuple[int, np.ndarray]], out: str | Path, source: str, *,
