@@ -7,7 +7,8 @@ are, and how fast a camera-mode recording replays.
 2. **Frames dropped at 15 and at 90 fps on one core**: the process pinned to one CPU
    (``os.sched_setaffinity``), one new camera frame per tick at that rate, the pipeline run on
    each frame in the loop's thread, the writer thread on the same core; drops counted by the
-   recorder. 90 fps is the GC655 camera's maximum.
+   recorder. 90 fps is the GC655 camera's maximum; at 90 fps also with LZ4 chunk compression
+   (``Recorder(compression="lz4")``: faster, larger files).
 3. **File size per minute** of camera-mode recording (15 fps, 20 Hz ticks), for the synthetic
    camera's clean images and for images with sensor noise (std 2 grey levels), which compress
    less: a real camera's frames are nearer the second figure.
@@ -60,12 +61,12 @@ class NoHook(Hook):
 
 
 def paced_run(path: Path | None, images: list[np.ndarray], seconds: float, rate: float, fps: float,
-              pace: bool = True) -> tuple[Recorder, np.ndarray]:
+              pace: bool = True, compression: str = "zstd") -> tuple[Recorder, np.ndarray]:
     """Ticks at ``rate`` Hz for ``seconds``, a new frame every 1/fps s, the pipeline run in the
     loop; returns the recorder (a :class:`NoHook` when ``path`` is None) and the per-tick
     (wall s, thread CPU s) of its ``step``."""
     pipe = glide_pipeline(camera=True)
-    rec = Recorder(path, overwrite=True) if path is not None else NoHook()
+    rec = Recorder(path, overwrite=True, compression=compression) if path is not None else NoHook()
     glide = Glide(camera=False)
     rec.start(RunInfo(source="benchmark", config={"limits": VelocityLimits().to_dict()}, method="spa",
                       calibration=glide.cal, layout=LAYOUT))
@@ -128,17 +129,19 @@ def main() -> None:
     # 2: drops at 15 and 90 fps, pinned to one core
     where = one_core()
     drops = {}
-    for fps in (15.0, 90.0):
-        rec, _ = paced_run(tmp / f"fps{fps:.0f}.mcap", clean, args.seconds, fps, fps)
-        drops[fps] = (rec.dropped_frames, rec.written_frames + rec.dropped_frames)
-        print(f"{fps:.0f} fps on one core ({where}): {rec.report()}")
+    for fps, comp in ((15.0, "zstd"), (90.0, "zstd"), (90.0, "lz4")):
+        rec, _ = paced_run(tmp / f"fps{fps:.0f}{comp}.mcap", clean, args.seconds, fps, fps, compression=comp)
+        drops[(fps, comp)] = (rec.dropped_frames, rec.written_frames + rec.dropped_frames,
+                              rec.writer_cpu / max(rec.written_ticks, 1) * 1e3)
+        print(f"{fps:.0f} fps on one core ({where}, {comp}): {rec.report()}")
     os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
 
     # 4: replay speed of the clean 15 fps recording (camera mode, as fast as possible)
     replay_x = replay_cpu_x = float("nan")
     try:
-        from omnilab.recording.replay import replay
         from omnilab.runfile import RunConfig
+
+        from omnilab.recording.replay import replay
 
         r = read_recording(tmp / "run_clean.mcap")
         replay(r, RunConfig(perception="camera"))  # compiles the kernels, warms the caches
@@ -161,8 +164,9 @@ def main() -> None:
     print(f"record_cost_cpu_p99: {cost[4]:.3f} ms")
     print(f"record_cost_cpu_mean: {cost[5]:.3f} ms")
     print(f"writer_thread_cpu_per_tick: {writer_ms:.3f} ms")
-    for fps, (d, n) in drops.items():
-        print(f"dropped_at_{fps:.0f}fps_one_core: {d} of {n} frames")
+    for (fps, comp), (d, n, w) in drops.items():
+        tag = "" if comp == "zstd" else f"_{comp}"
+        print(f"dropped_at_{fps:.0f}fps_one_core{tag}: {d} of {n} frames (writer {w:.2f} ms CPU a frame)")
     print(f"size_per_minute_clean: {sizes['clean']:.1f} MB")
     print(f"size_per_minute_noisy: {sizes['noisy']:.1f} MB")
     print(f"load_average_1min: {os.getloadavg()[0]:.1f} (on {os.cpu_count()} cores)")

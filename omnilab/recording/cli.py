@@ -63,6 +63,27 @@ def add_commands(sub: Any) -> None:
     p.set_defaults(func=cmd_import)
 
 
+def add_record_option(p: argparse.ArgumentParser) -> None:
+    """``--record FILE``: for commands that run one trial (``omnilab challenge``)."""
+    p.add_argument("--record", type=Path, default=None, metavar="FILE",
+                   help="record the run to FILE (.mcap: frames or scans, every tick's decision; "
+                        "read it with `omnilab info`, replay it with `omnilab replay`)")
+
+
+def recorder_hooks(args: argparse.Namespace) -> list[Any]:
+    """The Recorder hook ``--record`` asks for (an empty list without it)."""
+    from omnilab.recording.writer import Recorder
+
+    return [] if getattr(args, "record", None) is None else [Recorder(args.record)]
+
+
+def report_recording(hooks: list[Any]) -> None:
+    """Print where the recording went and what it dropped (after the run)."""
+    for h in hooks:
+        if hasattr(h, "report"):
+            print(h.report())
+
+
 def _bad(exc: BaseException) -> int:
     print(f"error: {exc}", file=sys.stderr)
     return BAD_INPUT
