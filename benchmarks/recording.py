@@ -139,9 +139,8 @@ def main() -> None:
     # 4: replay speed of the clean 15 fps recording (camera mode, as fast as possible)
     replay_x = replay_cpu_x = float("nan")
     try:
-        from omnilab.runfile import RunConfig
-
         from omnilab.recording.replay import replay
+        from omnilab.runfile import RunConfig
 
         r = read_recording(tmp / "run_clean.mcap")
         replay(r, RunConfig(perception="camera"))  # compiles the kernels, warms the caches

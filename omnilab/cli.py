@@ -25,6 +25,7 @@ import numpy as np
 
 from omnilab.params import ParamsError
 from omnilab.planning.methods import METHOD_NAMES, PAPER_METHODS
+from omnilab.recording.cli import add_commands, add_record_option, recorder_hooks, report_recording
 from omnilab.runfile import PERCEPTIONS, RunConfig, grid, load_run_config
 
 DEMO_SEED = 7  # the demo's default layout
@@ -151,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", type=Path, default=None, metavar="FILE", help="write the trajectory as a PNG")
     p.add_argument("--image-every", type=_positive_int("--image-every"), default=1, metavar="K",
                    help="with --rrd, log every K-th camera frame (default %(default)s)")
+    add_record_option(p)
     _add_config_options(p)
 
     p = sub.add_parser("table2", help="the paper's Table 2: four methods on the same layouts",
@@ -172,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=("show",), help="show: print it")
     p.add_argument("--format", choices=("yaml", "json"), default="yaml", help="(default %(default)s)")
     _add_config_options(p)
+    add_commands(sub)  # info, replay, import (omnilab.recording.cli)
     return parser
 
 
@@ -210,8 +213,10 @@ def cmd_challenge(args: argparse.Namespace) -> int:
         rec = viz.new_recording(f"challenge_{cfg.method}_{cfg.seed}", args.rrd)
         rec.send_blueprint(demo_blueprint())
         hooks.append(logger := TrialLogger(rec, image_every=args.image_every))
+    hooks += recorder_hooks(args)
     result = run_trial(cfg, hooks=hooks)
     print_metrics(result)
+    report_recording(hooks)
     print(f"config_hash: {config_hash(cfg)}")
     if rec is not None:
         logger.log_result(result)
@@ -341,7 +346,7 @@ COMMANDS = (("demo", cmd_demo), ("challenge", cmd_challenge), ("table2", cmd_tab
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return dict(COMMANDS)[args.command](args)
+        return (getattr(args, "func", None) or dict(COMMANDS)[args.command])(args)
     except (UsageError, ParamsError, FileNotFoundError, NotADirectoryError, PermissionError,
             ValueError) as exc:
         if args.debug:

@@ -5,6 +5,7 @@ Read through :func:`path`, which finds them with :mod:`importlib.resources`, so 
 
     omnilab/data/calibration_default.json   the team's camera and mirror, datasheet values
     omnilab/data/methods/<method>.yaml      each method's default parameters
+    omnilab/data/recordings/*.mcap          sample recorded runs (notebook 07)
 """
 
 from __future__ import annotations

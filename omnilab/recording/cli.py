@@ -1,7 +1,8 @@
 """``omnilab info``, ``omnilab replay`` and ``omnilab import``: recorded runs on the command line.
 
 :func:`add_commands` adds the three sub-commands to the ``omnilab`` parser; each sets
-``args.func`` to its handler, which returns the exit code (0 ok, 2 bad input, named on stderr).
+``args.func`` to its handler, which returns the exit code; bad input raises an error whose
+message names it (a ValueError: ``omnilab.cli.main`` prints it on one line and exits with 2).
 """
 
 from __future__ import annotations
@@ -12,15 +13,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-BAD_INPUT = 2
-
 
 def add_commands(sub: Any) -> None:
     """Add ``info``, ``replay`` and ``import`` to the sub-parsers ``sub`` of the omnilab CLI."""
     p = sub.add_parser("info", help="what a recorded run (.mcap) holds",
                        description="Print a recording's source, duration, channels, frames, drops and "
                                    "configuration. Reads a file cut short too and says how much was lost.")
-    p.add_argument("file", type=Path, metavar="FILE")
+    p.add_argument("file", type=Path, metavar="FILE", help="the recording (.mcap)")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("replay", help="replay a recorded run through the pipeline (open loop)",
@@ -29,7 +28,7 @@ def add_commands(sub: Any) -> None:
                                    "the recorded one, so new parameters show what the planner would have "
                                    "decided, not where the robot would have gone (--closed-loop reruns a "
                                    "simulator recording's layout, seed and timing with them).")
-    p.add_argument("file", type=Path, metavar="FILE")
+    p.add_argument("file", type=Path, metavar="FILE", help="the recording (.mcap)")
     p.add_argument("--config", type=Path, default=None, metavar="RUNFILE",
                    help="replay with this run file instead of the recorded configuration")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
@@ -51,7 +50,8 @@ def add_commands(sub: Any) -> None:
     p = sub.add_parser("import", help="a ROS bag or a folder of images -> a recording of frames",
                        description="Convert a ROS 2 bag (sqlite3 or MCAP), a ROS 1 .bag (image TOPIC) or a "
                                    "folder of image files into an omnilab recording of frames only.")
-    p.add_argument("path", type=Path, metavar="BAG_OR_FOLDER")
+    p.add_argument("path", type=Path, metavar="BAG_OR_FOLDER",
+                   help="a ROS 1 .bag, a ROS 2 bag directory (metadata.yaml), or a folder of images")
     p.add_argument("--topic", default=None, metavar="T", help="the image topic of a bag")
     p.add_argument("--out", type=Path, required=True, metavar="OUT", help="the recording to write (.mcap)")
     p.add_argument("--fps", type=float, default=15.0,
@@ -71,10 +71,16 @@ def add_record_option(p: argparse.ArgumentParser) -> None:
 
 
 def recorder_hooks(args: argparse.Namespace) -> list[Any]:
-    """The Recorder hook ``--record`` asks for (an empty list without it)."""
-    from omnilab.recording.writer import Recorder
+    """The Recorder hook ``--record`` asks for (an empty list without it); an existing file is
+    refused before the run starts."""
+    from omnilab.recording.writer import Recorder, RecorderError
 
-    return [] if getattr(args, "record", None) is None else [Recorder(args.record)]
+    path = getattr(args, "record", None)
+    if path is None:
+        return []
+    if path.exists():
+        raise RecorderError(f"--record {path} exists: refusing to overwrite a recording")
+    return [Recorder(path)]
 
 
 def report_recording(hooks: list[Any]) -> None:
@@ -84,28 +90,10 @@ def report_recording(hooks: list[Any]) -> None:
             print(h.report())
 
 
-def _bad(exc: BaseException) -> int:
-    print(f"error: {exc}", file=sys.stderr)
-    return BAD_INPUT
-
-
-def _errors() -> tuple[type[BaseException], ...]:
-    from omnilab.params import ParamsError
-    from omnilab.recording.importers import ImporterError
-    from omnilab.recording.reader import RecordingError
-    from omnilab.recording.writer import RecorderError
-
-    return (RecordingError, ParamsError, ImporterError, RecorderError, FileNotFoundError)
-
-
 def cmd_info(args: argparse.Namespace) -> int:
     from omnilab.recording.reader import read_recording
 
-    try:
-        rec = read_recording(args.file)
-    except _errors() as exc:
-        return _bad(exc)
-    print(rec.summary())
+    print(read_recording(args.file).summary())
     return 0
 
 
@@ -113,14 +101,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from omnilab.calibration import load_calibration
     from omnilab.recording.reader import read_recording
 
-    try:
-        rec = read_recording(args.file)
-        cal = load_calibration(args.calibration) if args.calibration is not None else None
-        if args.closed_loop:
-            return _closed_loop(rec, args)
-        return _open_loop(rec, args, cal)
-    except _errors() as exc:
-        return _bad(exc)
+    rec = read_recording(args.file)
+    cal = load_calibration(args.calibration) if args.calibration is not None else None
+    if args.closed_loop:
+        return _closed_loop(rec, args)
+    return _open_loop(rec, args, cal)
 
 
 def _open_loop(rec: Any, args: argparse.Namespace, cal: Any) -> int:
@@ -181,11 +166,8 @@ def cmd_import(args: argparse.Namespace) -> int:
     from omnilab.calibration import load_calibration
     from omnilab.recording.importers import import_any
 
-    try:
-        cal = load_calibration(args.calibration) if args.calibration is not None else None
-        res = import_any(args.path, args.out, topic=args.topic, fps=args.fps, calibration=cal,
-                         limit=args.limit, overwrite=args.overwrite)
-    except _errors() as exc:
-        return _bad(exc)
+    cal = load_calibration(args.calibration) if args.calibration is not None else None
+    res = import_any(args.path, args.out, topic=args.topic, fps=args.fps, calibration=cal,
+                     limit=args.limit, overwrite=args.overwrite)
     print(res.report())
     return 0

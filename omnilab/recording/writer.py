@@ -40,8 +40,8 @@ from omnilab.scan import Scan
 _STOP = object()
 
 
-class RecorderError(RuntimeError):
-    """The recorder could not write (the message names the file and the cause)."""
+class RecorderError(ValueError):
+    """The recorder cannot write (the message names the file and the cause)."""
 
 
 def _pose_list(p: Any) -> list[float] | None:
