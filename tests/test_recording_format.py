@@ -289,3 +289,28 @@ def test_a_killed_run_leaves_a_readable_file(tmp_path):
     # 1 s of chunk period at 20 Hz, plus the queue and a loaded machine's slack
     assert last - 20 - 15 <= got <= last, (got, last)
     assert [t["index"] for t in rec.ticks] == list(range(got + 1))
+
+
+def test_someone_elses_camera_mcap_reads_with_its_missing_channels_named(tmp_path):
+    """An MCAP written by a plain mcap writer with only Foxglove RawImage frames on
+    /camera/image (no omnilab channel): the frames read back; the missing configuration is named."""
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+    from mcap.writer import Writer
+
+    rng = np.random.default_rng(2)
+    images = [rng.integers(0, 256, (12, 16, 3), dtype=np.uint8) for _ in range(3)]
+    path = tmp_path / "theirs.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        _, schema = S.schema_data("foxglove.RawImage")
+        cid = w.register_channel(S.CAMERA, "protobuf", w.register_schema("foxglove.RawImage", "protobuf", schema))
+        for k, img in enumerate(images):
+            msg = RawImage(width=16, height=12, encoding="rgb8", step=48, data=img[:, :, ::-1].tobytes())
+            w.add_message(cid, log_time=k * 10**8, data=msg.SerializeToString(), publish_time=k * 10**8, sequence=k)
+        w.finish()
+    rec = read_recording(path)
+    assert rec.kind == "camera" and rec.complete and not rec.ticks
+    assert any("/omnilab/config is missing" in w for w in rec.warnings)
+    assert all(np.array_equal(rec.image(k), images[k]) for k in range(3))  # rgb8 turned back into BGR
+    assert [rec.image_times[k] for k in range(3)] == [0.0, 0.1, 0.2]

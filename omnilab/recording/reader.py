@@ -78,6 +78,7 @@ class Recording:
     sent: dict[int, dict[str, Any]] = field(default_factory=dict)
     end: dict[str, Any] | None = None
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    image_times: dict[int, float] = field(default_factory=dict)  # frame -> s, the camera messages' log time
     warnings: list[str] = field(default_factory=list)
     problem: str = ""  # why reading stopped early, if it did
     _images: dict[int, tuple[int, int, int]] = field(default_factory=dict, repr=False)  # frame -> chunk, start, end
@@ -254,11 +255,12 @@ def read_recording(path: str | Path) -> Recording:
                     rec._chunks.append(r)
                     for opcode, start, end in _records(buf):
                         if opcode == _MESSAGE:
-                            channel_id, sequence = struct.unpack_from("<HI", buf, start)
+                            channel_id, sequence, log_time = struct.unpack_from("<HIQ", buf, start)
                             ch = by_id.get(channel_id)
                             if ch is not None and ch.topic == S.CAMERA:
                                 ch.messages += 1
                                 rec._images[int(sequence)] = (ci, start + 22, end)
+                                rec.image_times[int(sequence)] = log_time / 1e9
                             else:
                                 _message(rec, ch, buf[start + 22:end])
                         elif opcode in (_SCHEMA, _CHANNEL):
@@ -282,6 +284,7 @@ def read_recording(path: str | Path) -> Recording:
                         rec._chunks.append(Chunk(compression="", data=r.data, message_start_time=0, message_end_time=0,
                                                  uncompressed_crc=0, uncompressed_size=len(r.data)))
                         rec._images[int(r.sequence)] = (len(rec._chunks) - 1, 0, len(r.data))
+                        rec.image_times[int(r.sequence)] = r.log_time / 1e9
                     else:
                         _message(rec, ch, r.data)
                 rec.readable_bytes = counting.count

@@ -74,7 +74,8 @@ class ReplaySource:
 
     def _synthetic_ticks(self, goal: np.ndarray, period: float | None) -> list[dict[str, Any]]:
         idx = self.rec.frame_indices
-        times = [float(self.rec.frames[i]["capture_time"]) if i in self.rec.frames else 0.0 for i in idx]
+        times = [float(self.rec.frames[i]["capture_time"]) if i in self.rec.frames
+                 else self.rec.image_times.get(i, 0.0) for i in idx]
         dts = np.diff(times) if len(times) > 1 else np.array([1 / 15])
         default = float(np.median(dts[dts > 0])) if (dts > 0).any() else 1 / 15
         out = []
