@@ -154,8 +154,10 @@ def main() -> None:
     except ImportError as exc:  # the run-file module is not there yet
         print(f"replay: not measured ({exc})")
 
-    print(f"reference_hook_call_p99: {np.percentile(ref[:, 0], 99) * 1e3:.3f} ms (a hook doing nothing: "
+    print(f"reference_hook_call_median: {np.median(ref[:, 0]) * 1e3:.3f} ms (a hook doing nothing: "
           "this machine's jitter)")
+    print(f"reference_hook_call_mean: {ref[:, 0].mean() * 1e3:.3f} ms")
+    print(f"reference_hook_call_p99: {np.percentile(ref[:, 0], 99) * 1e3:.3f} ms")
     print(f"record_cost_median: {cost[0]:.3f} ms")
     print(f"record_cost_p99: {cost[1]:.3f} ms")
     print(f"record_cost_mean: {cost[2]:.3f} ms")
