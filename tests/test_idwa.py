@@ -15,10 +15,11 @@ from omnilab.planning.idwa import (
     IDWAParams,
     circular_runs,
     classify,
+    deflection_angles,
     free_areas,
-    merge_short_runs,
     omni_velocity,
     velocity_window,
+    window_geometry,
 )
 from omnilab.scan import Scan, line_angles
 from omnilab.sim.field import Layout, exact_ranges
@@ -66,7 +67,7 @@ def test_runs_are_circular_and_short_runs_merge() -> None:
     m[5] = True
     m[10:13] = True
     m[15:20] = True  # free run 13-14 (2 lines) is too short
-    merged = merge_short_runs(m, min_free_run=4, min_blocked_run=2)
+    merged, _ = classify(np.where(m, 0.5, np.inf), 1.0, min_free_run=4, min_blocked_run=2)
     expect = np.zeros(20, dtype=bool)
     expect[10:20] = True
     assert np.array_equal(merged, expect)
@@ -87,9 +88,10 @@ def window_one_gaps(scan: Scan) -> list:
     """Window I's free areas (default parameters, target straight ahead) narrower than 60 lines."""
     p = IDWAParams()
     d = np.asarray(scan.ranges)
-    _, runs = classify(d, p.far_distance, p)
-    areas = free_areas(d, runs, p.far_distance, float(scan.angles[0]), scan.resolution, 0.0,
-                       p.far_half_sector, 0.0, p)
+    a0, res = float(scan.angles[0]), scan.resolution
+    _, runs = classify(d, p.far_distance, p.min_free_run, p.min_blocked_run)
+    geometry = window_geometry(d, runs, p.far_distance, a0, res, p.clearance_radius, p.deflection, p.chord_lines)
+    areas = free_areas(runs, geometry, a0, res, 0.0, p.far_half_sector, 0.0, p.heading_rule, p.required_width)
     return [a for a in areas if a.n_lines < 60]
 
 
@@ -299,9 +301,9 @@ def test_alignment_turns_the_nearest_face_square_to_the_heading(heading_deg, yaw
     # e the heading's angle from the nearest of the body's four axes, within the windows.
     p = IDWAParams(align_gain=4.0)
     goal = 3.0 * np.array([math.cos(heading_deg * DEG), math.sin(heading_deg * DEG)])
-    dbg = IDWA(p, LIMITS).plan(Scan.from_ranges(np.full(N, np.inf)), goal, np.array([0.0, 0.0, yaw_rate]), 0.05)
-    assert dbg.theta_Vnew == pytest.approx(heading_deg * DEG)
-    assert dbg.v_command[2] == pytest.approx(expected, abs=1e-9)
+    res = IDWA(p, LIMITS).step(Scan.from_ranges(np.full(N, np.inf)), goal, np.array([0.0, 0.0, yaw_rate]), 0.05)
+    assert res.debug.theta_Vnew == pytest.approx(heading_deg * DEG)
+    assert res.command.omega == pytest.approx(expected, abs=1e-9)
 
 
 def test_aligned_body_meets_its_heading_face_on_in_the_simulator() -> None:
@@ -339,37 +341,6 @@ def test_never_aims_into_a_line_blocked_within_d_s(ranges, goal, rule) -> None:
         assert scan.ranges[nearest] >= p.slow_distance, (direction, scan.ranges[nearest])
 
 
-@settings(max_examples=40)
-@given(ranges=ranges_st, center=st.floats(-3.2, 3.2), target=st.floats(-3.2, 3.2),
-       half=st.floats(0.2, 3.14), rule=st.sampled_from(["atan", "asin", "square"]),
-       heading=st.sampled_from(["paper", "team"]))
-def test_batched_free_areas_equal_the_area_by_area_form(ranges, center, target, half, rule, heading) -> None:
-    from omnilab.planning.idwa import free_areas_reference
-
-    p = IDWAParams(deflection=rule, heading_rule=heading)
-    d = np.array(ranges)
-    _, runs = classify(d, 1.5, p)
-    args = (d, runs, 1.5, float(line_angles(N)[0]), 2 * math.pi / N, center, half, target, p)
-    fast, slow = free_areas(*args), free_areas_reference(*args)
-    assert len(fast) == len(slow)
-    for a, b in zip(fast, slow):
-        for name in ("start", "n_lines", "width", "lo", "hi", "heading", "cost", "wide_enough",
-                     "bind_angle", "bind_distance", "deflected"):
-            va, vb = getattr(a, name), getattr(b, name)
-            assert va == pytest.approx(vb, nan_ok=True, abs=1e-9), name
-        assert np.allclose(a.chord, b.chord, equal_nan=True)
-
-
-@settings(max_examples=60)
-@given(v=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-9, 9)))
-def test_limited_command_is_base_limit_command(v) -> None:
-    from omnilab.planning.base import limit_command
-    from omnilab.planning.idwa import limited_command
-
-    a, b = limited_command(*v, LIMITS).as_array(), limit_command(np.array(v), LIMITS).as_array()
-    assert np.allclose(a, b, atol=1e-12)
-
-
 @settings(max_examples=200)
 @given(d=st.floats(0.05, 3.0), angle=st.floats(-3.14, 3.14), r=st.floats(0.1, 0.4))
 def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
@@ -377,10 +348,8 @@ def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
     the cone, the body (half-side r) sweeps over the point; outside it does not. The sweep test
     is the slab method (the times at which the point, seen from the moving body, lies within
     each pair of faces), independent of the rule's corner angles."""
-    from omnilab.planning.idwa import deflection_angles
-
     p = d * np.array([math.cos(angle), math.sin(angle)])
-    cw, ccw = deflection_angles(np.array([d]), np.array([angle]), r, "square", 0)
+    cw, ccw = deflection_angles(np.array([d]), np.array([angle]), r, "square")
     if max(abs(p[0]), abs(p[1])) <= r:
         assert cw[0] == ccw[0] == pytest.approx(math.pi / 2)
         return

@@ -1,5 +1,7 @@
-"""The compiled fast paths (omnilab.planning.kernels, omnilab.sim.raycast) against their numpy
-reference forms: bit for bit, as the planner's decisions must not depend on which one ran."""
+"""The compiled fast paths against their readable forms: the IDWA windows' twin
+(omnilab.planning.kernels) makes the readable form's decisions (values to 1e-12) on scans from
+simulator runs and on Hypothesis scans; the APF protection and the ray cast (omnilab.sim.raycast)
+equal their numpy array forms bit for bit."""
 
 import math
 
@@ -10,63 +12,13 @@ from hypothesis import strategies as st
 
 from omnilab.geometry import Pose2
 from omnilab.planning.apf import APFParams, Repulsors, _local_minimum, _turn, apf_protect
-from omnilab.planning.idwa import (
-    IDWAParams,
-    _square_cones,
-    _square_terms,
-    circular_runs,
-    classify_lines,
-    classify_windows,
-    merge_runs,
-)
-from omnilab.planning.kernels import ahead_nearest
+from omnilab.planning.idwa import IDWA, IDWAParams, plan_windows
+from omnilab.planning.idwa.windows import WindowsDecision
 from omnilab.scan import Scan, line_angles
 from omnilab.sim.field import Layout, exact_ranges, exact_ranges_reference, generate_layout
 
 N = 120
 ranges_st = st.lists(st.one_of(st.just(math.inf), st.floats(0.05, 4.0)), min_size=N, max_size=N)
-
-
-@settings(max_examples=60)
-@given(ranges=ranges_st, far=st.floats(0.3, 3.0), near=st.floats(0.3, 3.0),
-       free=st.integers(1, 6), blocked=st.integers(1, 4))
-def test_classify_windows_is_the_numpy_run_finding(ranges, far, near, free, blocked) -> None:
-    p = IDWAParams(min_free_run=free, min_blocked_run=blocked)
-    d = np.array(ranges)
-    for (mask, runs), dist in zip(classify_windows(d, (far, near), p), (far, near)):
-        raw = circular_runs(d < dist)
-        assert runs == merge_runs(raw, N, free, blocked)
-        assert np.array_equal(mask, classify_lines(d, dist, free, blocked))
-
-
-@settings(max_examples=60)
-@given(ranges=ranges_st, heading=st.floats(-4.0, 4.0), half=st.floats(0.01, 3.2))
-def test_ahead_nearest_is_the_numpy_expression(ranges, heading, half) -> None:
-    angles, d = line_angles(N), np.array(ranges)
-    rel = np.abs((angles - heading + math.pi) % (2 * math.pi) - math.pi)
-    ahead, k = ahead_nearest(angles, d, heading, half)
-    assert ahead == float(np.minimum.reduce(d, initial=math.inf, where=rel <= half))
-    assert k == int(rel.argmin())
-
-
-def _literal_cones(d, terms, r):
-    """The square rule's cone clipping as numpy expressions (the form before the kernels)."""
-    rel = np.arctan2(terms[:4], d + terms[4:8])
-    half_pi = 0.5 * np.pi
-    floor = (d * terms[8] <= r) * half_pi
-    return (np.maximum(np.minimum(rel.max(axis=0), half_pi), floor),
-            np.maximum(np.minimum(-rel.min(axis=0), half_pi), floor))
-
-
-def test_square_cones_are_the_numpy_expressions() -> None:
-    rng = np.random.default_rng(7)
-    a = rng.uniform(-math.pi, math.pi, (5, 40))
-    d = rng.uniform(0.0, 3.0, (5, 40))
-    d[0, :5] = [0.0, 0.1, 0.2, 0.3, 0.32]  # within the body and around its edge
-    for r in (0.1, 0.325):
-        terms = _square_terms(np.cos(a), np.sin(a), r)
-        for got, want in zip(_square_cones(d, terms, r), _literal_cones(d, terms, r)):
-            assert got.shape == want.shape and np.array_equal(got, want)
 
 
 def _literal_protect(v_new, scan, p):
@@ -163,47 +115,94 @@ def _same(a, b) -> bool:
 
 
 angle_st = st.floats(-math.pi, math.pi)
+TOL = 1e-12
 
 
-@settings(max_examples=100, deadline=None)
+def assert_same_decisions(a: WindowsDecision, b: WindowsDecision) -> None:
+    """The twin's decisions are the readable form's: the same areas (lines, verdicts), the same
+    choices, widening and fallback, the same blocked lines; every angle and distance to 1e-12."""
+    assert (a.fallback, a.heading_line) == (b.fallback, b.heading_line)
+    assert a.heading == pytest.approx(b.heading, abs=TOL) and a.ahead == b.ahead
+    for wa, wb in ((a.window1, b.window1), (a.window2, b.window2)):
+        assert (wa.name, wa.chosen, wa.widened, len(wa.areas)) == (wb.name, wb.chosen, wb.widened, len(wb.areas))
+        assert np.array_equal(wa.blocked, wb.blocked)
+        for name in ("center", "half_sector", "distance", "target", "heading"):
+            assert getattr(wa, name) == pytest.approx(getattr(wb, name), abs=TOL), name
+        for x, y in zip(wa.areas, wb.areas):
+            assert (x.start, x.n_lines, x.wide_enough, x.deflected) == (y.start, y.n_lines, y.wide_enough, y.deflected)
+            for name in ("first_angle", "last_angle", "width", "lo", "hi", "heading", "cost", "bind_angle",
+                         "bind_distance"):
+                assert getattr(x, name) == pytest.approx(getattr(y, name), abs=TOL, nan_ok=True), name
+            assert np.allclose(x.chord, y.chord, atol=TOL, rtol=0, equal_nan=True)
+
+
+@settings(max_examples=150, deadline=None)
 @given(ranges=ranges_st, far=st.floats(0.3, 3.0), near=st.floats(0.3, 3.0), theta_v=angle_st,
        prev1=st.one_of(st.none(), angle_st), prev2=st.one_of(st.none(), angle_st),
        deflection=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
        choice=st.sampled_from(["paper", "team"]), chord=st.integers(1, 15), free=st.integers(1, 6),
        blocked=st.integers(1, 4), half1=st.floats(0.2, 2.0), wide=st.floats(0.0, 1.2),
        half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]))
-def test_compiled_windows_are_the_python_looks(ranges, far, near, theta_v, prev1, prev2, deflection, heading,
-                                                 choice, chord, free, blocked, half1, wide, half2, hyst) -> None:
-    """plan_windows' kernels (merged_runs, square_gather and square_looks for the square rule;
-    merged_runs, area_todo, the bounds kernels and window_looks for the others) build the records, the heading
-    and the ahead cone the Python looks build (run_window on area_bounds' dicts, free_areas,
-    choose_area, the fallback, ahead_nearest), bit for bit."""
-    from omnilab.planning.idwa import plan_windows, plan_windows_reference
-
+def test_twin_decides_as_the_readable_form_on_hypothesis_scans(ranges, far, near, theta_v, prev1, prev2, deflection,
+                                                               heading, choice, chord, free, blocked, half1, wide,
+                                                               half2, hyst) -> None:
     p = IDWAParams(deflection=deflection, heading_rule=heading, choice_rule=choice, chord_lines=chord,
                    min_free_run=free, min_blocked_run=blocked, far_half_sector=half1,
                    far_wide_half_sector=min(half1 + wide, math.pi), near_half_sector=half2, hysteresis=hyst)
     near, far = min(near, far), max(near, far)
+    args = (np.array(ranges), line_angles(N), far, near, theta_v, (prev1, prev2))
+    assert_same_decisions(plan_windows(*args, p), plan_windows(*args, p.replace(backend="numba")))
+
+
+def _simulator_corpus(seeds=(0, 4, 129), seconds=12.0):
+    """Every plan_windows call of closed-loop SPA trials (the tuned file, the readable form) on
+    the simulator: the scans, goals and remembered headings the planner really meets."""
+    import omnilab.planning.idwa.planner as planner_module
+    from omnilab.planning.methods import build_planner, load_method_params
+    from omnilab.sim.challenge import TrialParams, run_trial
+
+    calls = []
+    original = planner_module.plan_windows
+
+    def recording(*args):
+        calls.append(args)
+        return original(*args)
+
+    planner_module.plan_windows = recording
+    try:
+        for seed in seeds:
+            run_trial(seed, build_planner("spa", load_method_params("spa")), "exact", TrialParams(time_limit=seconds))
+    finally:
+        planner_module.plan_windows = original
+    return calls
+
+
+def test_twin_decides_as_the_readable_form_on_simulator_runs() -> None:
+    calls = _simulator_corpus()
+    assert len(calls) > 300
+    for d, angles, far, near, theta_v, previous, p in calls:
+        for q in (p, p.replace(deflection="atan", clearance=0.1), p.replace(choice_rule="team", heading_rule="team")):
+            assert_same_decisions(plan_windows(d, angles, far, near, theta_v, previous, q),
+                                  plan_windows(d, angles, far, near, theta_v, previous, q.replace(backend="numba")))
+
+
+def test_twin_gives_the_same_commands_in_closed_loop() -> None:
+    """The IDWA planner and SPA on a simulator trial's scans: the same commands to 1e-12 whichever
+    backend runs, step after step (the remembered headings included)."""
+    from omnilab.planning.methods import load_method_params
+    from omnilab.planning.spa import SPA
+
+    lay = generate_layout(7)
+    params = load_method_params("spa")
+    numba_params = params.replace(idwa=params.idwa.replace(backend="numba"))
+    planners = [(SPA(params), SPA(numba_params)), (IDWA(params.idwa), IDWA(numba_params.idwa))]
     angles = line_angles(N)
-    d = np.array(ranges)
-    args = (d, angles, far, near, theta_v, (prev1, prev2), p)
-    assert _same(plan_windows(*args), plan_windows_reference(*args))
-
-
-def test_compiled_windows_on_simulated_scans() -> None:
-    """The same on the simulator's scans (the real mix of free areas), with and without hysteresis."""
-    from omnilab.planning.idwa import plan_windows, plan_windows_reference
-
-    angles = line_angles(N)
-    for seed in (0, 4):
-        lay = generate_layout(seed)
-        for x in np.linspace(-2.0, 1.8, 10):
-            pose = Pose2(float(x), 0.2 * math.sin(3 * x), 0.1 * x)
-            r, b = exact_ranges(lay, pose, angles)
-            d = np.minimum(r, b)
-            goal = pose.to_local(lay.field.destination[None])[0]
-            tv = math.atan2(goal[1], goal[0])
-            for p in (IDWAParams(), IDWAParams(deflection="square", chord_lines=5)):
-                for prev in ((None, None), (tv + 0.3, tv - 0.1)):
-                    args = (d, angles, p.far_distance, p.near_distance, tv, prev, p)
-                    assert _same(plan_windows(*args), plan_windows_reference(*args))
+    for x in np.linspace(-2.2, 2.0, 60):
+        pose = Pose2(float(x), 0.25 * math.sin(2 * x), 0.2 * math.cos(x))
+        r, b = exact_ranges(lay, pose, angles)
+        scan = Scan.from_ranges(r, b)
+        goal = pose.to_local(lay.field.destination[None])[0]
+        for readable, twin in planners:
+            v = np.array([0.2, 0.05 * math.sin(x), 0.3])
+            a, t = readable.step(scan, goal, v, 0.05), twin.step(scan, goal, v, 0.05)
+            assert np.allclose(a.command.as_array(), t.command.as_array(), atol=TOL, rtol=0)

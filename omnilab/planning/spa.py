@@ -6,7 +6,8 @@ recorrected by the artificial potential field algorithm to avoid nearby obstacle
 :func:`omnilab.planning.apf.apf_protect`: attraction ``alpha v_new`` along IDWA's velocity,
 repulsion from obstacles and boundary lines within ``d_s``); "finally, a motion vector is
 produced to make the robot move". The motion vector then passes the velocity-space dynamic window
-(only what the accelerations reach within one control period) and the velocity limits.
+(only what the accelerations reach within one control period) and the velocity limits, once
+(:func:`omnilab.planning.idwa.command_of`): the IDWA only decides, it sends nothing itself.
 
 The same protection applied to another planner's proposal gives the "original DWA + APF" of
 Table 2 (:class:`Protected`).
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 from omnilab.params import Params
 from omnilab.planning.apf import ApfDebug, APFParams, apf_protect
 from omnilab.planning.base import Command, Planner, PlanResult, VelocityLimits, make_record
-from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, limited_command, velocity_step
+from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, command_of
 from omnilab.scan import Scan
 
 Array = NDArray[np.float64]
@@ -54,15 +55,13 @@ def protect(v_new: Array, omega: float, scan: Scan, velocity_robot: Array, dt: f
     limits. Returns (command, APF debug, protected velocity (2,))."""
     v_prot, dbg = apf_protect(v_new, scan, apf)
     vx, vy = v_prot.tolist()
-    if accel_window:
-        vx_now, vy_now = np.asarray(velocity_robot, dtype=float)[:2].tolist()
-        vx, vy = velocity_step(vx, vy, vx_now, vy_now, limits.max_accel, dt)
-    return limited_command(vx, vy, float(omega), limits), dbg, v_prot
+    vel = np.asarray(velocity_robot, dtype=float).reshape(3)
+    return command_of(vx, vy, float(omega), vel, dt, limits, accel_window), dbg, v_prot
 
 
 class SPA:
     """The paper's method as a :class:`~omnilab.planning.base.Planner`: IDWA's decision
-    (before its own velocity window) protected by the APF of Eqs. 6-8."""
+    protected by the APF of Eqs. 6-8, then sent (velocity window and limits, once)."""
 
     name = "spa"
 

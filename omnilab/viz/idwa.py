@@ -7,8 +7,10 @@ Entity paths (``root`` defaults to ``robot``: robot frame, m; ``camera`` image s
 - ``robot/idwa/areas_I``, ``robot/idwa/areas_II``: every free area as an arc at its window's
   distance, coloured by choice (green chosen, yellow wide enough, grey refused), labelled with
   its chord width; ``robot/idwa/chords_*`` the chords of Eq. 11.
-- ``robot/idwa/theta_V``, ``robot/idwa/theta_Vnew``, ``robot/idwa/command``: the headings as
-  arrows (target direction, Eq. 14's heading, the final command).
+- ``robot/idwa/theta_V``, ``robot/idwa/theta_Vnew``: the headings as arrows (target direction,
+  Eq. 14's heading); ``robot/idwa/v_desired`` the IDWA's decided velocity (Eq. 9) and
+  ``robot/idwa/command`` the command that was sent (for SPA: after the APF protection, the
+  velocity window and the limits), both drawn 4x.
 - ``camera/idwa/window1``, ``camera/idwa/window2``, ``camera/idwa/heading``: the same sectors
   drawn over the camera image through ``cal.floor_to_pixel`` (when a calibration is given).
 - ``plots/idwa/...``: theta_V, theta_Vnew, theta_min, D_R (deg, m), speed, the chosen width,
@@ -76,9 +78,10 @@ def _plots_root(root: str) -> str:
     return PLOTS + root[len(ROBOT):] if root.startswith(ROBOT) else f"{root}/plots"
 
 
-def log_idwa(rec: rr.RecordingStream, debug: IDWADebug, root: str = ROBOT, plots: str | None = None,
-             cal: Any = None, camera: str = CAMERA, arrow_length: float = 1.0) -> None:
-    """One IDWA step (see the module docstring for the entities)."""
+def log_idwa(rec: rr.RecordingStream, debug: IDWADebug, command: Array | None = None, root: str = ROBOT,
+             plots: str | None = None, cal: Any = None, camera: str = CAMERA, arrow_length: float = 1.0) -> None:
+    """One IDWA step (see the module docstring for the entities); ``command`` (3,) what was sent
+    (not logged when None)."""
     plots = plots or _plots_root(root)
     base = f"{root}/idwa"
     n = debug.effective_ranges.shape[0]
@@ -107,7 +110,9 @@ def log_idwa(rec: rr.RecordingStream, debug: IDWADebug, root: str = ROBOT, plots
                                            colors=[THETA_V], labels=["theta_V"]))
     rec.log(f"{base}/theta_Vnew", rr.Arrows2D(origins=o, vectors=[arrow_length * _unit(debug.theta_Vnew)],
                                               colors=[THETA_VNEW], labels=["theta_Vnew"]))
-    rec.log(f"{base}/command", rr.Arrows2D(origins=o, vectors=[4.0 * debug.v_command[:2]], colors=[COMMAND]))
+    rec.log(f"{base}/v_desired", rr.Arrows2D(origins=o, vectors=[4.0 * debug.v_desired], colors=[THETA_VNEW]))
+    if command is not None:
+        rec.log(f"{base}/command", rr.Arrows2D(origins=o, vectors=[4.0 * np.asarray(command)[:2]], colors=[COMMAND]))
     if cal is not None:
         ray = np.array([[0.25 * np.cos(debug.theta_Vnew), 0.25 * np.sin(debug.theta_Vnew)],
                         [1.5 * np.cos(debug.theta_Vnew), 1.5 * np.sin(debug.theta_Vnew)]])
@@ -132,7 +137,7 @@ def log_spa(rec: rr.RecordingStream, debug: ProtectedDebug, root: str = ROBOT, p
 
     plots = plots or _plots_root(root)
     if isinstance(debug.inner, IDWADebug):
-        log_idwa(rec, debug.inner, root, plots, cal, camera)
+        log_idwa(rec, debug.inner, debug.command, root, plots, cal, camera)
     elif isinstance(debug.inner, DWADebug):
         log_dwa(rec, debug.inner, root, plots)
     log_apf(rec, debug.apf, root, plots, safe_distance=safe_distance)
@@ -368,4 +373,4 @@ def log_trial_step(rec: rr.RecordingStream, step: Any, robot_size: float = 0.45,
     if isinstance(debug, ProtectedDebug):
         log_spa(rec, debug, safe_distance=safe_distance)
     elif isinstance(debug, IDWADebug):
-        log_idwa(rec, debug)
+        log_idwa(rec, debug, step.result.plan.command.as_array())

@@ -1,0 +1,90 @@
+"""The IDWA's parameters (defaults: the paper's form and the team's distances)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from omnilab.params import (
+    Params,
+    ParamsError,
+    check_count,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
+from omnilab.planning.idwa.areas import DEFLECTIONS
+
+BACKENDS = ("numpy", "numba")
+
+
+@dataclass(frozen=True)
+class IDWAParams(Params):
+    """Parameters of the improved DWA (defaults: the paper and the team's distances)."""
+
+    speed: float = 0.25  # m/s, configured travel speed (the paper's trials)
+    min_speed: float = 0.08  # m/s, creep speed when something is close ahead
+    slow_distance: float = 0.6  # m, start slowing when the way ahead is nearer than this (d_s)
+    stop_distance: float = 0.3  # m, creep speed at or below this distance ahead
+    ahead_half_angle: float = 0.5236  # rad (30 deg), cone around the heading that counts as ahead
+    robot_half_width: float = 0.225  # m, r of Eq. 14 (the 0.45 m robot; the team used 0.20)
+    width_margin: float = 0.05  # m, a free area must be at least 2 r + margin wide
+    clearance: float = 0.10  # m, added to r in Eq. 14 (a square robot's corners reach 0.32 m)
+    far_distance: float = 2.5  # m, dynamic window I (the team's "far")
+    far_half_sector: float = 1.0472  # rad (60 deg), window I around the target direction
+    far_wide_half_sector: float = 2.0944  # rad (120 deg), window I widened when nothing fits
+    near_distance: float = 0.85  # m, dynamic window II (the team's "half-close", 80-90 cm)
+    near_half_sector: float = 1.309  # rad (75 deg), window II around window I's heading
+    min_free_run: int = 4  # lines, free runs shorter than this are merged into blocked
+    min_blocked_run: int = 2  # lines, blocked runs shorter than this are merged into free (struts)
+    chord_lines: int = 15  # lines of each bounding obstacle (nearest the gap) used in Eq. 11
+    hysteresis: float = 0.2094  # rad (4 lines), margin by which a new area must beat the last one
+    heading_rule: Literal["paper", "team"] = "paper"  # Eq. 14: target clipped into the area | team: middle
+    deflection: str = "atan"  # one of areas.DEFLECTIONS: Eq. 14 "atan" | team "asin" | "square" body
+    choice_rule: Literal["paper", "team"] = "paper"  # closest to the target (Fig. 17) | widest (team)
+    boundary_as_obstacle: bool = True  # red boundary lines block scan lines like obstacles
+    goal_tolerance: float = 0.05  # m, stop when the goal is this close
+    accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
+    omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
+    align_gain: float = 0.0  # 1/s, turn the body to put a face square to the heading (0: never; ours)
+    backend: Literal["numpy", "numba"] = "numpy"  # the windows: readable numpy form | its compiled twin
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "slow_distance", "robot_half_width", "far_distance", "near_distance",
+                     "ahead_half_angle"):
+            check_positive(name, getattr(self, name))
+        for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance",
+                     "align_gain"):
+            check_nonnegative(name, getattr(self, name))
+        for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
+            check_range(name, getattr(self, name), 1e-3, math.pi)
+        check_range("omega", self.omega, -10.0, 10.0)
+        if self.min_speed > self.speed:
+            raise ParamsError(f"min_speed must be <= speed, got {self.min_speed} > {self.speed}")
+        if self.stop_distance >= self.slow_distance:
+            raise ParamsError("stop_distance must be < slow_distance")
+        if self.near_distance > self.far_distance:
+            raise ParamsError("near_distance (window II) must be <= far_distance (window I)")
+        if self.far_wide_half_sector < self.far_half_sector:
+            raise ParamsError("far_wide_half_sector must be >= far_half_sector")
+        for name in ("min_free_run", "min_blocked_run", "chord_lines"):
+            check_count(name, getattr(self, name))
+        if self.heading_rule not in ("paper", "team"):
+            raise ParamsError(f"heading_rule must be 'paper' or 'team', got {self.heading_rule!r}")
+        if self.deflection not in DEFLECTIONS:
+            raise ParamsError(f"deflection must be one of {DEFLECTIONS}, got {self.deflection!r}")
+        if self.choice_rule not in ("paper", "team"):
+            raise ParamsError(f"choice_rule must be 'paper' or 'team', got {self.choice_rule!r}")
+        if self.backend not in BACKENDS:
+            raise ParamsError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+
+    @property
+    def required_width(self) -> float:
+        """m, the narrowest free area the robot is sent through: 2 r + margin."""
+        return 2.0 * self.robot_half_width + self.width_margin
+
+    @property
+    def clearance_radius(self) -> float:
+        """m, Eq. 14's r: the half-width plus the clearance."""
+        return self.robot_half_width + self.clearance
