@@ -387,3 +387,126 @@ def test_fig17_the_area_closer_to_the_target_comes_first() -> None:
     chosen = w.areas[w.chosen]
     assert 9 * DEG < chosen.heading < 39 * DEG  # inside the left area
     assert chosen.cost == min(a.cost for a in wide)
+
+
+# ------------------------------------------------------------------ at speed (ours: speed_rule="braking")
+
+FAST = VelocityLimits(max_speed=1.0, max_accel=1.0)
+
+
+def test_braking_distance_worked_by_hand() -> None:
+    from omnilab.planning.idwa.planner import braking_distance, braking_speed
+
+    # 1 m/s, 1 m/s^2, reaction = one 0.05 s period + 0.05 s latency: 1 * 0.1 + 1 / 2 = 0.6 m
+    assert braking_distance(1.0, 1.0, 0.1) == pytest.approx(0.6)
+    # and back: the speed that stops within 0.6 m is 1 m/s; within 0.1 m: sqrt(0.01 + 0.2) - 0.1
+    assert braking_speed(0.6, 1.0, 0.1) == pytest.approx(1.0)
+    assert braking_speed(0.1, 1.0, 0.1) == pytest.approx(math.sqrt(0.21) - 0.1)
+    assert braking_speed(0.0, 1.0, 0.1) == 0.0
+
+
+def test_braking_rule_stretches_d_s_and_window_two_by_hand() -> None:
+    # Two obstacles at +-24..27 deg, 0.9 m: within the +-30 deg ahead cone, the way between them open.
+    scan = scan_with({24.0: 0.9, 27.0: 0.9, -24.0: 0.9, -27.0: 0.9})
+    goal, v_now = np.array([3.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    paper = IDWAParams(speed=1.0, latency=0.05)
+    fast = paper.replace(speed_rule="braking")
+    d_paper = IDWA(paper, FAST).plan(scan, goal, v_now, 0.05)
+    d_fast = IDWA(fast, FAST).plan(scan, goal, v_now, 0.05)
+    assert d_paper.theta_Vnew == pytest.approx(0.0) and d_fast.theta_Vnew == pytest.approx(0.0)
+    assert d_fast.ahead_distance == pytest.approx(0.9)
+    # the paper: 0.9 m ahead is beyond d_s = 0.6 m: full speed
+    assert d_paper.speed == pytest.approx(1.0)
+    # braking: d_s + b(1 m/s) = 0.6 + 0.6 = 1.2 m; 0.9 m lies (0.9 - 0.3) / (1.2 - 0.3) of the way
+    assert d_fast.speed == pytest.approx(0.08 + (1.0 - 0.08) * (0.9 - 0.3) / (1.2 - 0.3))
+    # window II reaches 0.85 m + b(|v_now| = 1 m/s) = 1.45 m, window I stays at 2.5 m
+    assert d_paper.window2.distance == pytest.approx(0.85)
+    assert d_fast.window2.distance == pytest.approx(1.45)
+    assert d_fast.window1.distance == pytest.approx(2.5)
+
+
+def test_speed_drops_before_a_sharp_turn_by_hand() -> None:
+    # Moving forward at 1 m/s, the goal to the left (90 deg): the velocity must turn by 90 deg,
+    # a change of 2 v sin(45 deg); at 1 m/s^2 within 0.3 s only v <= 0.3 / (2 sin 45 deg) = 0.212 m/s.
+    p = IDWAParams(speed=1.0, turn_time=0.3)
+    dbg = IDWA(p, FAST).plan(Scan.from_ranges(np.full(N, np.inf)), np.array([0.0, 3.0]), np.array([1.0, 0, 0]), 0.05)
+    assert dbg.theta_Vnew == pytest.approx(math.pi / 2)
+    assert dbg.speed == pytest.approx(0.3 / (2 * math.sin(math.pi / 4)))
+    straight = IDWA(p, FAST).plan(Scan.from_ranges(np.full(N, np.inf)), np.array([3.0, 0.0]), np.array([1.0, 0, 0]),
+                                  0.05)
+    assert straight.speed == pytest.approx(1.0)  # no turn, no slowing
+
+
+@pytest.mark.parametrize("distance", [2.0, 0.5, 0.2])
+def test_goal_slowdown_by_hand(distance) -> None:
+    # An empty field, the goal straight ahead: the speed that stops at the goal,
+    # a (sqrt(t^2 + 2 D / a) - t) with a = 1 m/s^2 and t = one 0.05 s period.
+    p = IDWAParams(speed=1.0, goal_slowdown=True)
+    dbg = IDWA(p, FAST).plan(Scan.from_ranges(np.full(N, np.inf)), np.array([distance, 0.0]), np.zeros(3), 0.05)
+    assert dbg.speed == pytest.approx(min(1.0, math.sqrt(0.05**2 + 2 * distance) - 0.05))
+
+
+def test_goal_slowdown_stops_at_the_destination_in_the_simulator() -> None:
+    # The real base (pymunk) at 1 m/s towards a goal 2 m ahead on an empty field: with the
+    # slowdown it stops on the goal; without, it is still at full speed when it passes it.
+    # (The base trails its commands: the velocity window, taken from the measured velocity,
+    # brakes at about 0.6 m/s^2, so the rule counts on half of max_accel.)
+    from omnilab.sim.field import Layout
+    from omnilab.sim.world import World
+
+    goal = np.array([0.0, 0.0])
+    for slowdown in (True, False):
+        world = World(Layout(np.zeros((0, 2)), np.zeros(0), seed=0), start=Pose2(-2.0, 0.0, 0.0), seed=0)
+        idwa = IDWA(IDWAParams(speed=1.0, goal_slowdown=slowdown, brake_fraction=0.5, boundary_as_obstacle=False),
+                    FAST)
+        closest, speed_there = math.inf, 0.0
+        for _ in range(100):  # 5 s at 20 Hz
+            pose = world.pose
+            res = idwa.step(world.scan(), pose.to_local(goal[None])[0], world.velocity_robot, 0.05)
+            world.advance(res.command, 0.05)
+            gap = math.hypot(world.pose.x - goal[0], world.pose.y - goal[1])
+            if gap < closest:
+                closest, speed_there = gap, float(np.hypot(*world.velocity_world[:2]))
+        if slowdown:
+            assert closest < 0.06 and speed_there < 0.1
+            assert math.hypot(world.pose.x, world.pose.y) < 0.06  # and stays there
+        else:
+            assert speed_there > 0.8
+
+
+def _seed129_scans() -> tuple[Scan, Scan, np.ndarray]:
+    """Seed 129 (exact sensor) where SPA at 0.25 m/s loops: at A window I sees a narrow area
+    (about 15 deg) beside the box ahead; 0.1 m further, at B, it has gone."""
+    from omnilab.sim.field import generate_layout
+
+    lay = generate_layout(129)
+    out = []
+    for x, y in ((-1.47, 0.58), (-1.38, 0.63)):
+        pose = Pose2(x, y, 0.0)
+        r, b = exact_ranges(lay, pose, line_angles(N))
+        out.append((Scan.from_ranges(r, b), pose.to_local(lay.field.destination[None])[0]))
+    return out[0][0], out[1][0], out[0][1]
+
+
+def test_widening_hysteresis_breaks_the_seed_129_limit_cycle() -> None:
+    from omnilab.planning.methods import load_method_params
+
+    a, b, goal = _seed129_scans()
+    tuned = load_method_params("spa").idwa.replace(backend="numpy")
+    # The staged sequence of the loop: the narrow area seen for 6 frames, gone for 4, and again.
+    staged = ([a] * 6 + [b] * 4) * 4
+    # The paper's rule widens at once and turns back at once: window I flips with every change.
+    paper = IDWA(tuned.replace(widen_after=1, narrow_after=1), LIMITS)
+    flips = [paper.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in staged]
+    assert flips == [s is b for s in staged]  # widened exactly on the frames without the area
+    first_a = paper.plan(a, goal, np.zeros(3), 0.05).window1
+    assert not first_a.widened and first_a.areas[first_a.chosen].n_lines * 3 <= 18  # the narrow area
+    # With the hysteresis (10 frames to widen, 20 to turn back) the 4-frame gaps widen nothing ...
+    hyst = IDWA(tuned.replace(widen_after=10, narrow_after=20), LIMITS)
+    assert not any(hyst.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in staged)
+    # ... 10 frames in a row without it do; then it turns back only after 20 frames with the area.
+    hyst.reset()
+    seq = [b] * 12 + [a] * 5 + [b] + [a] * 22
+    widened = [hyst.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in seq]
+    expect = [False] * 9 + [True] * 3 + [True] * 5 + [True] + [True] * 19 + [False] * 3
+    assert widened == expect

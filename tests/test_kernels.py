@@ -121,7 +121,7 @@ TOL = 1e-12
 def assert_same_decisions(a: WindowsDecision, b: WindowsDecision) -> None:
     """The twin's decisions are the readable form's: the same areas (lines, verdicts), the same
     choices, widening and fallback, the same blocked lines; every angle and distance to 1e-12."""
-    assert (a.fallback, a.heading_line) == (b.fallback, b.heading_line)
+    assert (a.fallback, a.heading_line, a.narrow_found) == (b.fallback, b.heading_line, b.narrow_found)
     assert a.heading == pytest.approx(b.heading, abs=TOL) and a.ahead == b.ahead
     for wa, wb in ((a.window1, b.window1), (a.window2, b.window2)):
         assert (wa.name, wa.chosen, wa.widened, len(wa.areas)) == (wb.name, wb.chosen, wb.widened, len(wb.areas))
@@ -142,16 +142,18 @@ def assert_same_decisions(a: WindowsDecision, b: WindowsDecision) -> None:
        deflection=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
        choice=st.sampled_from(["paper", "team"]), chord=st.integers(1, 15), free=st.integers(1, 6),
        blocked=st.integers(1, 4), half1=st.floats(0.2, 2.0), wide=st.floats(0.0, 1.2),
-       half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]))
+       half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]), may_widen=st.booleans(),
+       keep_wide=st.booleans())
 def test_twin_decides_as_the_readable_form_on_hypothesis_scans(ranges, far, near, theta_v, prev1, prev2, deflection,
                                                                heading, choice, chord, free, blocked, half1, wide,
-                                                               half2, hyst) -> None:
+                                                               half2, hyst, may_widen, keep_wide) -> None:
     p = IDWAParams(deflection=deflection, heading_rule=heading, choice_rule=choice, chord_lines=chord,
                    min_free_run=free, min_blocked_run=blocked, far_half_sector=half1,
                    far_wide_half_sector=min(half1 + wide, math.pi), near_half_sector=half2, hysteresis=hyst)
     near, far = min(near, far), max(near, far)
     args = (np.array(ranges), line_angles(N), far, near, theta_v, (prev1, prev2))
-    assert_same_decisions(plan_windows(*args, p), plan_windows(*args, p.replace(backend="numba")))
+    assert_same_decisions(plan_windows(*args, p, may_widen, keep_wide),
+                          plan_windows(*args, p.replace(backend="numba"), may_widen, keep_wide))
 
 
 def _simulator_corpus(seeds=(0, 4, 129), seconds=12.0):
@@ -180,7 +182,7 @@ def _simulator_corpus(seeds=(0, 4, 129), seconds=12.0):
 def test_twin_decides_as_the_readable_form_on_simulator_runs() -> None:
     calls = _simulator_corpus()
     assert len(calls) > 300
-    for d, angles, far, near, theta_v, previous, p in calls:
+    for d, angles, far, near, theta_v, previous, p, *_ in calls:
         for q in (p, p.replace(deflection="atan", clearance=0.1), p.replace(choice_rule="team", heading_rule="team")):
             assert_same_decisions(plan_windows(d, angles, far, near, theta_v, previous, q),
                                   plan_windows(d, angles, far, near, theta_v, previous, q.replace(backend="numba")))

@@ -108,3 +108,20 @@ def test_viz_logs_windows_areas_headings_and_forces(tmp_path) -> None:
               "/robot/idwa/chords_I", "/robot/idwa/theta_V", "/robot/idwa/theta_Vnew", "/robot/idwa/command",
               "/camera/idwa/window1", "/plots/idwa/theta_Vnew", "/robot/apf/force", "/plots/spa/apf_turn_deg"):
         assert e in entities, e
+
+
+def test_repulsion_at_the_decided_speed_by_hand() -> None:
+    # The closest obstacle line 0.4 m at +90 deg (left); the APF's configured |v| 1 m/s, the
+    # IDWA deciding 0.5 m/s. Eq. 7 with the configured |v|: beta |v| (d_ob - d_s) =
+    # 1 * 1 * (0.4 - 0.6) = -0.2 m/s (pushing right); with the decided |v|: 1 * 0.5 * (-0.2) = -0.1.
+    r = np.full(N, np.inf)
+    r[30] = 0.4
+    scan = Scan.from_ranges(r)
+    fast = VelocityLimits(max_speed=1.0)
+    apf = APFParams(alpha=1.0, beta_omni=1.0, speed=1.0, safe_distance=0.6, boundary_gain=0.0)
+    base = SPAParams(idwa=IDWAParams(speed=0.5), apf=apf, accel_window=False)
+    for rule, push in (("configured", -0.2), ("decided", -0.1)):
+        res = SPA(base.replace(repulsion_speed=rule), fast).step(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05)
+        assert res.debug.inner.speed == pytest.approx(0.5)
+        rep = res.debug.v_protected - res.debug.v_new
+        assert rep == pytest.approx([0.0, push], abs=1e-12)

@@ -59,6 +59,8 @@ class TwinParams(NamedTuple):
     prev1: float
     has_prev2: bool
     prev2: float
+    may_widen: bool  # window I may widen when its sector has no wide enough area
+    keep_wide: bool  # window I looks widened whatever its sector has
 
 
 class TwinAreas(NamedTuple):
@@ -97,9 +99,11 @@ class TwinWindows(NamedTuple):
     ahead: float  # m
     heading_line: int
     blocked: BoolArray  # (2, N) the merged blocked masks of windows I and II
+    narrow_found: bool  # window I's own sector had a wide enough area
 
 
-def twin_params(p: IDWAParams, previous: tuple[float | None, float | None]) -> TwinParams:
+def twin_params(p: IDWAParams, previous: tuple[float | None, float | None], may_widen: bool = True,
+                keep_wide: bool = False) -> TwinParams:
     """The twin's parameters from :class:`~omnilab.planning.idwa.params.IDWAParams`."""
     if p.deflection not in RULES:
         raise ValueError(f"the compiled twin has no deflection rule {p.deflection!r}: one of {tuple(RULES)}")
@@ -109,18 +113,20 @@ def twin_params(p: IDWAParams, previous: tuple[float | None, float | None]) -> T
                       p.choice_rule == "team", RULES[p.deflection], float(p.robot_half_width + p.clearance),
                       int(p.chord_lines), int(p.min_free_run), int(p.min_blocked_run), float(p.ahead_half_angle),
                       prev1 is not None, 0.0 if prev1 is None else float(prev1),
-                      prev2 is not None, 0.0 if prev2 is None else float(prev2))
+                      prev2 is not None, 0.0 if prev2 is None else float(prev2), bool(may_widen), bool(keep_wide))
 
 
 def plan_windows_twin(d: Array, angles: Array, far: float, near: float, theta_v: float,
-                      previous: tuple[float | None, float | None], p: IDWAParams) -> TwinWindows:
+                      previous: tuple[float | None, float | None], p: IDWAParams, may_widen: bool = True,
+                      keep_wide: bool = False) -> TwinWindows:
     """The compiled :func:`omnilab.planning.idwa.windows.plan_windows`: ``d`` (N,) m the
     effective ranges of the evenly spaced lines ``angles`` (N,) rad, windows at ``far`` and
     ``near`` m, target direction ``theta_v`` rad, ``previous`` the headings both windows chose
-    last (None: no hysteresis)."""
+    last (None: no hysteresis), ``may_widen`` and ``keep_wide`` window I's widening."""
     d = np.ascontiguousarray(d, dtype=np.float64)
     angles = np.ascontiguousarray(angles, dtype=np.float64)
-    return _plan_windows(d, angles, float(far), float(near), float(theta_v), twin_params(p, previous))
+    return _plan_windows(d, angles, float(far), float(near), float(theta_v),
+                         twin_params(p, previous, may_widen, keep_wide))
 
 
 # ----------------------------------------------------------------------------- areas
@@ -388,7 +394,8 @@ def _plan_windows(d: Array, angles: Array, far: float, near: float, theta_v: flo
     half1 = q.far_half_sector
     n1, c1 = _look(s1, l1, v1, m1, geo1, angle0, res, theta_v, half1, q.has_prev1, q.prev1, q, ai, af, 0)
     widened = False
-    if c1 < 0 and q.far_wide_half_sector > q.far_half_sector:  # nothing fits: widen
+    narrow_found = c1 >= 0
+    if q.far_wide_half_sector > q.far_half_sector and (q.keep_wide or (not narrow_found and q.may_widen)):
         half1, widened = q.far_wide_half_sector, True
         n1, c1 = _look(s1, l1, v1, m1, geo1, angle0, res, theta_v, half1, q.has_prev1, q.prev1, q, ai, af, 0)
     h1 = af[c1, 5] if c1 >= 0 else theta_v
@@ -423,4 +430,5 @@ def _plan_windows(d: Array, angles: Array, far: float, near: float, theta_v: flo
     areas = TwinAreas(ai[:a, 0].copy(), ai[:a, 1].copy(), af[:a, 0].copy(), af[:a, 1].copy(), af[:a, 2].copy(),
                       chord, af[:a, 3].copy(), af[:a, 4].copy(), af[:a, 5].copy(), af[:a, 6].copy(),
                       ai[:a, 2] == 1, af[:a, 7].copy(), af[:a, 8].copy(), ai[:a, 3] == 1)
-    return TwinWindows(areas, n1, c1, c2, widened, half1, h1, h2, heading, fell_back, ahead, k_line, blocked)
+    return TwinWindows(areas, n1, c1, c2, widened, half1, h1, h2, heading, fell_back, ahead, k_line, blocked,
+                       narrow_found)

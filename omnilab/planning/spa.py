@@ -16,6 +16,7 @@ Table 2 (:class:`Protected`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +37,9 @@ class SPAParams(Params):
     idwa: IDWAParams = field(default_factory=IDWAParams)  # the improved DWA (section 3)
     apf: APFParams = field(default_factory=APFParams)  # the protection (Eqs. 6-8)
     accel_window: bool = True  # keep the protected command within max_accel * dt of the velocity
+    repulsion_speed: Literal["configured", "decided"] = "configured"  # Eq. 7's |v|: the user speed |
+    #   the IDWA's decided speed, at least min_speed (ours: at 1 m/s the configured |v| makes the
+    #   repulsion four times the paper's while the robot creeps past an obstacle)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,8 +79,11 @@ class SPA:
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
-        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, velocity_robot, dt,
-                                       self.params.apf, self.limits, self.params.accel_window)
+        apf = self.params.apf
+        if self.params.repulsion_speed == "decided":
+            apf = apf.replace(speed=max(d.speed, self.params.idwa.min_speed))
+        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, velocity_robot, dt, apf, self.limits,
+                                       self.params.accel_window)
         return PlanResult(cmd, make_record(ProtectedDebug, inner=d, apf=apf_dbg, v_new=d.v_desired,
                                            v_protected=v_prot, command=cmd.as_array()))
 

@@ -48,14 +48,23 @@ class IDWAParams(Params):
     accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
     omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
     align_gain: float = 0.0  # 1/s, turn the body to put a face square to the heading (0: never; ours)
+    align_clearance: float = 0.0  # m, no such turn while anything is nearer than this (corner sweeps; 0: off)
     backend: Literal["numpy", "numba"] = "numpy"  # the windows: readable numpy form | its compiled twin
+    # Ours, for speed (planner.py's docstring); the defaults are the paper's form at 0.25 m/s.
+    speed_rule: Literal["paper", "braking"] = "paper"  # fixed distances | distances follow the braking distance
+    latency: float = 0.0  # s, sensing-to-motor delay beyond one control period (the braking rule's reaction time)
+    brake_fraction: float = 1.0  # 1, share of max_accel the braking rule counts on
+    turn_time: float = 0.0  # s, slow down so the velocity can turn to the heading in this time (0: never)
+    goal_slowdown: bool = False  # slow down to stop at the destination (braking distance to the goal)
+    widen_after: int = 1  # frames, window I widens after this many frames without an area (1: at once)
+    narrow_after: int = 1  # frames, window I turns back from widened after this many frames with an area
 
     def __post_init__(self) -> None:
         for name in ("speed", "slow_distance", "robot_half_width", "far_distance", "near_distance",
                      "ahead_half_angle"):
             check_positive(name, getattr(self, name))
         for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance",
-                     "align_gain"):
+                     "align_gain", "align_clearance", "latency", "turn_time"):
             check_nonnegative(name, getattr(self, name))
         for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
             check_range(name, getattr(self, name), 1e-3, math.pi)
@@ -68,7 +77,10 @@ class IDWAParams(Params):
             raise ParamsError("near_distance (window II) must be <= far_distance (window I)")
         if self.far_wide_half_sector < self.far_half_sector:
             raise ParamsError("far_wide_half_sector must be >= far_half_sector")
-        for name in ("min_free_run", "min_blocked_run", "chord_lines"):
+        check_range("brake_fraction", self.brake_fraction, 0.05, 1.0)
+        if self.speed_rule not in ("paper", "braking"):
+            raise ParamsError(f"speed_rule must be 'paper' or 'braking', got {self.speed_rule!r}")
+        for name in ("min_free_run", "min_blocked_run", "chord_lines", "widen_after", "narrow_after"):
             check_count(name, getattr(self, name))
         if self.heading_rule not in ("paper", "team"):
             raise ParamsError(f"heading_rule must be 'paper' or 'team', got {self.heading_rule!r}")

@@ -46,6 +46,7 @@ class WindowsDecision(NamedTuple):
     fallback: str  # "" or NO_AREA_II
     ahead: float  # m, the nearest range within +-ahead_half_angle of the heading (inf: none)
     heading_line: int  # index of the scan line nearest the heading
+    narrow_found: bool  # window I's own sector (not widened) had a wide enough area
 
 
 def holds(area: FreeArea, angle: float, res: float) -> bool:
@@ -81,13 +82,15 @@ def ahead_nearest(angles: Array, d: Array, heading: float, half_angle: float) ->
 
 
 def plan_windows(d: Array, angles: Array, far: float, near: float, theta_v: float, previous: Previous,
-                 p: IDWAParams) -> WindowsDecision:
+                 p: IDWAParams, may_widen: bool = True, keep_wide: bool = False) -> WindowsDecision:
     """Both windows of one step on the effective ranges ``d`` (N,) m of the evenly spaced lines
     ``angles`` (N,) rad: window I at ``far`` m around the target direction ``theta_v`` (rad),
     window II at ``near`` m around window I's heading. ``previous``: the headings both windows
-    chose last (None: no hysteresis). The backend is ``p.backend``."""
+    chose last (None: no hysteresis). Window I widens when its sector has no wide enough area
+    and ``may_widen``, or whatever its sector has when ``keep_wide`` (the planner's widening
+    hysteresis; the paper: ``may_widen``, not ``keep_wide``). The backend is ``p.backend``."""
     if p.backend == "numba":
-        return _records_of_twin(d, angles, far, near, theta_v, previous, p)
+        return _records_of_twin(d, angles, far, near, theta_v, previous, p, may_widen, keep_wide)
     angle0, res = float(angles[0]), TWO_PI / d.shape[0]
     r = p.clearance_radius
 
@@ -106,7 +109,8 @@ def plan_windows(d: Array, angles: Array, far: float, near: float, theta_v: floa
 
     win1, win2 = window(far), window(near)
     w1 = look("I", win1, far, theta_v, p.far_half_sector, previous[0])
-    if w1.chosen < 0 and p.far_wide_half_sector > p.far_half_sector:  # nothing fits: widen
+    narrow_found = w1.chosen >= 0
+    if p.far_wide_half_sector > p.far_half_sector and (keep_wide or (not narrow_found and may_widen)):
         w1 = look("I", win1, far, theta_v, p.far_wide_half_sector, previous[0], widened=True)
     w2 = look("II", win2, near, w1.heading, p.near_half_sector, previous[1])
     fallback = ""
@@ -119,15 +123,16 @@ def plan_windows(d: Array, angles: Array, far: float, near: float, theta_v: floa
         if around.areas:
             best = max(around.areas, key=lambda a: (a.width if math.isfinite(a.width) else 1e9, -a.cost))
             heading = best.heading
-    return WindowsDecision(w1, w2, heading, fallback, *ahead_nearest(angles, d, heading, p.ahead_half_angle))
+    return WindowsDecision(w1, w2, heading, fallback, *ahead_nearest(angles, d, heading, p.ahead_half_angle),
+                           narrow_found)
 
 
 def _records_of_twin(d: Array, angles: Array, far: float, near: float, theta_v: float, previous: Previous,
-                     p: IDWAParams) -> WindowsDecision:
+                     p: IDWAParams, may_widen: bool, keep_wide: bool) -> WindowsDecision:
     """:func:`plan_windows` by the compiled twin: its typed result turned into the same records."""
     from omnilab.planning.kernels import plan_windows_twin
 
-    t = plan_windows_twin(d, angles, far, near, theta_v, previous, p)
+    t = plan_windows_twin(d, angles, far, near, theta_v, previous, p, may_widen, keep_wide)
     a = t.areas
     rows = zip(a.start.tolist(), a.n_lines.tolist(), a.first_angle.tolist(), a.last_angle.tolist(),
                a.width.tolist(), a.lo.tolist(), a.hi.tolist(), a.heading.tolist(), a.cost.tolist(),
@@ -142,4 +147,5 @@ def _records_of_twin(d: Array, angles: Array, far: float, near: float, theta_v: 
     w2 = make_record(WindowResult, name="II", center=t.heading1, half_sector=p.near_half_sector, distance=near,
                      target=t.heading1, blocked=t.blocked[1], areas=tuple(areas[n1:]), chosen=t.chosen2,
                      heading=t.heading2, widened=False)
-    return WindowsDecision(w1, w2, t.heading, NO_AREA_II if t.fell_back else "", t.ahead, t.heading_line)
+    return WindowsDecision(w1, w2, t.heading, NO_AREA_II if t.fell_back else "", t.ahead, t.heading_line,
+                           t.narrow_found)
