@@ -160,8 +160,8 @@ def _simulator_corpus(seeds=(0, 4, 129), seconds=12.0):
     """Every plan_windows call of closed-loop SPA trials (the tuned file, the readable form) on
     the simulator: the scans, goals and remembered headings the planner really meets."""
     import omnilab.planning.idwa.planner as planner_module
-    from omnilab.planning.methods import build_planner, load_method_params
-    from omnilab.sim.challenge import TrialParams, run_trial
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import run_trial
 
     calls = []
     original = planner_module.plan_windows
@@ -173,7 +173,7 @@ def _simulator_corpus(seeds=(0, 4, 129), seconds=12.0):
     planner_module.plan_windows = recording
     try:
         for seed in seeds:
-            run_trial(seed, build_planner("spa", load_method_params("spa")), "exact", TrialParams(time_limit=seconds))
+            run_trial(RunConfig(method="spa").with_seed(seed).updated(time_limit=seconds))
     finally:
         planner_module.plan_windows = original
     return calls
