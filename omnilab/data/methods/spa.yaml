@@ -17,6 +17,11 @@ idwa:
   min_free_run: 4
   min_blocked_run: 2
   hysteresis: 0.2094
+  speed_rule: braking  # ours, for speed: d_s and window II follow the braking distance
+  turn_time: 0.3  # s, slow down before sharp heading changes
+  goal_slowdown: true  # slow for the destination and stop at it
+  widen_after: 10  # frames, window I widens only after 10 frames without an area ...
+  narrow_after: 20  # frames, ... and turns back only after 20 frames with one
 apf:
   alpha: 1.0
   beta_omni: 1.0
@@ -25,3 +30,4 @@ apf:
   repulsion: closest
   boundary_gain: 1.0
 accel_window: true
+repulsion_speed: decided  # Eq. 7's |v|: the IDWA's decided speed, not the configured one

@@ -48,7 +48,6 @@ class IDWAParams(Params):
     accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
     omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
     align_gain: float = 0.0  # 1/s, turn the body to put a face square to the heading (0: never; ours)
-    align_clearance: float = 0.0  # m, no such turn while anything is nearer than this (corner sweeps; 0: off)
     backend: Literal["numpy", "numba"] = "numpy"  # the windows: readable numpy form | its compiled twin
     # Ours, for speed (planner.py's docstring); the defaults are the paper's form at 0.25 m/s.
     speed_rule: Literal["paper", "braking"] = "paper"  # fixed distances | distances follow the braking distance
@@ -64,7 +63,7 @@ class IDWAParams(Params):
                      "ahead_half_angle"):
             check_positive(name, getattr(self, name))
         for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance",
-                     "align_gain", "align_clearance", "latency", "turn_time"):
+                     "align_gain", "latency", "turn_time"):
             check_nonnegative(name, getattr(self, name))
         for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
             check_range(name, getattr(self, name), 1e-3, math.pi)

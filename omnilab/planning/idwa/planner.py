@@ -44,8 +44,7 @@ body sweeps a band 2 r (|cos theta| + |sin theta|) wide when it moves at ``theta
 front: 2 r face on, 2 sqrt(2) r along a diagonal. With ``align_gain`` k > 0 the body turns
 towards the nearest attitude that puts one of its four faces square to the heading:
 ``omega = omega_0 + k e``, ``e = theta - (pi/2) round(theta / (pi/2))`` in [-pi/4, pi/4], within
-``max_alpha * dt`` of the current yaw rate; while anything is nearer than ``align_clearance`` the
-body stops turning instead (a turning corner sweeps what is near it). The headings the windows remember (the hysteresis)
+``max_alpha * dt`` of the current yaw rate. The headings the windows remember (the hysteresis)
 are turned back by the yaw since the last step.
 """
 
@@ -181,8 +180,7 @@ def idwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p
     omega = p.omega
     if p.align_gain > 0.0 and speed > 0.0:  # turn a face square to the heading
         quarter = 0.5 * math.pi
-        if not float(d.min()) < p.align_clearance:  # unless a corner could sweep something near
-            omega += p.align_gain * (heading - quarter * round(heading / quarter))
+        omega += p.align_gain * (heading - quarter * round(heading / quarter))
         if p.accel_window:
             step = limits.max_alpha * dt
             omega = min(max(omega, omega_now - step), omega_now + step)
