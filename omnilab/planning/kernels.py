@@ -14,7 +14,7 @@ and the ahead cone of the final heading. It mirrors the readable form function b
 by tests/test_kernels.py.
 
 A new deflection rule goes into :func:`_deflection` (and
-:func:`omnilab.planning.idwa.areas.deflection_angles`), with its code in :data:`RULES`.
+:func:`omnilab.planning.idwa.areas.deflection_angles`), with its code in :data:`RULES` (its index).
 
 Compiled with ``cache=True`` (machine code kept in ``__pycache__``), so only the first run after
 a change compiles (some seconds); arguments have fixed types (float64 / bool arrays, NamedTuples
@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
-RULES = {"atan": 0, "asin": 1, "square": 2}  # the deflection rules the twin implements
+RULES = ("atan", "asin", "square")  # the deflection rules the twin implements, by code (index)
 
 
 class TwinParams(NamedTuple):
@@ -49,7 +49,7 @@ class TwinParams(NamedTuple):
     required_width: float
     heading_team: bool  # heading_rule == "team"
     choice_team: bool  # choice_rule == "team"
-    rule: int  # RULES[deflection]
+    rule: int  # RULES.index(deflection)
     r: float  # robot_half_width + clearance
     chord_lines: int
     min_free_run: int
@@ -110,7 +110,7 @@ def twin_params(p: IDWAParams, previous: tuple[float | None, float | None], may_
     prev1, prev2 = previous
     return TwinParams(float(p.far_half_sector), float(p.far_wide_half_sector), float(p.near_half_sector),
                       float(p.hysteresis), float(p.required_width), p.heading_rule == "team",
-                      p.choice_rule == "team", RULES[p.deflection], float(p.robot_half_width + p.clearance),
+                      p.choice_rule == "team", RULES.index(p.deflection), float(p.robot_half_width + p.clearance),
                       int(p.chord_lines), int(p.min_free_run), int(p.min_blocked_run), float(p.ahead_half_angle),
                       prev1 is not None, 0.0 if prev1 is None else float(prev1),
                       prev2 is not None, 0.0 if prev2 is None else float(prev2), bool(may_widen), bool(keep_wide))

@@ -40,9 +40,9 @@ from omnilab.planning.idwa.planner import (
 from omnilab.planning.idwa.records import FreeArea, IDWADebug, WindowResult
 from omnilab.planning.idwa.windows import WindowsDecision, choose_area, plan_windows
 
-__all__ = [
+__all__ = (
     "DEFLECTIONS", "IDWA", "FreeArea", "IDWADebug", "IDWAParams", "WindowResult", "WindowsDecision",
     "choose_area", "chord_width", "circular_runs", "classify", "command_of", "deflection_angles",
     "effective_ranges", "free_areas", "idwa_plan", "merge_runs", "omni_velocity", "plan_windows",
     "velocity_step", "velocity_window", "window_geometry",
-]
+)
