@@ -15,10 +15,11 @@ from omnilab.planning.idwa import (
     IDWAParams,
     circular_runs,
     classify,
+    deflection_angles,
     free_areas,
-    merge_short_runs,
     omni_velocity,
     velocity_window,
+    window_geometry,
 )
 from omnilab.scan import Scan, line_angles
 from omnilab.sim.field import Layout, exact_ranges
@@ -66,7 +67,7 @@ def test_runs_are_circular_and_short_runs_merge() -> None:
     m[5] = True
     m[10:13] = True
     m[15:20] = True  # free run 13-14 (2 lines) is too short
-    merged = merge_short_runs(m, min_free_run=4, min_blocked_run=2)
+    merged, _ = classify(np.where(m, 0.5, np.inf), 1.0, min_free_run=4, min_blocked_run=2)
     expect = np.zeros(20, dtype=bool)
     expect[10:20] = True
     assert np.array_equal(merged, expect)
@@ -87,9 +88,10 @@ def window_one_gaps(scan: Scan) -> list:
     """Window I's free areas (default parameters, target straight ahead) narrower than 60 lines."""
     p = IDWAParams()
     d = np.asarray(scan.ranges)
-    _, runs = classify(d, p.far_distance, p)
-    areas = free_areas(d, runs, p.far_distance, float(scan.angles[0]), scan.resolution, 0.0,
-                       p.far_half_sector, 0.0, p)
+    a0, res = float(scan.angles[0]), scan.resolution
+    _, runs = classify(d, p.far_distance, p.min_free_run, p.min_blocked_run)
+    geometry = window_geometry(d, runs, p.far_distance, a0, res, p.clearance_radius, p.deflection, p.chord_lines)
+    areas = free_areas(runs, geometry, a0, res, 0.0, p.far_half_sector, 0.0, p.heading_rule, p.required_width)
     return [a for a in areas if a.n_lines < 60]
 
 
@@ -299,9 +301,9 @@ def test_alignment_turns_the_nearest_face_square_to_the_heading(heading_deg, yaw
     # e the heading's angle from the nearest of the body's four axes, within the windows.
     p = IDWAParams(align_gain=4.0)
     goal = 3.0 * np.array([math.cos(heading_deg * DEG), math.sin(heading_deg * DEG)])
-    dbg = IDWA(p, LIMITS).plan(Scan.from_ranges(np.full(N, np.inf)), goal, np.array([0.0, 0.0, yaw_rate]), 0.05)
-    assert dbg.theta_Vnew == pytest.approx(heading_deg * DEG)
-    assert dbg.v_command[2] == pytest.approx(expected, abs=1e-9)
+    res = IDWA(p, LIMITS).step(Scan.from_ranges(np.full(N, np.inf)), goal, np.array([0.0, 0.0, yaw_rate]), 0.05)
+    assert res.debug.theta_Vnew == pytest.approx(heading_deg * DEG)
+    assert res.command.omega == pytest.approx(expected, abs=1e-9)
 
 
 def test_aligned_body_meets_its_heading_face_on_in_the_simulator() -> None:
@@ -339,37 +341,6 @@ def test_never_aims_into_a_line_blocked_within_d_s(ranges, goal, rule) -> None:
         assert scan.ranges[nearest] >= p.slow_distance, (direction, scan.ranges[nearest])
 
 
-@settings(max_examples=40)
-@given(ranges=ranges_st, center=st.floats(-3.2, 3.2), target=st.floats(-3.2, 3.2),
-       half=st.floats(0.2, 3.14), rule=st.sampled_from(["atan", "asin", "square"]),
-       heading=st.sampled_from(["paper", "team"]))
-def test_batched_free_areas_equal_the_area_by_area_form(ranges, center, target, half, rule, heading) -> None:
-    from omnilab.planning.idwa import free_areas_reference
-
-    p = IDWAParams(deflection=rule, heading_rule=heading)
-    d = np.array(ranges)
-    _, runs = classify(d, 1.5, p)
-    args = (d, runs, 1.5, float(line_angles(N)[0]), 2 * math.pi / N, center, half, target, p)
-    fast, slow = free_areas(*args), free_areas_reference(*args)
-    assert len(fast) == len(slow)
-    for a, b in zip(fast, slow):
-        for name in ("start", "n_lines", "width", "lo", "hi", "heading", "cost", "wide_enough",
-                     "bind_angle", "bind_distance", "deflected"):
-            va, vb = getattr(a, name), getattr(b, name)
-            assert va == pytest.approx(vb, nan_ok=True, abs=1e-9), name
-        assert np.allclose(a.chord, b.chord, equal_nan=True)
-
-
-@settings(max_examples=60)
-@given(v=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-9, 9)))
-def test_limited_command_is_base_limit_command(v) -> None:
-    from omnilab.planning.base import limit_command
-    from omnilab.planning.idwa import limited_command
-
-    a, b = limited_command(*v, LIMITS).as_array(), limit_command(np.array(v), LIMITS).as_array()
-    assert np.allclose(a, b, atol=1e-12)
-
-
 @settings(max_examples=200)
 @given(d=st.floats(0.05, 3.0), angle=st.floats(-3.14, 3.14), r=st.floats(0.1, 0.4))
 def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
@@ -377,10 +348,8 @@ def test_square_cone_edges_by_brute_force(d, angle, r) -> None:
     the cone, the body (half-side r) sweeps over the point; outside it does not. The sweep test
     is the slab method (the times at which the point, seen from the moving body, lies within
     each pair of faces), independent of the rule's corner angles."""
-    from omnilab.planning.idwa import deflection_angles
-
     p = d * np.array([math.cos(angle), math.sin(angle)])
-    cw, ccw = deflection_angles(np.array([d]), np.array([angle]), r, "square", 0)
+    cw, ccw = deflection_angles(np.array([d]), np.array([angle]), r, "square")
     if max(abs(p[0]), abs(p[1])) <= r:
         assert cw[0] == ccw[0] == pytest.approx(math.pi / 2)
         return
@@ -418,3 +387,126 @@ def test_fig17_the_area_closer_to_the_target_comes_first() -> None:
     chosen = w.areas[w.chosen]
     assert 9 * DEG < chosen.heading < 39 * DEG  # inside the left area
     assert chosen.cost == min(a.cost for a in wide)
+
+
+# ------------------------------------------------------------------ at speed (ours: speed_rule="braking")
+
+FAST = VelocityLimits(max_speed=1.0, max_accel=1.0)
+
+
+def test_braking_distance_worked_by_hand() -> None:
+    from omnilab.planning.idwa.planner import braking_distance, braking_speed
+
+    # 1 m/s, 1 m/s^2, reaction = one 0.05 s period + 0.05 s latency: 1 * 0.1 + 1 / 2 = 0.6 m
+    assert braking_distance(1.0, 1.0, 0.1) == pytest.approx(0.6)
+    # and back: the speed that stops within 0.6 m is 1 m/s; within 0.1 m: sqrt(0.01 + 0.2) - 0.1
+    assert braking_speed(0.6, 1.0, 0.1) == pytest.approx(1.0)
+    assert braking_speed(0.1, 1.0, 0.1) == pytest.approx(math.sqrt(0.21) - 0.1)
+    assert braking_speed(0.0, 1.0, 0.1) == 0.0
+
+
+def test_braking_rule_stretches_d_s_and_window_two_by_hand() -> None:
+    # Two obstacles at +-24..27 deg, 0.9 m: within the +-30 deg ahead cone, the way between them open.
+    scan = scan_with({24.0: 0.9, 27.0: 0.9, -24.0: 0.9, -27.0: 0.9})
+    goal, v_now = np.array([3.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    paper = IDWAParams(speed=1.0, latency=0.05)
+    fast = paper.replace(speed_rule="braking")
+    d_paper = IDWA(paper, FAST).plan(scan, goal, v_now, 0.05)
+    d_fast = IDWA(fast, FAST).plan(scan, goal, v_now, 0.05)
+    assert d_paper.theta_Vnew == pytest.approx(0.0) and d_fast.theta_Vnew == pytest.approx(0.0)
+    assert d_fast.ahead_distance == pytest.approx(0.9)
+    # the paper: 0.9 m ahead is beyond d_s = 0.6 m: full speed
+    assert d_paper.speed == pytest.approx(1.0)
+    # braking: d_s + b(1 m/s) = 0.6 + 0.6 = 1.2 m; 0.9 m lies (0.9 - 0.3) / (1.2 - 0.3) of the way
+    assert d_fast.speed == pytest.approx(0.08 + (1.0 - 0.08) * (0.9 - 0.3) / (1.2 - 0.3))
+    # window II reaches 0.85 m + b(|v_now| = 1 m/s) = 1.45 m, window I stays at 2.5 m
+    assert d_paper.window2.distance == pytest.approx(0.85)
+    assert d_fast.window2.distance == pytest.approx(1.45)
+    assert d_fast.window1.distance == pytest.approx(2.5)
+
+
+def test_speed_drops_before_a_sharp_turn_by_hand() -> None:
+    # Moving forward at 1 m/s, the goal to the left (90 deg): the velocity must turn by 90 deg,
+    # a change of 2 v sin(45 deg); at 1 m/s^2 within 0.3 s only v <= 0.3 / (2 sin 45 deg) = 0.212 m/s.
+    p = IDWAParams(speed=1.0, turn_time=0.3)
+    dbg = IDWA(p, FAST).plan(Scan.from_ranges(np.full(N, np.inf)), np.array([0.0, 3.0]), np.array([1.0, 0, 0]), 0.05)
+    assert dbg.theta_Vnew == pytest.approx(math.pi / 2)
+    assert dbg.speed == pytest.approx(0.3 / (2 * math.sin(math.pi / 4)))
+    straight = IDWA(p, FAST).plan(Scan.from_ranges(np.full(N, np.inf)), np.array([3.0, 0.0]), np.array([1.0, 0, 0]),
+                                  0.05)
+    assert straight.speed == pytest.approx(1.0)  # no turn, no slowing
+
+
+@pytest.mark.parametrize("distance", [2.0, 0.5, 0.2])
+def test_goal_slowdown_by_hand(distance) -> None:
+    # An empty field, the goal straight ahead: the speed that stops at the goal,
+    # a (sqrt(t^2 + 2 D / a) - t) with a = 1 m/s^2 and t = one 0.05 s period.
+    p = IDWAParams(speed=1.0, goal_slowdown=True)
+    dbg = IDWA(p, FAST).plan(Scan.from_ranges(np.full(N, np.inf)), np.array([distance, 0.0]), np.zeros(3), 0.05)
+    assert dbg.speed == pytest.approx(min(1.0, math.sqrt(0.05**2 + 2 * distance) - 0.05))
+
+
+def test_goal_slowdown_stops_at_the_destination_in_the_simulator() -> None:
+    # The real base (pymunk) at 1 m/s towards a goal 2 m ahead on an empty field: with the
+    # slowdown it stops on the goal; without, it is still at full speed when it passes it.
+    # (The base trails its commands: the velocity window, taken from the measured velocity,
+    # brakes at about 0.6 m/s^2, so the rule counts on half of max_accel.)
+    from omnilab.sim.field import Layout
+    from omnilab.sim.world import World
+
+    goal = np.array([0.0, 0.0])
+    for slowdown in (True, False):
+        world = World(Layout(np.zeros((0, 2)), np.zeros(0), seed=0), start=Pose2(-2.0, 0.0, 0.0), seed=0)
+        idwa = IDWA(IDWAParams(speed=1.0, goal_slowdown=slowdown, brake_fraction=0.5, boundary_as_obstacle=False),
+                    FAST)
+        closest, speed_there = math.inf, 0.0
+        for _ in range(100):  # 5 s at 20 Hz
+            pose = world.pose
+            res = idwa.step(world.scan(), pose.to_local(goal[None])[0], world.velocity_robot, 0.05)
+            world.advance(res.command, 0.05)
+            gap = math.hypot(world.pose.x - goal[0], world.pose.y - goal[1])
+            if gap < closest:
+                closest, speed_there = gap, float(np.hypot(*world.velocity_world[:2]))
+        if slowdown:
+            assert closest < 0.06 and speed_there < 0.1
+            assert math.hypot(world.pose.x, world.pose.y) < 0.06  # and stays there
+        else:
+            assert speed_there > 0.8
+
+
+def _seed129_scans() -> tuple[Scan, Scan, np.ndarray]:
+    """Seed 129 (exact sensor) where SPA at 0.25 m/s loops: at A window I sees a narrow area
+    (about 15 deg) beside the box ahead; 0.1 m further, at B, it has gone."""
+    from omnilab.sim.field import generate_layout
+
+    lay = generate_layout(129)
+    out = []
+    for x, y in ((-1.47, 0.58), (-1.38, 0.63)):
+        pose = Pose2(x, y, 0.0)
+        r, b = exact_ranges(lay, pose, line_angles(N))
+        out.append((Scan.from_ranges(r, b), pose.to_local(lay.field.destination[None])[0]))
+    return out[0][0], out[1][0], out[0][1]
+
+
+def test_widening_hysteresis_breaks_the_seed_129_limit_cycle() -> None:
+    from omnilab.planning.methods import load_method_params
+
+    a, b, goal = _seed129_scans()
+    tuned = load_method_params("spa").idwa.replace(backend="numpy")
+    # The staged sequence of the loop: the narrow area seen for 6 frames, gone for 4, and again.
+    staged = ([a] * 6 + [b] * 4) * 4
+    # The paper's rule widens at once and turns back at once: window I flips with every change.
+    paper = IDWA(tuned.replace(widen_after=1, narrow_after=1), LIMITS)
+    flips = [paper.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in staged]
+    assert flips == [s is b for s in staged]  # widened exactly on the frames without the area
+    first_a = paper.plan(a, goal, np.zeros(3), 0.05).window1
+    assert not first_a.widened and first_a.areas[first_a.chosen].n_lines * 3 <= 18  # the narrow area
+    # With the hysteresis (10 frames to widen, 20 to turn back) the 4-frame gaps widen nothing ...
+    hyst = IDWA(tuned.replace(widen_after=10, narrow_after=20), LIMITS)
+    assert not any(hyst.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in staged)
+    # ... 10 frames in a row without it do; then it turns back only after 20 frames with the area.
+    hyst.reset()
+    seq = [b] * 12 + [a] * 5 + [b] + [a] * 22
+    widened = [hyst.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in seq]
+    expect = [False] * 9 + [True] * 3 + [True] * 5 + [True] + [True] * 19 + [False] * 3
+    assert widened == expect
