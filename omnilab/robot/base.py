@@ -79,6 +79,7 @@ class BaseParams(Params):
     wheel_order: tuple[int, ...] = (0, 1, 2)  # kinematic wheel (index into OmniBase.wheel_angles) on each controller channel
     motor_sign: tuple[int, ...] = (1, 1, 1)  # +1/-1 per channel: does +PWM turn the wheel CCW about the centre?
     encoder_sign: tuple[int, ...] = (1, 1, 1)  # +1/-1 per channel: do CCW turns count up?
+    encoder_order: tuple[int, ...] = (0, 1, 2)  # kinematic wheel each encoder channel measures (usually = wheel_order)
     encoder_period: float = 0.01  # s, the controller's encoder period (counts per frame / this = rate)
     stop_frames: int = 3  # stop frames sent when the driver closes
     read_timeout: float = 0.02  # s, wall time one serial read waits
@@ -94,7 +95,7 @@ class BaseParams(Params):
         n = self.base.n_wheels
         if self.frame.n_wheels != n:
             raise ParamsError(f"frame format has {self.frame.n_wheels} wheel channels, the base {n} wheels")
-        for name in ("pwm_per_rad_s", "pwm_offset", "wheel_order", "motor_sign", "encoder_sign"):
+        for name in ("pwm_per_rad_s", "pwm_offset", "wheel_order", "motor_sign", "encoder_sign", "encoder_order"):
             value = tuple(getattr(self, name))
             object.__setattr__(self, name, value)
             if len(value) != n:
@@ -103,8 +104,9 @@ class BaseParams(Params):
             check_positive(f"pwm_per_rad_s[{i}]", s)
             if not (math.isfinite(o) and 0 <= o < self.frame.command_limit):
                 raise ParamsError(f"pwm_offset[{i}] must lie in [0, {self.frame.command_limit}), got {o}")
-        if sorted(self.wheel_order) != list(range(n)):
-            raise ParamsError(f"wheel_order must be a permutation of 0..{n - 1}, got {self.wheel_order}")
+        for name in ("wheel_order", "encoder_order"):
+            if sorted(getattr(self, name)) != list(range(n)):
+                raise ParamsError(f"{name} must be a permutation of 0..{n - 1}, got {getattr(self, name)}")
         for name in ("motor_sign", "encoder_sign"):
             if any(s not in (1, -1) for s in getattr(self, name)):
                 raise ParamsError(f"{name} must hold +1 or -1 per channel, got {getattr(self, name)}")
@@ -137,7 +139,7 @@ def counts_to_wheel_speeds(params: BaseParams, counts: Sequence[int]) -> NDArray
     """Encoder counts of one period per channel -> kinematic wheel speeds (W,) rad/s."""
     c = np.asarray(counts, dtype=float) * np.asarray(params.encoder_sign)
     w = np.zeros(params.base.n_wheels)
-    w[list(params.wheel_order)] = c * (2 * math.pi) / (params.base.counts_per_wheel_rev * params.encoder_period)
+    w[list(params.encoder_order)] = c * (2 * math.pi) / (params.base.counts_per_wheel_rev * params.encoder_period)
     return w
 
 
@@ -242,6 +244,7 @@ class BaseDriver:
         n = params.base.n_wheels
         # state (under self._lock)
         self._command = STOP
+        self._direct: tuple[str, NDArray[np.float64]] | None = None  # ("wheels", rad/s) | ("pwm", counts)
         self._command_time = -math.inf
         self._estop = False
         self._faults: deque[Fault] = deque(maxlen=100)
@@ -365,6 +368,7 @@ class BaseDriver:
         with self._lock:
             if self._closed:
                 raise BaseError("the base driver is closed")
+            self._direct = None
             if cmd is None:
                 self._fault("command", f"refused command ({why}): the base is told to stop", now)
                 self._command = STOP
@@ -372,6 +376,51 @@ class BaseDriver:
                 self._command = cmd
             self._command_time = now
         return cmd is not None
+
+    def command_wheels(self, w: Sequence[float]) -> bool:
+        """Ask for wheel speeds (W,) rad/s directly (the wiring check), under the same watchdog,
+        e-stop and limits: a wheel speed the PWM range cannot give, or NaN, is a fault and a stop."""
+        p = self.params
+        a = np.asarray(w, dtype=float).reshape(-1)
+        w_max = (p.frame.command_limit - np.asarray(p.pwm_offset)) / np.asarray(p.pwm_per_rad_s)
+        w_max_wheel = np.empty_like(w_max)
+        w_max_wheel[list(p.wheel_order)] = w_max
+        why = ""
+        if a.shape != (p.base.n_wheels,):
+            why = f"needs {p.base.n_wheels} wheel speeds, got shape {a.shape}"
+        elif not np.all(np.isfinite(a)):
+            why = f"not finite: {a}"
+        elif np.any(np.abs(a) > w_max_wheel):
+            why = f"wheel speeds {np.round(a, 3)} rad/s beyond the PWM range ({np.round(w_max_wheel, 2)})"
+        return self._set_direct("wheels", a, why)
+
+    def command_pwm(self, pwm: Sequence[int]) -> bool:
+        """Send these PWM counts per controller channel (the PWM fit), under the same watchdog and
+        e-stop; beyond the command range (or not whole numbers) is a fault and a stop."""
+        lim = self.params.frame.command_limit
+        a = np.asarray(pwm, dtype=float).reshape(-1)
+        why = ""
+        if a.shape != (self.params.frame.n_wheels,):
+            why = f"needs {self.params.frame.n_wheels} PWM values, got shape {a.shape}"
+        elif not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
+            why = f"PWM must be whole numbers, got {a}"
+        elif np.any(np.abs(a) > lim):
+            why = f"PWM {a.astype(int)} beyond -{lim}..{lim}"
+        return self._set_direct("pwm", a, why)
+
+    def _set_direct(self, kind: str, value: NDArray[np.float64], why: str) -> bool:
+        now = self.clock.now()
+        with self._lock:
+            if self._closed:
+                raise BaseError("the base driver is closed")
+            if why:
+                self._fault("command", f"refused {kind} command ({why}): the base is told to stop", now)
+                self._direct, self._command = None, STOP
+            else:
+                self._direct = (kind, value.copy())
+                self._command = STOP
+            self._command_time = now
+        return not why
 
     def stop(self) -> None:
         """A fresh stop command (not an e-stop: the next command drives again)."""
@@ -383,7 +432,7 @@ class BaseDriver:
             if not self._estop:
                 self._fault("estop", reason, self.clock.now())
             self._estop = True
-            self._command = STOP
+            self._command, self._direct = STOP, None
         self._send_now()
 
     def reset(self) -> None:
@@ -391,7 +440,7 @@ class BaseDriver:
         is a stop: driving needs a fresh command after a reset."""
         with self._lock:
             self._estop = False
-            self._command = STOP
+            self._command, self._direct = STOP, None
             self._command_time = -math.inf
             if self._link == "silent":
                 self._link_fault = None
@@ -455,11 +504,14 @@ class BaseDriver:
                 self._link, self._link_fault = "silent", msg
                 self._fault("silent", msg, now)
             self._watchdog = now - self._command_time > p.command_timeout
-            cmd = self._command
-            if self._estop or self._link_fault is not None or self._watchdog or cmd == STOP:
+            cmd, direct = self._command, self._direct
+            if self._estop or self._link_fault is not None or self._watchdog or (cmd == STOP and direct is None):
                 return self._stop_bytes, (0,) * self._fmt.n_wheels, False
-        w = body_to_wheels(p.base, cmd.as_array())
-        pwm, _ = wheel_speeds_to_pwm(p, w)
+        if direct is not None and direct[0] == "pwm":
+            pwm = tuple(int(x) for x in direct[1])
+        else:
+            w = direct[1] if direct is not None else body_to_wheels(p.base, cmd.as_array())
+            pwm, _ = wheel_speeds_to_pwm(p, w)
         if self.dry_run or not any(pwm):
             return self._stop_bytes, pwm if self.dry_run else (0,) * len(pwm), False
         return encode_command(self._fmt, drive_frame(self._fmt, pwm)), pwm, True

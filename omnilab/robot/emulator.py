@@ -11,8 +11,9 @@ the tests talk to it through real serial bytes without a robot:
   ``max_wheel_speed`` at full PWM) and follows it with a first-order lag ``motor_tau``; a stop
   flag or a disabled motor targets zero;
 - every ``encoder_period`` it sends an encoder frame with the counts of that period;
-- the wiring is a parameter too (which wheel each channel drives, and the signs of motor and
-  encoder), so a miswired base can be emulated and the wiring check can find it;
+- the wiring is a parameter too (which wheel each channel drives, which motor's encoder is
+  plugged into each encoder channel, the signs of motor and encoder), so a miswired base can
+  be emulated and the wiring check can find it;
 - seeded faults (:class:`Faults`): bytes dropped or corrupted in both directions, bursts of
   garbage, extra latency on the encoder frames, a controller that stops answering, a
   disconnect, a stuck encoder;
@@ -71,6 +72,7 @@ class ControllerParams(Params):
     wiring: tuple[int, ...] = (0, 1, 2)  # the kinematic wheel each controller channel drives
     motor_sign: tuple[int, ...] = (1, 1, 1)  # +1/-1, direction each channel's motor turns for +PWM
     encoder_sign: tuple[int, ...] = (1, 1, 1)  # +1/-1, sign of each channel's encoder count
+    encoder_wiring: tuple[int, ...] = (0, 1, 2)  # the motor channel whose encoder is plugged into each encoder channel
     base: OmniBase = field(default_factory=OmniBase)  # wheels and drive train
 
     def __post_init__(self) -> None:
@@ -80,10 +82,11 @@ class ControllerParams(Params):
         check_positive("max_wheel_speed", self.max_wheel_speed)
         check_count("pwm_deadband", self.pwm_deadband, 0)
         n = self.base.n_wheels
-        for name in ("wiring", "motor_sign", "encoder_sign"):
+        for name in ("wiring", "motor_sign", "encoder_sign", "encoder_wiring"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
-        if sorted(self.wiring) != list(range(n)):
-            raise ParamsError(f"wiring must be a permutation of 0..{n - 1}, got {self.wiring}")
+        for name in ("wiring", "encoder_wiring"):
+            if sorted(getattr(self, name)) != list(range(n)):
+                raise ParamsError(f"{name} must be a permutation of 0..{n - 1}, got {getattr(self, name)}")
         for name in ("motor_sign", "encoder_sign"):
             if len(getattr(self, name)) != n or any(s not in (1, -1) for s in getattr(self, name)):
                 raise ParamsError(f"{name} must be {n} values of +1 or -1, got {getattr(self, name)}")
@@ -271,8 +274,9 @@ class Controller:
             self._integrate(self.next_period)
             now = self.next_period
             counts_now = [int(math.floor(a * self._cpr)) for a in self.angle]
-            counts = [(c - c0) * s for c, c0, s in zip(counts_now, self.last_counts, self.params.encoder_sign)]
+            motor_counts = [c - c0 for c, c0 in zip(counts_now, self.last_counts)]
             self.last_counts = counts_now
+            counts = [motor_counts[m] * s for m, s in zip(self.params.encoder_wiring, self.params.encoder_sign)]
             if 0 <= f.stuck_encoder < len(counts) and now - self.t0 >= f.stuck_after:
                 counts[f.stuck_encoder] = 0
             self.samples.append(Sample(now, tuple(self.speed), tuple(self.targets(now)), self.enabled(now)))
