@@ -4,6 +4,8 @@
     omnilab challenge --method spa --seed 7 --perception camera --rrd run.rrd
     omnilab table2 --trials 200 [--perception exact|camera] [--workers N] [--scheduler ADDR] [--out DIR]
     omnilab sweep speed|timing|noise --trials 20 [--methods spa,apf] [--out DIR]
+    omnilab base emulate|jog|check ...        the real base (omnilab.robot.cli)
+    omnilab robot run --port URL --camera SOURCE [--config run.yaml] [--dry-run]
 
 Every option is explained by ``omnilab <command> --help``.
 """
@@ -125,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="output directory (default %(default)s)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         _add_trial_options(p, d)
+    from omnilab.robot.cli import add_commands as add_robot_commands
+
+    add_robot_commands(sub)  # omnilab base emulate|jog|check, omnilab robot run
     return parser
 
 
@@ -253,6 +258,8 @@ def _fmt_time(t: float) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "handler", None) is not None:  # commands that carry their own handler
+        return args.handler(args)
     if args.command == "demo":
         return cmd_demo(args)
     if args.command == "challenge":

@@ -18,10 +18,13 @@ def _subparsers(parser):
 
 def test_every_option_of_every_command_has_help():
     subs = _subparsers(build_parser())
-    assert set(subs) == {"demo", "challenge", "table2", "sweep"}
-    for name, sub in subs.items():
+    assert {"demo", "challenge", "table2", "sweep", "base", "robot"} <= set(subs)
+    todo = [(name, sub) for name, sub in subs.items()]
+    while todo:  # nested commands too (omnilab base jog ...)
+        name, sub = todo.pop()
         for action in sub._actions:
             assert action.help, f"omnilab {name}: option {action.option_strings or action.dest} has no help"
+        todo += [(f"{name} {n}", s) for n, s in _subparsers(sub).items()]
 
 
 def test_help_runs_as_a_console_command():

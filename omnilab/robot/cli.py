@@ -1,0 +1,178 @@
+"""The ``omnilab base ...`` and ``omnilab robot ...`` commands (hooked into :mod:`omnilab.cli`).
+
+    omnilab base emulate [--pty | --tcp PORT] [--faults drop=0.01,latency=0.02,...]   prints the port
+    omnilab base jog --port URL --vx 0.2 --vy 0 --omega 0 --seconds 2                 drives, then stops
+    omnilab base check --port URL                                                     the wiring check
+    omnilab robot run --port URL --camera SOURCE [--config run.yaml] [--dry-run]      the avoidance run
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _base_params(args: argparse.Namespace) -> Any:
+    from omnilab.robot.base import BaseParams
+
+    return BaseParams.load(args.params) if getattr(args, "params", None) else BaseParams()
+
+
+def add_commands(subparsers: Any) -> None:
+    """Add ``base`` (emulate, jog, check) and ``robot`` (run) to the ``omnilab`` parser."""
+    base = subparsers.add_parser("base", help="the real base: emulate its controller, jog it, check its wiring",
+                                 description="Talk to the omni base's motor controller over a serial port "
+                                             "(any pyserial URL: /dev/ttyUSB0, /dev/pts/N, socket://127.0.0.1:PORT, "
+                                             "loop://), or emulate that controller.")
+    sub = base.add_subparsers(dest="base_command", required=True, metavar="ACTION", help="what to do with the base")
+
+    p = sub.add_parser("emulate", help="an emulated controller on a pty or a local TCP port (prints the port)",
+                       description="Run the emulated motor controller until Ctrl-C (or --seconds): it parses "
+                                   "command frames, has a 0.5 s firmware watchdog, models the motors and sends "
+                                   "encoder frames. Prints the port to give the driver.")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--pty", action="store_true", help="on a pseudo-terminal (the default)")
+    g.add_argument("--tcp", type=int, metavar="PORT", help="on 127.0.0.1:PORT (0 = any free port)")
+    p.add_argument("--faults", default="", metavar="SPEC",
+                   help="seeded faults, e.g. drop=0.01,corrupt=0.001,garbage=0.1,latency=0.02,silent=5,"
+                        "disconnect=8,stuck=1,stuck_after=2,seed=3 (times in s after start)")
+    p.add_argument("--no-watchdog", action="store_true",
+                   help="firmware without a watchdog (the motors keep the last command for ever)")
+    p.add_argument("--seconds", type=float, default=None, metavar="S", help="stop after S s (default: Ctrl-C)")
+    p.set_defaults(handler=cmd_emulate)
+
+    for name, help_ in (("jog", "drive at a body velocity for some seconds, then stop"),
+                        ("check", "wiring check: spin each wheel alone, compare encoders with the kinematics")):
+        p = sub.add_parser(name, help=help_, description=help_ + ". Lift the robot for the check.")
+        p.add_argument("--port", required=True, metavar="URL", help="serial port or pyserial URL")
+        p.add_argument("--params", type=Path, default=None, metavar="FILE",
+                       help="BaseParams YAML/JSON (wiring, PWM scale, limits); default: the team's")
+        if name == "jog":
+            p.add_argument("--vx", type=float, default=0.0, metavar="M_S", help="forward speed m/s")
+            p.add_argument("--vy", type=float, default=0.0, metavar="M_S", help="leftward speed m/s")
+            p.add_argument("--omega", type=float, default=0.0, metavar="RAD_S", help="turn rate rad/s, CCW")
+            p.add_argument("--seconds", type=float, default=1.0, metavar="S", help="how long (default 1)")
+            p.set_defaults(handler=cmd_jog)
+        else:
+            p.add_argument("--speed", type=float, default=3.0, metavar="RAD_S",
+                           help="wheel speed of the test in rad/s (default %(default)s)")
+            p.add_argument("--spin", type=float, default=0.8, metavar="S",
+                           help="seconds each wheel spins (default %(default)s)")
+            p.set_defaults(handler=cmd_check)
+
+    robot = subparsers.add_parser("robot", help="the avoidance run on the real robot",
+                                  description="Runs on the real (or emulated) base with a camera.")
+    rsub = robot.add_subparsers(dest="robot_command", required=True, metavar="ACTION", help="what to run")
+    p = rsub.add_parser("run", help="the avoidance run: camera -> vision -> planner -> base",
+                        description="The run loop with camera frames and the base's odometry as the source "
+                                    "and the base driver as the sink. --dry-run computes and records every "
+                                    "command but only sends stop frames (the motors stay off).")
+    p.add_argument("--port", required=True, metavar="URL", help="the base's serial port or pyserial URL")
+    p.add_argument("--camera", required=True, metavar="SOURCE",
+                   help="0 or /dev/video0 (USB), a video file, an image folder, aravis:[NAME] (GigE), "
+                        "or sim (the simulator's camera over the emulator's world)")
+    p.add_argument("--config", type=Path, default=None, metavar="RUN_YAML", help="run file (method, speed, ...)")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE", help="BaseParams YAML/JSON")
+    p.add_argument("--goal", type=float, nargs=2, default=(4.2, 0.0), metavar=("X", "Y"),
+                   help="goal in m in the start's robot frame (default 4.2 0: the challenge's destination)")
+    p.add_argument("--seconds", type=float, default=60.0, metavar="S", help="time limit (default %(default)s)")
+    p.add_argument("--dry-run", action="store_true", help="never move the motors")
+    p.set_defaults(handler=cmd_robot_run)
+
+
+def _wait_for_signal(seconds: float | None) -> None:
+    done = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        done.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        done.wait(seconds)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    from omnilab.robot.emulator import ControllerParams, Emulator, Faults
+
+    faults = Faults.parse(args.faults)
+    em = Emulator(ControllerParams(firmware_watchdog=not args.no_watchdog), faults,
+                  link="tcp" if args.tcp is not None else "pty", tcp_port=args.tcp or 0)
+    port = em.start()
+    print(f"port: {port}", flush=True)
+    print(f"emulated controller running (firmware watchdog {'off' if args.no_watchdog else 'on'}"
+          f"{', faults ' + args.faults if faults.any else ''}); Ctrl-C to stop", file=sys.stderr, flush=True)
+    try:
+        _wait_for_signal(args.seconds)
+    finally:
+        em.stop()
+    rx = em.received()
+    print(f"frames_received: {len(rx)}")
+    print(f"crc_errors: {em.controller.parser.bad_crc}")
+    print(f"watchdog_trips: {em.controller.watchdog_trips}")
+    return 0
+
+
+def cmd_jog(args: argparse.Namespace) -> int:
+    from omnilab.robot.base import BaseDriver, BaseError
+
+    try:
+        driver = BaseDriver(args.port, _base_params(args))
+    except BaseError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with driver:
+        if not driver.command(args.vx, args.vy, args.omega):
+            print(f"error: {driver.status().faults[-1].message}", file=sys.stderr)
+            return 2
+        t_end = time.monotonic() + args.seconds
+        while time.monotonic() < t_end:
+            driver.command(args.vx, args.vy, args.omega)
+            time.sleep(0.05)
+            if driver.status().fault:
+                break
+        driver.stop()
+        time.sleep(0.2)
+        s = driver.status()
+    print(s.line())
+    print(f"odometry: x {s.pose.x:+.3f} m, y {s.pose.y:+.3f} m, theta {s.pose.theta:+.3f} rad")
+    if s.fault:
+        print(f"fault: {s.fault}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from omnilab.robot.base import BaseDriver, BaseError
+    from omnilab.robot.check import wheel_check
+
+    try:
+        driver = BaseDriver(args.port, _base_params(args))
+    except BaseError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with driver:
+        angles = driver.params.base.wheel_angles
+        print("wiring check: lift the robot. Each wheel turns alone, positive = turning the body CCW seen from above.")
+        for k, a in enumerate(angles):
+            print(f"  wheel {k} sits at {float(a) * 57.29578:+.0f} deg from the front")
+        check = wheel_check(driver, speed=args.speed, spin=args.spin)
+        fault = driver.status().fault
+    print(check.report())
+    if fault:
+        print(f"fault: {fault}", file=sys.stderr)
+        return 1
+    return 0 if check.ok else 1
+
+
+def cmd_robot_run(args: argparse.Namespace) -> int:
+    from omnilab.robot.run import cli_run
+
+    return cli_run(args)

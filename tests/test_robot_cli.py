@@ -1,0 +1,56 @@
+"""``omnilab base ...`` end to end: an emulator process on a pty, jog and check against it."""
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from omnilab.cli import main
+from omnilab.robot.emulator import ControllerParams, Emulator
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_emulate_prints_its_port_and_jog_drives_it(capsys) -> None:
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    emu = subprocess.Popen([sys.executable, "-m", "omnilab.cli", "base", "emulate", "--pty", "--seconds", "8"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = emu.stdout.readline()
+        assert line.startswith("port: /dev/pts/"), line + emu.stderr.read()
+        port = line.split()[1]
+        assert main(["base", "jog", "--port", port, "--vx", "0.2", "--seconds", "0.6"]) == 0
+        out = capsys.readouterr().out
+        x = float(out.split("odometry: x ")[1].split()[0])
+        assert 0.05 < x < 0.2  # 0.2 m/s for 0.6 s, less the motors' lag
+    finally:
+        emu.terminate()
+        rest = emu.communicate(timeout=10)[0]
+    assert "frames_received:" in rest and int(rest.split("frames_received: ")[1].split()[0]) > 20
+
+
+def test_jog_refuses_a_command_beyond_the_limits(capsys) -> None:
+    with Emulator() as em:
+        assert main(["base", "jog", "--port", em.port, "--vx", "3.0", "--seconds", "0.2"]) == 2
+        time.sleep(0.05)
+        assert all(r.frame.is_stop for r in em.received())
+    assert "beyond max_speed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("wired_ok", [True, False])
+def test_check_reports_the_wiring(wired_ok, capsys) -> None:
+    ctrl = ControllerParams() if wired_ok else ControllerParams(encoder_sign=(1, -1, 1))
+    with Emulator(params=ctrl) as em:
+        code = main(["base", "check", "--port", em.port, "--spin", "0.4"])
+    out = capsys.readouterr().out
+    if wired_ok:
+        assert code == 0 and "wiring: ok" in out
+    else:
+        assert code == 1 and "wheel 1 (channel 1)" in out and "reversed" in out and "encoder_sign=(1, 1, 1)" not in out
+
+
+def test_missing_port_is_a_clear_error(capsys) -> None:
+    assert main(["base", "jog", "--port", "/dev/ttyNOPE9", "--seconds", "0.1"]) == 2
+    assert "/dev/ttyNOPE9" in capsys.readouterr().err
