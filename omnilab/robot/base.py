@@ -261,7 +261,7 @@ class BaseDriver:
         self._imu_yaw: float | None = None
         self._totals = [0] * n
         self._opened_at = math.nan
-        self.send_times: deque[float] = deque(maxlen=100_000)  # wall s (time.perf_counter) of each frame
+        self.send_times: deque[float] = deque(maxlen=100_000)  # time.monotonic() s of each frame sent
         self.cpu_time = {"sender": 0.0, "reader": 0.0}  # s of CPU each thread used
         self._ser: serial.SerialBase | None = None
         self._threads: list[threading.Thread] = []
@@ -540,7 +540,7 @@ class BaseDriver:
                 if self._stop.is_set():
                     break
                 ser.write(data)
-            self.send_times.append(time.perf_counter())
+            self.send_times.append(time.monotonic())
             with self._lock:
                 self._sent += 1
                 self._pwm, self._driving = pwm, driving

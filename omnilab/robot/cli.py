@@ -44,6 +44,8 @@ def add_commands(subparsers: Any) -> None:
     p.add_argument("--no-watchdog", action="store_true",
                    help="firmware without a watchdog (the motors keep the last command for ever)")
     p.add_argument("--seconds", type=float, default=None, metavar="S", help="stop after S s (default: Ctrl-C)")
+    p.add_argument("--log", type=Path, default=None, metavar="CSV",
+                   help="on exit, write every frame received: time.monotonic() s and the PWM of each channel")
     p.set_defaults(handler=cmd_emulate)
 
     for name, help_ in (("jog", "drive at a body velocity for some seconds, then stop"),
@@ -114,6 +116,12 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     finally:
         em.stop()
     rx = em.received()
+    if args.log is not None:
+        with open(args.log, "w") as f:
+            f.write("monotonic_s," + ",".join(f"pwm{i}" for i in range(em.controller.fmt.n_wheels)) + ",stop\n")
+            for r in rx:
+                f.write(f"{em.clock.to_monotonic(r.time):.6f}," + ",".join(map(str, r.frame.pwm))
+                        + f",{int(r.frame.is_stop)}\n")
     print(f"frames_received: {len(rx)}")
     print(f"crc_errors: {em.controller.parser.bad_crc}")
     print(f"watchdog_trips: {em.controller.watchdog_trips}")

@@ -25,6 +25,10 @@ class Clock:
         """s of run time since the clock was made (wall time x rate)."""
         return (time.monotonic() - self._t0) * self.rate
 
+    def to_monotonic(self, t: float) -> float:
+        """``time.monotonic()`` at run time ``t`` (comparable across processes on one machine)."""
+        return self._t0 + t / self.rate
+
     def to_wall(self, duration: float) -> float:
         """Wall seconds that ``duration`` run-seconds take."""
         return max(duration, 0.0) / self.rate
