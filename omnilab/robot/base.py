@@ -539,8 +539,9 @@ class BaseDriver:
             with self._write_lock:
                 if self._stop.is_set():
                     break
+                t_write = time.monotonic()
                 ser.write(data)
-            self.send_times.append(time.monotonic())
+            self.send_times.append(t_write)
             with self._lock:
                 self._sent += 1
                 self._pwm, self._driving = pwm, driving
