@@ -521,9 +521,9 @@ class BaseDriver:
         ser = self._ser
         if ser is None or self._closed:
             return
-        data, pwm, driving = self._next_frame(self.clock.now())
         try:
             with self._write_lock:
+                data, pwm, driving = self._next_frame(self.clock.now())
                 ser.write(data)
         except (serial.SerialException, OSError) as exc:
             self._lose(f"port {self.port_url} lost: {exc}")
@@ -535,10 +535,11 @@ class BaseDriver:
         t_next = self.clock.now()
         while not self._stop.is_set():
             now = self.clock.now()
-            data, pwm, driving = self._next_frame(now)
+            # decided and written under one lock: an e-stop between the two cannot be overtaken
             with self._write_lock:
                 if self._stop.is_set():
                     break
+                data, pwm, driving = self._next_frame(now)
                 t_write = time.monotonic()
                 ser.write(data)
             self.send_times.append(t_write)

@@ -252,9 +252,12 @@ class Controller:
 
     def _integrate(self, t_end: float) -> None:
         p = self.params
-        dt_max = self.world.params.dt if self.world is not None else p.encoder_period
+        world_dt = self.world.params.dt if self.world is not None else None
+        dt_max = world_dt or p.encoder_period
         while self.t < t_end - 1e-12:
             dt = min(dt_max, t_end - self.t)
+            if world_dt is not None and dt < world_dt - 1e-12:
+                break  # the world steps whole steps only: the rest waits for the next call
             target = self.targets(self.t)
             gain = 1.0 if p.motor_tau == 0 else -math.expm1(-dt / p.motor_tau)
             new = [s + (g - s) * gain for s, g in zip(self.speed, target)]

@@ -1,0 +1,321 @@
+"""The avoidance run on the robot: camera + base odometry as the loop's source, the driver as its sink.
+
+The same :func:`omnilab.loop.run_loop` that runs the simulator runs the robot:
+
+- :class:`RobotSource` paces the control ticks (``control_rate``), takes the newest camera
+  frame (a grabber thread keeps reading the camera), and reads the driver's odometry for the
+  goal direction (the goal is given in the start pose's robot frame) and the velocity. It ends
+  the run on arrival (odometry within ``goal_tolerance``), on the time limit, on a camera that
+  fails, or on a fault or e-stop of the base.
+- :class:`BaseSink` hands each command to the :class:`~omnilab.robot.base.BaseDriver` (which
+  refuses NaN or out-of-limit commands itself) and ends the run when the base reports a fault.
+
+:func:`emulated_robot` builds the whole robot out of the simulator for tests and notebooks: a
+:class:`~omnilab.sim.world.World` moved by the emulated controller on a pty, the simulator's
+camera looking from the world's pose, and a driver on that pty, so commands and encoder counts
+cross real serial bytes. ``rate > 1`` runs that world faster than real time (every part shares
+one :class:`~omnilab.robot.clock.Clock`).
+
+Frame health (washed-out, uniform, frozen or stale frames) is the pipeline's to judge; the
+source reports the camera's own counts (dropped, late) in ``Tick.extras``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from omnilab.geometry import Pose2
+from omnilab.loop import Frame, Hook, RunInfo, RunSummary, Tick, run_loop
+from omnilab.params import Params, check_positive
+from omnilab.pipeline import Pipeline
+from omnilab.planning.base import STOP, Command
+from omnilab.robot.base import BaseDriver
+from omnilab.robot.camera import CameraError, CameraSource
+from omnilab.robot.clock import Clock
+
+
+@dataclass(frozen=True)
+class RobotRunParams(Params):
+    """How a run on the robot is paced and when it ends."""
+
+    control_rate: float = 20.0  # Hz, planner and command rate
+    time_limit: float = 60.0  # s
+    goal_tolerance: float = 0.15  # m, odometry distance to the goal that counts as arrival
+
+    def __post_init__(self) -> None:
+        for name in ("control_rate", "time_limit", "goal_tolerance"):
+            check_positive(name, getattr(self, name))
+
+
+class FrameGrabber:
+    """Reads a camera in a thread and keeps the newest frame (a live camera must be read all the
+    time or its buffers fill). Sources that render on demand are read at ``fps``."""
+
+    def __init__(self, camera: CameraSource, clock: Clock, paced: bool) -> None:
+        self.camera, self.clock, self.paced = camera, clock, paced
+        self.latest: Frame | None = None
+        self.error: str | None = None
+        self.ended = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="omnilab-camera", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        period = 1.0 / self.camera.params.fps
+        t_next = self.clock.now()
+        try:
+            while not self._stop.is_set():
+                frame = self.camera.read()
+                if frame is None:
+                    self.ended = True
+                    return
+                self.latest = frame
+                if self.paced:
+                    t_next += period
+                    self._stop.wait(self.clock.to_wall(t_next - self.clock.now()))
+        except (CameraError, Exception) as exc:  # never lost in the thread: the source reports it
+            self.error = f"camera failed: {type(exc).__name__}: {exc}"
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+class RobotSource:
+    """Camera frames and the base's odometry, one :class:`~omnilab.loop.Tick` per control period."""
+
+    def __init__(self, camera: CameraSource, driver: BaseDriver, goal_start: Sequence[float],
+                 params: RobotRunParams = RobotRunParams(),  # noqa: B008 (frozen)
+                 truth: Any = None) -> None:
+        self.camera, self.driver, self.params = camera, driver, params
+        self.clock = driver.clock
+        self.goal_start = np.asarray(goal_start, dtype=float).reshape(2)
+        self.truth = truth  # callable -> the true pose (an emulated robot's world), for hooks only
+        self.outcome: str | None = None
+        self.period = 1.0 / params.control_rate
+        paced = getattr(camera, "time_base", "camera") != "camera"
+        self.grabber = FrameGrabber(camera, self.clock, paced)
+        self.t0: float | None = None
+        self.index = 0
+        driver.reset_odometry()
+
+    def next(self) -> Tick | None:
+        now = self.clock.now()
+        if self.t0 is None:
+            self.t0 = now
+        else:
+            self.clock.sleep_until(self.t0 + self.index * self.period)
+            now = self.clock.now()
+        t = now - self.t0
+        status = self.driver.status()
+        pose = status.pose
+        goal_robot = pose.to_local(self.goal_start[None, :])[0]
+        if status.estop:
+            self.outcome = "e-stop"
+        elif status.fault:
+            self.outcome = f"base fault: {status.fault}"
+        elif self.grabber.error:
+            self.outcome = self.grabber.error
+        elif self.grabber.ended:
+            self.outcome = "camera ended"
+        elif math.hypot(*goal_robot) <= self.params.goal_tolerance:
+            self.outcome = "success"
+        elif t >= self.params.time_limit:
+            self.outcome = "timeout"
+        if self.outcome is not None:
+            return None
+        frame = self.grabber.latest
+        flags = self.camera.last
+        extras = {"encoders": status.encoder_totals, "wheel_speeds": status.wheel_speeds,
+                  "imu_yaw": status.imu_yaw, "base_status": status.line(),
+                  "camera_dropped": self.camera.stats.dropped, "camera_late": self.camera.stats.late,
+                  "frame_late": bool(flags.late) if flags is not None else False}
+        tick = Tick(index=self.index, time=t, frame=frame, goal_robot=goal_robot,
+                    velocity_robot=np.asarray(status.velocity, dtype=float), period=self.period,
+                    pose=pose, truth=self.truth() if self.truth is not None else None, extras=extras)
+        self.index += 1
+        return tick
+
+    def close(self) -> None:
+        self.grabber.stop()
+
+
+class BaseSink:
+    """The driver as the loop's sink: each command goes to the base; a fault ends the run."""
+
+    def __init__(self, driver: BaseDriver) -> None:
+        self.driver = driver
+        self.outcome: str | None = None
+        self.commands: list[tuple[float, float, float, float]] = []  # (run time s, vx, vy, omega) sent
+
+    def apply(self, command: Command, tick: Tick) -> bool:
+        self.driver.command(command)
+        self.commands.append((tick.time, command.vx, command.vy, command.omega))
+        s = self.driver.status()
+        if s.estop:
+            self.outcome = "e-stop"
+            return True
+        if s.fault:
+            self.outcome = f"base fault: {s.fault}"
+            return True
+        return False
+
+
+@dataclass(frozen=True, eq=False)
+class RobotRunResult:
+    """How a run on the robot went."""
+
+    summary: RunSummary
+    outcome: str
+    odometry: np.ndarray  # (T, 4) run time s, x m, y m, theta rad (start frame), per tick
+    truth: np.ndarray  # (T, 4) the true pose per tick (an emulated robot's world), else empty
+    commands: np.ndarray  # (T, 4) run time s, vx, vy, omega
+    faults: tuple[Any, ...]  # the driver's faults
+
+
+class _Track(Hook):
+    def __init__(self) -> None:
+        self.odometry: list[tuple[float, float, float, float]] = []
+        self.truth: list[tuple[float, float, float, float]] = []
+
+    def step(self, step: Any) -> None:
+        t = step.tick
+        if t.pose is not None:
+            self.odometry.append((t.time, t.pose.x, t.pose.y, t.pose.theta))
+        if isinstance(t.truth, Pose2):
+            self.truth.append((t.time, t.truth.x, t.truth.y, t.truth.theta))
+
+
+def run_robot(pipeline: Pipeline, driver: BaseDriver, camera: CameraSource, goal_start: Sequence[float],
+              params: RobotRunParams = RobotRunParams(),  # noqa: B008 (frozen)
+              hooks: Sequence[Hook] = (), info: RunInfo | None = None, truth: Any = None) -> RobotRunResult:
+    """One avoidance run on the robot; the base is stopped on every way out (the driver stays
+    open: close it, or use it in a ``with`` block)."""
+    source = RobotSource(camera, driver, goal_start, params, truth)
+    sink = BaseSink(driver)
+    track = _Track()
+    info = info or RunInfo(source="robot", method=getattr(pipeline.planner, "name", ""))
+    try:
+        summary = run_loop(source, pipeline, sink, [track, *hooks], info)
+    finally:
+        driver.command(STOP)
+        source.close()
+    return RobotRunResult(summary, summary.outcome, np.array(track.odometry).reshape(-1, 4),
+                          np.array(track.truth).reshape(-1, 4), np.array(sink.commands).reshape(-1, 4),
+                          driver.status().faults)
+
+
+# --- the robot made of the simulator ------------------------------------------------------------
+@dataclass
+class EmulatedRobot:
+    """A simulated robot behind real serial bytes (see :func:`emulated_robot`)."""
+
+    emulator: Any  # omnilab.robot.emulator.Emulator (its world is the truth)
+    driver: BaseDriver
+    camera: CameraSource
+    layout: Any
+    clock: Clock
+
+    def true_pose(self) -> Pose2:
+        with self.emulator.lock:
+            return self.emulator.world.pose
+
+    @property
+    def goal_start(self) -> np.ndarray:
+        """The destination in the start pose's robot frame."""
+        fs = self.layout.field
+        start = Pose2(fs.start_x, 0.0, 0.0)
+        return start.to_local(fs.destination[None, :])[0]
+
+    def close(self) -> None:
+        self.driver.close()
+        self.emulator.stop()
+
+    def __enter__(self) -> EmulatedRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def emulated_robot(layout: Any, rate: float = 1.0, faults: Any = None, controller: Any = None,
+                   base_params: Any = None, camera_fps: float = 15.0, seed: int = 0,
+                   camera_calibration: Any = None, dry_run: bool = False) -> EmulatedRobot:
+    """The simulator's robot on ``layout`` behind an emulated controller on a pty (see the module
+    docstring): world, emulator, driver (on the pty) and the simulated camera. The emulator runs
+    in a thread of this process; ``rate`` speeds up the shared clock."""
+    from omnilab.calibration import load_calibration
+    from omnilab.robot.base import BaseParams
+    from omnilab.robot.camera import CameraParams, SimCameraSource
+    from omnilab.robot.emulator import ControllerParams, Emulator, Faults, world_robot_params
+    from omnilab.sim.render import OmniCamera
+    from omnilab.sim.world import RobotParams, World, WorldParams
+
+    clock = Clock(rate)
+    world = World(layout, world_robot_params(RobotParams()), WorldParams(dt=0.005), seed=seed)
+    em = Emulator(controller or ControllerParams(), faults or Faults(seed=seed), world=world, clock=clock)
+    em.start()
+    cal = camera_calibration or load_calibration()
+    cam = OmniCamera(cal, layout)
+
+    def pose() -> Pose2:
+        with em.lock:
+            return world.pose
+
+    camera = SimCameraSource(cam, pose, CameraParams(fps=camera_fps), clock)
+    # A stall of the whole process (a loaded machine) lasts ``rate`` times longer in run time:
+    # the controller-silent timeout keeps its 0.5 s in wall time.
+    params = base_params or BaseParams(link_timeout=0.5 * max(rate, 1.0))
+    driver = BaseDriver(em.port, params, clock=clock, handle_signals=False,
+                        dry_run=dry_run)
+    return EmulatedRobot(em, driver, camera, layout, clock)
+
+
+def cli_run(args: Any) -> int:
+    """``omnilab robot run`` (see :mod:`omnilab.robot.cli`)."""
+    import sys
+
+    from omnilab.robot.base import BaseError, BaseParams
+    from omnilab.robot.camera import CameraParams, open_camera
+
+    pipeline = default_pipeline(args.config)
+    params = BaseParams.load(args.params) if args.params else BaseParams()
+    try:
+        driver = BaseDriver(args.port, params, dry_run=args.dry_run)
+    except BaseError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with driver:
+        try:
+            camera = open_camera(args.camera, CameraParams(), driver.clock)
+        except CameraError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        result = run_robot(pipeline, driver, camera, args.goal, RobotRunParams(time_limit=args.seconds))
+        camera.close()
+        print(driver.status().line())
+    print(f"outcome: {result.outcome}")
+    print(f"ticks: {result.summary.ticks}")
+    print(f"frames: {result.summary.frames}")
+    if len(result.odometry):
+        print(f"odometry_final: {result.odometry[-1, 1]:+.3f} {result.odometry[-1, 2]:+.3f} m")
+    return 0 if result.outcome == "success" else 1
+
+
+def default_pipeline(config: Any = None, method: str = "spa", speed: float | None = None) -> Pipeline:
+    """The pipeline of a run on the robot: SPA (or ``method``) on the default calibration's vision."""
+    from omnilab.calibration import load_calibration
+    from omnilab.sim.challenge import TrialParams, make_trial_planner
+    from omnilab.vision import Vision, VisionParams
+
+    if config is not None:
+        raise NotImplementedError("run files (--config) arrive with omnilab.runfile")
+    tp = TrialParams(cruise_speed=speed) if speed else TrialParams()
+    planner = make_trial_planner(method, tp)
+    return Pipeline(planner, Vision(load_calibration(), VisionParams(n_lines=tp.n_lines, max_range=tp.max_range)))

@@ -1,0 +1,105 @@
+"""The avoidance run closed loop through a pty: simulated camera -> vision -> SPA -> command frames
+-> emulated controller -> wheels moving the pymunk robot -> encoder frames -> odometry.
+
+The independent answer is the simulator's own trial (omnilab.sim.challenge.run_trial) on the
+same layout with the same method: the robot behind the serial link must end the same way. The
+emulated world runs twice as fast as real time (one shared clock) to keep the tests short.
+"""
+
+import numpy as np
+import pytest
+
+from omnilab.loop import Hook
+from omnilab.robot.emulator import Faults
+from omnilab.robot.run import RobotRunParams, default_pipeline, emulated_robot, run_robot
+from omnilab.sim.challenge import TrialParams, run_trial
+from omnilab.sim.field import generate_layout
+
+RATE = 2.0  # run-seconds per wall second
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 3, 5])
+def test_closed_loop_through_the_pty_ends_like_the_simulator(seed) -> None:
+    tp = TrialParams()
+    sim = run_trial(seed, "spa", "camera", tp)
+    layout = generate_layout(seed)
+    with emulated_robot(layout, rate=RATE) as robot:
+        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start,
+                        RobotRunParams(time_limit=tp.time_limit, goal_tolerance=tp.goal_tolerance),
+                        truth=robot.true_pose)
+        world = robot.emulator.world
+        truth = robot.true_pose()
+        driving = sum(not r.frame.is_stop for r in robot.emulator.received())
+    assert res.outcome == sim.outcome == "success"
+    assert world.contacts == () and not world.crossed_boundary
+    # arrival judged on odometry; the true pose agrees
+    assert np.hypot(truth.x - layout.field.destination_x, truth.y) < tp.goal_tolerance + 0.03
+    assert np.abs(res.odometry[-1, 1:3] - (res.truth[-1, 1:3] - [layout.field.start_x, 0])).max() < 0.03
+    assert res.summary.frames > 100 and driving > 500  # real frames crossed the pty
+    assert res.odometry[-1, 0] == pytest.approx(sim.metrics.time, rel=0.2)
+
+
+class PressEstop(Hook):
+    def __init__(self, driver, at_tick):
+        self.driver, self.at = driver, at_tick
+        self.pressed_at = None
+
+    def step(self, step):
+        if step.tick.index == self.at:
+            self.driver.estop("test: e-stop button")
+            self.pressed_at = self.driver.clock.now()
+
+
+def test_estop_during_a_run_stops_it_and_the_base() -> None:
+    with emulated_robot(generate_layout(2), rate=RATE) as robot:
+        hook = PressEstop(robot.driver, 30)
+        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start,
+                        RobotRunParams(time_limit=10), hooks=[hook])
+        robot.clock.sleep(0.3)
+        rx = robot.emulator.received()
+        v = robot.emulator.world.velocity_world
+        status = robot.driver.status()
+    assert res.outcome == "e-stop" and status.estop
+    assert any(not r.frame.is_stop for r in rx if r.time < hook.pressed_at)
+    assert all(r.frame.is_stop for r in rx if r.time > hook.pressed_at + 0.001)
+    assert np.hypot(v[0], v[1]) < 0.01
+
+
+def test_silent_controller_during_a_run_is_a_base_fault() -> None:
+    with emulated_robot(generate_layout(2), rate=RATE, faults=Faults(silent_after=2.0)) as robot:
+        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start,
+                        RobotRunParams(time_limit=10))
+        t_end = robot.clock.now()
+        robot.clock.sleep(0.3)
+        late = [r for r in robot.emulator.received() if r.time > t_end]
+    assert res.outcome.startswith("base fault: controller silent")
+    timeout = robot.driver.params.link_timeout
+    assert 2.0 + timeout - 0.1 < res.odometry[-1, 0] < 2.0 + timeout + 0.5
+    assert late and all(r.frame.is_stop for r in late)
+
+
+def test_faulty_link_still_reaches_the_goal() -> None:
+    """Dropped and corrupted bytes and 20 ms of latency on a layout the simulator passes: the
+    parser throws the broken frames away and the run goes on."""
+    faults = Faults(seed=7, drop=0.002, corrupt=0.002, garbage=0.05, latency=0.02)
+    with emulated_robot(generate_layout(3), rate=RATE, faults=faults) as robot:
+        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start, RobotRunParams())
+        status = robot.driver.status()
+        world = robot.emulator.world
+    assert res.outcome == "success" and world.contacts == ()
+    assert status.bad_crc > 0 and status.dropped_bytes > 0
+
+
+def test_dry_run_computes_commands_but_never_moves() -> None:
+    with emulated_robot(generate_layout(2), rate=RATE, dry_run=True) as robot:
+        start = robot.true_pose()
+        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start,
+                        RobotRunParams(time_limit=2.0))
+        end = robot.true_pose()
+        rx = robot.emulator.received()
+    assert res.outcome == "timeout"
+    # the planner wanted to drive (within its acceleration window of the measured speed, 0)
+    assert np.abs(res.commands[:, 1]).max() > 0.02
+    assert rx and all(r.frame.is_stop for r in rx)
+    assert (end.x, end.y, end.theta) == pytest.approx((start.x, start.y, start.theta), abs=1e-9)
