@@ -31,7 +31,7 @@ def test_closed_loop_through_the_pty_ends_like_the_simulator(seed) -> None:
         world = robot.emulator.world
         truth = robot.true_pose()
         driving = sum(not r.frame.is_stop for r in robot.emulator.received())
-    assert res.outcome == sim.outcome == "success"
+    assert res.outcome == sim.outcome == "success", (res.outcome, sim.outcome)
     assert world.contacts == () and not world.crossed_boundary
     # arrival judged on odometry; the true pose agrees
     assert np.hypot(truth.x - layout.field.destination_x, truth.y) < tp.goal_tolerance + 0.03

@@ -269,9 +269,10 @@ def emulated_robot(layout: Any, rate: float = 1.0, faults: Any = None, controlle
             return world.pose
 
     camera = SimCameraSource(cam, pose, CameraParams(fps=camera_fps), clock)
-    # A stall of the whole process (a loaded machine) lasts ``rate`` times longer in run time:
-    # the controller-silent timeout keeps its 0.5 s in wall time.
-    params = base_params or BaseParams(link_timeout=0.5 * max(rate, 1.0))
+    # The emulator is a thread of this process: when the whole process stalls (a loaded machine)
+    # the controller falls silent with it, for ``rate`` times longer in run time. The default
+    # controller-silent timeout of an emulated robot is therefore 1 s of wall time.
+    params = base_params or BaseParams(link_timeout=1.0 * max(rate, 1.0))
     driver = BaseDriver(em.port, params, clock=clock, handle_signals=False,
                         dry_run=dry_run)
     return EmulatedRobot(em, driver, camera, layout, clock)
