@@ -1,0 +1,171 @@
+"""Hardware in the loop in a notebook: the base's status line, jog sliders, the e-stop button,
+and the Rerun logger of a run on the robot (notebook 08).
+
+The widgets are thin: every action is a call on the :class:`~omnilab.robot.base.BaseDriver`
+(:meth:`estop`, :meth:`reset`) or on a :class:`~omnilab.robot.jog.DeadMan` (the jog sliders);
+under test (``OMNILAB_TESTING=1``) they are built but nothing waits for a click.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import rerun as rr
+
+from omnilab import viz
+from omnilab.geometry import Pose2
+from omnilab.loop import Hook, RunSummary, Step
+from omnilab.robot.base import BaseDriver
+from omnilab.robot.jog import DeadMan
+
+
+class StatusLine:
+    """A live one-line status of the base (link, frames per second, watchdog, e-stop, faults),
+    refreshed every ``every`` s by a thread while shown; :meth:`text` gives it once."""
+
+    def __init__(self, driver: BaseDriver, every: float = 0.25) -> None:
+        import ipywidgets as w
+
+        self.driver, self.every = driver, every
+        self._last = (time.monotonic(), driver.status().frames_received)
+        self.widget = w.HTML(value=self._html())
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def text(self) -> str:
+        s = self.driver.status()
+        now, n = time.monotonic(), s.frames_received
+        t0, n0 = self._last
+        fps = (n - n0) / (now - t0) if now > t0 else 0.0
+        self._last = (now, n)
+        return f"{s.line()} | encoder {fps:.0f} frames/s"
+
+    def _html(self) -> str:
+        s = self.driver.status()
+        colour = "#c00" if (s.estop or s.fault) else ("#a60" if s.watchdog else "#060")
+        return f"<pre style='color:{colour};margin:0'>{self.text()}</pre>"
+
+    def start(self) -> Any:
+        """Start refreshing; returns the widget to display."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="omnilab-status", daemon=True)
+            self._thread.start()
+        return self.widget
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every) and not self.driver.closed:
+            self.widget.value = self._html()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+def estop_panel(driver: BaseDriver) -> Any:
+    """A large red E-STOP button (latches) and a RESET button beside it."""
+    import ipywidgets as w
+
+    stop = w.Button(description="E-STOP", button_style="danger",
+                    layout=w.Layout(width="240px", height="80px"),
+                    style={"font_size": "28px", "font_weight": "bold"})
+    reset = w.Button(description="reset e-stop", layout=w.Layout(height="80px"))
+    stop.on_click(lambda _: driver.estop("e-stop button in the notebook"))
+    reset.on_click(lambda _: driver.reset())
+    return w.HBox([stop, reset])
+
+
+def jog_panel(driver: BaseDriver, hold: float = 1.0, max_speed: float = 0.3, max_omega: float = 1.0) -> tuple[Any, DeadMan]:
+    """Sliders for vx, vy (m/s) and omega (rad/s) and a "hold to drive" button: moving a slider
+    or pressing the button keeps the base driving for ``hold`` s (the dead-man); "release"
+    stops it at once. Returns (widget, the DeadMan)."""
+    import ipywidgets as w
+
+    dm = DeadMan(driver, hold=hold)
+    sl = {k: w.FloatSlider(value=0.0, min=-m, max=m, step=0.01, description=k, continuous_update=True)
+          for k, m in (("vx", max_speed), ("vy", max_speed), ("omega", max_omega))}
+    drive = w.Button(description=f"drive (renew, {hold:g} s)", button_style="success")
+    release = w.Button(description="release", button_style="warning")
+
+    def renew(*_: Any) -> None:
+        dm.renew(sl["vx"].value, sl["vy"].value, sl["omega"].value)
+
+    for s in sl.values():
+        s.observe(renew, names="value")
+    drive.on_click(renew)
+    release.on_click(lambda _: dm.release())
+    return w.VBox([*sl.values(), w.HBox([drive, release])]), dm
+
+
+# --- Rerun: a run on the robot, live ----------------------------------------------------------------
+class RobotRunLogger(Hook):
+    """Logs every tick of a robot run to ``rec``: the robot on the field (odometry placed at
+    ``start``; the true pose too when the source has one, an emulated robot), the camera image
+    every ``image_every``-th frame, the scan, the command, the wheel speeds and the base status."""
+
+    def __init__(self, rec: rr.RecordingStream, layout: Any = None, start: Pose2 | None = None,
+                 image_every: int = 3, robot_size: float = 0.45) -> None:
+        self.rec, self.layout = rec, layout
+        self.start_pose = start or (Pose2(layout.field.start_x, 0.0, 0.0) if layout is not None else Pose2(0.0, 0.0, 0.0))
+        self.image_every = max(1, int(image_every))
+        self.robot_size = robot_size
+        self._frames = 0
+        self._path: list[tuple[float, float]] = []
+        self._truth: list[tuple[float, float]] = []
+
+    def start(self, info: Any) -> None:
+        if self.layout is not None:
+            viz.log_field(self.rec, self.layout)
+
+    def step(self, step: Step) -> None:
+        rec, t = self.rec, step.tick
+        viz.set_frame(rec, t.index, t.time)
+        if t.pose is not None:
+            xy = self.start_pose.to_world(np.array([[t.pose.x, t.pose.y]]))[0]
+            pose = Pose2(float(xy[0]), float(xy[1]), self.start_pose.theta + t.pose.theta)
+            viz.log_robot(rec, pose, self.robot_size, path=f"{viz.FIELD}/robot")
+            self._path.append((pose.x, pose.y))
+            viz.log_path(rec, np.array(self._path), path=f"{viz.FIELD}/odometry")
+        if isinstance(t.truth, Pose2):
+            self._truth.append((t.truth.x, t.truth.y))
+            viz.log_path(rec, np.array(self._truth), path=f"{viz.FIELD}/truth", color=(120, 120, 120))
+        if step.new_frame and t.frame is not None and not hasattr(t.frame.data, "ranges"):
+            if self._frames % self.image_every == 0:
+                rec.log(f"{viz.CAMERA}/image", rr.Image(t.frame.data, color_model="BGR").compress(jpeg_quality=75))
+            self._frames += 1
+        if step.result is not None:
+            pts = step.result.scan.points()
+            rec.log(f"{viz.ROBOT}/scan", rr.Points2D(pts, radii=0.02, colors=[[255, 0, 255]]))
+        c = step.command
+        rec.log(f"{viz.ROBOT}/command", rr.Arrows2D(origins=[[0.0, 0.0]], vectors=[[c.vx, c.vy]]))
+        rec.log(f"{viz.PLOTS}/speed", rr.Scalars(c.speed))
+        rec.log(f"{viz.PLOTS}/omega", rr.Scalars(c.omega))
+        w = t.extras.get("wheel_speeds")
+        if w is not None:
+            rec.log(f"{viz.PLOTS}/wheel_speeds", rr.Scalars(np.asarray(w, dtype=float)))
+        if "base_status" in t.extras:
+            rec.log("base/status", rr.TextLog(str(t.extras["base_status"])))
+
+    def end(self, summary: RunSummary) -> None:
+        self.rec.log("base/status", rr.TextLog(f"run over: {summary.outcome} after {summary.ticks} ticks"))
+
+
+def plot_pwm_fit(fit: Any, ax: Any = None) -> Any:
+    """Measured wheel speed against PWM per channel, with the fitted line of each."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 3.5))
+    pwm = np.abs(np.asarray(fit.pwm, dtype=float))
+    grid = np.linspace(0.0, pwm.max(), 100)
+    for c in range(fit.speed.shape[1]):
+        (line,) = ax.plot(pwm, np.abs(fit.speed[:, c]), "o", label=f"channel {c}")
+        if np.isfinite(fit.scale[c]):
+            ax.plot(grid, np.clip((grid - fit.offset[c]) / fit.scale[c], 0, None), "-", color=line.get_color(),
+                    label=f"fit: {fit.scale[c]:.2f} counts per rad/s, dead band {fit.offset[c]:.0f}")
+    ax.set_xlabel("PWM counts")
+    ax.set_ylabel("wheel speed (rad/s)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return ax

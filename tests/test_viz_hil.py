@@ -1,0 +1,43 @@
+"""The notebook's hardware-in-the-loop helpers: the run logger's recording, the widgets' actions."""
+
+import time
+
+from omnilab import viz
+from omnilab.robot.run import RobotRunParams, default_pipeline, emulated_robot, run_robot
+from omnilab.sim.field import generate_layout
+from omnilab.viz.hil import RobotRunLogger, StatusLine, estop_panel, jog_panel
+
+
+def test_robot_run_is_recorded(tmp_path) -> None:
+    layout = generate_layout(2)
+    path = tmp_path / "run.rrd"
+    rec = viz.new_recording("hil", path)
+    with emulated_robot(layout, rate=2.0) as robot:
+        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start,
+                        RobotRunParams(time_limit=1.5), hooks=[RobotRunLogger(rec, layout, image_every=5)],
+                        truth=robot.true_pose)
+    viz.close(rec)
+    assert res.outcome == "timeout" and res.summary.ticks > 20
+    entities = viz.recorded_entities(path)
+    for e in ("/field/robot/footprint", "/field/odometry", "/field/truth", "/camera/image", "/robot/scan",
+              "/plots/wheel_speeds", "/base/status"):
+        assert e in entities, sorted(entities)
+
+
+def test_widgets_act_on_the_driver() -> None:
+    with emulated_robot(generate_layout(2)) as robot:
+        d = robot.driver
+        status = StatusLine(d)
+        assert "link" in status.text()
+        panel = estop_panel(d)
+        stop_button, reset_button = panel.children
+        stop_button.click()
+        assert d.status().estop and "E-STOP" in status.text()
+        reset_button.click()
+        assert not d.status().estop
+        jog, deadman = jog_panel(d, hold=0.3)
+        jog.children[0].value = 0.1  # moving the vx slider renews the dead-man
+        assert deadman.active and deadman.command == (0.1, 0.0, 0.0)
+        time.sleep(0.5)
+        assert not deadman.active and deadman.expired_at is not None
+        deadman.close()
