@@ -62,7 +62,7 @@ def test_pwm_by_hand() -> None:
 
 
 def test_counts_to_speed_inverts_the_encoder() -> None:
-    p = BaseParams(wheel_order=(1, 2, 0), encoder_sign=(-1, 1, 1))
+    p = BaseParams(encoder_order=(1, 2, 0), encoder_sign=(-1, 1, 1))
     w = np.array([3.0, -7.0, 11.0])
     per_channel = counts_per_period(p.base, w[[1, 2, 0]], p.encoder_period) * np.array([-1, 1, 1])
     assert counts_to_wheel_speeds(p, per_channel) == pytest.approx(w)
@@ -367,3 +367,24 @@ def test_killed_driver_firmware_watchdog(firmware_watchdog) -> None:
         else:
             assert late and all(s.enabled for s in late)  # the team's firmware drove on
             assert min(abs(late[-1].wheel_speed[0]), abs(late[-1].wheel_speed[1])) > 1.0
+
+
+def test_a_failure_in_a_thread_becomes_a_fault_and_stop_frames() -> None:
+    calls = []
+
+    def broken_imu() -> float:
+        calls.append(1)
+        if len(calls) > 20:
+            raise RuntimeError("IMU unplugged")
+        return 0.0
+
+    clock = Clock()
+    with Emulator(clock=clock) as em, BaseDriver(em.port, clock=clock, imu=broken_imu,
+                                                 handle_signals=False) as d:
+        drive_for(d, 0.6)
+        s = d.status()
+        assert s.link == "fault" and "reader thread failed: RuntimeError: IMU unplugged" in s.fault
+        t_fault = s.faults[-1].time
+        time.sleep(0.1)
+        after = [r for r in em.received() if r.time > t_fault + 0.025]
+        assert len(after) >= 3 and all(r.frame.is_stop for r in after)

@@ -175,7 +175,7 @@ class BaseStatus:
     """A snapshot of the driver, safe to read from any thread."""
 
     time: float  # s, driver clock
-    link: str  # "ok" | "waiting" (no encoder frame yet) | "silent" | "lost" | "closed"
+    link: str  # "ok" | "waiting" (no encoder frame yet) | "silent" | "lost" | "fault" (a thread failed) | "closed"
     estop: bool  # latched e-stop
     watchdog: bool  # the host watchdog is holding the base (no fresh command)
     fault: str | None  # the fault that stops the base right now, with its message (None = none)
@@ -235,7 +235,7 @@ class BaseDriver:
         self.dry_run = dry_run
         self._handle_signals = handle_signals
         self._lock = threading.RLock()
-        self._write_lock = threading.Lock()
+        self._write_lock = threading.RLock()  # re-entrant: a signal handler may close() mid-write
         self._stop = threading.Event()
         self._fk = fk_matrix(params.base)
         self._fmt = params.frame
@@ -486,11 +486,13 @@ class BaseDriver:
 
     def _lose(self, message: str, kind: str = "lost") -> None:
         with self._lock:
-            self._link = "lost"
+            self._link = "lost" if kind == "lost" else "fault"
             self._link_fault = message
             self._driving = False
             self._fault(kind, message, self.clock.now())
-        self._stop.set()
+        if kind == "lost":
+            self._stop.set()  # the port is gone; after a failure in the code, the other thread
+            # (still running) keeps sending stop frames
 
     def _next_frame(self, now: float) -> tuple[bytes, tuple[int, ...], bool]:
         """The frame to send now, by the safety order of the module docstring."""
