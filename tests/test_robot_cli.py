@@ -54,3 +54,18 @@ def test_check_reports_the_wiring(wired_ok, capsys) -> None:
 def test_missing_port_is_a_clear_error(capsys) -> None:
     assert main(["base", "jog", "--port", "/dev/ttyNOPE9", "--seconds", "0.1"]) == 2
     assert "/dev/ttyNOPE9" in capsys.readouterr().err
+
+
+def test_robot_run_dry_run_on_the_emulated_robot(capsys) -> None:
+    code = main(["robot", "run", "--port", "emulate", "--camera", "sim", "--seed", "2", "--seconds", "1.5",
+                 "--dry-run"])
+    out = capsys.readouterr().out
+    assert code == 0 and "outcome: timeout" in out
+    # dry run: the simulated robot never moved from the start (-2.1, 0)
+    x, y = (float(v) for v in out.split("true_final: ")[1].split()[:2])
+    assert abs(x + 2.1) < 1e-6 and abs(y) < 1e-6
+
+
+def test_robot_run_refuses_sim_camera_on_a_real_port(capsys) -> None:
+    assert main(["robot", "run", "--port", "loop://", "--camera", "sim"]) == 2
+    assert "--port emulate" in capsys.readouterr().err

@@ -74,7 +74,10 @@ def add_commands(subparsers: Any) -> None:
                         description="The run loop with camera frames and the base's odometry as the source "
                                     "and the base driver as the sink. --dry-run computes and records every "
                                     "command but only sends stop frames (the motors stay off).")
-    p.add_argument("--port", required=True, metavar="URL", help="the base's serial port or pyserial URL")
+    p.add_argument("--port", required=True, metavar="URL",
+                   help="the base's serial port or pyserial URL; 'emulate': a simulated robot behind an "
+                        "emulated controller on a pty (with --camera sim)")
+    p.add_argument("--seed", type=int, default=3, help="with --port emulate: the layout (default %(default)s)")
     p.add_argument("--camera", required=True, metavar="SOURCE",
                    help="0 or /dev/video0 (USB), a video file, an image folder, aravis:[NAME] (GigE), "
                         "or sim (the simulator's camera over the emulator's world)")
