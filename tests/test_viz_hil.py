@@ -3,7 +3,8 @@
 import time
 
 from omnilab import viz
-from omnilab.robot.run import RobotRunParams, default_pipeline, emulated_robot, run_robot
+from omnilab.robot.run import emulated_robot, run_robot
+from omnilab.runfile import RunConfig
 from omnilab.sim.field import generate_layout
 from omnilab.viz.hil import RobotRunLogger, StatusLine, estop_panel, jog_panel
 
@@ -13,9 +14,9 @@ def test_robot_run_is_recorded(tmp_path) -> None:
     path = tmp_path / "run.rrd"
     rec = viz.new_recording("hil", path)
     with emulated_robot(layout, rate=2.0) as robot:
-        res = run_robot(default_pipeline(), robot.driver, robot.camera, robot.goal_start,
-                        RobotRunParams(time_limit=1.5), hooks=[RobotRunLogger(rec, layout, image_every=5)],
-                        truth=robot.true_pose)
+        cfg = RunConfig(perception="camera").updated(time_limit=1.5)
+        res = run_robot(robot.driver, robot.camera, robot.goal_start, cfg,
+                        hooks=[RobotRunLogger(rec, layout, image_every=5)], truth=robot.true_pose)
     viz.close(rec)
     assert res.outcome == "timeout" and res.summary.ticks > 20
     entities = viz.recorded_entities(path)

@@ -81,11 +81,16 @@ def add_commands(subparsers: Any) -> None:
     p.add_argument("--camera", required=True, metavar="SOURCE",
                    help="0 or /dev/video0 (USB), a video file, an image folder, aravis:[NAME] (GigE), "
                         "or sim (the simulator's camera over the emulator's world)")
-    p.add_argument("--config", type=Path, default=None, metavar="RUN_YAML", help="run file (method, speed, ...)")
+    p.add_argument("--config", type=Path, default=None, metavar="RUN_YAML",
+                   help="run file: method, speed, limits, vision, calibration (the robot camera's), "
+                        "control rate, time limit (default: all defaults, camera perception)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a run-file field, e.g. --set speed=0.3 (repeatable)")
     p.add_argument("--params", type=Path, default=None, metavar="FILE", help="BaseParams YAML/JSON")
     p.add_argument("--goal", type=float, nargs=2, default=(4.2, 0.0), metavar=("X", "Y"),
                    help="goal in m in the start's robot frame (default 4.2 0: the challenge's destination)")
-    p.add_argument("--seconds", type=float, default=60.0, metavar="S", help="time limit (default %(default)s)")
+    p.add_argument("--seconds", type=float, default=None, metavar="S",
+                   help="time limit in s (default: the run file's trial.time_limit)")
     p.add_argument("--dry-run", action="store_true", help="never move the motors")
     p.set_defaults(handler=cmd_robot_run)
 

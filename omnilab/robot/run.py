@@ -52,6 +52,12 @@ class RobotRunParams(Params):
         for name in ("control_rate", "time_limit", "goal_tolerance"):
             check_positive(name, getattr(self, name))
 
+    @classmethod
+    def from_config(cls, cfg: Any) -> RobotRunParams:
+        """The pacing and end rules of a :class:`~omnilab.runfile.RunConfig` (``timing.control_rate``,
+        ``trial.time_limit``, ``trial.goal_tolerance``)."""
+        return cls(cfg.timing.control_rate, cfg.trial.time_limit, cfg.trial.goal_tolerance)
+
 
 class FrameGrabber:
     """Reads a camera in a thread and keeps the newest frame (a live camera must be read all the
@@ -192,15 +198,35 @@ class _Track(Hook):
             self.truth.append((t.time, t.truth.x, t.truth.y, t.truth.theta))
 
 
-def run_robot(pipeline: Pipeline, driver: BaseDriver, camera: CameraSource, goal_start: Sequence[float],
-              params: RobotRunParams = RobotRunParams(),  # noqa: B008 (frozen)
-              hooks: Sequence[Hook] = (), info: RunInfo | None = None, truth: Any = None) -> RobotRunResult:
-    """One avoidance run on the robot; the base is stopped on every way out (the driver stays
-    open: close it, or use it in a ``with`` block)."""
-    source = RobotSource(camera, driver, goal_start, params, truth)
+def robot_pipeline(cfg: Any = None) -> Pipeline:
+    """The pipeline of a run file (:class:`~omnilab.runfile.RunConfig`, default: all defaults):
+    its method's planner within its limits, and the vision stage seeing through its
+    ``calibration`` (give the robot camera's own in the run file; the packaged default otherwise)."""
+    from omnilab.runfile import RunConfig
+
+    cfg = cfg or RunConfig(perception="camera")
+    return Pipeline(cfg.build_planner(), cfg.build_vision())
+
+
+def run_robot(driver: BaseDriver, camera: CameraSource, goal_start: Sequence[float], cfg: Any = None, *,
+              hooks: Sequence[Hook] = (), truth: Any = None, pipeline: Pipeline | None = None,
+              layout: Any = None) -> RobotRunResult:
+    """One avoidance run on the robot as run file ``cfg`` describes it (method, speed, limits,
+    vision, calibration, control rate, time limit, goal tolerance; default: all defaults).
+    ``goal_start``: the goal (2,) m in the start pose's robot frame; ``truth``: a callable giving
+    the true pose (an emulated robot), for hooks only; ``pipeline`` replaces the one of ``cfg``.
+    The base is told to stop on every way out (the driver stays open: close it, or use it in a
+    ``with`` block)."""
+    from omnilab.runfile import RunConfig, config_hash
+
+    cfg = cfg or RunConfig(perception="camera")
+    pipeline = pipeline or robot_pipeline(cfg)
+    source = RobotSource(camera, driver, goal_start, RobotRunParams.from_config(cfg), truth)
     sink = BaseSink(driver)
     track = _Track()
-    info = info or RunInfo(source="robot", method=getattr(pipeline.planner, "name", ""))
+    vision = pipeline.vision
+    info = RunInfo(source="robot", config=cfg.to_dict(), config_hash=config_hash(cfg), layout=layout,
+                   calibration=getattr(vision, "cal", None), method=getattr(pipeline.planner, "name", cfg.method))
     try:
         summary = run_loop(source, pipeline, sink, [track, *hooks], info)
     finally:
@@ -245,30 +271,31 @@ class EmulatedRobot:
 
 
 def emulated_robot(layout: Any, rate: float = 1.0, faults: Any = None, controller: Any = None,
-                   base_params: Any = None, camera_fps: float = 15.0, seed: int = 0,
-                   camera_calibration: Any = None, dry_run: bool = False) -> EmulatedRobot:
+                   base_params: Any = None, seed: int = 0, dry_run: bool = False,
+                   cfg: Any = None) -> EmulatedRobot:
     """The simulator's robot on ``layout`` behind an emulated controller on a pty (see the module
-    docstring): world, emulator, driver (on the pty) and the simulated camera. The emulator runs
-    in a thread of this process; ``rate`` speeds up the shared clock."""
-    from omnilab.calibration import load_calibration
+    docstring): world, emulator, driver (on the pty) and the simulated camera (``cfg``'s true
+    camera, scan lines and frame rate). The emulator runs in a thread of this process; ``rate``
+    speeds up the shared clock."""
     from omnilab.robot.base import BaseParams
     from omnilab.robot.camera import CameraParams, SimCameraSource
     from omnilab.robot.emulator import ControllerParams, Emulator, Faults, world_robot_params
+    from omnilab.runfile import RunConfig
     from omnilab.sim.render import OmniCamera
     from omnilab.sim.world import RobotParams, World, WorldParams
 
+    cfg = cfg or RunConfig(perception="camera")
     clock = Clock(rate)
     world = World(layout, world_robot_params(RobotParams()), WorldParams(dt=0.005), seed=seed)
     em = Emulator(controller or ControllerParams(), faults or Faults(seed=seed), world=world, clock=clock)
     em.start()
-    cal = camera_calibration or load_calibration()
-    cam = OmniCamera(cal, layout)
+    cam = OmniCamera(cfg.true_camera(), layout, n_lines=cfg.vision.n_lines, max_range=cfg.vision.max_range)
 
     def pose() -> Pose2:
         with em.lock:
             return world.pose
 
-    camera = SimCameraSource(cam, pose, CameraParams(fps=camera_fps), clock)
+    camera = SimCameraSource(cam, pose, CameraParams(fps=cfg.timing.camera_fps), clock)
     # The emulator is a thread of this process: when the whole process stalls (a loaded machine)
     # the controller falls silent with it, for ``rate`` times longer in run time. The default
     # controller-silent timeout of an emulated robot is therefore 1 s of wall time.
@@ -285,8 +312,9 @@ def cli_run(args: Any) -> int:
 
     from omnilab.robot.base import BaseError, BaseParams
     from omnilab.robot.camera import CameraParams, open_camera
+    from omnilab.runfile import load_run_config
 
-    pipeline = default_pipeline(args.config)
+    cfg = load_run_config(args.config, args.set or (), base={"perception": "camera"})
     params = BaseParams.load(args.params) if args.params else None
     robot = None
     if args.port == "emulate":
@@ -295,7 +323,7 @@ def cli_run(args: Any) -> int:
         if args.camera != "sim":
             print("error: --port emulate drives a simulated robot: use --camera sim", file=sys.stderr)
             return 2
-        robot = emulated_robot(generate_layout(args.seed), base_params=params, dry_run=args.dry_run)
+        robot = emulated_robot(generate_layout(args.seed), base_params=params, dry_run=args.dry_run, cfg=cfg)
         driver, camera, goal = robot.driver, robot.camera, robot.goal_start
         print(f"emulated robot on {robot.emulator.port}, layout {args.seed}")
     else:
@@ -315,8 +343,10 @@ def cli_run(args: Any) -> int:
             return 2
         goal = args.goal
     try:
-        result = run_robot(pipeline, driver, camera, goal, RobotRunParams(time_limit=args.seconds),
-                           truth=robot.true_pose if robot is not None else None)
+        if args.seconds is not None:
+            cfg = cfg.updated(time_limit=args.seconds)
+        result = run_robot(driver, camera, goal, cfg, truth=robot.true_pose if robot is not None else None,
+                           layout=robot.layout if robot is not None else None)
         print(driver.status().line())
     finally:
         camera.close()
@@ -335,14 +365,3 @@ def cli_run(args: Any) -> int:
     return 0 if clean else 1
 
 
-def default_pipeline(config: Any = None, method: str = "spa", speed: float | None = None) -> Pipeline:
-    """The pipeline of a run on the robot: SPA (or ``method``) on the default calibration's vision."""
-    from omnilab.calibration import load_calibration
-    from omnilab.sim.challenge import TrialParams, make_trial_planner
-    from omnilab.vision import Vision, VisionParams
-
-    if config is not None:
-        raise NotImplementedError("run files (--config) arrive with omnilab.runfile")
-    tp = TrialParams(cruise_speed=speed) if speed else TrialParams()
-    planner = make_trial_planner(method, tp)
-    return Pipeline(planner, Vision(load_calibration(), VisionParams(n_lines=tp.n_lines, max_range=tp.max_range)))
