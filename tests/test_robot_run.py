@@ -33,7 +33,7 @@ def test_closed_loop_through_the_pty_ends_like_the_simulator(seed) -> None:
         world = robot.emulator.world
         truth = robot.true_pose()
         driving = sum(not r.frame.is_stop for r in robot.emulator.received())
-    assert res.outcome == sim.outcome == "success", (res.outcome, sim.outcome)
+    assert res.outcome == sim.outcome == "success", (res.outcome, sim.outcome, res.faults, truth)
     assert world.contacts == () and not world.crossed_boundary
     # arrival judged on odometry; the true pose agrees
     assert np.hypot(truth.x - layout.field.destination_x, truth.y) < tol + 0.03
