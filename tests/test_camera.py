@@ -149,7 +149,7 @@ def test_aravis_fake_camera() -> None:
 
     arv.set_fake_camera_genicam_filename  # noqa: B018 (present in Aravis >= 0.8)
     arv.enable_interface("Fake")
-    src = AravisSource("Fake_1", CameraParams(fps=25.0))
+    src = AravisSource("Fake_1", CameraParams(fps=25.0), timeout=3.0)
     try:
         frames = [src.read() for _ in range(5)]
     finally:
@@ -175,7 +175,7 @@ def test_aravis_fake_gige_camera_on_localhost() -> None:
         src = None
         for _ in range(20):
             try:
-                src = AravisSource("Aravis-GV01", CameraParams(fps=20.0))
+                src = AravisSource("Aravis-GV01", CameraParams(fps=20.0), timeout=3.0)
                 break
             except CameraError:
                 time.sleep(0.25)
