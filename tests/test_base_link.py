@@ -388,3 +388,38 @@ def test_a_failure_in_a_thread_becomes_a_fault_and_stop_frames() -> None:
         time.sleep(0.1)
         after = [r for r in em.received() if r.time > t_fault + 0.025]
         assert len(after) >= 3 and all(r.frame.is_stop for r in after)
+
+
+def test_tcp_link_and_its_disconnect() -> None:
+    clock = Clock()
+    with Emulator(link="tcp", clock=clock, faults=Faults(disconnect_after=0.8)) as em:
+        assert em.port.startswith("socket://127.0.0.1:")
+        with BaseDriver(em.port, clock=clock, handle_signals=False) as d:
+            drive_for(d, 0.5, (0.0, 0.0, 1.0))
+            assert em.wheel_speeds() == pytest.approx(body_to_wheels(OmniBase(), np.array([0, 0, 1.0])), abs=0.06)
+            assert d.status().link == "ok"
+            drive_for(d, 0.8, (0.0, 0.0, 1.0))
+            s = d.status()
+            assert s.link in ("lost", "silent") and s.fault  # the controller went away
+            assert "disconnect" in [e for _, e in em.events()]
+
+
+def test_imu_yaw_gives_the_odometry_heading() -> None:
+    clock = Clock()
+    with Emulator(clock=clock) as em, BaseDriver(em.port, clock=clock, imu=lambda: math.pi / 2,
+                                                 handle_signals=False) as d:
+        d.reset_odometry()
+        drive_for(d, 0.6, (0.2, 0.0, 0.0))  # forward in the robot frame, which the IMU says faces +y
+        p = d.status().pose
+        assert p.theta == pytest.approx(math.pi / 2) and d.status().imu_yaw == pytest.approx(math.pi / 2)
+        assert p.y > 0.05 and abs(p.x) < 0.01 * p.y + 1e-3
+
+
+def test_stuck_encoder_reads_zero_while_its_wheel_turns() -> None:
+    clock = Clock()
+    with Emulator(clock=clock, faults=Faults(stuck_encoder=1)) as em, \
+            BaseDriver(em.port, clock=clock, handle_signals=False) as d:
+        drive_for(d, 0.5, (0.0, 0.0, 1.0))  # every wheel turns for a spin on the spot
+        w = d.status().wheel_speeds
+        assert w[1] == 0.0 and abs(w[0]) > 3.0 and abs(w[2]) > 3.0
+        assert abs(em.wheel_speeds()[1]) > 3.0  # the wheel itself does turn
