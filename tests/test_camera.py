@@ -1,6 +1,7 @@
 """Camera sources: colour conversion against mosaics made by hand, counting, time stamps."""
 
 import shutil
+import signal
 import subprocess
 import time
 
@@ -175,7 +176,8 @@ def test_aravis_fake_gige_camera_on_localhost() -> None:
         src = None
         for _ in range(20):
             try:
-                src = AravisSource("Aravis-GV01", CameraParams(fps=20.0), timeout=3.0)
+                src = AravisSource("Aravis-GV01", CameraParams(fps=20.0), timeout=3.0,
+                                   region=(0, 0, 128, 96))
                 break
             except CameraError:
                 time.sleep(0.25)
@@ -185,7 +187,11 @@ def test_aravis_fake_gige_camera_on_localhost() -> None:
             frames = [src.read() for _ in range(3)]
         finally:
             src.close()
-        assert all(f.data.shape[2] == 3 for f in frames)
+        assert all(f.data.shape == (96, 128, 3) for f in frames)
     finally:
-        server.terminate()
-        server.wait(timeout=5)
+        server.send_signal(signal.SIGINT)  # its own clean exit (it polls a cancel flag)
+        try:
+            server.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()

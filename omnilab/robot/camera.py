@@ -322,13 +322,15 @@ def import_aravis() -> Any:
 class AravisSource(CameraSource):
     """A GigE Vision camera through Aravis (``name`` as ``arv-tool-0.8`` lists it; None = the
     first one found). Frames carry the camera's time stamp and frame id, so dropped frames are
-    counted from gaps in the id; incomplete buffers count as errors."""
+    counted from gaps in the id; incomplete buffers count as errors. ``region`` (x, y, width,
+    height) px crops on the camera; ``exposure`` s; ``pixel_format`` a GenICam name (``"BayerRG8"``)."""
 
     frame_id_wrap = 65535
 
     def __init__(self, name: str | None = None, params: CameraParams = CameraParams(),  # noqa: B008
                  clock: Clock | None = None, n_buffers: int = 8, timeout: float = 1.0,
-                 exposure: float | None = None, pixel_format: str | None = None) -> None:
+                 exposure: float | None = None, pixel_format: str | None = None,
+                 region: tuple[int, int, int, int] | None = None) -> None:
         super().__init__(params, clock)
         arv = import_aravis()
         self._arv = arv
@@ -347,6 +349,12 @@ class AravisSource(CameraSource):
                 loopback = False
             if loopback:  # Aravis's packet socket does not see the loopback device (a fake camera)
                 dev.set_stream_options(arv.GvStreamOption.PACKET_SOCKET_DISABLED)
+                try:  # the loopback carries big packets: fewer to lose on a loaded machine
+                    dev.set_packet_size(8192)
+                except Exception:
+                    pass
+        if region is not None:
+            self.camera.set_region(*(int(v) for v in region))
         if pixel_format is not None:
             self.camera.set_pixel_format_from_string(pixel_format)
         if exposure is not None:

@@ -85,7 +85,7 @@ class FrameGrabber:
                 if self.paced:
                     t_next += period
                     self._stop.wait(self.clock.to_wall(t_next - self.clock.now()))
-        except (CameraError, Exception) as exc:  # never lost in the thread: the source reports it
+        except Exception as exc:  # never lost in the thread (a CameraError or worse): the source reports it
             self.error = f"camera failed: {type(exc).__name__}: {exc}"
 
     def stop(self) -> None:
