@@ -43,19 +43,23 @@ def test_closed_loop_through_the_pty_ends_like_the_simulator(seed) -> None:
 
 
 class PressEstop(Hook):
-    def __init__(self, driver, at_tick):
-        self.driver, self.at = driver, at_tick
+    """Presses the e-stop after ``after`` ticks of driving."""
+
+    def __init__(self, driver, after):
+        self.driver, self.after = driver, after
+        self.driving = 0
         self.pressed_at = None
 
     def step(self, step):
-        if step.tick.index == self.at:
+        self.driving += step.command.speed > 0.01
+        if self.driving == self.after and self.pressed_at is None:
             self.driver.estop("test: e-stop button")
             self.pressed_at = self.driver.clock.now()
 
 
 def test_estop_during_a_run_stops_it_and_the_base() -> None:
     with emulated_robot(generate_layout(2), rate=RATE) as robot:
-        hook = PressEstop(robot.driver, 30)
+        hook = PressEstop(robot.driver, 20)
         res = run_robot(robot.driver, robot.camera, robot.goal_start, CFG.updated(time_limit=10.0),
                         hooks=[hook])
         robot.clock.sleep(0.3)
@@ -64,7 +68,11 @@ def test_estop_during_a_run_stops_it_and_the_base() -> None:
         status = robot.driver.status()
     assert res.outcome == "e-stop" and status.estop
     assert any(not r.frame.is_stop for r in rx if r.time < hook.pressed_at)
-    assert all(r.frame.is_stop for r in rx if r.time > hook.pressed_at + 0.001)
+    # frames are stamped when the emulator reads them: one written just before the press may be
+    # read just after it; nothing written after the press drives
+    late_drives = [r for r in rx if r.time > hook.pressed_at and not r.frame.is_stop]
+    assert len(late_drives) <= 1
+    assert all(r.frame.is_stop for r in rx if r.time > hook.pressed_at + 0.05)
     assert np.hypot(v[0], v[1]) < 0.01
 
 
@@ -75,8 +83,10 @@ def test_silent_controller_during_a_run_is_a_base_fault() -> None:
         robot.clock.sleep(0.3)
         late = [r for r in robot.emulator.received() if r.time > t_end]
     assert res.outcome.startswith("base fault: controller silent")
+    # the controller fell silent 2 s after it started; the driver noticed link_timeout later
     timeout = robot.driver.params.link_timeout
-    assert 2.0 + timeout - 0.1 < res.odometry[-1, 0] < 2.0 + timeout + 0.5
+    t_fault = next(f.time for f in res.faults if f.kind == "silent") - robot.emulator.controller.t0
+    assert 2.0 + timeout - 0.05 < t_fault < 2.0 + timeout + 0.5
     assert late and all(r.frame.is_stop for r in late)
 
 

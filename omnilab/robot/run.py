@@ -295,6 +295,7 @@ def emulated_robot(layout: Any, rate: float = 1.0, faults: Any = None, controlle
         with em.lock:
             return world.pose
 
+    cam.render(pose())  # the first frame builds the renderer's tables (and compiles): not in the run
     camera = SimCameraSource(cam, pose, CameraParams(fps=cfg.timing.camera_fps), clock)
     # The emulator is a thread of this process: when the whole process stalls (a loaded machine)
     # the controller falls silent with it, for ``rate`` times longer in run time. The default
