@@ -56,14 +56,24 @@ def test_missing_port_is_a_clear_error(capsys) -> None:
     assert "/dev/ttyNOPE9" in capsys.readouterr().err
 
 
-def test_robot_run_dry_run_on_the_emulated_robot(capsys) -> None:
-    code = main(["robot", "run", "--port", "emulate", "--camera", "sim", "--seed", "2", "--seconds", "1.5",
-                 "--dry-run"])
+def test_robot_run_dry_run_on_the_emulated_robot_is_recorded(capsys, tmp_path) -> None:
+    from omnilab.recording import read_recording
+
+    path = tmp_path / "robot.mcap"
+    code = main(["robot", "run", "--port", "emulate", "--camera", "sim", "--seed", "2", "--seconds", "2.0",
+                 "--dry-run", "--record", str(path)])
     out = capsys.readouterr().out
     assert code == 0 and "outcome: timeout" in out
     # dry run: the simulated robot never moved from the start (-2.1, 0)
     x, y = (float(v) for v in out.split("true_final: ")[1].split()[:2])
     assert abs(x + 2.1) < 1e-6 and abs(y) < 1e-6
+    rec = read_recording(path)
+    assert rec.complete and rec.config["source"] == "robot" and rec.kind == "camera"
+    assert len(rec.ticks) > 20 and rec.ticks[-1]["encoders"] is not None
+    # what went on the wire: stop frames only (dry run), while the planner asked to move
+    wire = [t["extras"] for t in rec.ticks if "extras" in t]
+    assert rec.sent and all(not s["wire"]["driving"] for s in rec.sent.values())
+    assert any(abs(s["command"][0]) > 0.01 for s in rec.sent.values()) and wire
 
 
 def test_robot_run_refuses_sim_camera_on_a_real_port(capsys) -> None:

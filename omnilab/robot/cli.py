@@ -46,7 +46,7 @@ def add_commands(subparsers: Any) -> None:
     p.add_argument("--seconds", type=float, default=None, metavar="S", help="stop after S s (default: Ctrl-C)")
     p.add_argument("--log", type=Path, default=None, metavar="CSV",
                    help="on exit, write every frame received: time.monotonic() s and the PWM of each channel")
-    p.set_defaults(handler=cmd_emulate)
+    p.set_defaults(func=cmd_emulate)
 
     for name, help_ in (("jog", "drive at a body velocity for some seconds, then stop"),
                         ("check", "wiring check: spin each wheel alone, compare encoders with the kinematics")):
@@ -59,13 +59,13 @@ def add_commands(subparsers: Any) -> None:
             p.add_argument("--vy", type=float, default=0.0, metavar="M_S", help="leftward speed m/s")
             p.add_argument("--omega", type=float, default=0.0, metavar="RAD_S", help="turn rate rad/s, CCW")
             p.add_argument("--seconds", type=float, default=1.0, metavar="S", help="how long (default 1)")
-            p.set_defaults(handler=cmd_jog)
+            p.set_defaults(func=cmd_jog)
         else:
             p.add_argument("--speed", type=float, default=3.0, metavar="RAD_S",
                            help="wheel speed of the test in rad/s (default %(default)s)")
             p.add_argument("--spin", type=float, default=0.8, metavar="S",
                            help="seconds each wheel spins (default %(default)s)")
-            p.set_defaults(handler=cmd_check)
+            p.set_defaults(func=cmd_check)
 
     robot = subparsers.add_parser("robot", help="the avoidance run on the real robot",
                                   description="Runs on the real (or emulated) base with a camera.")
@@ -92,7 +92,12 @@ def add_commands(subparsers: Any) -> None:
     p.add_argument("--seconds", type=float, default=None, metavar="S",
                    help="time limit in s (default: the run file's trial.time_limit)")
     p.add_argument("--dry-run", action="store_true", help="never move the motors")
-    p.set_defaults(handler=cmd_robot_run)
+    p.add_argument("--record", type=Path, default=None, metavar="FILE",
+                   help="the recording of the run (.mcap: camera frames, every tick's odometry, decision and "
+                        "what went on the wire; `omnilab info` / `omnilab replay` read it); default "
+                        "out/robot_<UTC time>.mcap")
+    p.add_argument("--no-record", action="store_true", help="do not record the run")
+    p.set_defaults(func=cmd_robot_run)
 
 
 def _wait_for_signal(seconds: float | None) -> None:
@@ -189,6 +194,13 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_robot_run(args: argparse.Namespace) -> int:
+    import datetime
+
     from omnilab.robot.run import cli_run
+
+    if args.no_record:
+        args.record = None
+    elif args.record is None:
+        args.record = Path("out") / f"robot_{datetime.datetime.now(datetime.UTC):%Y%m%d_%H%M%S}.mcap"
 
     return cli_run(args)

@@ -140,6 +140,8 @@ class RobotSource:
         flags = self.camera.last
         extras = {"encoders": status.encoder_totals, "wheel_speeds": status.wheel_speeds,
                   "imu_yaw": status.imu_yaw, "base_status": status.line(),
+                  "sent": {"pwm": status.pwm, "driving": status.driving, "frames_sent": status.frames_sent,
+                           "watchdog": status.watchdog, "estop": status.estop},
                   "camera_dropped": self.camera.stats.dropped, "camera_late": self.camera.stats.late,
                   "frame_late": bool(flags.late) if flags is not None else False}
         tick = Tick(index=self.index, time=t, frame=frame, goal_robot=goal_robot,
@@ -311,6 +313,7 @@ def cli_run(args: Any) -> int:
     runs it on the emulated robot (layout ``--seed``)."""
     import sys
 
+    from omnilab.recording.cli import recorder_hooks, report_recording
     from omnilab.robot.base import BaseError, BaseParams
     from omnilab.robot.camera import CameraParams, open_camera
     from omnilab.runfile import load_run_config
@@ -346,9 +349,12 @@ def cli_run(args: Any) -> int:
     try:
         if args.seconds is not None:
             cfg = cfg.updated(time_limit=args.seconds)
-        result = run_robot(driver, camera, goal, cfg, truth=robot.true_pose if robot is not None else None,
+        hooks = recorder_hooks(args)
+        result = run_robot(driver, camera, goal, cfg, hooks=hooks,
+                           truth=robot.true_pose if robot is not None else None,
                            layout=robot.layout if robot is not None else None)
         print(driver.status().line())
+        report_recording(hooks)
     finally:
         camera.close()
         if robot is not None:
