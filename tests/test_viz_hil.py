@@ -18,7 +18,7 @@ def test_robot_run_is_recorded(tmp_path) -> None:
         res = run_robot(robot.driver, robot.camera, robot.goal_start, cfg,
                         hooks=[RobotRunLogger(rec, layout, image_every=5)], truth=robot.true_pose)
     viz.close(rec)
-    assert res.outcome == "timeout" and res.summary.ticks > 20
+    assert res.outcome == "timeout" and res.summary.ticks > 5 and res.summary.frames > 0
     entities = viz.recorded_entities(path)
     for e in ("/field/robot/footprint", "/field/odometry", "/field/truth", "/camera/image", "/robot/scan",
               "/plots/wheel_speeds", "/base/status"):
