@@ -196,11 +196,71 @@ def cmd_check(args: argparse.Namespace) -> int:
 def cmd_robot_run(args: argparse.Namespace) -> int:
     import datetime
 
-    from omnilab.robot.run import cli_run
-
     if args.no_record:
         args.record = None
     elif args.record is None:
         args.record = Path("out") / f"robot_{datetime.datetime.now(datetime.UTC):%Y%m%d_%H%M%S}.mcap"
+    return _robot_run(args)
 
-    return cli_run(args)
+
+def _robot_run(args: argparse.Namespace) -> int:
+    """``omnilab robot run``; ``--port emulate --camera sim`` runs it on the emulated robot
+    (layout ``--seed``)."""
+    from omnilab.recording.cli import recorder_hooks, report_recording
+    from omnilab.robot.base import BaseDriver, BaseError, BaseParams
+    from omnilab.robot.camera import CameraError, CameraParams, open_camera
+    from omnilab.robot.run import emulated_robot, run_robot
+    from omnilab.runfile import load_run_config
+
+    cfg = load_run_config(args.config, args.set or (), base={"perception": "camera"})
+    params = BaseParams.load(args.params) if args.params else None
+    robot = None
+    if args.port == "emulate":
+        from omnilab.sim.field import generate_layout
+
+        if args.camera != "sim":
+            print("error: --port emulate drives a simulated robot: use --camera sim", file=sys.stderr)
+            return 2
+        robot = emulated_robot(generate_layout(args.seed), base_params=params, dry_run=args.dry_run, cfg=cfg)
+        driver, camera, goal = robot.driver, robot.camera, robot.goal_start
+        print(f"emulated robot on {robot.emulator.port}, layout {args.seed}")
+    else:
+        if args.camera == "sim":
+            print("error: --camera sim needs --port emulate", file=sys.stderr)
+            return 2
+        try:
+            driver = BaseDriver(args.port, params or BaseParams(), dry_run=args.dry_run)
+        except BaseError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            camera = open_camera(args.camera, CameraParams(), driver.clock)
+        except CameraError as exc:
+            driver.close()
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        goal = args.goal
+    try:
+        if args.seconds is not None:
+            cfg = cfg.updated(time_limit=args.seconds)
+        hooks = recorder_hooks(args)
+        result = run_robot(driver, camera, goal, cfg, hooks=hooks,
+                           truth=robot.true_pose if robot is not None else None,
+                           layout=robot.layout if robot is not None else None)
+        print(driver.status().line())
+        report_recording(hooks)
+    finally:
+        camera.close()
+        if robot is not None:
+            robot.close()
+        else:
+            driver.close()
+    print(f"outcome: {result.outcome}")
+    print(f"ticks: {result.summary.ticks}")
+    print(f"frames: {result.summary.frames}")
+    if len(result.odometry):
+        print(f"odometry_final: {result.odometry[-1, 1]:+.3f} {result.odometry[-1, 2]:+.3f} m")
+    if len(result.truth):
+        print(f"true_final: {result.truth[-1, 1]:+.3f} {result.truth[-1, 2]:+.3f} m")
+    clean = result.outcome == "success" or (args.dry_run and result.outcome == "timeout")
+    return 0 if clean else 1

@@ -36,7 +36,7 @@ from omnilab.params import Params, check_positive
 from omnilab.pipeline import Pipeline
 from omnilab.planning.base import STOP, Command
 from omnilab.robot.base import BaseDriver
-from omnilab.robot.camera import CameraError, CameraSource
+from omnilab.robot.camera import CameraSource
 from omnilab.robot.clock import Clock
 
 
@@ -307,68 +307,5 @@ def emulated_robot(layout: Any, rate: float = 1.0, faults: Any = None, controlle
                         dry_run=dry_run)
     return EmulatedRobot(em, driver, camera, layout, clock)
 
-
-def cli_run(args: Any) -> int:
-    """``omnilab robot run`` (see :mod:`omnilab.robot.cli`); ``--port emulate --camera sim``
-    runs it on the emulated robot (layout ``--seed``)."""
-    import sys
-
-    from omnilab.recording.cli import recorder_hooks, report_recording
-    from omnilab.robot.base import BaseError, BaseParams
-    from omnilab.robot.camera import CameraParams, open_camera
-    from omnilab.runfile import load_run_config
-
-    cfg = load_run_config(args.config, args.set or (), base={"perception": "camera"})
-    params = BaseParams.load(args.params) if args.params else None
-    robot = None
-    if args.port == "emulate":
-        from omnilab.sim.field import generate_layout
-
-        if args.camera != "sim":
-            print("error: --port emulate drives a simulated robot: use --camera sim", file=sys.stderr)
-            return 2
-        robot = emulated_robot(generate_layout(args.seed), base_params=params, dry_run=args.dry_run, cfg=cfg)
-        driver, camera, goal = robot.driver, robot.camera, robot.goal_start
-        print(f"emulated robot on {robot.emulator.port}, layout {args.seed}")
-    else:
-        if args.camera == "sim":
-            print("error: --camera sim needs --port emulate", file=sys.stderr)
-            return 2
-        try:
-            driver = BaseDriver(args.port, params or BaseParams(), dry_run=args.dry_run)
-        except BaseError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        try:
-            camera = open_camera(args.camera, CameraParams(), driver.clock)
-        except CameraError as exc:
-            driver.close()
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        goal = args.goal
-    try:
-        if args.seconds is not None:
-            cfg = cfg.updated(time_limit=args.seconds)
-        hooks = recorder_hooks(args)
-        result = run_robot(driver, camera, goal, cfg, hooks=hooks,
-                           truth=robot.true_pose if robot is not None else None,
-                           layout=robot.layout if robot is not None else None)
-        print(driver.status().line())
-        report_recording(hooks)
-    finally:
-        camera.close()
-        if robot is not None:
-            robot.close()
-        else:
-            driver.close()
-    print(f"outcome: {result.outcome}")
-    print(f"ticks: {result.summary.ticks}")
-    print(f"frames: {result.summary.frames}")
-    if len(result.odometry):
-        print(f"odometry_final: {result.odometry[-1, 1]:+.3f} {result.odometry[-1, 2]:+.3f} m")
-    if len(result.truth):
-        print(f"true_final: {result.truth[-1, 1]:+.3f} {result.truth[-1, 2]:+.3f} m")
-    clean = result.outcome == "success" or (args.dry_run and result.outcome == "timeout")
-    return 0 if clean else 1
 
 
