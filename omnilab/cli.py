@@ -5,6 +5,8 @@
     omnilab table2 --config run.yaml --trials 200 --out out/table2 [--resume]
     omnilab sweep --set speed=0.25,0.5,1.0 --set apf.beta_omni=1,2 --methods spa --trials 50
     omnilab config show [--config run.yaml] [--set k=v]
+    omnilab base emulate|jog|check ...        the real base (omnilab.robot.cli)
+    omnilab robot run --port URL --camera SOURCE [--config run.yaml] [--dry-run]
 
 Every run is described by a run file (:mod:`omnilab.runfile`); ``--set`` overrides any field of
 it, and ``--method``, ``--seed``, ``--perception``, ``--speed`` and ``--calibration`` are
@@ -175,6 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("yaml", "json"), default="yaml", help="(default %(default)s)")
     _add_config_options(p)
     add_commands(sub)  # info, replay, import (omnilab.recording.cli)
+    from omnilab.robot.cli import add_commands as add_robot_commands
+
+    add_robot_commands(sub)  # omnilab base emulate|jog|check, omnilab robot run
     return parser
 
 

@@ -1,0 +1,266 @@
+"""The ``omnilab base ...`` and ``omnilab robot ...`` commands (hooked into :mod:`omnilab.cli`).
+
+    omnilab base emulate [--pty | --tcp PORT] [--faults drop=0.01,latency=0.02,...]   prints the port
+    omnilab base jog --port URL --vx 0.2 --vy 0 --omega 0 --seconds 2                 drives, then stops
+    omnilab base check --port URL                                                     the wiring check
+    omnilab robot run --port URL --camera SOURCE [--config run.yaml] [--dry-run]      the avoidance run
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _base_params(args: argparse.Namespace) -> Any:
+    from omnilab.robot.base import BaseParams
+
+    return BaseParams.load(args.params) if getattr(args, "params", None) else BaseParams()
+
+
+def add_commands(subparsers: Any) -> None:
+    """Add ``base`` (emulate, jog, check) and ``robot`` (run) to the ``omnilab`` parser."""
+    base = subparsers.add_parser("base", help="the real base: emulate its controller, jog it, check its wiring",
+                                 description="Talk to the omni base's motor controller over a serial port "
+                                             "(any pyserial URL: /dev/ttyUSB0, /dev/pts/N, socket://127.0.0.1:PORT, "
+                                             "loop://), or emulate that controller.")
+    sub = base.add_subparsers(dest="base_command", required=True, metavar="ACTION", help="what to do with the base")
+
+    p = sub.add_parser("emulate", help="an emulated controller on a pty or a local TCP port (prints the port)",
+                       description="Run the emulated motor controller until Ctrl-C (or --seconds): it parses "
+                                   "command frames, has a 0.5 s firmware watchdog, models the motors and sends "
+                                   "encoder frames. Prints the port to give the driver.")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--pty", action="store_true", help="on a pseudo-terminal (the default)")
+    g.add_argument("--tcp", type=int, metavar="PORT", help="on 127.0.0.1:PORT (0 = any free port)")
+    p.add_argument("--faults", default="", metavar="SPEC",
+                   help="seeded faults, e.g. drop=0.01,corrupt=0.001,garbage=0.1,latency=0.02,silent=5,"
+                        "disconnect=8,stuck=1,stuck_after=2,seed=3 (times in s after start)")
+    p.add_argument("--no-watchdog", action="store_true",
+                   help="firmware without a watchdog (the motors keep the last command for ever)")
+    p.add_argument("--seconds", type=float, default=None, metavar="S", help="stop after S s (default: Ctrl-C)")
+    p.add_argument("--log", type=Path, default=None, metavar="CSV",
+                   help="on exit, write every frame received: time.monotonic() s and the PWM of each channel")
+    p.set_defaults(func=cmd_emulate)
+
+    for name, help_ in (("jog", "drive at a body velocity for some seconds, then stop"),
+                        ("check", "wiring check: spin each wheel alone, compare encoders with the kinematics")):
+        p = sub.add_parser(name, help=help_, description=help_ + ". Lift the robot for the check.")
+        p.add_argument("--port", required=True, metavar="URL", help="serial port or pyserial URL")
+        p.add_argument("--params", type=Path, default=None, metavar="FILE",
+                       help="BaseParams YAML/JSON (wiring, PWM scale, limits); default: the team's")
+        if name == "jog":
+            p.add_argument("--vx", type=float, default=0.0, metavar="M_S", help="forward speed m/s")
+            p.add_argument("--vy", type=float, default=0.0, metavar="M_S", help="leftward speed m/s")
+            p.add_argument("--omega", type=float, default=0.0, metavar="RAD_S", help="turn rate rad/s, CCW")
+            p.add_argument("--seconds", type=float, default=1.0, metavar="S", help="how long (default 1)")
+            p.set_defaults(func=cmd_jog)
+        else:
+            p.add_argument("--speed", type=float, default=3.0, metavar="RAD_S",
+                           help="wheel speed of the test in rad/s (default %(default)s)")
+            p.add_argument("--spin", type=float, default=0.8, metavar="S",
+                           help="seconds each wheel spins (default %(default)s)")
+            p.set_defaults(func=cmd_check)
+
+    robot = subparsers.add_parser("robot", help="the avoidance run on the real robot",
+                                  description="Runs on the real (or emulated) base with a camera.")
+    rsub = robot.add_subparsers(dest="robot_command", required=True, metavar="ACTION", help="what to run")
+    p = rsub.add_parser("run", help="the avoidance run: camera -> vision -> planner -> base",
+                        description="The run loop with camera frames and the base's odometry as the source "
+                                    "and the base driver as the sink. --dry-run computes and records every "
+                                    "command but only sends stop frames (the motors stay off).")
+    p.add_argument("--port", required=True, metavar="URL",
+                   help="the base's serial port or pyserial URL; 'emulate': a simulated robot behind an "
+                        "emulated controller on a pty (with --camera sim)")
+    p.add_argument("--seed", type=int, default=3, help="with --port emulate: the layout (default %(default)s)")
+    p.add_argument("--camera", required=True, metavar="SOURCE",
+                   help="0 or /dev/video0 (USB), a video file, an image folder, aravis:[NAME] (GigE), "
+                        "or sim (the simulator's camera over the emulator's world)")
+    p.add_argument("--config", type=Path, default=None, metavar="RUN_YAML",
+                   help="run file: method, speed, limits, vision, calibration (the robot camera's), "
+                        "control rate, time limit (default: all defaults, camera perception)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a run-file field, e.g. --set speed=0.3 (repeatable)")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE", help="BaseParams YAML/JSON")
+    p.add_argument("--goal", type=float, nargs=2, default=(4.2, 0.0), metavar=("X", "Y"),
+                   help="goal in m in the start's robot frame (default 4.2 0: the challenge's destination)")
+    p.add_argument("--seconds", type=float, default=None, metavar="S",
+                   help="time limit in s (default: the run file's trial.time_limit)")
+    p.add_argument("--dry-run", action="store_true", help="never move the motors")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE",
+                   help="the recording of the run (.mcap: camera frames, every tick's odometry, decision and "
+                        "what went on the wire; `omnilab info` / `omnilab replay` read it); default "
+                        "out/robot_<UTC time>.mcap")
+    p.add_argument("--no-record", action="store_true", help="do not record the run")
+    p.set_defaults(func=cmd_robot_run)
+
+
+def _wait_for_signal(seconds: float | None) -> None:
+    done = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        done.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        done.wait(seconds)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    from omnilab.robot.emulator import ControllerParams, Emulator, Faults
+
+    faults = Faults.parse(args.faults)
+    em = Emulator(ControllerParams(firmware_watchdog=not args.no_watchdog), faults,
+                  link="tcp" if args.tcp is not None else "pty", tcp_port=args.tcp or 0)
+    port = em.start()
+    print(f"port: {port}", flush=True)
+    print(f"emulated controller running (firmware watchdog {'off' if args.no_watchdog else 'on'}"
+          f"{', faults ' + args.faults if faults.any else ''}); Ctrl-C to stop", file=sys.stderr, flush=True)
+    try:
+        _wait_for_signal(args.seconds)
+    finally:
+        em.stop()
+    rx = em.received()
+    if args.log is not None:
+        with open(args.log, "w") as f:
+            f.write("monotonic_s," + ",".join(f"pwm{i}" for i in range(em.controller.fmt.n_wheels)) + ",stop\n")
+            for r in rx:
+                f.write(f"{em.clock.to_monotonic(r.time):.6f}," + ",".join(map(str, r.frame.pwm))
+                        + f",{int(r.frame.is_stop)}\n")
+    print(f"frames_received: {len(rx)}")
+    print(f"crc_errors: {em.controller.parser.bad_crc}")
+    print(f"watchdog_trips: {em.controller.watchdog_trips}")
+    return 0
+
+
+def cmd_jog(args: argparse.Namespace) -> int:
+    from omnilab.robot.base import BaseDriver, BaseError
+
+    try:
+        driver = BaseDriver(args.port, _base_params(args))
+    except BaseError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with driver:
+        if not driver.command(args.vx, args.vy, args.omega):
+            print(f"error: {driver.status().faults[-1].message}", file=sys.stderr)
+            return 2
+        t_end = time.monotonic() + args.seconds
+        while time.monotonic() < t_end:
+            driver.command(args.vx, args.vy, args.omega)
+            time.sleep(0.05)
+            if driver.status().fault:
+                break
+        driver.stop()
+        time.sleep(0.2)
+        s = driver.status()
+    print(s.line())
+    print(f"odometry: x {s.pose.x:+.3f} m, y {s.pose.y:+.3f} m, theta {s.pose.theta:+.3f} rad")
+    if s.fault:
+        print(f"fault: {s.fault}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from omnilab.robot.base import BaseDriver, BaseError
+    from omnilab.robot.check import wheel_check
+
+    try:
+        driver = BaseDriver(args.port, _base_params(args))
+    except BaseError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with driver:
+        angles = driver.params.base.wheel_angles
+        print("wiring check: lift the robot. Each wheel turns alone, positive = turning the body CCW seen from above.")
+        for k, a in enumerate(angles):
+            print(f"  wheel {k} sits at {float(a) * 57.29578:+.0f} deg from the front")
+        check = wheel_check(driver, speed=args.speed, spin=args.spin)
+        fault = driver.status().fault
+    print(check.report())
+    if fault:
+        print(f"fault: {fault}", file=sys.stderr)
+        return 1
+    return 0 if check.ok else 1
+
+
+def cmd_robot_run(args: argparse.Namespace) -> int:
+    import datetime
+
+    if args.no_record:
+        args.record = None
+    elif args.record is None:
+        args.record = Path("out") / f"robot_{datetime.datetime.now(datetime.UTC):%Y%m%d_%H%M%S}.mcap"
+    return _robot_run(args)
+
+
+def _robot_run(args: argparse.Namespace) -> int:
+    """``omnilab robot run``; ``--port emulate --camera sim`` runs it on the emulated robot
+    (layout ``--seed``)."""
+    from omnilab.recording.cli import recorder_hooks, report_recording
+    from omnilab.robot.base import BaseDriver, BaseError, BaseParams
+    from omnilab.robot.camera import CameraError, CameraParams, open_camera
+    from omnilab.robot.run import emulated_robot, run_robot
+    from omnilab.runfile import load_run_config
+
+    cfg = load_run_config(args.config, args.set or (), base={"perception": "camera"})
+    params = BaseParams.load(args.params) if args.params else None
+    robot = None
+    if args.port == "emulate":
+        from omnilab.sim.field import generate_layout
+
+        if args.camera != "sim":
+            print("error: --port emulate drives a simulated robot: use --camera sim", file=sys.stderr)
+            return 2
+        robot = emulated_robot(generate_layout(args.seed), base_params=params, dry_run=args.dry_run, cfg=cfg)
+        driver, camera, goal = robot.driver, robot.camera, robot.goal_start
+        print(f"emulated robot on {robot.emulator.port}, layout {args.seed}")
+    else:
+        if args.camera == "sim":
+            print("error: --camera sim needs --port emulate", file=sys.stderr)
+            return 2
+        try:
+            driver = BaseDriver(args.port, params or BaseParams(), dry_run=args.dry_run)
+        except BaseError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        try:
+            camera = open_camera(args.camera, CameraParams(), driver.clock)
+        except CameraError as exc:
+            driver.close()
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        goal = args.goal
+    try:
+        if args.seconds is not None:
+            cfg = cfg.updated(time_limit=args.seconds)
+        hooks = recorder_hooks(args)
+        result = run_robot(driver, camera, goal, cfg, hooks=hooks,
+                           truth=robot.true_pose if robot is not None else None,
+                           layout=robot.layout if robot is not None else None)
+        print(driver.status().line())
+        report_recording(hooks)
+    finally:
+        camera.close()
+        if robot is not None:
+            robot.close()
+        else:
+            driver.close()
+    print(f"outcome: {result.outcome}")
+    print(f"ticks: {result.summary.ticks}")
+    print(f"frames: {result.summary.frames}")
+    if len(result.odometry):
+        print(f"odometry_final: {result.odometry[-1, 1]:+.3f} {result.odometry[-1, 2]:+.3f} m")
+    if len(result.truth):
+        print(f"true_final: {result.truth[-1, 1]:+.3f} {result.truth[-1, 2]:+.3f} m")
+    clean = result.outcome == "success" or (args.dry_run and result.outcome == "timeout")
+    return 0 if clean else 1
