@@ -1,5 +1,6 @@
 """A regular (non-editable) install ships everything a run needs: the packaged data included."""
 
+import os
 import shutil
 import subprocess
 import sys
@@ -32,16 +33,17 @@ def test_a_built_wheel_installed_in_a_fresh_venv_runs_a_trial_from_another_direc
                                   capture_output=True, text=True, check=True).stdout.strip())
     (purelib / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", str(wheel)], check=True)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # nothing but the install
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     where = subprocess.run([str(py), "-c", "import omnilab, omnilab.data; print(omnilab.__file__); "
                             "print(omnilab.data.path('methods', 'spa.yaml'))"],
-                           capture_output=True, text=True, check=True, cwd=elsewhere).stdout.split()
+                           capture_output=True, text=True, check=True, cwd=elsewhere, env=env).stdout.split()
     assert all(str(purelib) in w for w in where), where  # the installed copy, not the checkout
     done = subprocess.run([str(py), "-m", "omnilab", "challenge", "--seed", "3", "--set", "time_limit=3"],
-                          capture_output=True, text=True, cwd=elsewhere)
+                          capture_output=True, text=True, cwd=elsewhere, env=env)
     assert done.returncode == 0, done.stderr
     assert "outcome: " in done.stdout and "config_hash: " in done.stdout
     shown = subprocess.run([str(py), "-m", "omnilab", "config", "show", "--method", "dwa_apf"],
-                           capture_output=True, text=True, check=True, cwd=elsewhere).stdout
+                           capture_output=True, text=True, check=True, cwd=elsewhere, env=env).stdout
     assert "predict_time: 3.0" in shown  # from the packaged dwa_apf.yaml
