@@ -51,7 +51,7 @@ from omnilab.params import (
     load_mapping,
 )
 from omnilab.planning.base import VelocityLimits
-from omnilab.planning.methods import build_planner, method, with_speed
+from omnilab.planning.methods import RUN_FIELDS, build_planner, method, with_field
 from omnilab.sim.field import Layout, LayoutRules, generate_layout
 from omnilab.vision import VisionParams
 
@@ -137,7 +137,8 @@ SHORTHAND_SECTIONS = ("planner", "timing", "trial", "noise")
 @dataclass(frozen=True)
 class RunConfig(Params):
     """A run, completely: see the module docstring. ``planner`` None means the method's packaged
-    parameters; every ``speed`` inside it and ``limits.max_speed`` follow ``speed``."""
+    parameters; every ``speed`` inside it and ``limits.max_speed`` follow ``speed``, and every
+    ``latency`` inside it follows ``timing.latency``."""
 
     method: str = "spa"  # a name of omnilab.planning.methods.METHODS
     speed: float = 0.25  # m/s, the one speed: the method's cruise speed and the speed limit
@@ -161,9 +162,15 @@ class RunConfig(Params):
         if not isinstance(planner, m.params_type):
             raise ParamsError(f"planner: method {self.method!r} needs {m.params_type.__name__}, "
                               f"got {type(planner).__name__}")
-        object.__setattr__(self, "planner", with_speed(planner, self.speed))
+        for name, value in self._run_fields().items():
+            planner = with_field(planner, name, value)
+        object.__setattr__(self, "planner", planner)
         if self.limits.max_speed != self.speed:
             object.__setattr__(self, "limits", self.limits.replace(max_speed=self.speed))
+
+    def _run_fields(self) -> dict[str, float]:
+        """The values of :data:`~omnilab.planning.methods.RUN_FIELDS` this run gives its method."""
+        return {"speed": self.speed, "latency": self.timing.latency}
 
     # -- derived -------------------------------------------------------------------------------
 
@@ -222,38 +229,43 @@ class RunConfig(Params):
                 raise ParamsError(f"planner must be a mapping, got {type(planner_data).__name__}")
             merged = _deep_merge(m.default_params().to_dict(), planner_data)
             planner = m.params_type.from_dict(merged, _prefix="planner.")
-            for fname, value in _raw_speeds(planner_data):
-                if value != cfg.speed:
-                    raise ParamsError(f"planner.{fname} ({value}) differs from speed ({cfg.speed}): "
-                                      "the speed is set once, by the top-level `speed` (m/s)")
+            own = {"speed": ("speed", "the speed is set once, by the top-level `speed` (m/s)"),
+                   "latency": ("timing.latency", "the latency is set once, by `timing.latency` (s)")}
+            for fname, value in _raw_run_fields(planner_data):
+                expected = cfg._run_fields()[fname.rsplit(".", 1)[-1]]
+                if value != expected:
+                    where, why = own[fname.rsplit(".", 1)[-1]]
+                    raise ParamsError(f"planner.{fname} ({value}) differs from {where} ({expected}): {why}")
             cfg = cfg.replace(planner=planner)
         return cfg
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data of every field, without the copies of ``speed`` (``limits.max_speed`` and
-        the planner's ``speed`` fields follow it, so they are not written twice)."""
+        """Plain data of every field, without the copies of the run's speed and latency
+        (``limits.max_speed`` and the planner's ``speed`` and ``latency`` fields follow ``speed``
+        and ``timing.latency``, so they are not written twice)."""
         d = super().to_dict()
         d["limits"].pop("max_speed", None)
-        d["planner"] = _without_speeds(d["planner"])
+        d["planner"] = _without_run_fields(d["planner"])
         return d
 
     def dumps(self, suffix: str = ".yaml") -> str:
         return dump_text(self.to_dict(), suffix)
 
 
-def _raw_speeds(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
-    """(dotted name, value) of every key ``speed`` in a raw nested mapping."""
+def _raw_run_fields(data: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """(dotted name, value) of every key of RUN_FIELDS in a raw nested mapping."""
     out: list[tuple[str, Any]] = []
     for k, v in data.items():
-        if k == "speed":
+        if k in RUN_FIELDS:
             out.append((prefix + k, v))
         elif isinstance(v, Mapping):
-            out.extend(_raw_speeds(v, f"{prefix}{k}."))
+            out.extend(_raw_run_fields(v, f"{prefix}{k}."))
     return out
 
 
-def _without_speeds(data: dict[str, Any]) -> dict[str, Any]:
-    return {k: _without_speeds(v) if isinstance(v, dict) else v for k, v in data.items() if k != "speed"}
+def _without_run_fields(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: _without_run_fields(v) if isinstance(v, dict) else v for k, v in data.items()
+            if k not in RUN_FIELDS}
 
 
 def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

@@ -71,3 +71,11 @@ def test_a_calibration_file_in_a_run_file_is_read_relative_to_it(tmp_path):
     cfg = load_run_config(tmp_path / "run.yaml")
     assert cfg.calibration.cx == 301.0
     assert cfg.build_vision().cal.cx == 301.0
+
+
+def test_the_latency_is_set_once_and_reaches_the_braking_rule():
+    cfg = RunConfig(method="spa").updated(latency=0.1)
+    assert cfg.timing.latency == 0.1 and cfg.planner.idwa.latency == 0.1
+    assert "latency" not in cfg.to_dict()["planner"]["idwa"]
+    with pytest.raises(ParamsError, match="the latency is set once"):
+        load_run_config(sets=["latency=0.1", "idwa.latency=0.2"])

@@ -139,29 +139,25 @@ def load_method_params(name: str, params_path: str | Path | None = None) -> Para
     return m.default_params() if params_path is None else load_params_file(m.params_type, params_path)
 
 
-def with_speed(p: Params, speed: float) -> Params:
-    """``p`` with every field named ``speed`` (m/s, a method's cruise speed), in nested parameter
-    sets too, set to ``speed``: the run's one speed reaches every part of a method."""
+RUN_FIELDS = ("speed", "latency")  # a method's fields that a run sets once, for all its parts
+
+
+def with_field(p: Params, name: str, value: float) -> Params:
+    """``p`` with every float field called ``name``, in nested parameter sets too, set to
+    ``value``: how a run's one speed (m/s) and one latency (s) reach every part of a method."""
     changes: dict[str, Any] = {}
     for f in dataclasses.fields(p):
-        value = getattr(p, f.name)
-        if f.name == "speed" and isinstance(value, float):
-            changes[f.name] = float(speed)
-        elif isinstance(value, Params):
-            changes[f.name] = with_speed(value, speed)
+        current = getattr(p, f.name)
+        if f.name == name and isinstance(current, float):
+            changes[f.name] = float(value)
+        elif isinstance(current, Params):
+            changes[f.name] = with_field(current, name, value)
     return p.replace(**changes) if changes else p
 
 
-def speed_fields(p: Params, prefix: str = "") -> list[tuple[str, float]]:
-    """(dotted name, value) of every field named ``speed`` in ``p`` and its nested sets."""
-    out: list[tuple[str, float]] = []
-    for f in dataclasses.fields(p):
-        value = getattr(p, f.name)
-        if f.name == "speed" and isinstance(value, float):
-            out.append((prefix + f.name, value))
-        elif isinstance(value, Params):
-            out.extend(speed_fields(value, f"{prefix}{f.name}."))
-    return out
+def with_speed(p: Params, speed: float) -> Params:
+    """``p`` with every field named ``speed`` (m/s, a method's cruise speed) set to ``speed``."""
+    return with_field(p, "speed", speed)
 
 
 def build_planner(name: str, params: Params, limits: VelocityLimits | None = None) -> Planner:
