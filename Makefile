@@ -1,12 +1,21 @@
 # Two entry points for a fresh machine with Python 3.11 and pip:
 #   make demo   the main job (headless, embedded defaults, bundled data)
 #   make test   the whole test suite, notebooks included
+#   make lab    JupyterLab on notebooks/: make lab HOST=0.0.0.0 PORT=8890 LAB_ARGS=--no-browser
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint lab bench clean
+# make lab: address, port and any other JupyterLab options; --allow-root added when run as root
+# (containers, robot computers). Notebooks saved from this Lab are stored without outputs
+# (omnilab.nbstrip's pre-save hook), so autosave never leaves tracked files modified.
+HOST     ?= 127.0.0.1
+PORT     ?= 8888
+LAB_ARGS ?=
+ROOT_ARG := $(if $(filter 0,$(shell id -u 2>/dev/null)),--allow-root,)
+
+.PHONY: demo test lint lab strip bench browser-test full-notebooks clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,7 +35,22 @@ lint: $(STAMP)
 	$(BIN)/ruff check omnilab tests benchmarks notebooks
 
 lab: $(STAMP)
-	RERUN_NOTEBOOK_ASSET=serve-local $(BIN)/jupyter lab notebooks
+	RERUN_NOTEBOOK_ASSET=serve-local $(BIN)/jupyter lab --ServerApp.root_dir=notebooks \
+	  --ServerApp.ip=$(HOST) --ServerApp.port=$(PORT) $(ROOT_ARG) \
+	  --ContentsManager.pre_save_hook=omnilab.nbstrip.pre_save_hook $(LAB_ARGS)
+
+# Rewrite notebooks saved some other way (plain jupyter, an editor) in their stored form.
+strip: $(STAMP)
+	$(BIN)/python -m omnilab.nbstrip notebooks/*.ipynb
+
+# Every notebook in JupyterLab + Chromium (needs: apt-get install chromium; the browser extra).
+browser-test: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,browser]"
+	$(BIN)/python -m pytest -q tests/browser
+
+# Every notebook headless at full length (OMNILAB_TESTING unset).
+full-notebooks: $(STAMP)
+	$(BIN)/python -m pytest -q tests/full
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

@@ -19,6 +19,8 @@ Submodules (``viz.camera``, ``viz.vision``, ``viz.planning``, ...) log one stage
 from __future__ import annotations
 
 import os
+import shutil
+import sys
 import uuid
 from pathlib import Path
 
@@ -29,7 +31,7 @@ from numpy.typing import NDArray
 
 from omnilab.geometry import Pose2, box_corners
 from omnilab.sim.field import PALETTE, FieldSpec, Layout
-from omnilab.testing import is_testing
+from omnilab.testing import is_headless
 
 CAMERA = "camera"
 FIELD = "field"
@@ -77,21 +79,37 @@ def notebook_recording(name: str, out_dir: str | Path = "out", blueprint: rrb.Bl
 
     In JupyterLab the viewer is shown inline, with its assets served from the installed
     ``rerun-notebook`` package (``RERUN_NOTEBOOK_ASSET=serve-local``, no internet needed).
-    Headless (under test, outside a kernel, or with ``OMNILAB_NO_VIEWER=1``) it writes
-    ``out_dir/name.rrd`` instead, to open later with ``rerun out_dir/name.rrd``.
+    Headless (outside a kernel, or :func:`omnilab.testing.is_headless`: the nbclient tests,
+    ``OMNILAB_HEADLESS=1``) it writes ``out_dir/name.rrd`` instead, to open later with the viewer
+    :func:`viewer_command` names.
     """
-    interactive = _in_kernel() and not is_testing() and not os.environ.get("OMNILAB_NO_VIEWER")
+    interactive = _in_kernel() and not is_headless()
     if not interactive:
         path = Path(out_dir) / f"{name}.rrd"
         rec = new_recording(name, path)
         if blueprint is not None:
             rec.send_blueprint(blueprint)
-        print(f"Rerun recording: {path}  (open it with: rerun {path})")
+        print(f"Rerun recording: {path}  (open it with: {viewer_command()} {path})")
         return rec
     os.environ.setdefault("RERUN_NOTEBOOK_ASSET", "serve-local")
     rec = new_recording(name)
     rec.notebook_show(blueprint=blueprint, height=height)
     return rec
+
+
+def viewer_command() -> str:
+    """How to start the Rerun viewer here: ``rerun`` when it is on PATH, else the ``rerun`` script
+    next to this Python (``.venv/bin/rerun``, relative to the working directory when inside it),
+    else ``python -m rerun``."""
+    if shutil.which("rerun"):
+        return "rerun"
+    script = Path(sys.executable).parent / "rerun"
+    if script.exists():
+        try:
+            return str(script.relative_to(Path.cwd()))
+        except ValueError:
+            return str(script)
+    return f"{sys.executable} -m rerun"
 
 
 def set_frame(rec: rr.RecordingStream, frame: int, sim_time: float | None = None) -> None:

@@ -1,0 +1,248 @@
+"""Every notebook as a student meets it: JupyterLab in Chromium, Run All, then look.
+
+Not part of the plain ``pytest`` run (``tests/conftest.py`` skips ``tests/browser`` unless it is
+named); ``.ci/run`` runs it after the unit tests with ``python -m pytest tests/browser``.
+
+Set-up: the notebooks are copied into a temporary directory; JupyterLab serves that copy on
+127.0.0.1 (random port, random token) with ``RERUN_NOTEBOOK_ASSET=serve-local`` (the viewer's
+scripts from the installed package, offline), ``OMNILAB_TESTING=1`` (loops run short) and
+``OMNILAB_HEADLESS=0`` (sliders are real widgets, the viewer is inline), and with the pre-save
+hook ``make lab`` uses. Debian's ``/usr/bin/chromium`` is driven by Playwright (no browser
+download).
+
+For each notebook: Run All; then no cell has an error output; the inline Rerun viewer is there
+and its canvas draws (many distinct pixel colours, not one flat fill); the first slider of the
+first ``interact`` moves and the output it drives changes (and holds no traceback); the browser
+console shows no error except the viewer's offline update check (a failed request to a host
+other than this machine); saving the notebook writes exactly the committed, stripped file.
+Screenshots go to ``out/browser/NN_name_viewer.png`` and ``NN_name_slider.png``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from urllib.parse import urlparse
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+SHOTS = ROOT / "out" / "browser"
+CHROMIUM = os.environ.get("OMNILAB_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run",
+                 "--disable-default-apps", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+RUN_LIMIT_S = 900  # s, Run All of one shortened notebook (10-90 s here; CPU shared with the kernel)
+VIEWER_LIMIT_S = 120  # s, until the viewer's canvas draws (software WebGL)
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "")
+
+playwright_sync = pytest.importorskip("playwright.sync_api", reason="pip install playwright (extra 'browser')")
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install -y chromium)", allow_module_level=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory):
+    work = tmp_path_factory.mktemp("lab")
+    nbdir = work / "notebooks"
+    shutil.copytree(ROOT / "notebooks", nbdir, ignore=shutil.ignore_patterns("out", ".ipynb_checkpoints"))
+    cfg = work / "config"
+    (cfg / "labconfig").mkdir(parents=True)
+    # The "official Jupyter news?" toast would cover the notebook in the screenshots.
+    (cfg / "labconfig" / "page_config.json").write_text(
+        '{"disabledExtensions": {"@jupyterlab/apputils-extension:announcements": true}}')
+    port, token = _free_port(), secrets.token_hex(16)
+    env = dict(os.environ, RERUN_NOTEBOOK_ASSET="serve-local", OMNILAB_TESTING="1", OMNILAB_HEADLESS="0",
+               OMNILAB_STRIP_DIRS=str(nbdir), JUPYTER_CONFIG_DIR=str(cfg),
+               JUPYTERLAB_SETTINGS_DIR=str(work / "settings"), JUPYTERLAB_WORKSPACES_DIR=str(work / "ws"),
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+    env.pop("MPLBACKEND", None)
+    log = open(work / "lab.log", "w")
+    cmd = [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ServerApp.ip=127.0.0.1",
+           f"--ServerApp.port={port}", "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
+           f"--ServerApp.root_dir={nbdir}", "--LabApp.expose_app_in_browser=True",
+           "--ContentsManager.pre_save_hook=omnilab.nbstrip.pre_save_hook"]
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        cmd.append("--allow-root")
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), 0.5).close()
+                break
+            except OSError:
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"JupyterLab did not start:\n{(work / 'lab.log').read_text()[-3000:]}") from None
+                time.sleep(0.5)
+        yield {"url": f"http://127.0.0.1:{port}", "token": token, "dir": nbdir, "log": work / "lab.log"}
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright_sync.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+JS_CURRENT = "window.jupyterapp.shell.currentWidget"
+JS_DONE = f"""() => {{ const nb = {JS_CURRENT}; const m = nb.content.model;
+    for (let i = 0; i < m.cells.length; i++) {{ const c = m.cells.get(i);
+        if (c.type === 'code' && c.executionCount === null) return false; }}
+    return nb.sessionContext.kernelDisplayStatus === 'idle'; }}"""
+JS_ERRORS = f"""() => {{ const m = {JS_CURRENT}.content.model; const r = [];
+    for (let i = 0; i < m.cells.length; i++) {{ const c = m.cells.get(i);
+        if (c.type !== 'code') continue;
+        for (const o of c.toJSON().outputs) if (o.output_type === 'error')
+            r.push(`cell ${{i}}: ${{o.ename}}: ${{o.evalue}}`); }}
+    return r; }}"""
+
+
+def _distinct_colours(png: bytes) -> tuple[int, float]:
+    """(number of distinct RGB colours, share of pixels unlike the commonest colour)."""
+    import numpy as np
+    from PIL import Image
+
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
+    colours, counts = np.unique(a, axis=0, return_counts=True)
+    return len(colours), 1.0 - counts.max() / counts.sum()
+
+
+def _wait_idle(page, timeout_s: float) -> None:
+    page.wait_for_function(f"() => {JS_CURRENT}.sessionContext.kernelDisplayStatus === 'idle'",
+                           timeout=timeout_s * 1000, polling=500)
+
+
+def _uses_viewer(path: Path) -> bool:
+    return "notebook_recording" in path.read_text() or "notebook_show" in path.read_text()
+
+
+def test_notebooks_found() -> None:
+    assert len(NOTEBOOKS) >= 6, NOTEBOOKS
+    for name in ("01_calibration", "02_vision", "03_dwa", "04_apf", "05_idwa_spa", "06_challenge"):
+        assert _uses_viewer(ROOT / "notebooks" / f"{name}.ipynb"), f"{name} shows no Rerun viewer"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_in_browser(path: Path, lab, browser) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    committed = path.read_bytes()
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    errors: list[str] = []
+    failed_remote: list[str] = []
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+
+    def on_failed(request) -> None:
+        if urlparse(request.url).hostname not in LOCAL_HOSTS:
+            failed_remote.append(request.url)
+
+    page.on("requestfailed", on_failed)
+    try:
+        page.goto(f"{lab['url']}/lab/tree/{path.name}?token={lab['token']}")
+        page.wait_for_function(f"() => window.jupyterapp && {JS_CURRENT} && {JS_CURRENT}.sessionContext"
+                               f" && {JS_CURRENT}.sessionContext.session && {JS_CURRENT}.sessionContext.session.kernel",
+                               timeout=120_000, polling=500)
+        _wait_idle(page, 120)
+        t0 = time.monotonic()
+        page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
+        page.wait_for_function(JS_DONE, timeout=RUN_LIMIT_S * 1000, polling=1000)
+        run_s = time.monotonic() - t0
+        cell_errors = page.evaluate(JS_ERRORS)
+        assert cell_errors == [], f"{path.name}: error outputs after Run All: {cell_errors}"
+
+        if _uses_viewer(path):
+            canvas = page.locator(".jp-OutputArea-output canvas").first
+            canvas.wait_for(state="attached", timeout=60_000)
+            canvas.scroll_into_view_if_needed()
+            deadline, seen = time.monotonic() + VIEWER_LIMIT_S, (0, 0.0)
+            while time.monotonic() < deadline:
+                seen = _distinct_colours(canvas.screenshot())
+                if seen[0] >= 200 and seen[1] >= 0.05:
+                    break
+                time.sleep(2)
+            page.wait_for_timeout(3000)  # let the viewer settle on its blueprint for the picture
+            page.screenshot(path=str(SHOTS / f"{path.stem}_viewer.png"))
+            assert seen[0] >= 200 and seen[1] >= 0.05, (
+                f"{path.name}: the Rerun viewer's canvas does not draw ({seen[0]} colours, "
+                f"{100 * seen[1]:.1f} % off the background)")
+
+        interacts = page.locator(".widget-interact")
+        if interacts.count():
+            box = interacts.first
+            box.scroll_into_view_if_needed()
+            output = box.locator(".widget-output").first
+            before = hashlib.sha1(output.inner_html().encode()).hexdigest()
+            readout = box.locator(".widget-readout").first
+            value_before = readout.inner_text()
+            handle = box.locator(".noUi-handle").first
+            handle.focus()
+            for _ in range(3):
+                handle.press("ArrowRight")
+            page.wait_for_timeout(500)
+            assert readout.inner_text() != value_before, f"{path.name}: the slider did not move"
+            deadline = time.monotonic() + 180
+            while time.monotonic() < deadline:
+                _wait_idle(page, 180)
+                html = output.inner_html()
+                if hashlib.sha1(html.encode()).hexdigest() != before and html.strip():
+                    break
+                time.sleep(1)
+            else:
+                pytest.fail(f"{path.name}: moving the slider did not change its output")
+            _wait_idle(page, 180)
+            page.wait_for_timeout(1000)
+            assert "Traceback" not in output.inner_text(), (
+                f"{path.name}: the slider's output shows an error: {output.inner_text()[:1500]}")
+            box.scroll_into_view_if_needed()
+            page.screenshot(path=str(SHOTS / f"{path.stem}_slider.png"))
+        else:
+            assert "interact(" not in path.read_text(), f"{path.name}: interact() drew no widget"
+
+        # Saving from Lab writes the stored form (the pre-save hook): git would see no change.
+        page.evaluate("window.jupyterapp.commands.execute('docmanager:save')")
+        page.wait_for_timeout(2000)
+        saved = (lab["dir"] / path.name).read_bytes()
+        assert saved == committed, f"{path.name}: saving from Lab changed the file (outputs kept?)"
+
+        unexpected = [e for e in errors if not _update_check(e, failed_remote)]
+        assert unexpected == [], f"{path.name}: console errors: {unexpected[:5]}"
+        print(f"{path.name}: Run All {run_s:.0f} s; remote requests that failed (offline): {failed_remote}")
+    finally:
+        try:
+            page.evaluate(f"{JS_CURRENT}.sessionContext.shutdown()")
+        except Exception:
+            pass
+        page.close()
+
+
+def _update_check(message: str, failed_remote: list[str]) -> bool:
+    """The viewer asks the internet for its latest version; offline that fetch fails. Nothing
+    else may fail, and only while a request to another host than this one did fail."""
+    if not failed_remote:
+        return False
+    return (message.startswith("Failed to load resource: net::ERR_")
+            or (message.startswith("TypeError: Failed to fetch") and "ehttp" in message))
