@@ -6,7 +6,7 @@ black pixel, a queue records the order of visits; each dequeued pixel enqueues i
 black neighbours, until the queue is empty. The pixels visited form one blob; "objects under
 the size of the definition will be considered as image noise".
 
-As the team ran it (reference notes): 8-connected, blobs of ``min_blob_px`` pixels *or fewer*
+As the team ran it (docs/field-and-camera.md): 8-connected, blobs of ``min_blob_px`` pixels *or fewer*
 are noise, and the search is *seeded only inside a radius*. Precisely, here:
 
 - a **blob** is an 8-connected component of the mask;

@@ -8,7 +8,7 @@ frame, Z up) appears at image radius
 
     r = f a^2 rho / (2 b c sqrt(rho^2 + Z^2) - (b^2 + c^2) Z)          (f in pixels)
 
-which for a floor point (Z = -H, H the focus height above the floor) is the reference notes'
+which for a floor point (Z = -H, H the focus height above the floor) is the closed form of docs/field-and-camera.md,
 ``r(R) = f a^2 R / ((b^2 + c^2) H + 2 b c sqrt(R^2 + H^2))`` with the inverse
 ``R(r) = H (c^2 - b^2) r / ((b^2 + c^2) f - 2 b c sqrt(r^2 + f^2))``, valid inside the horizon
 circle ``r < f a^2 / (2 b c)``.
@@ -46,7 +46,7 @@ DEFAULT_CALIBRATION_PATH = DATA_DIR / "calibration_default.json"
 
 @dataclass(frozen=True)
 class Calibration(Params):
-    """Mirror, camera and image geometry. Defaults: the team's camera (reference notes)."""
+    """Mirror, camera and image geometry. Defaults: the team's camera (docs/field-and-camera.md)."""
 
     image_width: int = 659  # px
     image_height: int = 493  # px

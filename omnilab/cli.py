@@ -49,11 +49,24 @@ def _add_trial_options(p: argparse.ArgumentParser, defaults: TrialParams) -> Non
                         "notebook 01); default: the simulated camera's true model")
 
 
-def _trial_params(args: argparse.Namespace, **extra: object) -> TrialParams:
-    if getattr(args, "calibration", None) is not None and "calibration" not in extra:
-        from omnilab.calibration import load_calibration
+def _calibration_file(args: argparse.Namespace):
+    """The calibration ``--calibration FILE`` names, or None; a missing or invalid file ends the
+    command with a message and exit status 2 (as a bad option does)."""
+    if getattr(args, "calibration", None) is None:
+        return None
+    from omnilab.calibration import load_calibration
+    from omnilab.params import ParamsError
 
-        extra["calibration"] = load_calibration(args.calibration)
+    try:
+        return load_calibration(args.calibration)
+    except ParamsError as e:
+        print(f"omnilab {args.command}: error: --calibration {args.calibration}: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _trial_params(args: argparse.Namespace, **extra: object) -> TrialParams:
+    if "calibration" not in extra and (given := _calibration_file(args)) is not None:
+        extra["calibration"] = given
     return TrialParams(time_limit=args.time_limit, max_speed=args.max_speed, control_rate=args.control_rate,
                        camera_fps=args.fps, latency=args.latency, range_noise=args.range_noise,
                        dropout=args.dropout, image_noise=args.image_noise, lighting=args.lighting,
@@ -98,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perception", choices=PERCEPTIONS, default="exact",
                    help="exact: the simulator's ray cast; camera: render + vision (default %(default)s)")
     p.add_argument("--rrd", type=Path, default=None, metavar="FILE",
-                   help="write a Rerun recording of every frame to FILE (open with: rerun FILE)")
+                   help="write a Rerun recording of every frame to FILE (open it with the rerun viewer, "
+                        "e.g. .venv/bin/rerun FILE)")
     p.add_argument("--png", type=Path, default=None, metavar="FILE", help="write the trajectory as a PNG")
     p.add_argument("--image-every", type=int, default=1, metavar="K",
                    help="with --rrd, log every K-th camera frame (default %(default)s)")
@@ -165,7 +179,7 @@ def cmd_challenge(args: argparse.Namespace) -> int:
     print_metrics(result)
     if rec is not None:
         viz.close(rec)
-        print(f"rerun recording: {args.rrd}")
+        print(f"rerun recording: {args.rrd} (open with: {viz.viewer_command()} {args.rrd})")
     if args.png is not None:
         from omnilab.viz.challenge import plot_trajectories
 
@@ -189,30 +203,37 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from omnilab.viz.challenge import demo_blueprint, log_calibration_scene, plot_trajectories
 
     t0 = time.perf_counter()
+    given = _calibration_file(args)  # before anything is written: a bad file is exit 2
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     rrd = out / "demo.rrd"
     rec = viz.new_recording("demo", rrd)
     rec.send_blueprint(demo_blueprint())
-    # 1. Calibrate: a rendered marker scene seen by the (slightly mis-mounted) camera.
+    # 1. Calibrate: a rendered marker scene seen by the (slightly mis-mounted) camera; or take
+    #    the calibration the user gives (--calibration FILE, e.g. fitted in notebook 01).
     nominal = load_calibration()
     truth = demo_camera(nominal)
-    markers = default_markers()
-    scene = render_marker_scene(truth, markers, MARKER_RADIUS)
-    fit = calibrate_from_scene(scene.image, markers, nominal, fit_tilt=True)
-    print(f"calibration: {fit.summary()}")
-    if not fit.success:
-        print(f"calibration failed: {fit.message}", file=sys.stderr)
-        return 1
-    log_calibration_scene(rec, scene.image, fit, markers)
-    # 2. SPA in camera mode, seeing through the fitted calibration.
-    params = _trial_params(args, calibration=fit.calibration, camera_calibration=truth)
+    if given is not None:
+        print(f"calibration: {args.calibration} (given; the marker-scene fit is skipped)")
+        vision_cal = given
+    else:
+        markers = default_markers()
+        scene = render_marker_scene(truth, markers, MARKER_RADIUS)
+        fit = calibrate_from_scene(scene.image, markers, nominal, fit_tilt=True)
+        print(f"calibration: {fit.summary()}")
+        if not fit.success:
+            print(f"calibration failed: {fit.message}", file=sys.stderr)
+            return 1
+        log_calibration_scene(rec, scene.image, fit, markers)
+        vision_cal = fit.calibration
+    # 2. SPA in camera mode, seeing through that calibration.
+    params = _trial_params(args, calibration=vision_cal, camera_calibration=truth)
     result = run_trial(args.seed, args.method, "camera", params, rec=rec, log_image_every=args.image_every)
     print_metrics(result)
     viz.close(rec)
     png = plot_trajectories([result], out / "demo_trajectory.png",
                             title=f"demo: {result.method}, camera perception, seed {result.seed}: {result.outcome}")
-    print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: rerun {rrd})")
+    print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: {viz.viewer_command()} {rrd})")
     print(f"trajectory: {png}")
     print(f"demo_wall_time: {time.perf_counter() - t0:.1f} s")
     return 0

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 STRIP_DIRS_VAR = "OMNILAB_STRIP_DIRS"
-KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
+KERNELSPEC = (("display_name", "Python 3"), ("language", "python"), ("name", "python3"))
 CELL_METADATA_KEPT = ("tags",)  # every other cell metadata key (collapsed, scrolled, execution) goes
 
 
@@ -41,7 +41,7 @@ def strip_notebook(nb: Any) -> Any:
         cell["metadata"] = type(meta)({k: meta[k] for k in CELL_METADATA_KEPT if k in meta})
     meta = nb.setdefault("metadata", {})
     meta.pop("widgets", None)
-    meta["kernelspec"] = type(meta)(KERNELSPEC)
+    meta["kernelspec"] = type(meta)(dict(KERNELSPEC))
     meta["language_info"] = type(meta)({"name": "python"})
     return nb
 

@@ -204,7 +204,7 @@ def obstacle_mask_grey(
     g < ``level`` are "already below"; the threshold is their mean grey level shifted by
     ``offset``: t = mean(g | g < level) + offset, so it follows the light (dimmer light, darker
     obstacles, lower threshold). Black: g < t. With nothing below ``level``, t = ``level``.
-    This is this project's reading of the team's rule (reference notes); the paper uses HSV.
+    This is this project's reading of the team's rule (docs/field-and-camera.md); the paper uses HSV.
     """
     g = grey_mean(image_bgr)
     below = at_most(g, level - 1) if level > 0 else np.zeros_like(g)

@@ -1,5 +1,5 @@
-"""The HyperOmni mirror model against an independent ray trace, round trips, the reference notes'
-figures, the lookup table and calibration-file validation."""
+"""The HyperOmni mirror model against an independent ray trace, round trips, the published
+figures (docs/field-and-camera.md), the lookup table and calibration-file validation."""
 
 import json
 from pathlib import Path
@@ -126,7 +126,7 @@ def test_horizon_radius_is_where_the_traced_ray_turns_level() -> None:
     assert np.isinf(CAL.floor_distance(r_h + 0.5)) and np.isfinite(CAL.floor_distance(r_h - 0.5))
 
 
-# -- the reference notes' figures -----------------------------------------------------------
+# -- the published figures (docs/field-and-camera.md) -----------------------------------------------------------
 @pytest.mark.parametrize(("dist", "cm_per_px"), [(1.0, 1.6), (2.0, 4.3), (4.0, 14.0)])
 def test_floor_resolution(dist: float, cm_per_px: float) -> None:
     r = CAL.radius_for_floor_distance(dist)
@@ -136,7 +136,7 @@ def test_floor_resolution(dist: float, cm_per_px: float) -> None:
 
 
 def test_two_pixel_centre_error_at_two_metres() -> None:
-    """Reference notes: a 2 px error of the image centre gives about 9 cm at 2 m."""
+    """docs/field-and-camera.md: a 2 px error of the image centre gives about 9 cm at 2 m."""
     shifted = CAL.replace(cx=CAL.cx + 2.0)
     uv = CAL.floor_to_pixel(np.array([[-2.0, 0.0]]))  # behind: the shift moves it outwards
     err = 100 * np.hypot(*(shifted.pixel_to_floor(uv)[0] - [-2.0, 0.0]))

@@ -95,7 +95,7 @@ def test_fit_from_noisy_markers_meets_the_goal(seed: int, fit_tilt: bool) -> Non
 
 
 def test_tilted_camera_fitted_without_tilt_is_visibly_worse() -> None:
-    """Reference notes: a 1 degree tilt gives about 12 cm at 3-4 m unless the fit models it."""
+    """docs/field-and-camera.md: a 1 degree tilt gives about 12 cm at 3-4 m unless the fit models it."""
     truth = TRUE.replace(tilt_x=np.radians(1.0))
     px = noisy_pixels(truth, 0.3, 5)
     plain = fit_calibration(px[FIT], MARKERS[FIT], GUESS, fit_tilt=False)

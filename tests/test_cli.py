@@ -71,3 +71,38 @@ def test_sweep_runs_every_point_on_the_same_seeds(tmp_path, capsys):
     for label in ("noise=0:", "noise=0.02:", "noise=0.05:", "noise=0.1:"):
         assert label in out
     assert len(list(tmp_path.glob("sweep_noise_*.csv"))) == 8  # table + trials per point
+
+
+def test_demo_calibration_file_that_does_not_exist_is_exit_2(tmp_path, capsys):
+    missing = tmp_path / "nope.json"
+    with pytest.raises(SystemExit) as stop:
+        main(["demo", "--out", str(tmp_path), "--calibration", str(missing)])
+    assert stop.value.code == 2
+    assert str(missing) in capsys.readouterr().err
+    assert not (tmp_path / "demo.rrd").exists(), "nothing is written before the calibration is read"
+
+
+def test_demo_sees_through_the_given_calibration(tmp_path, capsys, monkeypatch):
+    """The file is what the vision stage uses: the trial is handed exactly that calibration (a
+    distinctive centre no fit would give), and the marker-scene fit is skipped."""
+    from omnilab.calibration import load_calibration
+    from omnilab.sim import challenge
+
+    given = load_calibration().replace(cx=301.25, cy=247.75)
+    path = given.save(tmp_path / "mine.json")
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def spy(seed, method, perception, params, **kw):
+        seen.update(calibration=params.calibration, perception=perception)
+        raise Stop
+
+    monkeypatch.setattr(challenge, "run_trial", spy)
+    with pytest.raises(Stop):
+        main(["demo", "--out", str(tmp_path), "--calibration", str(path), "--time-limit", "1"])
+    out = capsys.readouterr().out
+    assert "fit is skipped" in out and "192 markers" not in out
+    assert seen["perception"] == "camera"
+    assert (seen["calibration"].cx, seen["calibration"].cy) == (301.25, 247.75)

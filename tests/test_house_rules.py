@@ -34,3 +34,28 @@ def test_no_mutable_module_level_config() -> None:
                 if isinstance(value, ast.Dict | ast.List | ast.Set | ast.DictComp | ast.ListComp | ast.SetComp):
                     offenders.append(f"{p.relative_to(PACKAGE)}:{node.lineno}")
     assert offenders == [], f"mutable module-level containers: {offenders}"
+
+
+def test_no_tracked_file_points_outside_the_repository() -> None:
+    """A clone has only the repository: nothing may send a reader to the workspace's shared notes
+    (what users need of them is in docs/field-and-camera.md)."""
+    import subprocess
+
+    root = PACKAGE.parent
+    done = subprocess.run(["git", "-C", str(root), "ls-files"], capture_output=True, text=True)
+    if done.returncode != 0:
+        import pytest
+
+        pytest.skip("not a git checkout")
+    banned = ("../" + "shared", "/work/" + "shared", "reference" + "-notes", "reference" + " notes")
+    offenders = []
+    for rel in done.stdout.split("\n"):
+        path = root / rel
+        if not rel or not path.is_file():
+            continue
+        try:
+            text = path.read_text(encoding="utf-8").lower()
+        except UnicodeDecodeError:
+            continue
+        offenders += [f"{rel}: {b}" for b in banned if b in text]
+    assert offenders == [], f"files pointing outside the repository: {offenders}"

@@ -187,7 +187,7 @@ def test_ground_truth_comes_from_the_exact_ray_cast():
 
 
 def test_mirrored_handedness_puts_the_robots_left_below_the_centre():
-    """Reference notes: v = c_y + k Y, so an obstacle 1 m to the robot's left (+y) appears
+    """The mirror model (docs/field-and-camera.md): v = c_y + k Y, so an obstacle 1 m to the robot's left (+y) appears
     straight below the image centre with the default calibration (front to the right)."""
     pose = Pose2(0.0, -0.5, 0.0)
     lay = Layout(np.array([[0.0, 0.5]]), np.array([0.0]))

@@ -7,14 +7,14 @@ robot must stay inside the field, the red boundary lines, which repel too):
   method of Table 2): ``F_att = alpha v`` with ``v`` the robot's velocity vector towards the goal
   at the user speed; ``F_rep = beta (d_s - d_ob)^2 |v|`` away from the obstacle when
   ``d_ob <= d_s``, zero outside; ``F = F_att + F_rep``. The repulsion starts at the safe
-  distance ``d_s`` (not at the robot's radius: the reference notes' pitfall). The robot moves with
+  distance ``d_s`` (not at the robot's radius: a pitfall listed in docs/field-and-camera.md). The robot moves with
   velocity F (capped by the limits), so where F vanishes it stalls: the local minimum of Fig. 11(b).
 - **The omnidirectional form** (Eqs. 6-8), :func:`apf_protect`, which SPA and DWA+APF call on the
   velocity ``v_new`` proposed by another planner: ``F_att = alpha v_new`` and
   ``F_rep = beta (d_ob - d_s) (cos theta_R, sin theta_R) |v|`` (Eq. 7, linear in the distance,
   pointing away from the obstacle at angle theta_R since ``d_ob - d_s < 0``), ``F = F_att + F_rep``
   (Eq. 8), and the protected velocity is F. This is the default (``form="paper"``).
-  ``form="team"`` is the variant in the authors' competition code (reference notes): an attraction
+  ``form="team"`` is the variant in the authors' competition code (docs/field-and-camera.md): an attraction
   of magnitude ``d_s`` along v_new, minus ``(d_s - d_ob)`` along the direction of *every* scan line
   within d_s (obstacles and boundary lines); the result's direction is kept, at the speed of v_new.
 

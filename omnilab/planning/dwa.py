@@ -47,8 +47,8 @@ dropped exactly; likewise each turn is tested only against the points it can tou
 robot, and what a turn of its radius and look-ahead can reach). Candidate trajectories over the
 horizon (samples x horizon steps) are in the debug record for drawing, computed when first asked for.
 
-When nothing in the window is admissible, the planner brakes as hard as the limits allow (the
-reference notes' pitfall: never take the "least bad" colliding sample).
+When nothing in the window is admissible, the planner brakes as hard as the limits allow (a
+pitfall listed in docs/field-and-camera.md: never take the "least bad" colliding sample).
 """
 
 from __future__ import annotations

@@ -17,9 +17,9 @@ wheels at distinct angles ``J`` is a regular 3x3 matrix and the forward kinemati
 Team's wheels at -60, 60 and 180 degrees: for pure forward motion ``vx = v`` the rear wheel does
 not turn and the front wheels turn at ``-+ v sin(60 deg) / r = -+ v cos(30 deg) / r``.
 
-The team's published code put 1 where ``sin(60 deg) = 0.866`` belongs (reference notes: "lateral
+The team's published code put 1 where ``sin(60 deg) = 0.866`` belongs (docs/field-and-camera.md: "lateral
 speed about 15 % off"). In this frame (x forward) the factor sin(60 deg) multiplies vx for the two
-front wheels, so :func:`team_ik_matrix` puts the 1 there; the notes' "lateral" presumably reflects
+front wheels, so :func:`team_ik_matrix` puts the 1 there; the team's "lateral" presumably reflects
 the team's own axis naming. That variant is kept for comparison only and is not used.
 
 Motor and encoder: each wheel is driven through a ``gear_ratio`` gearbox by a motor whose encoder

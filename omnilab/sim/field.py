@@ -1,7 +1,7 @@
 """The FIRA RoboSot avoidance-challenge field and random obstacle layouts.
 
 World frame: origin at the field centre, +x towards the destination (yellow) goal, y to the
-left. Numbers follow ../shared/docs/reference-notes.md: a 6 m x 4 m carpet, red boundary lines
+left. Numbers follow the team's simulated field (docs/field-and-camera.md): a 6 m x 4 m carpet, red boundary lines
 at y = +-1.5 m, start and destination 4.2 m apart, 8 black boxes of 0.45 m x 0.45 m footprint
 and 0.70 m height at least 0.60 m apart edge to edge.
 """

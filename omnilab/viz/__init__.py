@@ -74,7 +74,7 @@ def _in_kernel() -> bool:
 
 
 def notebook_recording(name: str, out_dir: str | Path = "out", blueprint: rrb.Blueprint | None = None,
-                       height: int = 600) -> rr.RecordingStream:
+                       height: int = 680, width: int = 1040) -> rr.RecordingStream:
     """The recording a notebook logs to.
 
     In JupyterLab the viewer is shown inline, with its assets served from the installed
@@ -93,7 +93,7 @@ def notebook_recording(name: str, out_dir: str | Path = "out", blueprint: rrb.Bl
         return rec
     os.environ.setdefault("RERUN_NOTEBOOK_ASSET", "serve-local")
     rec = new_recording(name)
-    rec.notebook_show(blueprint=blueprint, height=height)
+    rec.notebook_show(blueprint=blueprint, height=height, width=width)
     return rec
 
 

@@ -98,7 +98,7 @@ def calibration_blueprint() -> rrb.Blueprint:
 
 # -- matplotlib figures ---------------------------------------------------------------------------
 def plot_resolution(cal: Calibration, ax=None, max_dist: float = 4.5):
-    """cm per pixel along the radius vs floor distance (the reference notes' 1.6 / 4.3 / 14)."""
+    """cm per pixel along the radius vs floor distance (1.6 / 4.3 / 14 cm at 1 / 2 / 4 m: docs/field-and-camera.md)."""
     import matplotlib.pyplot as plt
 
     if ax is None:

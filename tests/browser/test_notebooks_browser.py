@@ -44,6 +44,7 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-backg
 RUN_LIMIT_S = 900  # s, Run All of one shortened notebook (10-90 s here; CPU shared with the kernel)
 VIEWER_LIMIT_S = 120  # s, until the viewer's canvas draws (software WebGL)
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "")
+UPDATE_CHECK = "https://api.github.com/repos/rerun-io/rerun/releases"  # the viewer's "newer version?" fetch
 
 playwright_sync = pytest.importorskip("playwright.sync_api", reason="pip install playwright (extra 'browser')")
 if not Path(CHROMIUM).exists():
@@ -240,9 +241,9 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
 
 
 def _update_check(message: str, failed_remote: list[str]) -> bool:
-    """The viewer asks the internet for its latest version; offline that fetch fails. Nothing
-    else may fail, and only while a request to another host than this one did fail."""
-    if not failed_remote:
+    """The viewer asks GitHub for its latest release; offline that fetch fails. Nothing else may
+    fail, and these two messages only while that request (and no other remote one) did fail."""
+    if not failed_remote or not all(u.startswith(UPDATE_CHECK) for u in failed_remote):
         return False
     return (message.startswith("Failed to load resource: net::ERR_")
             or (message.startswith("TypeError: Failed to fetch") and "ehttp" in message))
