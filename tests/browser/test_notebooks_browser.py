@@ -41,7 +41,7 @@ CHROMIUM = os.environ.get("OMNILAB_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run",
                  "--disable-default-apps", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
-RUN_LIMIT_S = 900  # s, Run All of one shortened notebook (10-90 s here; CPU shared with the kernel)
+RUN_LIMIT_S = float(os.environ.get("OMNILAB_BROWSER_RUN_LIMIT", 900))  # s, Run All of one shortened notebook (10-90 s here; CPU shared with the kernel)
 VIEWER_LIMIT_S = 120  # s, until the viewer's canvas draws (software WebGL)
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "")
 UPDATE_CHECK = "https://api.github.com/repos/rerun-io/rerun/releases"  # the viewer's "newer version?" fetch
@@ -110,10 +110,12 @@ def browser():
 
 
 JS_CURRENT = "window.jupyterapp.shell.currentWidget"
-JS_DONE = f"""() => {{ const nb = {JS_CURRENT}; const m = nb.content.model;
+JS_STATE = f"""() => {{ const nb = {JS_CURRENT}; const m = nb.content.model; let running = 0, done = 0;
     for (let i = 0; i < m.cells.length; i++) {{ const c = m.cells.get(i);
-        if (c.type === 'code' && c.executionCount === null) return false; }}
-    return nb.sessionContext.kernelDisplayStatus === 'idle'; }}"""
+        if (c.type !== 'code') continue;
+        if (c.executionState === 'running') running++;
+        if (c.executionCount !== null) done++; }}
+    return {{idle: nb.sessionContext.kernelDisplayStatus === 'idle', running, done}}; }}"""
 JS_ERRORS = f"""() => {{ const m = {JS_CURRENT}.content.model; const r = [];
     for (let i = 0; i < m.cells.length; i++) {{ const c = m.cells.get(i);
         if (c.type !== 'code') continue;
@@ -137,6 +139,19 @@ def _wait_idle(page, timeout_s: float) -> None:
                            timeout=timeout_s * 1000, polling=500)
 
 
+def _wait_run_all(page, t0: float) -> None:
+    """Until Run All is over: the kernel idle and no cell running or queued, three polls in a row
+    (a cell that raises stops the queue: the error check then names it)."""
+    quiet = 0
+    while quiet < 3:
+        if time.monotonic() - t0 > RUN_LIMIT_S:
+            page.screenshot(path=str(SHOTS / "run_all_timeout.png"))
+            pytest.fail(f"Run All still running after {RUN_LIMIT_S} s: {page.evaluate(JS_STATE)}")
+        state = page.evaluate(JS_STATE)
+        quiet = quiet + 1 if state["idle"] and state["running"] == 0 and state["done"] > 0 else 0
+        time.sleep(1)
+
+
 def _uses_viewer(path: Path) -> bool:
     return "notebook_recording" in path.read_text() or "notebook_show" in path.read_text()
 
@@ -150,7 +165,7 @@ def test_notebooks_found() -> None:
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_in_browser(path: Path, lab, browser) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
-    committed = path.read_bytes()
+    committed = (lab["dir"] / path.name).read_bytes()  # as copied from notebooks/ (stripped)
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
     errors: list[str] = []
     failed_remote: list[str] = []
@@ -163,14 +178,15 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
 
     page.on("requestfailed", on_failed)
     try:
-        page.goto(f"{lab['url']}/lab/tree/{path.name}?token={lab['token']}")
+        # A workspace of its own, reset: no tab of an earlier notebook (and its viewer) comes back.
+        page.goto(f"{lab['url']}/lab/workspaces/{path.stem}/tree/{path.name}?reset&token={lab['token']}")
         page.wait_for_function(f"() => window.jupyterapp && {JS_CURRENT} && {JS_CURRENT}.sessionContext"
                                f" && {JS_CURRENT}.sessionContext.session && {JS_CURRENT}.sessionContext.session.kernel",
                                timeout=120_000, polling=500)
         _wait_idle(page, 120)
         t0 = time.monotonic()
         page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
-        page.wait_for_function(JS_DONE, timeout=RUN_LIMIT_S * 1000, polling=1000)
+        _wait_run_all(page, t0)
         run_s = time.monotonic() - t0
         cell_errors = page.evaluate(JS_ERRORS)
         assert cell_errors == [], f"{path.name}: error outputs after Run All: {cell_errors}"
