@@ -117,11 +117,11 @@ def warm_up(verbose: bool = True) -> float:
     if verbose:
         print("Preparing the compiled planner kernels (numba): the first run after an install or a "
               "change compiles them, 10-20 s; later runs load them from the cache ...", flush=True)
-    from omnilab.planning.methods import make_planner
+    from omnilab.runfile import RunConfig
 
     s = scene(generate_layout(0), (-1.7, 0.0, 0.0))
     for method in ("spa", "dwa_apf"):
-        make_planner(method).step(s.scan, s.goal, np.zeros(3), 0.05)
+        RunConfig(method=method).build_planner().step(s.scan, s.goal, np.zeros(3), 0.05)
     dt = time.perf_counter() - t0
     if verbose:
         misses = sum(sum(d.stats.cache_misses.values()) for d in _dispatchers())
@@ -135,11 +135,12 @@ def drive(layout: Layout | int, n: int, method: str = "spa") -> tuple[list[Pose2
     """``n`` poses (and their times, s) evenly spread in time over the path ``method`` drives
     on ``layout`` in the simulator (exact perception): poses a robot really reaches, never one
     inside an obstacle (a hand-made path through the layout once was)."""
-    from omnilab.sim.challenge import run_trial
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import run_trial
 
     if not isinstance(layout, Layout):
         layout = generate_layout(int(layout))
-    result = run_trial(layout, method, "exact")
+    result = run_trial(RunConfig(method=method), layout=layout)
     times = np.asarray(result.times, dtype=float)
     pick = np.unique(np.linspace(0, len(times) - 1, int(n)).round().astype(int))
     poses = [Pose2(*map(float, result.poses[i])) for i in pick]
