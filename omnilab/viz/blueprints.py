@@ -52,7 +52,7 @@ def calibration_01() -> rrb.Blueprint:
     (px); beside it the markers on the floor (m) and the held-out error table."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            camera("Camera: detected (circles) and predicted (crosses) markers, px"),
+            camera("Camera: detected (circles) and predicted (crosses) markers (px)"),
             rrb.Vertical(rrb.Spatial2DView(name="Markers on the floor (robot frame, m)", origin=f"{ROBOT}/calibration"),
                          rrb.TextDocumentView(name="Held-out error per distance band",
                                               origin=f"{ROBOT}/calibration/error_table"),
@@ -121,7 +121,7 @@ def spa_05() -> rrb.Blueprint:
 
 def challenge_06(methods: Sequence[str]) -> rrb.Blueprint:
     """Notebook 06: the methods' fields side by side on one timeline (m), and their speeds."""
-    views = [field(m, f"{FIELD}_{m}") for m in methods]
+    views = [field(f"{m} (field, m)", f"{FIELD}_{m}") for m in methods]
     return _blueprint(
         rrb.Grid(*views),
         series("Speed of each method (m/s)", [f"{PLOTS}_{m}/speed" for m in methods]),
