@@ -50,3 +50,25 @@ def test_notebook_05_shows_windows_field_and_image_apart() -> None:
     series = [v for v in views if v.class_identifier == "TimeSeries"]
     for v in series:  # each names its scalars, all under plots/
         assert v.contents and all(str(q).startswith(f"{PLOTS}/") for q in v.contents), v.contents
+
+
+def test_trial_logger_without_debug_keeps_the_path_and_drops_the_planner_records(tmp_path) -> None:
+    """Notebook 06 logs four trials side by side with ``debug=False``: the fields, paths and speeds
+    its layout shows are there, the windows/arcs/forces it does not show are not."""
+    from omnilab import viz
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import run_trial
+    from omnilab.viz.challenge import TrialLogger
+
+    run = RunConfig(method="spa").with_seed(1).updated(time_limit=1.0)
+    found = {}
+    for debug in (True, False):
+        path = tmp_path / f"debug_{debug}.rrd"
+        rec = viz.new_recording("t", path)
+        run_trial(run, hooks=[TrialLogger(rec, suffix="_spa", debug=debug)])
+        viz.close(rec)
+        found[debug] = set(viz.recorded_entities(path))
+    for needed in ("/field_spa/path", "/field_spa/robot/footprint", "/plots_spa/speed", "/robot_spa/scan"):
+        assert needed in found[False] and needed in found[True], needed
+    assert "/robot_spa/idwa/window1" in found[True] and "/robot_spa/apf/force" in found[True]
+    assert not any("/idwa/" in e or "/apf/" in e or "/dwa/" in e for e in found[False]), sorted(found[False])

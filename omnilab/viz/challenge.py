@@ -51,11 +51,15 @@ class TrialLogger(Hook):
     small; scan lines, scan points and the planner's debug are logged at every tick. The field,
     the method's colour, the calibration (to draw SPA's windows over the camera image) and the
     run's effective configuration come from the :class:`~omnilab.loop.RunInfo` at the start.
+    ``debug=False`` leaves out the planner's debug records (windows, candidate arcs, forces): a
+    side-by-side comparison of paths stays small enough for a live notebook viewer.
     """
 
     def __init__(self, rec: rr.RecordingStream, suffix: str = "", image_every: int = 1,
-                 robot_size: float = 0.45, jpeg_quality: int = 80, mask_every: int = 5) -> None:
+                 robot_size: float = 0.45, jpeg_quality: int = 80, mask_every: int = 5,
+                 debug: bool = True) -> None:
         self.rec = rec
+        self.debug = bool(debug)
         self.field = viz.FIELD + suffix
         self.robot = viz.ROBOT + suffix
         self.camera = viz.CAMERA + suffix
@@ -128,6 +132,8 @@ class TrialLogger(Hook):
             self._log_vision(rec, res.vision, None, camera=self.camera, robot=self.robot,
                              masks=frame_no >= 0 and frame_no % self.mask_every == 0)
         debug = res.plan.debug
+        if not self.debug:
+            return
         if self._log_spa is not None and type(debug).__name__ == "ProtectedDebug":
             # SPA / DWA+APF: windows, free areas, DWA samples and APF forces (viz.idwa).
             self._log_spa(rec, debug, root=self.robot, cal=self.cal, camera=self.camera)
