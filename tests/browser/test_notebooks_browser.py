@@ -217,9 +217,12 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
             value_before = readout.inner_text()
             handle = box.locator(".noUi-handle").first
             handle.focus()
-            for _ in range(3):
-                handle.press("ArrowRight")
-            page.wait_for_timeout(500)
+            for key in ("ArrowRight", "ArrowLeft"):  # left when the slider starts at its maximum
+                for _ in range(3):
+                    handle.press(key)
+                page.wait_for_timeout(500)
+                if readout.inner_text() != value_before:
+                    break
             assert readout.inner_text() != value_before, f"{path.name}: the slider did not move"
             deadline = time.monotonic() + 180
             while time.monotonic() < deadline:
