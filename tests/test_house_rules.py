@@ -39,7 +39,7 @@ def test_no_mutable_module_level_config() -> None:
 # The layers of design.md, lowest first. A module may import its own layer and those below it,
 # never one above. A module named ``cli`` or ``*_cli`` belongs to the top layer.
 LAYERS = (
-    ("omnilab", "omnilab.params", "omnilab.geometry", "omnilab.testing", "omnilab.data"),
+    ("omnilab", "omnilab.params", "omnilab.geometry", "omnilab.testing", "omnilab.nbstrip", "omnilab.data"),
     ("omnilab.calibration", "omnilab.calibration_fit", "omnilab.scan", "omnilab.bfs", "omnilab.health",
      "omnilab.robot.kinematics", "omnilab.sim.field", "omnilab.sim.raycast", "omnilab.sim.metrics"),
     ("omnilab.vision", "omnilab.planning", "omnilab.selfmask"),
@@ -121,3 +121,28 @@ def test_only_cli_notebooks_and_benchmarks_import_viz() -> None:
                  if _layer(_module(p)) < _layer("omnilab.viz")
                  and any(t == "omnilab.viz" or t.startswith("omnilab.viz.") for t in _omnilab_imports(p))]
     assert offenders == [], f"modules below viz that import it: {offenders}"
+
+
+def test_no_tracked_file_points_outside_the_repository() -> None:
+    """A clone has only the repository: nothing may send a reader to the workspace's shared notes
+    (what users need of them is in docs/field-and-camera.md)."""
+    import subprocess
+
+    root = PACKAGE.parent
+    done = subprocess.run(["git", "-C", str(root), "ls-files"], capture_output=True, text=True)
+    if done.returncode != 0:
+        import pytest
+
+        pytest.skip("not a git checkout")
+    banned = ("../" + "shared", "/work/" + "shared", "reference" + "-notes", "reference" + " notes")
+    offenders = []
+    for rel in done.stdout.split("\n"):
+        path = root / rel
+        if not rel or not path.is_file():
+            continue
+        try:
+            text = path.read_text(encoding="utf-8").lower()
+        except UnicodeDecodeError:
+            continue
+        offenders += [f"{rel}: {b}" for b in banned if b in text]
+    assert offenders == [], f"files pointing outside the repository: {offenders}"
