@@ -9,7 +9,8 @@ except what the key already says). ``run_chunk(jobs)`` runs a list of jobs in a 
     {"key": ..., "config_hash": ..., "status": "ok" | "error", "error": "message", ...payload}
 
 ``key``, ``config_hash`` and ``status`` ("ok") are filled in from the job when the row leaves them
-out. A job that raises becomes an error row (its message, exception type and traceback) and the
+out. Rows are strict JSON: NaN and infinities are refused (write None), numpy scalars and arrays
+become numbers and lists. A job that raises becomes an error row (its message, exception type and traceback) and the
 other jobs go on: when ``run_chunk`` raises, the jobs of its chunk that have no row yet are rerun
 one by one, so only the one that raises is marked. A generator ``run_chunk`` loses nothing it
 already yielded.
@@ -41,14 +42,18 @@ parent as it becomes idle: guided self-scheduling, big chunks first and single j
 (``chunk_size`` fixes the size), so two workers finish together. A worker that dies (killed, out
 of memory, a crash in compiled code) costs the job it was on: that job gets an error row, the
 rest of its chunk is handed out again and a new worker started. ``scheduler_address`` runs the
-chunks on that Dask cluster instead (``distributed``; the initializer is a worker plugin, so
-workers that join later are warmed too).
+jobs on that Dask cluster instead (``distributed``; the initializer is a worker plugin, so
+workers that join later are warmed too). A Dask task's rows come back when the task ends, so
+there each task is one job by default (``chunk_size`` groups more, at the price of losing the
+finished jobs of a task still running at Ctrl-C), and a task whose worker is lost gives error
+rows for its jobs.
 
 **Ctrl-C.** The first stops the batch: the local workers are terminated (SIGTERM, then SIGKILL
 after ``stop_timeout`` s; they ignore SIGINT themselves, so a terminal's Ctrl-C reaches only the
 parent), every row already sent is written, and :class:`BatchResult` comes back with
-``interrupted=True``. On a Dask cluster the pending chunks are cancelled and the workers running
-this batch's chunks are restarted through their nannies. A second Ctrl-C while that happens kills
+``interrupted=True``. On a Dask cluster the pending tasks are cancelled and the workers running
+this batch's tasks are restarted through their nannies (their processes end at once; the
+nannies start fresh ones, which the warm-up plugin warms again). A second Ctrl-C while that happens kills
 the workers at once (SIGKILL) and raises :class:`KeyboardInterrupt` out of :func:`run_batch`.
 
 Results do not depend on the number of workers or on the chunking: rows come back in job order
@@ -104,9 +109,10 @@ class BatchError(RuntimeError):
 class BatchOutputError(ValueError):
     """The output directory cannot be used; the message names it and says why."""
 
-    def __init__(self, path: Path, message: str) -> None:
-        super().__init__(f"out {str(path)!r}: {message}")
-        self.path = path
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__(f"out {str(path)!r}: {reason}")
+        self.path = path  # the directory or file at fault
+        self.reason = reason  # what is wrong with it (for a CLI: f"--out {path}: {reason}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -290,20 +296,25 @@ class _Output:
             raise
 
     def _check(self, jobs: Sequence[Any], resume: bool, overwrite: bool) -> dict[str, Row]:
-        existing = _read_existing(self.path)
-        if not existing.rows:
+        try:
+            existing = _read_existing(self.path)
+        except BatchOutputError:
+            if not overwrite:
+                raise
+            existing = None  # corrupt: moved aside below
+        if existing is not None and not existing.rows:
             self._truncate(0)  # only headers or a torn line: nothing to keep
             return {}
-        hashes = {j.config_hash for j in jobs}
-        foreign = sorted({r["config_hash"] for r in existing.rows.values()} - hashes)
-        versions = sorted({str(h.get("version")) for h in existing.headers} - {omnilab.__version__})
-        if overwrite:
+        if overwrite or existing is None:
             self.fh.close()
             os.replace(self.path, self.path.with_name(ROWS_FILE + ".old"))
             self.fh = open(self.path, "ab+")  # noqa: SIM115
             self._lock()
             return {}
         n = len(existing.rows)
+        hashes = {j.config_hash for j in jobs}
+        foreign = sorted({r["config_hash"] for r in existing.rows.values()} - hashes)
+        versions = sorted({str(h.get("version")) for h in existing.headers} - {omnilab.__version__})
         if foreign:
             raise BatchOutputError(self.path, f"holds {n} results of another configuration "
                                    f"(config hash {', '.join(h[:12] for h in foreign[:3])}"
@@ -676,7 +687,7 @@ def _run_pool(todo: Sequence[Any], run_chunk: RunChunk, n_workers: int,
     except BaseException:
         interrupted = True
         _stop(workers, stop_timeout, drain, terminate=True)
-        if not isinstance(sys.exc_info()[1], KeyboardInterrupt):
+        if not isinstance(sys.exc_info()[1], KeyboardInterrupt) or irq.count >= 2:
             raise
     return interrupted
 
@@ -746,8 +757,7 @@ def _run_dask(todo: Sequence[Any], run_chunk: RunChunk, address: str,
     try:
         if initializer is not None:
             client.register_plugin(_warm_plugin(initializer))
-        n_workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
-        size = chunk_size or max(1, min(8, math.ceil(len(todo) / (8 * n_workers))))
+        size = chunk_size or 1  # a task's rows come back when it ends: one job each loses none
         chunks = [list(todo[i:i + size]) for i in range(0, len(todo), size)]
         futures = [client.submit(_dask_chunk, run_chunk, c, pure=False) for c in chunks]
         chunk_of = {f.key: c for f, c in zip(futures, chunks)}

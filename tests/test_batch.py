@@ -256,6 +256,9 @@ def test_a_truncated_last_line_is_dropped_on_resume_and_a_corrupt_middle_line_re
     path.write_text("\n".join(text) + "\n")
     with pytest.raises(BatchOutputError, match="line 3 is corrupt"):
         run_batch(jobs, square_chunk, tmp_path, resume=True)
+    corrupt = path.read_bytes()
+    batch = run_batch(jobs, square_chunk, tmp_path, overwrite=True)  # told to: the old one is kept
+    assert batch.ran == 6 and (tmp_path / (ROWS_FILE + ".old")).read_bytes() == corrupt
 
 
 def test_a_header_only_file_is_reused(tmp_path):
