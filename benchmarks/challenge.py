@@ -21,22 +21,24 @@ speedup figure is then of the 4 x 20 table); ``--out DIR`` keeps the parallel ru
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import tempfile
 import time
 from collections import Counter
 
-from omnilab.batch import BatchResult, run_batch, run_trial_chunk, trial_tasks, warm_trial_kernels
-from omnilab.sim.challenge import TrialParams, run_trial, trial_jobs
+from omnilab.batch import BatchResult, run_batch, warm_trial_kernels
+from omnilab.runfile import RunConfig
+from omnilab.sim.trial import run_jobs_rows, run_trial, trial_jobs
 from omnilab.table2 import METHODS
 
 
-def realtime_x(method: str, perception: str, seeds: list[int], params: TrialParams) -> tuple[float, list[str]]:
+def realtime_x(method: str, perception: str, seeds: list[int], params: RunConfig) -> tuple[float, list[str]]:
     ratios, outcomes = [], []
     for seed in seeds:
         t0 = time.perf_counter()
-        r = run_trial(seed, method, perception, params)  # type: ignore[arg-type]
+        r = run_trial(params.replace(method=method, perception=perception, planner=None).with_seed(seed))
         wall = time.perf_counter() - t0
         ratios.append(r.metrics.time / wall)
         outcomes.append(f"{seed}:{r.outcome}:{r.metrics.time:.1f}s/{wall:.2f}s")
@@ -50,7 +52,7 @@ def load() -> str:
 def table_batch(tasks: list, workers: int, out: str) -> tuple[BatchResult, float, float]:
     """The batch, its wall time (s) and the CPU time (s) it took, this process's and its workers'."""
     c0, t0 = os.times(), time.perf_counter()
-    batch = run_batch(tasks, run_trial_chunk, out, workers=workers, initializer=warm_trial_kernels,
+    batch = run_batch(tasks, run_jobs_rows, out, workers=workers, initializer=warm_trial_kernels,
                       progress=False)
     c1 = os.times()
     cpu = sum(getattr(c1, k) - getattr(c0, k) for k in ("user", "system", "children_user", "children_system"))
@@ -63,17 +65,17 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="worker processes of the parallel run")
     ap.add_argument("--out", default=None, help="keep the parallel run's trials.jsonl in this directory")
     args = ap.parse_args()
-    params = TrialParams()
+    params = RunConfig()
     print(f"# start: {load()}")
 
-    run_trial(0, "spa", "exact", params)  # warm up imports and caches
+    run_trial(params.with_seed(0))  # warm up imports and caches
     exact_x, exact_runs = realtime_x("spa", "exact", [1, 2, 3, 4, 5], params)
     camera_x, camera_runs = realtime_x("spa", "camera", [1, 2], params)
     print(f"# exact trials (seed:outcome:sim/wall): {' '.join(exact_runs)}")
     print(f"# camera trials: {' '.join(camera_runs)}")
 
     n = 20 if args.quick else 200
-    tasks = trial_tasks(trial_jobs(METHODS, list(range(n)), "exact", params))
+    tasks = trial_jobs(params, METHODS, list(range(n)))
     with tempfile.TemporaryDirectory() as tmp:
         one, t_one, cpu_one = table_batch(tasks, 1, os.path.join(tmp, "one"))
         print(f"# 4 x {n} exact, 1 worker: {t_one:.1f} s wall, {cpu_one:.1f} s CPU ({load()})")
@@ -82,8 +84,10 @@ def main() -> None:
               f"({load()})")
     print(f"# CPU time 1 worker / {args.workers} workers: {cpu_one / cpu_par:.2f} (1 = no work added by the "
           "pool; on a loaded machine the wall-time speedup is capped by this session's share of the cores)")
-    same = [(r["key"], r.get("outcome"), r.get("metrics")) for r in one.rows] == \
-           [(r["key"], r.get("outcome"), r.get("metrics")) for r in par.rows]
+    def ident(b: BatchResult) -> list[str]:  # as text, so that NaN metrics compare equal
+        return [json.dumps([r["key"], r.get("outcome"), r.get("metrics")], sort_keys=True) for r in b.rows]
+
+    same = ident(one) == ident(par)
     print(f"# same outcome and metrics for every trial with 1 and {args.workers} workers: {same}; "
           f"errors: {len(one.errors)} / {len(par.errors)}")
     for m in METHODS:

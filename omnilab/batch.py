@@ -9,8 +9,8 @@ except what the key already says). ``run_chunk(jobs)`` runs a list of jobs in a 
     {"key": ..., "config_hash": ..., "status": "ok" | "error", "error": "message", ...payload}
 
 ``key``, ``config_hash`` and ``status`` ("ok") are filled in from the job when the row leaves them
-out. Rows are strict JSON: NaN and infinities are refused (write None), numpy scalars and arrays
-become numbers and lists. A job that raises becomes an error row (its message, exception type and traceback) and the
+out. NaN and infinities are written as Python's :mod:`json` writes them (``NaN``, ``Infinity``)
+and read back as floats; numpy scalars and arrays become numbers and lists. A job that raises becomes an error row (its message, exception type and traceback) and the
 other jobs go on: when ``run_chunk`` raises, the jobs of its chunk that have no row yet are rerun
 one by one, so only the one that raises is marked. A generator ``run_chunk`` loses nothing it
 already yielded.
@@ -63,11 +63,9 @@ Results do not depend on the number of workers or on the chunking: rows come bac
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import datetime
 import errno
 import fcntl
-import hashlib
 import json
 import math
 import os
@@ -165,7 +163,7 @@ def _finish_row(job: Any, row: Any) -> str:
                              "(rows must come in job order)")
         if out["status"] not in STATUSES:
             raise ValueError(f"row status must be one of {STATUSES}, got {out['status']!r}")
-        return json.dumps(out, allow_nan=False, default=_json_default)
+        return json.dumps(out, default=_json_default)
     except Exception as exc:  # noqa: BLE001 - a bad row is that job's error, not the batch's
         return json.dumps(_error_row(job, exc))
 
@@ -319,13 +317,13 @@ class _Output:
             raise BatchOutputError(self.path, f"holds {n} results of another configuration "
                                    f"(config hash {', '.join(h[:12] for h in foreign[:3])}"
                                    f"{', ...' if len(foreign) > 3 else ''}); choose another out or "
-                                   "overwrite it (the old file is kept as trials.jsonl.old)")
+                                   "overwrite it (--overwrite; the old file is kept as trials.jsonl.old)")
         if not resume:
             raise BatchOutputError(self.path, f"already holds {n} results of this configuration; "
-                                   "resume to skip them and run the rest, or overwrite")
+                                   "resume (--resume) to skip them and run the rest, or overwrite (--overwrite)")
         if versions:
             raise BatchOutputError(self.path, f"was written by omnilab {', '.join(versions)}, this is "
-                                   f"{omnilab.__version__}; its results may differ: overwrite or "
+                                   f"{omnilab.__version__}; its results may differ: overwrite (--overwrite) or "
                                    "choose another out")
         if existing.good_bytes < self.path.stat().st_size:
             self._truncate(existing.good_bytes)
@@ -803,91 +801,18 @@ def _keep_dask(f: Any, chunk: list[Any], write: Callable[[str, str], None]) -> N
 
 
 # ---------------------------------------------------------------------------------------------
-# Today's simulator trials as batch jobs (until the run-file based trial replaces them)
-
-
-def stable_hash(obj: Any) -> str:
-    """SHA-256 (hex) of a JSON rendering of ``obj`` (dataclasses as dicts, keys sorted)."""
-
-    def default(x: Any) -> Any:
-        if dataclasses.is_dataclass(x) and not isinstance(x, type):
-            return {"__type__": type(x).__name__, **{f.name: getattr(x, f.name) for f in dataclasses.fields(x)}}
-        if hasattr(x, "tolist"):
-            return x.tolist()
-        if isinstance(x, Path):
-            return str(x)
-        raise TypeError(f"cannot hash {type(x).__name__}")
-
-    text = json.dumps(obj, sort_keys=True, default=default, allow_nan=True)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-@dataclass(frozen=True)
-class TrialTask:
-    """One :class:`omnilab.sim.challenge.TrialJob` as a batch job: ``key`` names the sweep point,
-    method, perception and seed; ``config_hash`` covers the method, perception, trial parameters
-    and the method's parameters (its YAML file as loaded), not the seed."""
-
-    job: Any  # omnilab.sim.challenge.TrialJob
-    key: str
-    config_hash: str
-
-
-def trial_tasks(trial_jobs: Iterable[Any]) -> list[TrialTask]:
-    """Batch jobs for :class:`~omnilab.sim.challenge.TrialJob` objects."""
-    from omnilab.planning.methods import load_method_params
-
-    method_params: dict[str, Any] = {}
-    out = []
-    for j in trial_jobs:
-        if j.method not in method_params:
-            try:
-                method_params[j.method] = load_method_params(j.method)
-            except Exception:  # noqa: BLE001 - 'straight' or an unknown name: the trial will say
-                method_params[j.method] = None
-        h = stable_hash({"method": j.method, "perception": j.perception, "params": j.params,
-                         "method_params": method_params[j.method], "tag": j.tag})
-        prefix = f"{j.tag}/" if j.tag else ""
-        out.append(TrialTask(j, f"{prefix}{j.method}/{j.perception}/seed={j.seed}", h))
-    return out
-
-
-def trial_row(result: Any) -> Row:
-    """The JSON row of a :class:`~omnilab.sim.challenge.TrialResult`: identity, outcome, metrics
-    (non-finite numbers as null), frames and wall time."""
-    metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-               for k, v in dataclasses.asdict(result.metrics).items()}
-    return {"seed": result.seed, "method": result.method, "perception": result.perception,
-            "outcome": result.outcome, "metrics": metrics, "frames": result.frames,
-            "wall_time": result.wall_time}
-
-
-def run_trial_chunk(tasks: list[TrialTask]) -> Iterator[Row]:
-    """``run_chunk`` for :class:`TrialTask` jobs: one trial after another, each layout generated
-    once per seed, a trial that raises becomes its error row."""
-    from omnilab.sim.challenge import run_job
-    from omnilab.sim.field import generate_layout
-
-    layouts: dict[Any, Any] = {}
-    for t in tasks:
-        try:
-            ident = (t.job.seed, t.job.params.layout_rules)
-            if ident not in layouts:
-                layouts = {ident: generate_layout(t.job.seed, t.job.params.layout_rules)}
-            row = trial_row(run_job(t.job, layouts[ident]))
-            row["tag"] = t.job.tag
-            yield {"key": t.key, "config_hash": t.config_hash, "status": "ok", **row}
-        except Exception as exc:  # noqa: BLE001 - recorded as the trial's error row
-            row = _error_row(t, exc)
-            row.update(seed=t.job.seed, method=t.job.method, perception=t.job.perception, tag=t.job.tag)
-            yield row
+# Warm workers for simulator trials
 
 
 def warm_trial_kernels() -> None:
-    """Worker initializer: import the simulator and the four methods and load their compiled
-    kernels (from numba's cache) by running a short exact trial of each, so the first real trial
-    runs at full speed."""
-    from omnilab.sim.challenge import TrialParams, run_trial
+    """Worker initializer for simulator trials (:func:`omnilab.sim.trial.run_jobs_rows`): import
+    the simulator and the paper's four methods and load their compiled kernels (from numba's
+    cache) by running a 0.3 s exact trial of each, so a worker's first real trial runs at full
+    speed."""
+    from omnilab.planning.methods import PAPER_METHODS
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import run_trial
 
-    for method in ("spa", "dwa_apf", "apf", "dwa"):
-        run_trial(0, method, "exact", TrialParams(time_limit=0.3))
+    base = RunConfig().updated(time_limit=0.3)
+    for name in PAPER_METHODS:
+        run_trial(base.replace(method=name, planner=None).with_seed(0))

@@ -372,27 +372,30 @@ def test_ctrl_c_in_process_keeps_the_finished_rows(tmp_path):
 
 
 def test_exact_trials_one_and_two_workers_match_direct_runs_and_a_bad_trial_is_an_error_row(tmp_path):
-    from omnilab.batch import run_trial_chunk, trial_tasks, warm_trial_kernels
-    from omnilab.sim.challenge import TrialJob, TrialParams, run_trial
+    from omnilab.batch import warm_trial_kernels
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import TrialJob, run_jobs_rows, run_trial, trial_jobs
 
-    params = TrialParams(time_limit=20.0)
-    jobs = [TrialJob(s, m, "exact", params) for m in ("spa", "straight") for s in (3, 4)]
-    jobs.append(TrialJob(5, "no_such_method", "exact", params))
-    tasks = trial_tasks(jobs)
-    one = run_batch(tasks, run_trial_chunk, tmp_path / "one", workers=1)
-    two = run_batch(tasks, run_trial_chunk, tmp_path / "two", workers=2, initializer=warm_trial_kernels,
+    cfg = RunConfig().updated(time_limit=20.0)
+    jobs = trial_jobs(cfg, ("spa", "straight"), (3, 4))
+    bad = TrialJob(cfg.replace(layout=cfg.layout.replace(file="/nonexistent/layout.yaml")).with_seed(5))
+    one = run_batch([*jobs, bad], run_jobs_rows, tmp_path / "one", workers=1)
+    two = run_batch([*jobs, bad], run_jobs_rows, tmp_path / "two", workers=2, initializer=warm_trial_kernels,
                     chunk_size=2)
-    assert [r["key"] for r in two.errors] == ["no_such_method/exact/seed=5"]
-    assert "no_such_method" in two.errors[0]["error"]
-    strip = [[{k: v for k, v in r.items() if k not in ("wall_time", "traceback")} for r in b.rows]
-             for b in (one, two)]
-    assert strip[0] == strip[1]
-    for job, row in zip(jobs[:-1], two.rows):
-        direct = run_trial(job.seed, job.method, "exact", params)
-        assert (row["seed"], row["method"], row["outcome"]) == (job.seed, job.method, direct.outcome)
+    assert [r["key"] for r in two.errors] == [bad.key] and "layout.yaml" in two.errors[0]["error"]
+
+    def text(b):  # rows as JSON text (NaN metrics compare equal), without the wall time
+        return [json.dumps({k: v for k, v in r.items() if k not in ("wall_time", "traceback")}, sort_keys=True)
+                for r in b.rows]
+
+    assert text(one) == text(two)
+    for job, row in zip(jobs, two.rows):
+        direct = run_trial(job.config)
+        assert (row["seed"], row["method"], row["outcome"]) == (job.config.seed, job.config.method, direct.outcome)
         assert row["metrics"]["time"] == direct.metrics.time
         assert row["metrics"]["path_length"] == direct.metrics.path_length
-    assert {r["outcome"] for r in two.rows if r["method"] == "straight"} <= {"contact", "boundary", "success"}
+    _, on_file = read_rows(tmp_path / "two")
+    assert json.dumps(on_file, sort_keys=True) == json.dumps({r["key"]: r for r in two.rows}, sort_keys=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -466,3 +469,60 @@ def test_ctrl_c_on_dask_stops_the_workers_and_keeps_the_finished_rows(cluster, t
         client.wait_for_workers(2, timeout=30)  # the cluster is whole again
     finally:
         client.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Through the command line
+
+
+def omnilab_cli(*argv: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "omnilab", *argv], capture_output=True, text=True, cwd=cwd,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+@pytest.mark.slow
+def test_cli_batch_failures_are_one_line_with_status_2_and_resume_runs_only_the_rest(tmp_path):
+    table = ["table2", "--methods", "straight", "--workers", "1", "--set", "time_limit=1", "--no-progress"]
+    bad = omnilab_cli(*table, "--trials", "2", "--workers", "2", "--out", "/etc/passwd/x", cwd=tmp_path)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert bad.stderr.strip().splitlines() == [
+        "omnilab table2: error: out '/etc/passwd/x': cannot be created: a parent is not a directory"]
+
+    out = tmp_path / "out"
+    assert omnilab_cli(*table, "--trials", "2", "--out", str(out), cwd=tmp_path).returncode == 0
+    again = omnilab_cli(*table, "--trials", "2", "--out", str(out), cwd=tmp_path)
+    assert again.returncode == 2 and "already holds 2 results of this configuration" in again.stderr
+    other = omnilab_cli(*table[:-2], "time_limit=2", "--no-progress", "--trials", "2", "--out", str(out),
+                        "--resume", cwd=tmp_path)
+    assert other.returncode == 2 and "another configuration" in other.stderr
+    assert len(other.stderr.strip().splitlines()) == 1
+
+    more = omnilab_cli(*table, "--trials", "3", "--out", str(out), "--resume", cwd=tmp_path)
+    assert more.returncode == 0, more.stderr
+    lines = file_lines(out)
+    heads = [x["omnilab_batch"] for x in lines if "omnilab_batch" in x]
+    assert [h["resumed"] for h in heads] == [0, 2]  # the second run kept two trials
+    assert sorted(x["seed"] for x in lines if "key" in x) == [0, 1, 2]  # and ran the third only
+
+
+@pytest.mark.slow
+def test_cli_ctrl_c_stops_the_workers_keeps_the_trials_and_exits_130(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "omnilab", "table2", "--methods", "spa", "--trials", "40",
+                             "--workers", "2", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    wait_for_rows(proc, out, 3, timeout=120)
+    children = {int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()}
+    assert len(children) >= 2  # the two workers
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    while any(alive(p) for p in children) and time.monotonic() - t0 < 10:
+        time.sleep(0.02)
+    stopped = time.monotonic() - t0
+    _, stderr = proc.communicate(timeout=60)
+    assert stopped < 2.5, f"workers stopped after {stopped:.2f} s"
+    assert proc.returncode == 130, stderr
+    rows = [x for x in file_lines(out) if "key" in x]
+    assert 3 <= len(rows) < 40 and all(r["status"] == "ok" for r in rows)
+    assert f"INTERRUPTED: {len(rows)} of 40 trials finished" in (out / "table2_exact.md").read_text()
