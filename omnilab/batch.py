@@ -2,7 +2,7 @@
 
 :func:`run_batch` is generic over what a job is. A **job** is any picklable object with two
 string attributes: ``key`` (unique within the batch and stable from one run to the next, e.g.
-``"spa/exact/seed=17"``) and ``config_hash`` (the hash of everything that determines its result
+``"|spa|exact|17"``) and ``config_hash`` (the hash of everything that determines its result
 except what the key already says). ``run_chunk(jobs)`` runs a list of jobs in a worker and returns
 (or yields, in job order) one JSON-serialisable **row** per job::
 
@@ -10,10 +10,11 @@ except what the key already says). ``run_chunk(jobs)`` runs a list of jobs in a 
 
 ``key``, ``config_hash`` and ``status`` ("ok") are filled in from the job when the row leaves them
 out. NaN and infinities are written as Python's :mod:`json` writes them (``NaN``, ``Infinity``)
-and read back as floats; numpy scalars and arrays become numbers and lists. A job that raises becomes an error row (its message, exception type and traceback) and the
-other jobs go on: when ``run_chunk`` raises, the jobs of its chunk that have no row yet are rerun
-one by one, so only the one that raises is marked. A generator ``run_chunk`` loses nothing it
-already yielded.
+and read back as floats; numpy scalars and arrays become numbers and lists. A job that raises
+becomes an error row (its message, exception type and traceback) and the other jobs go on:
+when ``run_chunk`` raises, the jobs of its chunk that have no row yet are rerun one by one, so
+only the one that raises is marked. A generator ``run_chunk`` loses nothing it already yielded,
+and its rows reach the parent (and the file) one by one as they are made.
 
 **Output.** With ``out`` (a directory), every finished row is appended to ``out/trials.jsonl``
 by the parent process the moment it arrives, flushed and ``fsync``'d, so a crash, a Ctrl-C or a
@@ -35,8 +36,8 @@ error row later rerun) the last one counts. ``out`` is checked before the first 
 - a file written by another omnilab version is refused on resume (its rows might differ);
 - two batches cannot write one file at once (an exclusive lock).
 
-**Workers.** ``workers=1`` (or a single job) runs everything in this process. Otherwise each of
-``workers`` local processes (spawned, so nothing of the parent's state leaks in) runs
+**Workers.** ``workers=1`` (or a single job to run) runs everything in this process. Otherwise
+each of ``workers`` local processes (spawned, so nothing of the parent's state leaks in) runs
 ``initializer()`` once, e.g. to load the compiled kernels, then takes chunks of jobs from the
 parent as it becomes idle: guided self-scheduling, big chunks first and single jobs at the end
 (``chunk_size`` fixes the size), so two workers finish together. A worker that dies (killed, out
@@ -46,15 +47,20 @@ jobs on that Dask cluster instead (``distributed``; the initializer is a worker 
 workers that join later are warmed too). A Dask task's rows come back when the task ends, so
 there each task is one job by default (``chunk_size`` groups more, at the price of losing the
 finished jobs of a task still running at Ctrl-C), and a task whose worker is lost gives error
-rows for its jobs.
+rows for its jobs. Workers are spawned: a script that runs a batch must guard its entry point
+with ``if __name__ == "__main__":`` (a worker that exits while starting stops the batch with a
+:class:`BatchError` that says so). On a machine busy with other sessions, Linux's autogroup
+scheduler gives one terminal session a fixed share of the cores, so more workers then gain
+little: measure speedups on a quiet machine.
 
 **Ctrl-C.** The first stops the batch: the local workers are terminated (SIGTERM, then SIGKILL
 after ``stop_timeout`` s; they ignore SIGINT themselves, so a terminal's Ctrl-C reaches only the
 parent), every row already sent is written, and :class:`BatchResult` comes back with
 ``interrupted=True``. On a Dask cluster the pending tasks are cancelled and the workers running
 this batch's tasks are restarted through their nannies (their processes end at once; the
-nannies start fresh ones, which the warm-up plugin warms again). A second Ctrl-C while that happens kills
-the workers at once (SIGKILL) and raises :class:`KeyboardInterrupt` out of :func:`run_batch`.
+nannies start fresh ones, which the warm-up plugin warms again). A second Ctrl-C while that
+happens kills the local workers at once (SIGKILL) and raises :class:`KeyboardInterrupt` out of
+:func:`run_batch`.
 
 Results do not depend on the number of workers or on the chunking: rows come back in job order
 (:attr:`BatchResult.rows`), and a job's row depends only on the job.
@@ -440,13 +446,13 @@ def run_batch(jobs: Iterable[Any], run_chunk: RunChunk, out: str | Path | None =
     if stop_timeout < 0 or not math.isfinite(stop_timeout):
         raise BatchError(f"stop_timeout must be a finite number >= 0, got {stop_timeout!r}")
     workers = workers or os.cpu_count() or 1
-    local_pool = scheduler_address is None and workers > 1 and len(jobs) > 1
-    if local_pool or scheduler_address is not None:
+    if scheduler_address is not None or (workers > 1 and len(jobs) > 1):
         _check_picklable(run_chunk, initializer, jobs)
     output = (_Output(out, jobs, resume=resume, overwrite=overwrite, header=header, fsync=fsync)
               if out is not None else None)
     kept = output.kept if output is not None else {}
     todo = [j for j in jobs if j.key not in kept]
+    local_pool = scheduler_address is None and workers > 1 and len(todo) > 1
     new: dict[str, Row] = {}
     interrupted = False
     bar = _progress(len(todo), progress, desc)
@@ -471,9 +477,9 @@ def run_batch(jobs: Iterable[Any], run_chunk: RunChunk, out: str | Path | None =
                 interrupted = _run_dask(todo, run_chunk, scheduler_address, initializer, chunk_size,
                                         write, irq)
             elif local_pool:
-                interrupted = _run_pool(todo, run_chunk, min(workers, len(todo)) or 1, initializer,
+                interrupted = _run_pool(todo, run_chunk, min(workers, len(todo)), initializer,
                                         chunk_size, write, irq, stop_timeout)
-            else:
+            elif todo:
                 interrupted = _run_serial(todo, run_chunk, initializer, write)
     finally:
         bar.close()
@@ -524,7 +530,7 @@ def _guided(remaining: int, workers: int, chunk_size: int | None) -> int:
 def _run_serial(todo: Sequence[Any], run_chunk: RunChunk, initializer: Callable[[], None] | None,
                 write: Callable[[str, str], None]) -> bool:
     try:
-        if initializer is not None and todo:
+        if initializer is not None:
             initializer()
         for key, line in chunk_rows(run_chunk, list(todo)):
             write(key, line)
