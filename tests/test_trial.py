@@ -216,7 +216,7 @@ def test_camera_trial_is_the_same_in_another_process():
 def test_a_trial_that_raises_is_an_error_row_and_the_others_run():
     good = TrialJob(FAST.with_seed(1))
     bad = TrialJob(FAST.replace(layout=FAST.layout.replace(file="/nonexistent/layout.yaml")))
-    rows = run_jobs_rows([bad, good])
+    rows = list(run_jobs_rows([bad, good]))
     assert rows[0]["status"] == "error" and "layout.yaml" in rows[0]["error"]
     assert rows[1]["status"] == "ok" and rows[1]["seed"] == 1
     assert rows[1]["key"] == good.key and rows[1]["config_hash"] == good.config_hash

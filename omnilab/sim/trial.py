@@ -34,7 +34,7 @@ import collections
 import dataclasses
 import time as _time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -340,21 +340,21 @@ def error_row(job: TrialJob, exc: BaseException) -> dict[str, Any]:
             "traceback": "".join(traceback.format_exception(exc))[-2000:]}
 
 
-def run_jobs_rows(jobs: Sequence[TrialJob]) -> list[dict[str, Any]]:
-    """Run ``jobs`` here, in order, one row each; a trial that raises becomes an error row and
+def run_jobs_rows(jobs: Sequence[TrialJob]) -> Iterator[dict[str, Any]]:
+    """Run ``jobs`` here, in order, yielding one row each as it finishes (so a batch keeps every
+    finished trial of a chunk that is interrupted); a trial that raises becomes an error row and
     the others go on. Jobs that share a layout generate it once."""
     layouts: dict[tuple, Layout] = {}
-    rows = []
     for job in jobs:
         try:
             spec = job.config.layout
             k = (spec.seed, spec.file, spec.rules)
             if k not in layouts:
                 layouts[k] = spec.build()
-            rows.append(trial_row(job, run_trial(job.config, layout=layouts[k])))
+            row = trial_row(job, run_trial(job.config, layout=layouts[k]))
         except Exception as exc:  # noqa: BLE001 - recorded, never lost
-            rows.append(error_row(job, exc))
-    return rows
+            row = error_row(job, exc)
+        yield row
 
 
 def metrics_of(row: dict[str, Any]) -> TrialMetrics:
