@@ -17,7 +17,7 @@ import argparse
 
 import numpy as np
 
-from omnilab.batch import run_batch
+from omnilab.batch import run_batch, warm_trial_kernels
 from omnilab.planning.methods import PAPER_METHODS
 from omnilab.runfile import RunConfig
 from omnilab.sim.trial import run_jobs_rows, trial_jobs
@@ -31,6 +31,7 @@ def main() -> None:
     args = ap.parse_args()
     methods = tuple(args.methods.split(","))
     batch = run_batch(trial_jobs(RunConfig(), methods, range(args.seeds)), run_jobs_rows, workers=args.workers,
+                      initializer=warm_trial_kernels,
                       progress=False)
     n = args.seeds
     rows = [r for r in batch.rows if r["status"] == "ok"]

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from omnilab.batch import BatchError, BatchOutputError
 from omnilab.params import ParamsError
 from omnilab.planning.methods import METHOD_NAMES, PAPER_METHODS
 from omnilab.recording.cli import add_commands, add_record_option, recorder_hooks, report_recording
@@ -352,8 +353,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return (getattr(args, "func", None) or dict(COMMANDS)[args.command])(args)
+    except BatchOutputError as exc:
+        if args.debug:
+            raise
+        print(f"omnilab {args.command}: error: --out {exc.path}: {exc.reason}", file=sys.stderr)
+        return 2
     except (UsageError, ParamsError, FileNotFoundError, NotADirectoryError, PermissionError,
-            ValueError) as exc:
+            ValueError, BatchError) as exc:
         if args.debug:
             raise
         print(f"omnilab {args.command}: error: {exc}", file=sys.stderr)

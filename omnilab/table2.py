@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from omnilab.batch import BatchResult, run_batch
+from omnilab.batch import BatchResult, run_batch, warm_trial_kernels
 from omnilab.planning.methods import PAPER_METHODS, method
 from omnilab.runfile import RunConfig, apply_sets, config_hash, provenance
 from omnilab.sim.metrics import WORDS, efficiency_word, stability_word
@@ -202,7 +202,8 @@ def table2(cfg: RunConfig | None = None, methods: Sequence[str] = METHODS, seeds
     overwrite, progress); ``out`` keeps every finished trial in ``out/trials.jsonl``."""
     cfg = cfg or RunConfig()
     jobs = trial_jobs(cfg, methods, _seeds(seeds))
-    result = run_batch(jobs, run_jobs_rows, out, desc=f"table2 {cfg.perception}", **batch)
+    result = run_batch(jobs, run_jobs_rows, out, desc=f"table2 {cfg.perception}", initializer=warm_trial_kernels,
+                       header=provenance(cfg), **batch)
     return table_from_rows(result.rows, cfg, methods, result.interrupted, result.requested)
 
 
@@ -215,7 +216,8 @@ def sweep(cfg: RunConfig | None, points: Sequence[tuple[str, list[tuple[str, Any
     seeds = _seeds(seeds)
     configs = [(label_, RunConfig.from_dict(apply_sets(cfg.to_dict(), pairs))) for label_, pairs in points]
     jobs = [j for label_, c in configs for j in trial_jobs(c, methods, seeds, tag=label_)]
-    result: BatchResult = run_batch(jobs, run_jobs_rows, out, desc="sweep", **batch)
+    result: BatchResult = run_batch(jobs, run_jobs_rows, out, desc="sweep", initializer=warm_trial_kernels,
+                                    header={"sweep": [label_ for label_, _ in points], **provenance(cfg)}, **batch)
     return tuple((label_, table_from_rows([r for r in result.rows if r["tag"] == label_], c, methods,
                                           result.interrupted, len(methods) * len(seeds)))
                  for label_, c in configs)

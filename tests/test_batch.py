@@ -486,7 +486,7 @@ def test_cli_batch_failures_are_one_line_with_status_2_and_resume_runs_only_the_
     bad = omnilab_cli(*table, "--trials", "2", "--workers", "2", "--out", "/etc/passwd/x", cwd=tmp_path)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert bad.stderr.strip().splitlines() == [
-        "omnilab table2: error: out '/etc/passwd/x': cannot be created: a parent is not a directory"]
+        "omnilab table2: error: --out /etc/passwd/x: cannot be created: a parent is not a directory"]
 
     out = tmp_path / "out"
     assert omnilab_cli(*table, "--trials", "2", "--out", str(out), cwd=tmp_path).returncode == 0

@@ -311,7 +311,9 @@ class TrialJob:
 
     @property
     def config_hash(self) -> str:
-        return config_hash(self.config)
+        """The hash of the configuration but its seed (the seed is in the key): the trials of one
+        table share it."""
+        return config_hash(self.config.with_seed(0))
 
 
 def trial_jobs(cfg: RunConfig, methods: Sequence[str], seeds: Sequence[int], tag: str = "") -> list[TrialJob]:
