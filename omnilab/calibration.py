@@ -23,12 +23,22 @@ robot frame: first ``tilt_x`` about the robot x axis, then ``tilt_y`` about y.
 
 Everything here is vectorised numpy; :func:`lookup_table` precomputes per-pixel floor distance
 and azimuth for the per-frame path.
+
+The robot's own pixels. A real camera sees the robot's body (neither round nor centred), the
+mirror's support rod and struts, cables. A calibration may carry a :class:`SelfMask`, embedded
+in its file (a PNG, base64-encoded, with its version, size and SHA-256), marking those pixels;
+the vision stage then starts each scan line where the body ends along it and skips the mount
+(see :mod:`omnilab.vision`). Without a mask the robot is the disc inside ``inner_radius_px``.
+A mask of another size than the calibration's image is refused, and so is a calibration that
+cannot see any floor (the horizon at or inside ``inner_radius_px``).
 """
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import functools
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
@@ -40,8 +50,91 @@ from omnilab.params import Params, ParamsError, check_finite, check_positive, ch
 
 Array = NDArray[np.float64]
 
+SELF_MASK_VERSION = 1  # format of the embedded self-mask; other versions are refused
+
+
+@dataclass(frozen=True)
+class SelfMask(Params):
+    """The robot's own pixels (body, mirror rod and struts, cables) as a PNG inside the
+    calibration file. Build one with :meth:`from_array`; :meth:`array` decodes it (cached).
+
+    ``sha256`` is the digest of the mask's packed bits (``np.packbits`` of the (H, W) bool
+    array, row-major), so a damaged or hand-edited string is refused.
+    """
+
+    version: int = SELF_MASK_VERSION  # format version
+    width: int = 0  # px, image width the mask belongs to
+    height: int = 0  # px, image height
+    png: str = ""  # base64 of a 1-channel 8-bit PNG, 255 = robot pixel, 0 = world
+    sha256: str = ""  # hex SHA-256 of np.packbits(mask)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.version, bool) or self.version != SELF_MASK_VERSION:
+            raise ParamsError(f"self_mask.version {self.version!r} is not supported (this omnilab reads "
+                              f"version {SELF_MASK_VERSION}); remake the mask with `omnilab camera setup`")
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise ParamsError(f"self_mask.{name} must be a positive integer, got {v!r}")
+        _decode_mask(self.png, self.width, self.height, self.sha256)  # raises on a bad mask
+
+    @classmethod
+    def from_array(cls, mask: NDArray) -> SelfMask:
+        """The mask of an (H, W) array (bool, or nonzero = robot pixel)."""
+        import cv2
+
+        m = np.asarray(mask)
+        if m.ndim != 2 or m.size == 0:
+            raise ValueError(f"a self-mask must be a 2-D (H, W) array, got shape {m.shape}")
+        b = m.astype(bool)
+        ok, buf = cv2.imencode(".png", b.astype(np.uint8) * np.uint8(255), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        if not ok:
+            raise ValueError("could not encode the self-mask as PNG")
+        digest = hashlib.sha256(np.packbits(b).tobytes()).hexdigest()
+        return cls(SELF_MASK_VERSION, int(b.shape[1]), int(b.shape[0]),
+                   base64.b64encode(buf.tobytes()).decode("ascii"), digest)
+
+    def array(self) -> NDArray[np.bool_]:
+        """(H, W) bool, True on the robot's own pixels (read-only, cached)."""
+        return _decode_mask(self.png, self.width, self.height, self.sha256)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.height, self.width)
+
+    @property
+    def fraction(self) -> float:
+        """Share of the image's pixels that are the robot's own."""
+        return float(self.array().mean())
+
+
+@functools.lru_cache(maxsize=16)
+def _decode_mask(png: str, width: int, height: int, sha256: str) -> NDArray[np.bool_]:
+    import cv2
+
+    try:
+        raw = base64.b64decode(png.encode("ascii"), validate=True)
+    except (ValueError, UnicodeEncodeError) as exc:
+        raise ParamsError(f"self_mask.png is not valid base64: {exc}") from None
+    img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED) if raw else None
+    if img is None or img.ndim != 2:
+        raise ParamsError("self_mask.png is not a single-channel PNG image")
+    if img.shape != (height, width):
+        raise ParamsError(f"self_mask.png is {img.shape[1]}x{img.shape[0]} px but self_mask says "
+                          f"{width}x{height} px")
+    mask = img > 127
+    digest = hashlib.sha256(np.packbits(mask).tobytes()).hexdigest()
+    if digest != sha256:
+        raise ParamsError("self_mask.sha256 does not match the mask's pixels: the mask is damaged or "
+                          "was edited by hand; remake it (omnilab.selfmask) and save the calibration again")
+    mask.setflags(write=False)
+    return mask
+
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 DEFAULT_CALIBRATION_PATH = DATA_DIR / "calibration_default.json"
+
+
+OPTIONAL_FIELDS = ("self_mask",)  # calibration fields a file may leave out
 
 
 @dataclass(frozen=True)
@@ -62,6 +155,7 @@ class Calibration(Params):
     mirrored: bool = True  # the mirror flips handedness (left appears at front + 90 deg)
     inner_radius_px: float = 42.0  # px, robot body inside this radius
     outer_radius_px: float = 230.0  # px, mirror rim: nothing usable outside
+    self_mask: SelfMask | None = None  # robot's own pixels (body, mount); None = the inner disc only
 
     def __post_init__(self) -> None:
         for name in ("image_width", "image_height"):
@@ -82,6 +176,20 @@ class Calibration(Params):
                 f"inner_radius_px ({self.inner_radius_px}) must be smaller than "
                 f"outer_radius_px ({self.outer_radius_px})"
             )
+        if self.horizon_radius_px <= self.inner_radius_px:
+            raise ParamsError(
+                f"this calibration sees no floor: the horizon (image radius {self.horizon_radius_px:.1f} px "
+                f"from f_px, mirror_a, mirror_b) lies inside the robot body (inner_radius_px "
+                f"{self.inner_radius_px}); check f_px and the mirror constants"
+            )
+        if self.self_mask is not None:
+            if not isinstance(self.self_mask, SelfMask):
+                raise ParamsError(f"self_mask must be a SelfMask or None, got {type(self.self_mask).__name__}")
+            if self.self_mask.shape != self.shape:
+                raise ParamsError(
+                    f"self_mask is {self.self_mask.width}x{self.self_mask.height} px but the calibration "
+                    f"is for {self.image_width}x{self.image_height} px images"
+                )
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, _prefix: str = "") -> Self:
@@ -125,10 +233,22 @@ class Calibration(Params):
                 data["mirror_a"] = float(np.sqrt(c * c - b * b))
         if isinstance(data, dict):
             # a calibration file must be complete: defaults describe another camera
-            missing = [f.name for f in dataclasses.fields(cls) if f.name not in data]
+            missing = [f.name for f in dataclasses.fields(cls) if f.name not in data and f.name not in OPTIONAL_FIELDS]
             if missing:
                 raise ParamsError(f"{cls.__name__}: missing field {', '.join(_prefix + m for m in missing)}")
         return super().from_dict(data, _prefix=_prefix)
+
+    def with_self_mask(self, mask: NDArray | SelfMask | None) -> Calibration:
+        """This calibration with the self-mask ``mask`` ((H, W) array, a SelfMask, or None)."""
+        sm = mask if mask is None or isinstance(mask, SelfMask) else SelfMask.from_array(mask)
+        return dataclasses.replace(self, self_mask=sm)
+
+    def robot_pixels(self) -> NDArray[np.bool_]:
+        """(H, W) bool: the robot's own pixels, the self-mask or, without one, the inner disc."""
+        if self.self_mask is not None:
+            return self.self_mask.array()
+        v, u = np.mgrid[0 : self.image_height, 0 : self.image_width]
+        return np.hypot(u - self.cx, v - self.cy) < self.inner_radius_px
 
     # -- derived constants ------------------------------------------------------------------
     @property

@@ -4,8 +4,12 @@ The simulator, a recorded run and the real robot all feed the same :class:`Pipel
 (a BGR image from the omni camera, or an already measured :class:`~omnilab.scan.Scan`) goes in,
 the vision stage turns an image into scan lines, the planner (DWA, APF, DWA+APF or SPA) turns
 the scan, the goal and the current velocity into a :class:`~omnilab.planning.base.Command`.
-A frame the vision stage marks unusable (``result.ok`` False) is never driven on: the command is
-a stop until the next good frame.
+A frame the vision stage marks unusable (``result.ok`` False: too dark, washed out, uniform, or
+a self-mask that leaves the robot blind) is never driven on: the command is a stop until the
+next good frame. So are frozen frames (the same pixels ``frozen_frames`` times in a row) and,
+when the caller says what time it is (``step(..., now=...)``), stale ones (older than
+``max_age``): one :class:`~omnilab.health.FrameWatch` per pipeline (:mod:`omnilab.health`).
+``PipelineResult.problem`` says why a frame was not driven on.
 Whoever owns the frame source only supplies frames and applies the commands; the pipeline
 never knows where a frame came from.
 """
@@ -19,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from omnilab.health import FrameWatch, HealthParams, frame_digest
 from omnilab.planning.base import STOP, Command, Planner, PlanResult
 from omnilab.scan import Scan
 
@@ -41,6 +46,11 @@ class PipelineResult:
     plan: PlanResult
     time: float  # s, capture time of the frame
     timings: tuple[tuple[str, float], ...] = ()  # (stage, wall s)
+    problem: str = ""  # why the frame was not driven on (the command is then a stop); "" = healthy
+
+    @property
+    def stopped_for_health(self) -> bool:
+        return bool(self.problem)
 
     @property
     def command(self) -> Command:
@@ -61,18 +71,27 @@ class Pipeline:
 
     ``planner`` is any :class:`~omnilab.planning.base.Planner`; ``vision`` an object with
     ``process(image_bgr, time) -> result`` whose ``result.scan`` is a Scan
-    (:class:`omnilab.vision.Vision`), needed only when images are fed in.
+    (:class:`omnilab.vision.Vision`), needed only when images are fed in. ``health`` sets
+    the frozen and stale limits (default: the vision stage's ``params.health``, else
+    :class:`~omnilab.health.HealthParams`).
     """
 
-    def __init__(self, planner: Planner, vision: Any | None = None) -> None:
+    def __init__(self, planner: Planner, vision: Any | None = None, health: HealthParams | None = None) -> None:
         if not hasattr(planner, "step"):
             raise PipelineError(f"planner must implement Planner.step, got {type(planner).__name__}")
+        if health is None:
+            health = getattr(getattr(vision, "params", None), "health", None)
+            health = health if isinstance(health, HealthParams) else HealthParams()
+        if not isinstance(health, HealthParams):
+            raise PipelineError(f"health must be HealthParams, got {type(health).__name__}")
         self.planner = planner
         self.vision = vision
+        self.watch = FrameWatch(health)
 
     def reset(self) -> None:
-        """Forget the planner's state (before a new run)."""
+        """Forget the planner's state and the frame watch's history (before a new run)."""
         self.planner.reset()
+        self.watch.reset()
 
     def perceive(self, source: Scan | NDArray[np.uint8], time: float = 0.0) -> tuple[Any, Scan, float]:
         """The scan behind ``source``: (vision result or None, scan, wall s spent)."""
@@ -89,20 +108,29 @@ class Pipeline:
         return result, result.scan, _time.perf_counter() - t0
 
     def step(self, source: Scan | NDArray[np.uint8], goal_robot: NDArray[np.float64],
-             velocity_robot: NDArray[np.float64], dt: float, time: float = 0.0) -> PipelineResult:
+             velocity_robot: NDArray[np.float64], dt: float, time: float = 0.0,
+             now: float | None = None) -> PipelineResult:
         """One frame: ``source`` a Scan or a (H, W, 3) uint8 BGR image; ``goal_robot`` (2,) m
         and ``velocity_robot`` (3,) (vx m/s, vy m/s, omega rad/s) in the robot frame; ``dt`` s the
-        control period; ``time`` s the frame's capture time."""
+        control period; ``time`` s the frame's capture time; ``now`` s the current time on the
+        same clock (given: a frame older than ``max_age`` is stale and stopped on)."""
         goal = _as_vector("goal_robot", goal_robot, 2)
         vel = _as_vector("velocity_robot", velocity_robot, 3)
         if not (np.isfinite(dt) and dt > 0):
             raise PipelineError(f"dt must be a positive number of seconds, got {dt}")
+        if now is not None and not np.isfinite(now):
+            raise PipelineError(f"now must be a finite time in s, got {now}")
         vision, scan, t_vision = self.perceive(source, time)
         t0 = _time.perf_counter()
+        problem = ""
         if vision is not None and not getattr(vision, "ok", True):
-            # An unusable frame (vision says why) is never driven on: stop until the next one.
-            plan = PlanResult(STOP, debug=f"frame unusable: {getattr(vision, 'problem', '')}")
+            problem = str(getattr(vision, "problem", "")) or "frame unusable"
+        watched = self.watch.update(None if isinstance(source, Scan) else frame_digest(source), time, now)
+        problem = problem or watched
+        if problem:
+            # An unhealthy frame is never driven on: stop until the next good one.
+            plan = PlanResult(STOP, debug=f"frame unusable: {problem}")
         else:
             plan = self.planner.step(scan, goal, vel, float(dt))
         t_plan = _time.perf_counter() - t0
-        return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)))
+        return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)), problem)

@@ -6,6 +6,17 @@ distance (m) to the first obstacle along it and the distance to the first red bo
 ``inf`` means nothing was seen along that line within ``max_range``. The vision stage, the
 simulator's exact ray cast and recorded runs all produce this one type, so the planners never
 know where a scan came from.
+
+Unusable lines. A camera whose own body or mirror mount hides the floor along some lines (the
+self-mask, :mod:`omnilab.vision`) marks them in ``usable`` (default: every line usable). Such a
+line reports ``inf`` (nothing known), never an obstacle at the body's edge. Planners do not read
+``usable`` themselves: they plan on :meth:`Scan.for_planning`, where each unusable line takes
+the nearer of the ranges of the nearest usable line on either side (and the same for the
+boundary): an unknown direction is assumed no freer than its neighbours. This is conservative
+for the narrow gaps a mount leaves (one or two 3-degree lines: an obstacle near enough to matter
+is wider than the gap and shows on the neighbours); wide gaps are refused by the vision stage
+(``max_blind_gap_deg``: the frame is flagged and the robot stops). A scan whose lines are all
+usable is returned unchanged, so every planner behaves exactly as before on such scans.
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ class Scan:
     time: float = 0.0  # s, when the frame behind this scan was captured
     hit_px: NDArray[np.float64] | None = field(default=None)  # (N, 2) (u, v) px of obstacle hits, NaN = none
     boundary_px: NDArray[np.float64] | None = field(default=None)  # (N, 2) px of boundary hits
+    usable: NDArray[np.bool_] | None = field(default=None)  # (N,) line has usable floor; None = all
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.max_range) and self.max_range > 0):
@@ -62,6 +74,11 @@ class Scan:
             a[a > self.max_range] = np.inf  # beyond the source's range is "nothing seen"
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        u = np.ones(n, dtype=bool) if self.usable is None else np.array(self.usable)
+        if u.shape != (n,) or u.dtype != bool:
+            raise ValueError(f"Scan.usable must be a ({n},) bool array, got {u.dtype} {u.shape}")
+        u.setflags(write=False)
+        object.__setattr__(self, "usable", u)
         for name in ("hit_px", "boundary_px"):
             a = getattr(self, name)
             if a is not None:
@@ -88,6 +105,35 @@ class Scan:
         if boundary is None:
             boundary = np.full(ranges.shape, np.inf)
         return cls(angles=angles, ranges=ranges, boundary=boundary, max_range=max_range, time=time)
+
+    @property
+    def all_usable(self) -> bool:
+        return bool(self.usable.all())
+
+    def for_planning(self) -> Scan:
+        """The scan a planner plans on: itself when every line is usable, else a copy whose
+        unusable lines take the nearer range of the nearest usable line on each side (module
+        docstring); with no usable line at all, every line is inf (the vision stage flags
+        such a frame, and the pipeline stops)."""
+        if self.all_usable:
+            return self
+        n, ok = self.n, self.usable
+        idx = np.arange(n)
+        if not ok.any():
+            return Scan(self.angles, np.full(n, np.inf), np.full(n, np.inf), self.max_range, self.time)
+        good = idx[ok]
+        # nearest usable line counter-clockwise (higher index) and clockwise, on the circle
+        pos = np.searchsorted(good, idx)
+        up = good[pos % good.size]
+        down = good[(pos - 1) % good.size]
+        up = np.where(ok, idx, up)
+        down = np.where(ok, idx, down)
+
+        def fill(a: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.where(ok, a, np.minimum(a[up], a[down]))
+
+        return Scan(self.angles, fill(self.ranges), fill(self.boundary), self.max_range, self.time,
+                    self.hit_px, self.boundary_px)
 
     @property
     def n(self) -> int:

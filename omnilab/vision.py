@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from omnilab.bfs import BlobFilter, filter_blobs_fast, filter_blobs_literal
 from omnilab.calibration import Calibration
+from omnilab.health import HealthCheck, HealthParams, check_pixels, contrast_of
 from omnilab.params import Params, ParamsError, check_positive, check_range
 from omnilab.scan import Scan, line_angles
 
@@ -89,7 +90,15 @@ class VisionParams(Params):
     sample_step_px: float = 0.25  # px, sampling step along a scan line (sub-pixel)
     min_hit_run: int = 1  # px, a hit needs this many obstacle pixels in a row (1 = the paper's first pixel)
     filter: Literal["fast", "literal"] = "fast"  # BFS implementation (same result)
-    max_black_fraction: float = 0.9  # 0-1, more of the annulus black: frame flagged as blind
+    mask_margin_px: int = 2  # px, the calibration's self-mask is grown by this much (blur, JPEG fringes)
+    max_start_range: float = 0.8  # m, a line whose body ends farther out than this is unusable
+    min_free_fraction: float = 0.5  # 0-1, a line with less of its pixels free of the robot is unusable
+    max_blind_gap_deg: float = 15.0  # deg, unusable lines side by side spanning more: frame flagged
+    exposure: Literal["fixed", "floor"] = "fixed"  # black threshold fixed, or scaled by the floor's brightness
+    floor_reference: float = 125.0  # grey level, floor brightness v_max is meant for ("floor" exposure)
+    floor_percentile: float = 75.0  # %, the frame's floor brightness: this percentile of V on the free lines
+    stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
+    health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
 
     def __post_init__(self) -> None:
         if self.obstacle_method not in ("hsv", "adaptive_grey"):
@@ -113,7 +122,19 @@ class VisionParams(Params):
         check_range("sample_step_px", self.sample_step_px, 0.01, 1.0)
         if isinstance(self.min_hit_run, bool) or not isinstance(self.min_hit_run, int) or not 1 <= self.min_hit_run <= 20:
             raise ParamsError(f"min_hit_run must be an integer in [1, 20], got {self.min_hit_run!r}")
-        check_range("max_black_fraction", self.max_black_fraction, 0.0, 1.0)
+        if isinstance(self.mask_margin_px, bool) or not isinstance(self.mask_margin_px, int) or not 0 <= self.mask_margin_px <= 20:
+            raise ParamsError(f"mask_margin_px must be an integer in [0, 20], got {self.mask_margin_px!r}")
+        check_positive("max_start_range", self.max_start_range)
+        check_range("min_free_fraction", self.min_free_fraction, 0.0, 1.0)
+        check_range("max_blind_gap_deg", self.max_blind_gap_deg, 0.0, 360.0)
+        if self.exposure not in ("fixed", "floor"):
+            raise ParamsError(f"exposure must be 'fixed' or 'floor', got {self.exposure!r}")
+        check_range("floor_reference", self.floor_reference, 1.0, 255.0)
+        check_range("floor_percentile", self.floor_percentile, 1.0, 99.0)
+        if not isinstance(self.stop_at_boundary, bool):
+            raise ParamsError(f"stop_at_boundary must be true or false, got {self.stop_at_boundary!r}")
+        if not isinstance(self.health, HealthParams):
+            raise ParamsError(f"health must be HealthParams, got {type(self.health).__name__}")
 
 
 # -- masks --------------------------------------------------------------------------------------
@@ -245,18 +266,45 @@ class ScanLines:
 
 @dataclass(frozen=True, eq=False)
 class VisionGeometry:
-    """Everything the per-frame path needs from a calibration, computed once."""
+    """Everything the per-frame path needs from a calibration (and its self-mask), computed once.
+
+    The searched region ``annulus`` is the annulus minus the robot's own pixels (the
+    calibration's self-mask grown by ``mask_margin_px``). Along each scan line, ``line_start``
+    is the first pixel past the robot's body (the end of the run of robot pixels the line
+    starts in): a line starts where the body ends along it. ``line_free`` marks the pixels a
+    hit may be found on (past the start, in the region: mount pixels further out are skipped,
+    the line carries on past a strut). ``hidden_distance`` is the distance a hit just past a
+    strut or the rod is reported at: where the hidden stretch began (the obstacle may start
+    anywhere under the mount; the nearest possible is reported). A line is ``line_usable`` when
+    its body ends within ``max_start_range`` and at least ``min_free_fraction`` of its pixels
+    out to ``max_range`` are free; ``coverage_problem`` is non-empty when unusable lines side by
+    side span more than ``max_blind_gap_deg`` (every frame is then flagged).
+    """
 
     cal: Calibration
     roi: tuple[int, int, int, int]  # (row0, row1, col0, col1) bounding box of the annulus
-    annulus: NDArray[np.uint8]  # (h, w) 1 inside the annulus, 0 outside (ROI)
+    annulus: NDArray[np.uint8]  # (h, w) 1 in the searched region (annulus minus robot), 0 elsewhere (ROI)
     annulus255: NDArray[np.uint8]  # (h, w) 255/0 (ROI)
-    annulus_px: int  # pixel count of the annulus
+    annulus_px: int  # pixel count of the searched region
     seed_index: NDArray[np.intp] | None  # flat ROI indices of the seed region; None = all
     seed_mask: NDArray[np.bool_] | None  # (h, w) the same as a mask; None = all
     lines: ScanLines
-    line_in_annulus: NDArray[np.bool_]  # (N, S) the annulus at each scan-line pixel (False for padding)
+    line_in_annulus: NDArray[np.bool_]  # (N, S) the searched region at each scan-line pixel (False for padding)
     line_map: NDArray[np.int16]  # (N, S, 2) (col, row) ROI px of each scan-line pixel (cv2.remap map)
+    robot_roi: NDArray[np.uint8]  # (h, w) 1 on the robot's own pixels (grown mask or inner disc) (ROI)
+    line_start: NDArray[np.int64]  # (N,) index along each line of its first pixel past the body
+    start_radius_px: NDArray[np.float64]  # (N,) px, image radius where each line starts
+    start_distance: NDArray[np.float64]  # (N,) m, floor distance there
+    line_free: NDArray[np.bool_]  # (N, S) pixels a hit may be found on
+    free_fraction: NDArray[np.float64]  # (N,) share of each line's pixels (to max_range) that are free
+    line_usable: NDArray[np.bool_]  # (N,) the line has usable floor
+    hidden_distance: NDArray[np.float64]  # (N, S) m, the range a hit at each pixel is reported at
+    coverage_problem: str  # "" or why no frame of this camera can be driven on
+    has_mask: bool  # the calibration carries a self-mask
+
+    @property
+    def usable_count(self) -> int:
+        return int(self.line_usable.sum())
 
     def crop(self, image: NDArray) -> NDArray:
         r0, r1, c0, c1 = self.roi
@@ -332,10 +380,45 @@ def _scan_lines(cal: Calibration, n_lines: int, step_px: float, roi: tuple[int, 
     return ScanLines(angles, index, distance, entry, counts, pad_index, ends)
 
 
+def check_floor_visible(cal: Calibration, max_range: float) -> None:
+    """Raise ``ValueError`` when a calibration cannot see floor within ``max_range``: the image
+    radius of ``max_range`` at or inside ``inner_radius_px`` (every floor point within range is
+    hidden by the robot body)."""
+    if not math.isfinite(max_range):
+        return
+    r = float(cal.radius_for_floor_distance(max_range))
+    if r <= cal.inner_radius_px:
+        raise ValueError(
+            f"this calibration sees no floor within max_range {max_range:g} m: that range images at radius "
+            f"{r:.1f} px, inside the robot body (inner_radius_px {cal.inner_radius_px}); check the "
+            "calibration (f_px, mirror constants, focus_height) or lower inner_radius_px")
+
+
+def _runs_longest_circular(flags: NDArray[np.bool_]) -> tuple[int, int]:
+    """(length, start index) of the longest circular run of True in ``flags`` (N,)."""
+    n = flags.shape[0]
+    if flags.all():
+        return n, 0
+    if not flags.any():
+        return 0, 0
+    k = int(np.argmin(flags))  # a False: unroll the circle there
+    rolled = np.roll(flags, -k)
+    padded = np.concatenate([[False], rolled, [False]]).astype(np.int8)
+    d = np.diff(padded)
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    i = int(np.argmax(ends - starts))
+    return int(ends[i] - starts[i]), int((starts[i] + k) % n)
+
+
 @functools.lru_cache(maxsize=16)
 def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float = 0.25,
-                    seed_radius_px: float = 0.0, max_range: float = np.inf) -> VisionGeometry:
-    """Per-calibration tables for the per-frame path (cached)."""
+                    seed_radius_px: float = 0.0, max_range: float = np.inf, mask_margin_px: int = 2,
+                    max_start_range: float = 0.8, min_free_fraction: float = 0.5,
+                    max_blind_gap_deg: float = 15.0) -> VisionGeometry:
+    """Per-calibration tables for the per-frame path (cached per calibration, mask included).
+
+    Raises ``ValueError`` when the calibration cannot see floor within ``max_range``."""
+    check_floor_visible(cal, max_range)
     h, w = cal.shape
     ro = cal.outer_radius_px
     r0, r1 = max(int(math.floor(cal.cy - ro)), 0), min(int(math.ceil(cal.cy + ro)) + 1, h)
@@ -343,23 +426,84 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     v, u = np.mgrid[r0:r1, c0:c1]
     rad = np.hypot(u - cal.cx, v - cal.cy)
     ann = (rad >= cal.inner_radius_px) & (rad <= cal.outer_radius_px)
-    # The pixel nearest the image centre is inside the robot body: never in the annulus.
+    robot = rad < cal.inner_radius_px
+    if cal.self_mask is not None:
+        m = cal.self_mask.array().astype(np.uint8)
+        if mask_margin_px > 0:
+            k = 2 * mask_margin_px + 1
+            m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        robot = robot | m[r0:r1, c0:c1].astype(bool)
+    region = ann & ~robot
+    # The pixel nearest the image centre is inside the robot body: never in the region.
     pad_index = int(round(cal.cy) - r0) * (c1 - c0) + int(round(cal.cx) - c0)
     seed_r = seed_radius_px if seed_radius_px > 0 else ro
     if seed_r >= ro:
         seed_index, seed_mask = None, None
     else:
-        seed_mask = ann & (rad <= seed_r)
+        seed_mask = region & (rad <= seed_r)
         seed_index = np.flatnonzero(seed_mask)
     lines = _scan_lines(cal, n_lines, sample_step_px, (r0, r1, c0, c1), pad_index, max_range)
-    annulus = ann.astype(np.uint8)
-    line_in_annulus = ann.ravel()[lines.index]
+    real = lines.index != pad_index  # (N, S) a pixel of the line (not padding)
+    on_robot = robot.ravel()[lines.index] & real
+    line_in_region = region.ravel()[lines.index] & real
+    # Start: the end of the run of robot pixels each line begins in.
+    s_idx = np.arange(lines.index.shape[1])
+    not_robot = ~on_robot & real
+    start = np.where(not_robot.any(axis=1), not_robot.argmax(axis=1), lines.count)
+    past = s_idx[None, :] >= start[:, None]
+    free = line_in_region & past
+    rows = np.arange(lines.n)
+    first = np.minimum(start, lines.index.shape[1] - 1)
+    has_start = start < lines.count
+    start_d = np.where(has_start, lines.distance[rows, first], np.inf)
+    start_px = np.where(has_start[:, None], lines.entry_px[rows, first], np.nan)
+    start_r = np.hypot(start_px[:, 0] - cal.cx, start_px[:, 1] - cal.cy)
+    in_range = real & (lines.distance <= (max_range if math.isfinite(max_range) else np.inf))
+    n_in = np.maximum(in_range.sum(axis=1), 1)
+    free_frac = (free & in_range).sum(axis=1) / n_in
+    usable = has_start & (start_d <= max_start_range) & (free_frac >= min_free_fraction)
+    # A hit right after hidden pixels (mount, or outside the region) is reported where they began.
+    hidden = ~line_in_region & past & real
+    begin = np.where(hidden & ~np.concatenate([np.zeros((lines.n, 1), bool), hidden[:, :-1]], axis=1),
+                     s_idx[None, :], -1)
+    last_begin = np.maximum.accumulate(begin, axis=1)  # start of the latest hidden run at or before s
+    prev_hidden = np.concatenate([np.zeros((lines.n, 1), bool), hidden[:, :-1]], axis=1)
+    src = np.where(prev_hidden & (last_begin >= 0), np.roll(last_begin, 1, axis=1), s_idx[None, :])
+    src = np.where(src < 0, s_idx[None, :], src)
+    hidden_d = np.take_along_axis(lines.distance, src, axis=1)
+    blind, at = _runs_longest_circular(~usable)
+    gap_deg = blind * 360.0 / lines.n
+    problem = ""
+    if gap_deg > max_blind_gap_deg:
+        a0 = math.degrees(float(lines.angles[at]))
+        problem = (f"self-mask leaves {blind} scan lines side by side without usable floor ({gap_deg:.0f} deg "
+                   f"from azimuth {a0:.0f} deg, > max_blind_gap_deg {max_blind_gap_deg:g}); "
+                   f"{int(usable.sum())} of {lines.n} lines usable: the robot cannot see around itself")
+    annulus = region.astype(np.uint8)
     line_row, line_col = np.divmod(lines.index, c1 - c0)
     line_map = np.stack([line_col, line_row], axis=-1).astype(np.int16)
-    for a in (line_in_annulus, line_map):
+    robot_roi = robot.astype(np.uint8)
+    for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d):
         a.setflags(write=False)
-    return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(ann.sum()),
-                          seed_index, seed_mask, lines, line_in_annulus, line_map)
+    return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(region.sum()),
+                          seed_index, seed_mask, lines, line_in_region, line_map, robot_roi, start,
+                          start_r, start_d, free, free_frac, usable, hidden_d, problem,
+                          cal.self_mask is not None)
+
+
+def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
+    """The cached :func:`vision_geometry` of ``cal`` for the table-shaping fields of ``params``."""
+    p = params
+    return vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range, p.mask_margin_px,
+                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg)
+
+
+def floor_level(hist: NDArray[np.float32], percentile: float) -> float:
+    """Grey level at ``percentile`` % of a 256-bin histogram (the floor's brightness)."""
+    c = np.cumsum(hist)
+    if c[-1] <= 0:
+        return 0.0
+    return float(np.searchsorted(c, c[-1] * percentile / 100.0))
 
 
 # -- results ------------------------------------------------------------------------------------
@@ -403,6 +547,7 @@ class VisionResult:
     timings: dict[str, float] = field(default_factory=dict)  # s per stage, plus "total"
     ok: bool = True
     problem: str = ""
+    health: HealthCheck | None = None  # the frame-health figures (dark, washed-out share, contrast)
 
     @functools.cached_property
     def hsv_roi(self) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
@@ -479,14 +624,16 @@ def check_frame(image_bgr: object, cal: Calibration) -> NDArray[np.uint8]:
     return image_bgr
 
 
-def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, min_run: int = 1
+def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, min_run: int = 1,
+                   distance: NDArray[np.float64] | None = None
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """First hit along each line: (ranges (N,) m, hit_px (N, 2) px, index (N,) or -1).
 
     ``hits`` (N, S) bool, True where the line's s-th pixel is an obstacle; with ``min_run`` > 1
     a hit is the first of ``min_run`` obstacle pixels in a row (a single-pixel sliver of a box
     corner next to the line is then ignored). Ranges beyond ``max_range`` (or above the
-    horizon) are inf with NaN pixels.
+    horizon) are inf with NaN pixels. ``distance`` (N, S) m replaces ``lines.distance`` as the
+    range a hit at each pixel is reported at (:attr:`VisionGeometry.hidden_distance`).
     """
     if min_run > 1:
         run = hits.copy()
@@ -497,7 +644,7 @@ def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, 
     first = hits.argmax(axis=1)
     rows = np.arange(hits.shape[0])
     found = hits[rows, first]
-    dist = lines.distance[rows, first]
+    dist = (lines.distance if distance is None else distance)[rows, first]
     ok = found & (dist <= max_range)
     ranges = np.where(ok, dist, np.inf)
     px = np.where(ok[:, None], lines.entry_px[rows, first], np.nan)
@@ -525,7 +672,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t_start = time.perf_counter()
     image = check_frame(image_bgr, cal)
     p = params
-    geom = geometry or vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range)
+    geom = geometry or geometry_for(cal, p)
     timings: dict[str, float] = {}
     lines = geom.lines
     ann = geom.annulus
@@ -537,26 +684,33 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t1 = time.perf_counter()
     timings["hsv"] = t1 - t0
 
-    # Only the 0/1 annulus is searched: the robot body and the rim are painted out.
+    # Frame health on the free scan-line pixels (the floor region) and a grid of the frame.
+    free8 = geom.line_free.view(np.uint8)
+    health = check_pixels(v_line[geom.line_free], s_line[geom.line_free], contrast_of(image, p.health.contrast_step),
+                          p.health)
+    v_max = p.v_max
+    if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
+        hist = cv2.calcHist([v_line], [0], free8, [256], [0, 256])[:, 0]
+        v_max = int(round(p.v_max * floor_level(hist, p.floor_percentile) / p.floor_reference))
+        v_max = min(max(v_max, 1), 254)
+
+    # Only the searched region is looked at: the robot (body, mount) and the rim are painted out.
     if p.obstacle_method == "adaptive_grey":
         black, threshold = obstacle_mask_grey(roi, p.grey_level, p.grey_offset, ann)
         black = cv2.bitwise_and(black, ann)
     elif p.s_max >= 255:  # the paper's V <= v_max alone: no HSV conversion needed
-        black, threshold = value_at_most(roi, p.v_max, ann), float(p.v_max)
+        black, threshold = value_at_most(roi, v_max, ann), float(v_max)
     else:
         _, s, v = to_hsv(roi)
-        black = cv2.bitwise_and(obstacle_mask_hsv(s, v, p.v_max, p.s_max), ann)
-        threshold = float(p.v_max)
+        black = cv2.bitwise_and(obstacle_mask_hsv(s, v, v_max, p.s_max), ann)
+        threshold = float(v_max)
     red_line = colour_mask(h_line, s_line, v_line, p.red_hue_lo, p.red_hue_hi, p.red_s_min, p.red_v_min)
     t2 = time.perf_counter()
     timings["masks"] = t2 - t1
 
-    n_black = cv2.countNonZero(black)
-    ok, problem = True, ""
-    if n_black > p.max_black_fraction * geom.annulus_px:
-        ok = False
-        problem = (f"frame too dark: {n_black / geom.annulus_px:.0%} of the annulus is black "
-                   f"(> max_black_fraction {p.max_black_fraction:.0%}); camera covered or unlit?")
+    ok, problem = health.ok, health.problem
+    if ok and geom.coverage_problem:
+        ok, problem = False, geom.coverage_problem
 
     mask_b = black.view(bool)
     if p.filter == "fast":
@@ -566,23 +720,37 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t3 = time.perf_counter()
     timings["blobs"] = t3 - t2
 
-    hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
-    ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run)
+    red_hits = red_line.view(bool) & geom.line_free
+    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range, distance=geom.hidden_distance)
     t4 = time.perf_counter()
-    timings["scan"] = t4 - t3
+    timings["boundary"] = t4 - t3
 
-    red_hits = red_line.view(bool) & geom.line_in_annulus
-    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range)
+    hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
+    if geom.has_mask:
+        hits &= geom.line_free
+    if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
+        hits &= lines.distance <= b_ranges[:, None]
+    ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
+                                               distance=geom.hidden_distance if geom.has_mask else None)
+    usable = geom.line_usable
+    if not usable.all():  # no usable floor: nothing is known along the line, never "blocked"
+        ranges = np.where(usable, ranges, np.inf)
+        b_ranges = np.where(usable, b_ranges, np.inf)
+        hit_px = np.where(usable[:, None], hit_px, np.nan)
+        b_px = np.where(usable[:, None], b_px, np.nan)
+        hit_index = np.where(usable, hit_index, -1)
+        b_index = np.where(usable, b_index, -1)
     t5 = time.perf_counter()
-    timings["boundary"] = t5 - t4
+    timings["scan"] = t5 - t4
 
     if not ok:
         ranges = b_ranges = np.full(lines.n, np.inf)
         hit_px = b_px = np.full((lines.n, 2), np.nan)
     scan = Scan(angles=lines.angles, ranges=ranges, boundary=b_ranges, max_range=p.max_range,
-                time=time_s, hit_px=hit_px, boundary_px=b_px)
+                time=time_s, hit_px=hit_px, boundary_px=b_px, usable=usable)
     timings["total"] = time.perf_counter() - t_start
-    return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem)
+    return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem,
+                        health)
 
 
 class Vision:
@@ -595,8 +763,7 @@ class Vision:
             raise TypeError(f"params must be VisionParams, got {type(params).__name__}")
         self.cal = cal
         self.params = params
-        self.geometry = vision_geometry(cal, params.n_lines, params.sample_step_px, params.seed_radius_px,
-                                        params.max_range)
+        self.geometry = geometry_for(cal, params)
 
     def process(self, image_bgr: NDArray[np.uint8], time: float = 0.0) -> VisionResult:
         """One frame (BGR, the calibration's size) -> :class:`VisionResult`; ``time`` in s."""

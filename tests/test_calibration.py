@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from omnilab.calibration import Calibration, load_calibration, lookup_table
+from omnilab.calibration import OPTIONAL_FIELDS, Calibration, load_calibration, lookup_table
 from omnilab.params import ParamsError
 
 CAL = Calibration()
@@ -264,7 +264,7 @@ def test_bad_files_are_refused_naming_the_field(tmp_path: Path, change: dict, fi
         Calibration.load(_write(tmp_path, data))
 
 
-@pytest.mark.parametrize("field", sorted(Calibration().to_dict()))
+@pytest.mark.parametrize("field", sorted(set(Calibration().to_dict()) - set(OPTIONAL_FIELDS)))
 def test_missing_field_is_refused(tmp_path: Path, field: str) -> None:
     data = Calibration().to_dict()
     del data[field]

@@ -339,6 +339,7 @@ class APF:
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"APF: dt must be a positive number of seconds, got {dt!r}")
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         debug = self.monitor.update(khatib_forces(goal_robot, scan, self.params))
         command: Command = limit_command(np.array([debug.velocity[0], debug.velocity[1], 0.0]), self.limits)
         return PlanResult(command=command, debug=debug)

@@ -571,5 +571,6 @@ class DWA:
         """DWA keeps no state between frames."""
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         command, debug = dwa_plan(scan, goal_robot, velocity_robot, dt, self.params, self.limits)
         return PlanResult(command=command, debug=debug)

@@ -951,6 +951,7 @@ class IDWA:
         self._previous = (None, None)
 
     def plan(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> IDWADebug:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         previous = self._previous
         if self.params.align_gain > 0.0 or self.params.omega != 0.0:  # the frame turned since
             yaw = float(np.asarray(velocity_robot, dtype=float).reshape(-1)[2]) * dt

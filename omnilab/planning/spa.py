@@ -75,6 +75,7 @@ class SPA:
         self.idwa.reset()
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
         cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, velocity_robot, dt,
                                        self.params.apf, self.limits, self.params.accel_window)
@@ -100,6 +101,7 @@ class Protected:
         self.inner.reset()
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         res = self.inner.step(scan, goal_robot, velocity_robot, dt)
         v_new = np.array([res.command.vx, res.command.vy])
         cmd, apf_dbg, v_prot = protect(v_new, res.command.omega, scan, velocity_robot, dt, self.apf,
