@@ -113,7 +113,7 @@ def _circles_through(p1: Array, p2: Array, p3: Array) -> tuple[Array, Array, Arr
 
 
 def detect_rim(image_bgr: NDArray[np.uint8], dark_level: float | None = None, inlier_px: float = 1.5,
-               n_trials: int = 300, seed: int = 0) -> tuple[float, float, float]:
+               n_trials: int = 300, seed: int = 0, close_px: int = 0) -> tuple[float, float, float]:
     """(cx, cy, radius) px of the mirror rim: the edge between the bright mirror image and the
     dark outside.
 
@@ -123,7 +123,10 @@ def detect_rim(image_bgr: NDArray[np.uint8], dark_level: float | None = None, in
     contour-point triples (seeded by ``seed``), the one with most points within ``inlier_px``
     wins, and an algebraic least-squares fit (:func:`fit_circle`) to its inliers refines it.
     The contour runs through the centres of the outermost bright pixels, half a pixel inside the
-    edge on average, so half a pixel is added to the radius.
+    edge on average, so half a pixel is added to the radius. Contour points on the image border
+    are left out, so a mirror disc that overflows the frame is fitted on the arcs inside it.
+    ``close_px`` > 0 closes dark gaps up to about twice that width in the bright region first
+    (the mirror's rod and struts cut it into pieces on a real camera).
     """
     _check_bgr(image_bgr)
     grey = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
@@ -131,6 +134,9 @@ def detect_rim(image_bgr: NDArray[np.uint8], dark_level: float | None = None, in
         _, mask = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     else:
         mask = np.where(grey > dark_level, 255, 0).astype(np.uint8)
+    if close_px > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1, 2 * close_px + 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n < 2 or grey.max() == grey.min():
         raise ValueError("detect_rim: no bright mirror image found (the image is uniformly dark)")

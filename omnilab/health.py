@@ -22,8 +22,8 @@ the reason (``PipelineResult.problem``) on any failed check; the robot link read
 
 from __future__ import annotations
 
-import hashlib
 import math
+import zlib
 from dataclasses import dataclass
 
 import cv2
@@ -117,10 +117,12 @@ def check_image(image_bgr: NDArray[np.uint8], params: HealthParams = HealthParam
 
 
 def frame_digest(image: NDArray) -> bytes:
-    """A 16-byte digest of a frame's pixels (every 3rd row and column, in full): equal frames
-    give equal digests; frames differing anywhere but by a single sub-sampled-out pixel differ."""
-    a = np.ascontiguousarray(np.asarray(image)[::3, ::3])
-    return hashlib.blake2b(a.tobytes(), digest_size=16).digest()
+    """A cheap digest of a frame's pixels: the CRC-32 of every 8th row, in full (about 0.1 ms
+    for 659 x 493). Equal frames give equal digests; two frames of a real camera differ in
+    every row (sensor noise), so equal digests mean a re-delivered frame."""
+    a = np.asarray(image)
+    rows = np.ascontiguousarray(a[::8])
+    return zlib.crc32(rows).to_bytes(4, "little") + int(a.size).to_bytes(8, "little")
 
 
 class FrameWatch:

@@ -33,6 +33,20 @@ over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per
 Pixels take the azimuth of their bin's centre, so silhouette edges are exact to half a bin
 (``pi / n_bins`` rad: 1.5 mrad, 0.35 px at the rim for the default 2048 bins); every other pixel
 is exact for its centre ray (no anti-aliasing).
+
+A real camera (the options of :class:`RenderOptions` beyond noise, blur and lighting, all off by
+default; :mod:`omnilab.sim.camera_presets` turns them on together). Fixed to the robot, drawn
+once per camera from ``seed``: an irregular robot body off the mirror axis (two-tone, with dark
+parts), the mirror's support rod (a radial band to the rim) and straight struts across the
+image, labelled ``BODY`` and ``MOUNT`` so that a test can compare a self-mask with the truth.
+Fixed to the world: a mottled carpet and soft shadows under the boxes (a gain texture on the
+floor, looked up with the floor's own map), dark clutter on the floor beyond the carpet's long
+sides (``CLUTTER``), textured walls above the horizon (panels and a dark skirting band by world
+azimuth). On the lens: vignetting, a colour tint, an exposure that follows the scene's mean
+brightness, motion blur from the robot's own motion (the world rendered at ``motion_samples``
+poses along the exposure and averaged; the robot's own parts stay sharp; the velocity is the
+one given to :meth:`OmniCamera.render`, else the difference of the last two rendered poses),
+specular highlights on the black boxes' lit faces and tops, and JPEG compression last.
 """
 
 from __future__ import annotations
@@ -48,7 +62,7 @@ from numpy.typing import NDArray
 
 from omnilab.calibration import Calibration, load_calibration
 from omnilab.geometry import Pose2, box_corners, points_in_polygons
-from omnilab.params import Params, ParamsError, check_nonnegative, check_range
+from omnilab.params import Params, ParamsError, check_nonnegative, check_positive, check_range
 from omnilab.scan import line_angles
 from omnilab.sim.field import PALETTE, FieldSpec, Layout, Palette, exact_ranges
 
@@ -66,6 +80,8 @@ class Label(enum.IntEnum):
     BODY = 7  # the robot's own body inside the inner radius
     BACKGROUND = 8  # above the horizon, nothing hit (walls)
     MARKER = 9  # calibration marker disc on the floor
+    MOUNT = 10  # the mirror's support rod and struts (robot-fixed)
+    CLUTTER = 11  # dark clutter on the floor beyond the carpet
 
 
 MARKER_RGB = (220, 40, 220)  # magenta calibration discs
@@ -76,7 +92,11 @@ LIGHT_DIRECTION = 2.2  # rad, world direction the light comes from (for face sha
 # Floor materials sit above every other code and M_FLOOR (a floor pixel not yet looked up in the
 # texture) above them, so one minimum merges the texture look-up into the codes.
 M_RIM, M_BODY, M_BACKGROUND, M_MARKER = 0, 1, 2, 8
-M_CARPET, M_WHITE, M_RED, M_OFF_CARPET, M_FLOOR = 240, 241, 242, 243, 255
+M_BODY_DARK, M_MOUNT = 3, 4  # robot-fixed: dark body parts, rod and struts
+M_CARPET, M_WHITE, M_RED, M_OFF_CARPET, M_CLUTTER, M_FLOOR = 240, 241, 242, 243, 244, 255
+BODY_DARK_RGB = (28, 28, 32)  # black chassis parts of the realistic body
+MOUNT_RGB = (22, 22, 24)  # the mirror's rod and struts
+CLUTTER_RGB = (30, 28, 34)  # bags, chair legs, cables beyond the carpet
 N_SHADES = 8  # shade levels of vertical box faces; code base + N_SHADES is the top face
 M_OBSTACLE, M_GOAL_BLUE, M_GOAL_YELLOW = 16, 32, 48  # bases of the box materials
 BOX_CLASS_BASE = (M_OBSTACLE, M_GOAL_BLUE, M_GOAL_YELLOW)
@@ -90,11 +110,50 @@ class RenderOptions(Params):
     blur_sigma: float = 0.0  # px, std of the Gaussian blur (optics, focus)
     lighting: float = 0.0  # relative amplitude of uneven lighting (gain 1 +- lighting), 0..0.8
     seed: int | None = None  # seed of the lighting field and the noise; None = fresh entropy
+    camera_seed: int | None = None  # seed of the camera-fixed items (body, mount, tint); None = from seed
+    body_radius_px: float = 0.0  # px, mean radius of an irregular robot body; 0 = the round inner disc
+    body_irregularity: float = 0.0  # 0-0.5, relative wobble of the body's outline
+    body_offset_px: float = 0.0  # px, body centre off the mirror axis (seeded direction)
+    rod_width_px: float = 0.0  # px, the mirror's support rod (radial band to the rim); 0 = none
+    struts: int = 0  # count of straight struts across the image
+    strut_width_px: float = 3.0  # px, their width
+    vignetting: float = 0.0  # 0-0.9, share of brightness lost at the mirror rim (quadratic falloff)
+    tint: float = 0.0  # 0-0.5, amplitude of the seeded per-channel colour gain (white balance)
+    auto_exposure: float = 0.0  # 0-1, how far the exposure follows the scene (1: mean brightness held)
+    exposure_target: float = 110.0  # grey level, the mean brightness auto exposure aims at
+    motion_blur: float = 0.0  # s, exposure time over which the robot's own motion smears the world
+    motion_samples: int = 4  # sub-frames rendered along the exposure (motion_blur > 0)
+    specular: float = 0.0  # 0-1, highlight on the black boxes' lit faces and tops
+    shadow: float = 0.0  # 0-0.8, darkening of the floor under the boxes' edges
+    shadow_radius: float = 0.12  # m, reach of the soft shadow around a box
+    carpet_texture: float = 0.0  # 0-0.3, relative std of the carpet's world-fixed mottling
+    surroundings: bool = False  # textured walls above the horizon, dark clutter beyond the carpet
+    jpeg_quality: int = 0  # 1-100, JPEG compression quality; 0 = none
 
     def __post_init__(self) -> None:
         check_nonnegative("noise_std", self.noise_std)
         check_nonnegative("blur_sigma", self.blur_sigma)
         check_range("lighting", self.lighting, 0.0, 0.8)
+        for name in ("body_radius_px", "body_offset_px", "rod_width_px", "motion_blur", "shadow_radius"):
+            check_nonnegative(name, getattr(self, name))
+        check_positive("strut_width_px", self.strut_width_px)
+        check_range("body_irregularity", self.body_irregularity, 0.0, 0.5)
+        check_range("vignetting", self.vignetting, 0.0, 0.9)
+        check_range("tint", self.tint, 0.0, 0.5)
+        check_range("auto_exposure", self.auto_exposure, 0.0, 1.0)
+        check_range("exposure_target", self.exposure_target, 1.0, 254.0)
+        check_range("specular", self.specular, 0.0, 1.0)
+        check_range("shadow", self.shadow, 0.0, 0.8)
+        check_range("carpet_texture", self.carpet_texture, 0.0, 0.3)
+        for name, lo, hi in (("struts", 0, 8), ("motion_samples", 1, 16), ("jpeg_quality", 0, 100)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ParamsError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        if self.camera_seed is not None and (isinstance(self.camera_seed, bool) or not isinstance(self.camera_seed, int)
+                                             or self.camera_seed < 0):
+            raise ParamsError(f"camera_seed must be None or a non-negative integer, got {self.camera_seed!r}")
+        if not isinstance(self.surroundings, bool):
+            raise ParamsError(f"surroundings must be true or false, got {self.surroundings!r}")
         if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, int)
                                       or self.seed < 0):
             raise ParamsError(f"seed must be None or a non-negative integer, got {self.seed!r}")
@@ -219,9 +278,11 @@ class FloorTexture:
     resolution: float  # m per texel
 
 
-def floor_texture(fs: FieldSpec, resolution: float = 0.01, margin: float = 1.5) -> FloorTexture:
+def floor_texture(fs: FieldSpec, resolution: float = 0.01, margin: float = 1.5,
+                  clutter: np.random.Generator | None = None) -> FloorTexture:
     """Draw the carpet and its markings (``fs.markings()``) into a texture, ``margin`` m of
-    off-carpet floor around it."""
+    off-carpet floor around it; with a ``clutter`` generator, dark clutter (ellipses 5-40 cm)
+    on the floor beyond the carpet's long sides (from 0.15 m off its edge)."""
     x0 = -fs.carpet_length / 2 - margin
     y0 = -fs.carpet_width / 2 - margin
     cols = int(np.ceil((fs.carpet_length + 2 * margin) / resolution)) + 1
@@ -242,21 +303,144 @@ def floor_texture(fs: FieldSpec, resolution: float = 0.01, margin: float = 1.5) 
         closed = bool(np.allclose(line[0], line[-1]))
         cv2.polylines(tex, [pts(line)], closed, code, thickness=thickness, lineType=cv2.LINE_8,
                       shift=shift)
+    if clutter is not None:
+        for side in (-1.0, 1.0):
+            n = int(clutter.integers(14, 24))
+            xs = clutter.uniform(-hl - margin, hl + margin, n)
+            ys = side * (hw + clutter.uniform(0.2, min(margin, 1.5), n))
+            for x, y in zip(xs, ys):
+                ax = clutter.uniform(0.05, 0.4, 2) / resolution / 2
+                c = (int(round((x - x0) / resolution)), int(round((y - y0) / resolution)))
+                cv2.ellipse(tex, c, (int(ax[0]) + 1, int(ax[1]) + 1), float(clutter.uniform(0, 180)), 0, 360,
+                            M_CLUTTER, -1)
     tex.setflags(write=False)
     return FloorTexture(tex, x0, y0, resolution)
 
 
-def material_tables(palette: Palette = PALETTE) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+def floor_gain_texture(tex: FloorTexture, layout: Layout, options: RenderOptions, rng: np.random.Generator
+                       ) -> NDArray[np.float32] | None:
+    """World-fixed brightness gain of the floor on ``tex``'s grid: carpet mottling (smooth noise
+    of relative std ``options.carpet_texture``, 2-4 cm grain) times soft shadows (down to
+    ``1 - options.shadow`` at a box's edge, fading over ``options.shadow_radius``). None when
+    both are off."""
+    if options.carpet_texture <= 0 and options.shadow <= 0:
+        return None
+    rows, cols = tex.codes.shape
+    gain = np.ones((rows, cols), dtype=np.float32)
+    if options.carpet_texture > 0:
+        noise = rng.standard_normal((rows, cols)).astype(np.float32)
+        noise = cv2.GaussianBlur(noise, (0, 0), 0.02 / tex.resolution)
+        noise += 0.5 * cv2.GaussianBlur(rng.standard_normal((rows, cols)).astype(np.float32), (0, 0),
+                                        0.01 / tex.resolution)
+        noise /= max(float(noise.std()), 1e-9)
+        gain *= np.clip(1.0 + options.carpet_texture * noise, 0.3, 1.7)
+    if options.shadow > 0 and layout.n:
+        shade = np.zeros((rows, cols), dtype=np.float32)
+        for c in layout.corners():
+            q = np.column_stack([(c[:, 0] - tex.x0) / tex.resolution, (c[:, 1] - tex.y0) / tex.resolution])
+            cv2.fillPoly(shade, [np.rint(q * 16).astype(np.int32)], 1.0, lineType=cv2.LINE_8, shift=4)
+        sigma = max(options.shadow_radius / tex.resolution / 2.0, 0.5)
+        soft = cv2.GaussianBlur(shade, (0, 0), sigma)
+        gain *= 1.0 - options.shadow * np.clip(2.0 * soft, 0.0, 1.0)
+    gain.setflags(write=False)
+    return gain
+
+
+@dataclass(frozen=True, eq=False)
+class RobotParts:
+    """The robot's own pixels in a realistic camera (drawn once from the seed): material codes
+    (H, W) uint8, 0 where the robot is not seen, M_BODY / M_BODY_DARK / M_MOUNT where it is."""
+
+    codes: NDArray[np.uint8]
+
+    @property
+    def mask(self) -> NDArray[np.bool_]:
+        return self.codes > 0
+
+
+def robot_parts(cal: Calibration, options: RenderOptions, rng: np.random.Generator) -> RobotParts | None:
+    """The irregular body, the rod and the struts of ``options`` for ``cal``'s image (None
+    when the options ask for none of them). The body: a closed outline r(phi) = R (1 + e
+    sum_k a_k cos(k phi + p_k)), k = 2..5, around a centre ``body_offset_px`` off the axis,
+    with a dark chassis ring and a lighter centre; the rod: a band from the centre out to the
+    mirror rim at a random angle; each strut: a straight band across the mirror disc at
+    30-75 % of the rim radius from the centre. Everything stays inside the mirror disc."""
+    o = options
+    if o.body_radius_px <= 0 and o.rod_width_px <= 0 and o.struts == 0:
+        return None
+    h, w = cal.shape
+    codes = np.zeros((h, w), dtype=np.uint8)
+    scale = 16  # cv2 sub-pixel shift 4
+
+    def poly(pts: NDArray[np.float64]) -> NDArray[np.int32]:
+        return np.rint(pts * scale).astype(np.int32)
+
+    ro = cal.outer_radius_px
+    if o.struts:
+        for _ in range(o.struts):
+            a = rng.uniform(0, np.pi)
+            d = rng.uniform(0.3, 0.75) * ro
+            n = np.array([np.cos(a), np.sin(a)])
+            t = np.array([-n[1], n[0]])
+            half = np.sqrt(max(ro * ro - d * d, 1.0)) + 2
+            p0 = np.array([cal.cx, cal.cy]) + d * n - half * t
+            p1 = np.array([cal.cx, cal.cy]) + d * n + half * t
+            cv2.line(codes, tuple(poly(p0)), tuple(poly(p1)), M_MOUNT,
+                     thickness=max(1, int(round(o.strut_width_px))), lineType=cv2.LINE_8, shift=4)
+    if o.rod_width_px > 0:
+        a = rng.uniform(-np.pi, np.pi)
+        d = np.array([np.cos(a), np.sin(a)])
+        cv2.line(codes, tuple(poly(np.array([cal.cx, cal.cy]))), tuple(poly(np.array([cal.cx, cal.cy]) + (ro + 2) * d)),
+                 M_MOUNT, thickness=max(1, int(round(o.rod_width_px))), lineType=cv2.LINE_8, shift=4)
+    if o.body_radius_px > 0:
+        phi = np.linspace(0, 2 * np.pi, 361)[:-1]
+        k = np.arange(2, 6)
+        amp = rng.uniform(0.3, 1.0, k.size) / k
+        ph = rng.uniform(0, 2 * np.pi, k.size)
+        wobble = (amp[:, None] * np.cos(k[:, None] * phi[None, :] + ph[:, None])).sum(axis=0)
+        wobble /= max(float(np.abs(wobble).max()), 1e-9)
+        r = o.body_radius_px * (1.0 + o.body_irregularity * wobble)
+        off_a = rng.uniform(-np.pi, np.pi)
+        c = np.array([cal.cx, cal.cy]) + o.body_offset_px * np.array([np.cos(off_a), np.sin(off_a)])
+        outline = np.column_stack([c[0] + r * np.cos(phi), c[1] + r * np.sin(phi)])
+        cv2.fillPoly(codes, [poly(outline)], M_BODY_DARK, lineType=cv2.LINE_8, shift=4)
+        inner = np.column_stack([c[0] + 0.6 * r * np.cos(phi), c[1] + 0.6 * r * np.sin(phi)])
+        cv2.fillPoly(codes, [poly(inner)], M_BODY, lineType=cv2.LINE_8, shift=4)
+    v, u = np.mgrid[0:h, 0:w]
+    codes[np.hypot(u - cal.cx, v - cal.cy) > ro] = 0
+    codes.setflags(write=False)
+    return RobotParts(codes)
+
+
+WALL_BINS = 4096  # azimuth bins of the wall texture
+GAIN_ONE = 128.0  # a gain of 1 in the 8-bit gain images (cv2.multiply with scale 1 / GAIN_ONE)
+
+
+def wall_texture(params: tuple[float, float, float]) -> NDArray[np.float32]:
+    """(WALL_BINS,) brightness gain of the walls by world azimuth bin: panels (``params`` =
+    (count, phase, doorway azimuth)) in two tones with soft edges, and a dark doorway."""
+    n, phase, door = params
+    az = (np.arange(WALL_BINS) + 0.5) * (2 * np.pi / WALL_BINS) - np.pi
+    s_ = np.sin(n * az + phase)
+    g = 0.75 + 0.25 * np.sign(s_) * np.minimum(np.abs(s_) * 4, 1)
+    g = np.where(np.abs(((az - door + np.pi) % (2 * np.pi)) - np.pi) < 0.12, 0.25, g)
+    return g.astype(np.float32)
+
+
+def material_tables(palette: Palette = PALETTE, specular: float = 0.0) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
     """(colour table (256, 1, 3) BGR for ``cv2.LUT``, label table (256,)) of the material codes.
 
-    Vertical box faces get N_SHADES levels from 0.62 to 1.0 of their colour, top faces 1.15."""
+    Vertical box faces get N_SHADES levels from 0.62 to 1.0 of their colour, top faces 1.15.
+    ``specular`` (0..1) adds a highlight to the black boxes' two most lit face shades and their
+    tops: up to ``specular * 110`` grey levels (a glossy surface reflecting the room's light)."""
     colours = np.zeros((256, 3), dtype=float)
     labels = np.zeros(256, dtype=np.uint8)
     plain = ((M_RIM, RIM_RGB, Label.OUTSIDE), (M_BODY, palette.robot, Label.BODY),
              (M_BACKGROUND, palette.background, Label.BACKGROUND), (M_FLOOR, palette.carpet, Label.FLOOR),
              (M_CARPET, palette.carpet, Label.FLOOR), (M_WHITE, palette.white, Label.WHITE_LINE),
              (M_RED, palette.red, Label.BOUNDARY), (M_OFF_CARPET, palette.floor, Label.FLOOR),
-             (M_MARKER, MARKER_RGB, Label.MARKER))
+             (M_MARKER, MARKER_RGB, Label.MARKER), (M_BODY_DARK, BODY_DARK_RGB, Label.BODY),
+             (M_MOUNT, MOUNT_RGB, Label.MOUNT), (M_CLUTTER, CLUTTER_RGB, Label.CLUTTER))
     for code, rgb, label in plain:
         colours[code] = rgb
         labels[code] = label
@@ -266,6 +450,8 @@ def material_tables(palette: Palette = PALETTE) -> tuple[NDArray[np.uint8], NDAr
         for level in range(N_SHADES + 1):
             gain = 1.15 if level == N_SHADES else 0.62 + 0.38 * level / (N_SHADES - 1)
             colours[base + level] = np.asarray(rgb, dtype=float) * gain
+            if base == M_OBSTACLE and specular > 0 and level >= N_SHADES - 2:
+                colours[base + level] += specular * (110.0 if level == N_SHADES else 80.0 + 15.0 * (level - N_SHADES + 2))
             labels[base + level] = label
     bgr = np.clip(np.rint(colours[:, ::-1]), 0, 255).astype(np.uint8).reshape(256, 1, 3)
     return bgr, labels
@@ -529,15 +715,57 @@ class OmniCamera:
         self.boxes = scene_boxes(layout)
         self._shades = face_shades(self.boxes)
         self._footprints = layout.corners()
-        self.texture = floor_texture(layout.field)
-        self._colour_lut, self._label_lut = material_tables()
-        light_seq, noise_seq = np.random.SeedSequence(options.seed).spawn(2)
+        light_seq, noise_seq, robot_seq, world_seq = np.random.SeedSequence(options.seed).spawn(4)
+        world_rng = np.random.default_rng(world_seq)
+        o = options
+        # with surroundings, the floor reaches 5 m past the carpet (then walls), mottled like the carpet
+        self.texture = floor_texture(layout.field, margin=5.0 if o.surroundings else 1.5,
+                                     clutter=world_rng if o.surroundings else None)
+        self._colour_lut, self._label_lut = material_tables(specular=o.specular)
         self._gain = None
         if options.lighting > 0:
             g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
                               (cal.cx, cal.cy), cal.outer_radius_px)
             self._gain = np.ascontiguousarray(np.repeat(g[..., None], 3, axis=2))
         self._rng = np.random.default_rng(noise_seq)
+        robot_rng = np.random.default_rng(robot_seq if o.camera_seed is None else o.camera_seed)
+        self.robot = robot_parts(cal, o, robot_rng)
+        self._floor_gain = floor_gain_texture(self.texture, layout, o, world_rng)
+        self._wall = (float(world_rng.integers(6, 14)), float(world_rng.uniform(0, 2 * np.pi)),
+                      float(world_rng.uniform(-np.pi, np.pi))) if o.surroundings else None
+        self._lens = None  # (H, W, 3) float32: vignetting x tint, camera-fixed
+        if o.vignetting > 0 or o.tint > 0:
+            h, w = cal.shape
+            v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+            rr = ((u - cal.cx) ** 2 + (v - cal.cy) ** 2) / np.float32(cal.outer_radius_px**2)
+            vig = np.clip(1.0 - o.vignetting * rr, 0.05, 1.0)
+            tint = 1.0 + o.tint * robot_rng.uniform(-1.0, 1.0, 3)
+            tint /= tint.mean()
+            self._lens = np.ascontiguousarray(vig[..., None] * tint[None, None, :].astype(np.float32))
+        static = None
+        if self._lens is not None:
+            static = self._lens if self._gain is None else self._lens * self._gain
+        elif self._gain is not None:
+            static = self._gain
+        self._static_gain = (None if static is None
+                             else np.clip(static * GAIN_ONE + 0.5, 0, 255).astype(np.uint8))
+        self._disc = (self.geometry.radius <= cal.outer_radius_px).view(np.uint8)
+        self._realistic = bool(self.robot is not None or self._floor_gain is not None or self._wall is not None
+                               or self._lens is not None or o.auto_exposure > 0 or o.motion_blur > 0
+                               or o.jpeg_quality > 0)
+        self._wall_px = None  # (flat index, azimuth bin, skirting) of the pixels that may see a wall
+        if self._wall is not None:
+            geo = self.geometry
+            flat = geo.flat_index[geo.keys % 4.0 >= 2.0]  # rays above the horizon (slope key >= 0)
+            uv = np.column_stack([flat % cal.image_width, flat // cal.image_width]).astype(float)
+            ray = cal.pixel_to_ray(uv)
+            horiz = np.hypot(ray[:, 0], ray[:, 1])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                slope = np.where(horiz > 0, ray[:, 2] / horiz, 1e3)
+            az_bin = np.floor((np.arctan2(ray[:, 1], ray[:, 0]) + np.pi) * (WALL_BINS / (2 * np.pi))).astype(np.intp)
+            self._wall_px = (flat, az_bin, slope < 0.05)
+            self._wall_tex = wall_texture(self._wall)
+        self._last_pose: tuple[Pose2, float] | None = None
 
     def check_pose(self, pose: Pose2) -> None:
         """Raise ``ValueError`` if the camera cannot be at ``pose`` (off the carpet, or its centre
@@ -553,6 +781,10 @@ class OmniCamera:
 
     def material_codes(self, pose: Pose2) -> NDArray[np.uint8]:
         """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
+        return self._codes(pose)[0]
+
+    def _codes(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
+        """Material codes and the floor's texture maps (sorted pixel order) seen from ``pose``."""
         geo = self.geometry
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
@@ -574,17 +806,105 @@ class OmniCamera:
         sorted_codes = cv2.min(sorted_codes, floor.reshape(-1)[:p]).reshape(-1)  # floor codes < M_FLOOR
         codes = geo.base_codes.copy()
         codes.reshape(-1)[geo.flat_index] = sorted_codes
-        return codes
+        return codes, map_x, map_y
 
-    def render(self, pose: Pose2, time: float = 0.0, rng: np.random.Generator | None = None) -> Frame:
-        """Render the frame seen from ``pose`` (world) at ``time`` s."""
-        self.check_pose(pose)
-        codes = self.material_codes(pose)
+    def robot_mask(self) -> NDArray[np.bool_]:
+        """(H, W) bool: the robot's own pixels in this camera's images (the body inside the
+        calibration's inner radius, the realistic body, rod and struts): the truth a self-mask
+        is compared with."""
+        m = self.geometry.base_codes == M_BODY
+        if self.robot is not None:
+            m = m | self.robot.mask
+        return m
+
+    def _world_colours(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+        """BGR of the world seen from ``pose`` (floor gain and walls applied) and its codes."""
+        codes, map_x, map_y = self._codes(pose)
+        if self.robot is not None:
+            codes = np.where(self.robot.codes > 0, self.robot.codes, codes)
+        gain = None
+        if self._floor_gain is not None:
+            geo = self.geometry
+            p = geo.flat_index.shape[0]
+            g = cv2.remap(self._floor_gain, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=1.0).reshape(-1)[:p]
+            gain = np.ones(codes.size, dtype=np.float32)
+            gain[geo.flat_index] = g
+        if self._wall_px is not None:
+            flat, az_bin, skirting = self._wall_px
+            shift = int(np.floor(pose.theta * (WALL_BINS / (2 * np.pi))))
+            wall = self._wall_tex.take(az_bin + shift, mode="wrap")
+            wall = np.where(skirting, wall * np.float32(0.45), wall)  # a darker skirting band, same panels
+            if gain is None:
+                gain = np.ones(codes.size, dtype=np.float32)
+            gain[flat] = wall
         image = cv2.applyColorMap(codes, self._colour_lut)
-        labels = cv2.LUT(codes, self._label_lut)
-        image = degrade(image, self.options, self._gain, self._rng if rng is None else rng)
+        if gain is None:
+            return image, codes
+        c = codes.reshape(-1)
+        gain[(c < M_CARPET) & (c != M_BACKGROUND)] = 1.0  # boxes and the robot are not floor or wall
+        g8 = np.clip(gain.reshape(codes.shape) * GAIN_ONE + 0.5, 0, 255).astype(np.uint8)
+        return cv2.multiply(image, cv2.merge([g8, g8, g8]), scale=1.0 / GAIN_ONE), codes
+
+    def _previous_velocity(self, pose: Pose2, time: float) -> NDArray[np.float64]:
+        """Robot-frame velocity (vx, vy, omega) from the last rendered pose (zero if none)."""
+        if self._last_pose is None:
+            return np.zeros(3)
+        p0, t0 = self._last_pose
+        dt = time - t0
+        if not 0 < dt <= 0.5:
+            return np.zeros(3)
+        d_world = np.array([pose.x - p0.x, pose.y - p0.y]) / dt
+        c, s_ = np.cos(pose.theta), np.sin(pose.theta)
+        omega = ((pose.theta - p0.theta + np.pi) % (2 * np.pi) - np.pi) / dt
+        return np.array([c * d_world[0] + s_ * d_world[1], -s_ * d_world[0] + c * d_world[1], omega])
+
+    def render(self, pose: Pose2, time: float = 0.0, rng: np.random.Generator | None = None,
+               velocity_robot: NDArray[np.float64] | None = None) -> Frame:
+        """Render the frame seen from ``pose`` (world) at ``time`` s. ``velocity_robot`` (vx, vy
+        m/s, omega rad/s) drives the motion blur (default: from the last two rendered poses)."""
+        self.check_pose(pose)
+        rng = self._rng if rng is None else rng
+        if not self._realistic:
+            codes = self.material_codes(pose)
+            image = cv2.applyColorMap(codes, self._colour_lut)
+            labels = cv2.LUT(codes, self._label_lut)
+            image = degrade(image, self.options, self._gain, rng)
+        else:
+            image, labels = self._render_realistic(pose, time, rng, velocity_robot)
+        self._last_pose = (pose, float(time))
         ranges, boundary = exact_ranges(self.layout, pose, self.angles, self.max_range)
         return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time))
+
+    def _render_realistic(self, pose: Pose2, time: float, rng: np.random.Generator,
+                          velocity_robot: NDArray[np.float64] | None) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+        o = self.options
+        image, codes = self._world_colours(pose)
+        labels = cv2.LUT(codes, self._label_lut)
+        if o.motion_blur > 0 and o.motion_samples > 1:
+            v = self._previous_velocity(pose, time) if velocity_robot is None else np.asarray(velocity_robot, float)
+            if np.any(v != 0):
+                c, s_ = np.cos(pose.theta), np.sin(pose.theta)
+                for k in range(1, o.motion_samples):
+                    t = -o.motion_blur * k / (o.motion_samples - 1)  # earlier in the exposure
+                    th = pose.theta + v[2] * t
+                    dx, dy = v[0] * t, v[1] * t
+                    sub = Pose2(pose.x + c * dx - s_ * dy, pose.y + s_ * dx + c * dy, th)
+                    image = cv2.addWeighted(image, k / (k + 1), self._world_colours(sub)[0], 1 / (k + 1), 0.0)
+                if self.robot is not None:  # the robot's own parts move with the camera: sharp
+                    sharp = self.robot.mask
+                    image[sharp] = cv2.applyColorMap(self.robot.codes, self._colour_lut)[sharp]
+        if self._static_gain is not None:
+            image = cv2.multiply(image, self._static_gain, scale=1.0 / GAIN_ONE)
+        if o.auto_exposure > 0:
+            mean = float(np.mean(cv2.mean(image, mask=self._disc)[:3]))
+            gain = float(np.clip((o.exposure_target / max(mean, 1.0)) ** o.auto_exposure, 0.5, 2.0))
+            image = cv2.convertScaleAbs(image, alpha=gain)
+        img8 = degrade(image, RenderOptions(noise_std=o.noise_std, blur_sigma=o.blur_sigma), None, rng)
+        if o.jpeg_quality > 0:
+            ok, buf = cv2.imencode(".jpg", img8, [cv2.IMWRITE_JPEG_QUALITY, int(o.jpeg_quality)])
+            img8 = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return img8, labels
 
 
 def render_frame(layout: Layout, pose: Pose2, cal: Calibration | None = None,

@@ -1,0 +1,57 @@
+"""Camera presets of the synthetic omni camera: today's clean camera and a realistic one.
+
+``clean`` is the default everywhere: the calibration's own camera, a round body, no mount,
+no lens effects. ``realistic`` looks like a real robot-soccer omni camera (module docstring of
+:mod:`omnilab.sim.render`): an irregular body off the axis reaching past the calibration's
+inner radius, the mirror's rod and three struts, a mirror disc larger than the frame (the rim
+radius reaches past the top and bottom of the image), vignetting and a tint, auto exposure,
+motion blur, glossy boxes with soft shadows, a mottled carpet, walls and clutter beyond the
+carpet, sensor noise, a little optical blur and JPEG compression. Every item is a field of
+:class:`~omnilab.sim.render.RenderOptions`, drawn from the preset's seed.
+
+The realistic camera's calibration (:func:`realistic_calibration`) is the default mirror seen
+by a camera whose image centre is off the frame's centre and whose rim is cut by the frame;
+what the vision stage is given is that calibration with a self-mask made from frames
+(:func:`omnilab.selfmask.mask_from_frames`), as a user would.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from omnilab.calibration import Calibration, load_calibration
+from omnilab.sim.render import RenderOptions
+
+PRESETS = ("clean", "realistic")
+
+
+def realistic_options(seed: int | None = 0, camera_seed: int = 7) -> RenderOptions:
+    """The realistic camera's degradations: the camera itself (body, mount, tint) from
+    ``camera_seed`` (one robot), the world's textures, lighting and noise from ``seed``."""
+    return RenderOptions(
+        noise_std=2.5, blur_sigma=0.5, lighting=0.15, seed=seed, camera_seed=camera_seed,
+        body_radius_px=55.0, body_irregularity=0.22, body_offset_px=7.0,
+        rod_width_px=5.0, struts=3, strut_width_px=4.0,
+        vignetting=0.35, tint=0.12, auto_exposure=0.7, exposure_target=105.0,
+        motion_blur=0.02, motion_samples=3, specular=0.3, shadow=0.3, shadow_radius=0.12,
+        carpet_texture=0.14, surroundings=True, jpeg_quality=90,
+    )
+
+
+def realistic_calibration(base: Calibration | None = None) -> Calibration:
+    """The realistic camera's true calibration: ``base`` (default: the bundled one) with the
+    image centre off the frame's centre, the mirror rim (262 px) overflowing the frame at top
+    and bottom, and the body's inner radius left at 30 px (the body itself is drawn irregular
+    by the renderer)."""
+    cal = base or load_calibration()
+    return dataclasses.replace(cal, cx=cal.cx + 16.0, cy=cal.cy + 9.0, outer_radius_px=262.0, inner_radius_px=30.0,
+                               self_mask=None)
+
+
+def preset(name: str, seed: int | None = 0, base: Calibration | None = None) -> tuple[Calibration, RenderOptions]:
+    """(true calibration, render options) of the preset ``name`` ("clean" or "realistic")."""
+    if name == "clean":
+        return (base or load_calibration()), RenderOptions(seed=seed)
+    if name == "realistic":
+        return realistic_calibration(base), realistic_options(seed)
+    raise ValueError(f"unknown camera preset {name!r}: use one of {PRESETS}")
