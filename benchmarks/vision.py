@@ -1,7 +1,11 @@
 """Speed of the vision stage on one core: median ms per 659 x 493 frame, and the ratio against the
 same stage with the literal (pure-Python queue) BFS noise filter.
 
-Frames are rendered by the synthetic camera over random layouts and poses (clean and degraded).
+Frames are rendered by the synthetic camera over random layouts and poses (clean and degraded),
+and by the realistic camera preset (``omnilab.sim.camera_presets``) for the stage with a
+self-mask (the calibration ``omnilab camera setup`` makes from 12 frames: mirror rod, struts and
+an irregular body masked, per-line start radii, unusable lines). The load average is printed
+with the figures: the machine may be shared.
 
 Run: .venv/bin/python benchmarks/vision.py  [--frames N] [--repeats K]
 """
@@ -9,6 +13,7 @@ Run: .venv/bin/python benchmarks/vision.py  [--frames N] [--repeats K]
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -17,6 +22,11 @@ import numpy as np
 from vision_accuracy import DEGRADED, free_pose  # noqa: E402  (benchmarks/ is on sys.path when run)
 
 from omnilab.calibration import load_calibration
+from omnilab.sim.camera_presets import (
+    realistic_calibration,
+    realistic_options,
+    realistic_vision_calibration,
+)
 from omnilab.sim.field import generate_layout
 from omnilab.sim.render import OmniCamera, RenderOptions
 from omnilab.vision import STAGES, Vision, VisionParams
@@ -31,6 +41,17 @@ def frames(n: int) -> list[np.ndarray]:
         opts = DEGRADED if k % 2 else RenderOptions()
         cam = OmniCamera(cal, layout, RenderOptions(noise_std=opts.noise_std, blur_sigma=opts.blur_sigma,
                                                      lighting=opts.lighting, seed=k))
+        out.append(cam.render(free_pose(layout, rng)).image)
+    return out
+
+
+def realistic_frames(n: int) -> list[np.ndarray]:
+    cal = realistic_calibration()
+    rng = np.random.default_rng(6)
+    out = []
+    for k in range(n):
+        layout = generate_layout(200 + k)
+        cam = OmniCamera(cal, layout, realistic_options(seed=k))
         out.append(cam.render(free_pose(layout, rng)).image)
     return out
 
@@ -66,10 +87,21 @@ def main() -> None:
     literal = Vision(cal, VisionParams(filter="literal"))
     t_fast, st_fast, cpu_fast = time_stage(fast, images, args.repeats)
     t_lit, st_lit, _ = time_stage(literal, images, 1)
+    masked = Vision(realistic_vision_calibration(cal), VisionParams(stop_at_boundary=True))
+    real = realistic_frames(args.frames)
+    t_mask, st_mask, cpu_mask = time_stage(masked, real, args.repeats)
+    t_fast2, _, _ = time_stage(fast, images, args.repeats)  # again, after: the machine's load drifts
     print(f"{len(images)} frames {cal.image_width}x{cal.image_height}, cv2 threads {cv2.getNumThreads()}")
     print("per-stage medians (ms), fast filter:   " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_fast.items()))
     print("per-stage medians (ms), literal filter: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_lit.items()))
+    print("per-stage medians (ms), self-mask, realistic frames: "
+          + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_mask.items()))
+    print(f"self-mask: {masked.geometry.usable_count}/{masked.geometry.lines.n} lines usable; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
     print(f"vision_ms_median: {t_fast * 1e3:.3f} ms")
+    print(f"vision_ms_median_self_mask: {t_mask * 1e3:.3f} ms")
+    print(f"vision_cpu_ms_median_self_mask: {cpu_mask * 1e3:.3f} ms (CPU time, process_time)")
+    print(f"vision_self_mask_over_clean: {t_mask / (0.5 * (t_fast + t_fast2)):.2f} x")
     print(f"vision_cpu_ms_median: {cpu_fast * 1e3:.3f} ms (CPU time, process_time)")
     print(f"vision_literal_bfs_ms_median: {t_lit * 1e3:.1f} ms")
     print(f"vision_speedup_vs_literal: {t_lit / t_fast:.0f} x")

@@ -11,8 +11,17 @@ has none are false obstacles; the reverse are misses.
 range), so a pixel-sampled scan line may legitimately see the other case (e.g. the corner of a
 near box instead of the far box behind it). They are counted in the main table and listed separately.
 
+The realistic camera (``--presets clean,realistic``, :mod:`omnilab.sim.camera_presets`): its
+frames come from the realistic renderer (irregular body, mirror rod and struts, overflowing rim,
+vignetting, tint, auto exposure, motion blur, glossy boxes, shadows, clutter, JPEG); the vision
+stage is given what ``omnilab camera setup`` makes from 12 setup frames (rim, centre and
+self-mask, found, not copied from the renderer), with ``stop_at_boundary`` on (the clutter
+beyond the carpet lies past the red lines). Lines the self-mask leaves unusable are counted
+apart (they report nothing by design); a false obstacle whose hit pixel lies on a robot-fixed
+part (the body or the mount in the renderer's labels) is counted as "on the robot".
+
 Run: .venv/bin/python benchmarks/vision_accuracy.py  [--layouts N] [--poses K] [--min-hit-run 2]
-     [--method adaptive_grey]
+     [--method adaptive_grey] [--presets clean,degraded,realistic] [--exposure floor]
 """
 
 from __future__ import annotations
@@ -20,10 +29,16 @@ from __future__ import annotations
 import argparse
 import time
 
+import cv2
 import numpy as np
 
 from omnilab.calibration import load_calibration
 from omnilab.geometry import Pose2
+from omnilab.sim.camera_presets import (
+    realistic_calibration,
+    realistic_options,
+    realistic_vision_calibration,
+)
 from omnilab.sim.field import exact_ranges, generate_layout
 from omnilab.sim.render import OmniCamera, RenderOptions
 from omnilab.vision import Vision, VisionParams
@@ -68,26 +83,62 @@ def near_edge(layout, pose: Pose2, angles: np.ndarray, max_range: float, tol: fl
     return out
 
 
-def evaluate(options: RenderOptions, params: VisionParams, n_layouts: int, n_poses: int, seed: int = 0) -> dict:
+def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int, n_poses: int, seed: int = 0) -> dict:
     cal = load_calibration()
+    true_cal = cal
+    if options == "realistic":
+        true_cal = realistic_calibration(cal)
+        cal = realistic_vision_calibration(cal)
+        params = params.replace(stop_at_boundary=True)
     vision = Vision(cal, params)
     rng = np.random.default_rng(seed)
-    err, true, graze_hit = [], [], []
+    err, true, graze_hit, crossed = [], [], [], []
+    geom = vision.geometry
+    lines_ = geom.lines
     false_all = false_clean = false_open = miss_all = miss_clean = lines = 0
+    false_robot = unusable = unhealthy = 0
     b_err = []
     for k in range(n_layouts):
         layout = generate_layout(k)
-        cam = OmniCamera(cal, layout, RenderOptions(noise_std=options.noise_std, blur_sigma=options.blur_sigma,
-                                                     lighting=options.lighting, seed=1000 + k))
-        for _ in range(n_poses):
+        if options == "realistic":
+            opts = realistic_options(seed=1000 + k)
+        else:
+            opts = RenderOptions(noise_std=options.noise_std, blur_sigma=options.blur_sigma,
+                                 lighting=options.lighting, seed=1000 + k)
+        cam = OmniCamera(true_cal, layout, opts)
+        robot_px = cam.robot_mask() if options == "realistic" else None
+        for j in range(n_poses):
             pose = free_pose(layout, rng)
-            frame = cam.render(pose)
-            scan = vision.process(frame.image).scan
-            t, m = frame.true_ranges, scan.ranges
-            g = grazing(layout, pose, frame.angles, t, m, cal, params.max_range)
+            if options == "realistic":
+                # a moving robot (motion blur): the pose 1/15 s earlier, 0.25 m/s on a random
+                # heading, turning at 0.45 rad/s
+                a = rng.uniform(-np.pi, np.pi)
+                cam.render(Pose2(pose.x - 0.25 / 15 * np.cos(a), pose.y - 0.25 / 15 * np.sin(a), pose.theta - 0.03),
+                           time=10.0 * j)
+            frame = cam.render(pose, time=10.0 * j + 1 / 15)
+            res = vision.process(frame.image)
+            unhealthy += int(not res.ok)
+            scan = res.scan
+            usable = scan.usable
+            unusable += int((~usable).sum())
+            t, m = np.where(usable, frame.true_ranges, np.inf), scan.ranges  # unusable: nothing, by design
+            if robot_px is not None:
+                px = scan.hit_px[np.isfinite(m) & ~np.isfinite(t)]
+                if len(px):
+                    u = np.clip(np.rint(px[:, 0]).astype(int), 0, true_cal.image_width - 1)
+                    v = np.clip(np.rint(px[:, 1]).astype(int), 0, true_cal.image_height - 1)
+                    near = cv2.dilate(robot_px.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+                    false_robot += int(near[v, u].sum())
+            g = grazing(layout, pose, frame.angles, t, m, true_cal, params.max_range)
             seen, real = np.isfinite(m), np.isfinite(t)
             both = seen & real
             err.append(m[both] - t[both])
+            # lines whose way to the hit crosses the mount (a hit just past it is reported where
+            # the hidden stretch began: conservative, by design)
+            s_idx = np.arange(lines_.index.shape[1])[None, :]
+            before = (s_idx >= geom.line_start[:, None]) & (s_idx < res.hit_index[:, None])
+            hidden = before & ~geom.line_free & (lines_.index != lines_.pad_index)
+            crossed.append(hidden.any(axis=1)[both])
             true.append(t[both])
             graze_hit.append(g[both])
             false_all += int((seen & ~real).sum())
@@ -95,22 +146,24 @@ def evaluate(options: RenderOptions, params: VisionParams, n_layouts: int, n_pos
             false_open += int((seen & ~real & ~near_edge(layout, pose, frame.angles, params.max_range)).sum())
             miss_all += int((~seen & real).sum())
             miss_clean += int((~seen & real & ~g).sum())
-            lines += t.size
+            lines += int(usable.sum())
             bb = np.isfinite(scan.boundary) & np.isfinite(frame.true_boundary)
             b_err.append(scan.boundary[bb] - frame.true_boundary[bb])
     e, t, g = np.concatenate(err), np.concatenate(true), np.concatenate(graze_hit)
-    return dict(e=e, t=t, g=g, false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
-                miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err))
+    return dict(e=e, t=t, g=g, crossed=np.concatenate(crossed), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
+                miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err),
+                false_robot=false_robot, unusable=unusable, unhealthy=unhealthy)
 
 
 def table(name: str, r: dict) -> list[tuple[str, float, str]]:
     e, t, g = r["e"], r["t"], r["g"]
-    print(f"\n{name}: {r['frames']} frames, {r['lines']} scan lines, {e.size} lines with an obstacle seen")
+    print(f"\n{name}: {r['frames']} frames, {r['lines']} usable scan lines ({r['unusable']} unusable), "
+          f"{e.size} lines with an obstacle seen, {r['unhealthy']} frames flagged unhealthy")
     print(f"{'band':>8} {'lines':>6} {'mean|e| cm':>10} {'p95|e| cm':>10} {'bias cm':>8} "
           f"{'| clean:':>8} {'lines':>6} {'mean|e| cm':>10} {'p95|e| cm':>10}")
     sfx = "" if name == "clean" else "_" + name
     out = []
-    for lo, hi in BANDS + ((0.0, 1.5), (0.0, 2.5)):
+    for lo, hi in BANDS + ((2.0, 2.5), (0.0, 1.5), (0.0, 2.5)):
         s = (t >= lo) & (t < hi)
         c = s & ~g
         if not s.any():
@@ -124,7 +177,20 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
             out.append((f"range_err_p95_cm_{band}{sfx}", float(np.percentile(a, 95)), "cm"))
     print(f"false obstacle lines: {r['false_all']} ({r['false_clean']} not grazing a box corner; "
           f"{r['false_open']} farther than 1 deg from every obstacle, i.e. on open floor); "
-          f"missed lines: {r['miss_all']} ({r['miss_clean']} not grazing)")
+          f"missed lines: {r['miss_all']} ({r['miss_clean']} not grazing); "
+          f"false obstacles on the robot's body or mount: {r['false_robot']}")
+    cr = r["crossed"]
+    if cr.any():
+        print(f"lines whose way to the hit crosses the mount: {int(cr.sum())} of {cr.size}; mean |e| cm of the "
+              "others (clear) / of these (reported where the hidden stretch begins):")
+        for lo, hi in BANDS[:3] + ((2.0, 2.5),):
+            s = (t >= lo) & (t < hi)
+            a = np.abs(e) * 100
+            if (s & ~cr).any():
+                clear_mean = a[s & ~cr].mean()
+                print(f"  {lo:g}-{hi:g} m: clear {clear_mean:.2f} ({int((s & ~cr).sum())} lines), crossing "
+                      f"{a[s & cr].mean() if (s & cr).any() else float('nan'):.2f} ({int((s & cr).sum())} lines)")
+                out.append((f"range_err_mean_cm_{lo:g}-{hi:g}m_clear_of_mount{sfx}", clear_mean, "cm"))
     b = np.abs(r["b"]) * 100
     print(f"boundary lines: {b.size}, mean |e| {b.mean():.2f} cm, p95 {np.percentile(b, 95):.2f} cm")
     out += [(f"false_obstacle_lines{sfx}", r["false_all"], "lines"),
@@ -132,6 +198,9 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
             (f"false_obstacle_lines_open_floor{sfx}", r["false_open"], "lines"),
             (f"missed_obstacle_lines{sfx}", r["miss_all"], "lines"),
             (f"missed_obstacle_lines_not_grazing{sfx}", r["miss_clean"], "lines"),
+            (f"false_obstacle_lines_on_robot{sfx}", r["false_robot"], "lines"),
+            (f"unusable_lines{sfx}", r["unusable"], "lines"),
+            (f"unhealthy_frames{sfx}", r["unhealthy"], "frames"),
             (f"boundary_err_mean_cm{sfx}", b.mean(), "cm")]
     return out
 
@@ -142,12 +211,27 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=4)
     ap.add_argument("--min-hit-run", type=int, default=1, help="VisionParams.min_hit_run (1: first pixel)")
     ap.add_argument("--method", default="hsv", choices=("hsv", "adaptive_grey"), help="obstacle_method")
+    ap.add_argument("--exposure", default="fixed", choices=("fixed", "floor"), help="VisionParams.exposure")
+    ap.add_argument("--v-max", type=int, default=VisionParams().v_max, help="VisionParams.v_max")
+    ap.add_argument("--mask-margin", type=int, default=VisionParams().mask_margin_px, help="VisionParams.mask_margin_px")
+    ap.add_argument("--presets", default="clean,degraded,realistic", help="comma-separated: clean, degraded, realistic")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    params = VisionParams(min_hit_run=args.min_hit_run, obstacle_method=args.method)
-    print(f"VisionParams: min_hit_run={params.min_hit_run}, obstacle_method={params.obstacle_method}")
-    heads = table("clean", evaluate(RenderOptions(), params, args.layouts, args.poses))
-    heads += table("degraded", evaluate(DEGRADED, params, args.layouts, args.poses))
+    params = VisionParams(min_hit_run=args.min_hit_run, obstacle_method=args.method, exposure=args.exposure,
+                          mask_margin_px=args.mask_margin, v_max=args.v_max)
+    print(f"VisionParams: min_hit_run={params.min_hit_run}, obstacle_method={params.obstacle_method}, "
+          f"exposure={params.exposure}, mask_margin_px={params.mask_margin_px}, v_max={params.v_max}")
+    heads = []
+    presets = [p.strip() for p in args.presets.split(",") if p.strip()]
+    for name in presets:
+        opts = {"clean": RenderOptions(), "degraded": DEGRADED, "realistic": "realistic"}[name]
+        heads += table(name, evaluate(opts, params, args.layouts, args.poses))
+    if "clean" in presets and "realistic" in presets:
+        c = {n: v for n, v, _ in heads}
+        for lo, hi in ((0.0, 1.0), (1.0, 2.0), (2.0, 2.5), (2.0, 3.0)):
+            key = f"range_err_mean_cm_{lo:g}-{hi:g}m"
+            if key in c and key + "_realistic" in c:
+                heads.append((f"realistic_over_clean_{lo:g}-{hi:g}m", c[key + "_realistic"] / c[key], "x"))
     print(f"\n(degraded = noise_std {DEGRADED.noise_std} grey levels, blur_sigma {DEGRADED.blur_sigma} px, "
           f"lighting {DEGRADED.lighting}; {time.perf_counter() - t0:.0f} s)\n")
     for name, value, unit in heads:

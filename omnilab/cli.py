@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from omnilab import camera_cli
 from omnilab.sim.challenge import PERCEPTIONS, TrialParams, TrialResult
 
 METHOD_CHOICES = ("spa", "dwa_apf", "apf", "dwa", "straight")
@@ -125,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="output directory (default %(default)s)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
         _add_trial_options(p, d)
+    camera_cli.add_commands(sub)
     return parser
 
 
@@ -253,6 +255,8 @@ def _fmt_time(t: float) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if hasattr(args, "camera_handler"):
+        return args.camera_handler(args)
     if args.command == "demo":
         return cmd_demo(args)
     if args.command == "challenge":

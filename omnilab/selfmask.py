@@ -45,19 +45,39 @@ def _check_frames(frames: Sequence[NDArray[np.uint8]]) -> NDArray[np.uint8]:
     return stack
 
 
+def exposure_gains(frames: Sequence[NDArray[np.uint8]], region: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    """(K,) each frame's exposure relative to the frames' per-pixel median: the mode of the
+    per-pixel brightness ratio (frame over median, pixels brighter than 20 inside ``region``).
+    The robot's own pixels all change by exactly the exposure's ratio while the world's
+    ratios scatter, so the ratios of the robot's pixels make the histogram's peak."""
+    stack = _check_frames(frames)
+    grey = stack.astype(np.float32).mean(axis=3)
+    med = np.median(grey, axis=0)
+    sel = med > 20.0
+    if region is not None:
+        sel &= region
+    if not sel.any():
+        return np.ones(len(stack))
+    bins = np.arange(-0.7, 0.7 + 1e-9, 0.004)
+    gains = []
+    for g in grey:
+        lr = np.log(np.maximum(g[sel], 1.0) / med[sel])
+        hist, edges = np.histogram(lr, bins=bins)
+        hist = np.convolve(hist, np.ones(3), mode="same")
+        i = int(np.argmax(hist))
+        gains.append(float(np.exp(0.5 * (edges[i] + edges[i + 1]))))
+    return np.asarray(gains)
+
+
 def temporal_spread(frames: Sequence[NDArray[np.uint8]], region: NDArray[np.bool_] | None = None
                     ) -> NDArray[np.float32]:
     """(H, W) grey levels: the largest over B, G, R of each pixel's std over the frames, after
-    each frame is scaled so that its median brightness (inside ``region``) matches the frames'
-    median (an exposure normalisation)."""
-    stack = _check_frames(frames).astype(np.float32)
-    grey = stack.mean(axis=3)
-    sel = grey[:, region] if region is not None else grey.reshape(grey.shape[0], -1)
-    med = np.median(sel, axis=1)
-    ref = float(np.median(med))
-    gains = ref / np.maximum(med, 1.0)
-    stack *= gains[:, None, None, None].astype(np.float32)
-    return stack.std(axis=0).max(axis=2)
+    each frame is divided by its exposure (:func:`exposure_gains`, measured inside ``region``)."""
+    stack = _check_frames(frames)
+    gains = exposure_gains(stack, region)
+    f = stack.astype(np.float32)
+    f *= (1.0 / gains)[:, None, None, None].astype(np.float32)
+    return f.std(axis=0).max(axis=2)
 
 
 def mask_from_frames(frames: Sequence[NDArray[np.uint8]], cal: Calibration | None = None, core_std: float = 6.0,

@@ -98,6 +98,7 @@ class VisionParams(Params):
     floor_reference: float = 125.0  # grey level, floor brightness v_max is meant for ("floor" exposure)
     floor_percentile: float = 75.0  # %, the frame's floor brightness: this percentile of V on the free lines
     stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
+    behind_mount: Literal["nearest", "seen"] = "nearest"  # a hit just past the mount: where it hides from, or as seen
     health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
 
     def __post_init__(self) -> None:
@@ -131,6 +132,8 @@ class VisionParams(Params):
             raise ParamsError(f"exposure must be 'fixed' or 'floor', got {self.exposure!r}")
         check_range("floor_reference", self.floor_reference, 1.0, 255.0)
         check_range("floor_percentile", self.floor_percentile, 1.0, 99.0)
+        if self.behind_mount not in ("nearest", "seen"):
+            raise ParamsError(f"behind_mount must be 'nearest' or 'seen', got {self.behind_mount!r}")
         if not isinstance(self.stop_at_boundary, bool):
             raise ParamsError(f"stop_at_boundary must be true or false, got {self.stop_at_boundary!r}")
         if not isinstance(self.health, HealthParams):
@@ -498,7 +501,7 @@ def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
                            p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg)
 
 
-def floor_level(hist: NDArray[np.float32], percentile: float) -> float:
+def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
     """Grey level at ``percentile`` % of a 256-bin histogram (the floor's brightness)."""
     c = np.cumsum(hist)
     if c[-1] <= 0:
@@ -685,12 +688,11 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     timings["hsv"] = t1 - t0
 
     # Frame health on the free scan-line pixels (the floor region) and a grid of the frame.
-    free8 = geom.line_free.view(np.uint8)
     health = check_pixels(v_line[geom.line_free], s_line[geom.line_free], contrast_of(image, p.health.contrast_step),
                           p.health)
     v_max = p.v_max
     if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
-        hist = cv2.calcHist([v_line], [0], free8, [256], [0, 256])[:, 0]
+        hist = np.bincount(v_line[geom.line_free], minlength=256)
         v_max = int(round(p.v_max * floor_level(hist, p.floor_percentile) / p.floor_reference))
         v_max = min(max(v_max, 1), 254)
 
@@ -721,7 +723,8 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     timings["blobs"] = t3 - t2
 
     red_hits = red_line.view(bool) & geom.line_free
-    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range, distance=geom.hidden_distance)
+    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range,
+                                             distance=geom.hidden_distance if p.behind_mount == "nearest" else None)
     t4 = time.perf_counter()
     timings["boundary"] = t4 - t3
 
@@ -731,7 +734,8 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
         hits &= lines.distance <= b_ranges[:, None]
     ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
-                                               distance=geom.hidden_distance if geom.has_mask else None)
+                                               distance=geom.hidden_distance if geom.has_mask and p.behind_mount == "nearest"
+                                               else None)
     usable = geom.line_usable
     if not usable.all():  # no usable floor: nothing is known along the line, never "blocked"
         ranges = np.where(usable, ranges, np.inf)

@@ -55,3 +55,39 @@ def preset(name: str, seed: int | None = 0, base: Calibration | None = None) -> 
     if name == "realistic":
         return realistic_calibration(base), realistic_options(seed)
     raise ValueError(f"unknown camera preset {name!r}: use one of {PRESETS}")
+
+
+def setup_frames(cal: Calibration, options: RenderOptions, n_frames: int = 12, layout_seed: int = 10_000,
+                 seed: int = 0) -> list:
+    """``n_frames`` frames of a setup drive: the camera at random clear poses (different places
+    and headings) over the layout ``generate_layout(layout_seed)``, as a user would record
+    them for :func:`omnilab.selfmask.setup_camera`."""
+    import numpy as np
+
+    from omnilab.geometry import Pose2
+    from omnilab.sim.field import exact_ranges, generate_layout
+    from omnilab.sim.render import OmniCamera
+
+    layout = generate_layout(layout_seed)
+    cam = OmniCamera(cal, layout, options)
+    rng = np.random.default_rng(seed)
+    fs = layout.field
+    out = []
+    while len(out) < n_frames:
+        pose = Pose2(rng.uniform(fs.start_x, fs.destination_x), rng.uniform(-fs.boundary_y + 0.3, fs.boundary_y - 0.3),
+                     rng.uniform(-np.pi, np.pi))
+        r, _ = exact_ranges(layout, pose, np.linspace(-np.pi, np.pi, 90, endpoint=False), max_range=10.0)
+        if r.min() > 0.4:
+            out.append(cam.render(pose, time=float(len(out))).image)  # 1 s apart: no motion blur
+    return out
+
+
+def realistic_vision_calibration(base: Calibration | None = None, n_frames: int = 12) -> Calibration:
+    """What a user's ``omnilab camera setup`` gives for the realistic camera: the rim, centre
+    and self-mask found from ``n_frames`` setup frames (:func:`setup_frames`), starting from
+    ``base`` (default: the bundled calibration, whose centre and radii are wrong for it)."""
+    from omnilab.selfmask import setup_camera
+
+    cal = base or load_calibration()
+    frames = setup_frames(realistic_calibration(cal), realistic_options(seed=12345), n_frames)
+    return setup_camera(frames, cal).calibration

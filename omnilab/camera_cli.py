@@ -1,0 +1,111 @@
+"""``omnilab camera setup|check``: set up a new camera from a few frames, and check the result.
+
+- ``omnilab camera setup FRAMES... --calibration CAL --out NEW_CAL``: the rim (fitted on the
+  frames' median; works when the mirror disc overflows the frame), then the centre and the outer
+  radius, then the self-mask (pixels that stay put while the robot moves or turns), then the
+  inner radius; writes NEW_CAL with the mask embedded (and NEW_CAL's stem + ``_mask.png`` to look
+  at) and prints what it found. Take 8-16 frames at different places and headings.
+- ``omnilab camera check NEW_CAL FRAMES... [--out-dir DIR]``: runs the vision stage on each
+  frame, writes DIR/<frame>_check.png (mask, scan lines, hits: :mod:`omnilab.camera_check`) and
+  prints per frame how many lines are usable and how many blocked. Exit status 1 if a frame is
+  unhealthy.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from omnilab.calibration import Calibration
+from omnilab.params import ParamsError
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``camera setup`` and ``camera check`` to the ``omnilab`` parser's subcommands."""
+    p = subparsers.add_parser("camera", help="set up a new camera (rim, centre, self-mask) and check it",
+                              description="Set up a new camera from a few of its frames, and check it.")
+    sub = p.add_subparsers(dest="camera_command", required=True, metavar="ACTION")
+    s = sub.add_parser("setup", help="rim -> centre -> self-mask from frames; writes a new calibration",
+                       description="Find the mirror rim, the image centre and the robot's self-mask in FRAMES "
+                                   "(8-16 frames taken while the robot moves and turns) and write NEW_CAL.")
+    s.add_argument("frames", nargs="+", type=Path, metavar="FRAMES", help="image files of the new camera")
+    s.add_argument("--calibration", type=Path, required=True, metavar="CAL",
+                   help="the calibration so far (mirror, focal length, front angle; image size of the frames)")
+    s.add_argument("--out", type=Path, required=True, metavar="NEW_CAL", help="new calibration (.json or .yaml)")
+    s.set_defaults(camera_handler=cmd_setup)
+    c = sub.add_parser("check", help="draw scan lines, mask and hits per frame; print usable/blocked lines",
+                       description="Run the vision stage with NEW_CAL on each frame; write a PNG per frame "
+                                   "and print how many scan lines are usable and blocked.")
+    c.add_argument("calibration", type=Path, metavar="NEW_CAL", help="calibration to check")
+    c.add_argument("frames", nargs="+", type=Path, metavar="FRAMES", help="image files")
+    c.add_argument("--out-dir", type=Path, default=Path("camera_check"), metavar="DIR",
+                   help="where the PNGs go (default %(default)s)")
+    c.set_defaults(camera_handler=cmd_check)
+
+
+def read_frames(paths: list[Path]) -> list[np.ndarray]:
+    """The images at ``paths`` as BGR arrays, or ``SystemExit`` naming the file that failed."""
+    out = []
+    for p in paths:
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if img is None:
+            raise SystemExit(f"omnilab camera: cannot read image {p}")
+        out.append(img)
+    return out
+
+
+def _load_cal(path: Path) -> Calibration:
+    try:
+        return Calibration.load(path)
+    except ParamsError as exc:
+        raise SystemExit(f"omnilab camera: {exc}") from None
+
+
+def cmd_setup(args: argparse.Namespace) -> int:
+    from omnilab.selfmask import setup_camera
+    from omnilab.vision import Vision
+
+    cal = _load_cal(args.calibration)
+    frames = read_frames(args.frames)
+    try:
+        setup = setup_camera(frames, cal)
+    except ValueError as exc:
+        raise SystemExit(f"omnilab camera setup: {exc}") from None
+    setup.calibration.save(args.out)
+    mask_png = args.out.with_name(args.out.stem + "_mask.png")
+    cv2.imwrite(str(mask_png), setup.mask.astype(np.uint8) * 255)
+    geom = Vision(setup.calibration).geometry
+    print(f"{len(frames)} frames; {setup.summary()}")
+    print(f"scan lines usable: {geom.usable_count}/{geom.lines.n}"
+          + (f"; WARNING: {geom.coverage_problem}" if geom.coverage_problem else ""))
+    print(f"wrote {args.out} (self-mask embedded) and {mask_png}")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from omnilab.camera_check import check_counts, check_overlay
+    from omnilab.vision import Vision
+
+    cal = _load_cal(args.calibration)
+    try:
+        vision = Vision(cal)
+    except ValueError as exc:
+        raise SystemExit(f"omnilab camera check: {exc}") from None
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    bad = 0
+    for path, img in zip(args.frames, read_frames(args.frames)):
+        try:
+            res = vision.process(img)
+        except ValueError as exc:
+            print(f"{path}: {exc}")
+            bad += 1
+            continue
+        counts = check_counts(res)
+        out = args.out_dir / f"{path.stem}_check.png"
+        cv2.imwrite(str(out), check_overlay(img, res))
+        print(f"{path}: {counts.line()} -> {out}")
+        bad += not counts.ok
+    return 1 if bad else 0

@@ -1,0 +1,278 @@
+"""The robot's own pixels: the self-mask in the calibration, the tools that make it (against the
+renderer's labels), scan lines that respect it (against analytic outlines and drawn scenes)."""
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from omnilab.calibration import Calibration, SelfMask, load_calibration
+from omnilab.params import ParamsError
+from omnilab.scan import Scan
+from omnilab.selfmask import edit_mask, iou, mask_from_frames, mask_from_polygons, setup_camera
+from omnilab.sim.camera_presets import realistic_calibration, realistic_options, setup_frames
+from omnilab.sim.render import Label, OmniCamera
+from omnilab.vision import Vision, VisionParams, process_frame
+
+CAL = load_calibration()
+CARPET_BGR = (50, 125, 46)
+BLACK_BGR = (25, 25, 25)
+
+
+def _carpet(cal: Calibration = CAL) -> np.ndarray:
+    img = np.full((cal.image_height, cal.image_width, 3), CARPET_BGR, np.uint8)
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    img[np.hypot(u - cal.cx, v - cal.cy) > cal.outer_radius_px] = (8, 8, 8)  # outside the mirror
+    return img
+
+
+def _floor_sector(img, cal, d0, d1, a0, a1, colour=BLACK_BGR):
+    a = np.linspace(a0, a1, 200)
+    pts = np.concatenate([np.column_stack([d0 * np.cos(a), d0 * np.sin(a)]),
+                          np.column_stack([d1 * np.cos(a[::-1]), d1 * np.sin(a[::-1])])])
+    px = cal.floor_to_pixel(pts)
+    cv2.fillPoly(img, [np.rint(px * 16).astype(np.int32)], colour, lineType=cv2.LINE_8, shift=4)
+
+
+def _ellipse_mask(cal, centre, axes, angle):
+    """An ellipse as a mask and its analytic boundary (a function of the image angle -> radius
+    from the image centre where a ray leaves the ellipse)."""
+    m = np.zeros(cal.shape, np.uint8)
+    cv2.ellipse(m, (int(round(centre[0] * 16)), int(round(centre[1] * 16))),
+                (int(round(axes[0] * 16)), int(round(axes[1] * 16))), np.degrees(angle), 0, 360, 1, -1,
+                lineType=cv2.LINE_8, shift=4)
+    ca, sa = np.cos(angle), np.sin(angle)
+
+    def exit_radius(psi):
+        # ray p = c0 + t d from the image centre c0, ellipse ((R^T (p - c)) / axes)^2 = 1
+        d = np.stack([np.cos(psi), np.sin(psi)], -1)
+        o = np.array([cal.cx - centre[0], cal.cy - centre[1]])
+        rot = np.array([[ca, sa], [-sa, ca]])
+        dl, ol = d @ rot.T, rot @ o
+        a = (dl[:, 0] / axes[0]) ** 2 + (dl[:, 1] / axes[1]) ** 2
+        b = 2 * (dl[:, 0] * ol[0] / axes[0] ** 2 + dl[:, 1] * ol[1] / axes[1] ** 2)
+        c = (ol[0] / axes[0]) ** 2 + (ol[1] / axes[1]) ** 2 - 1
+        return (-b + np.sqrt(b * b - 4 * a * c)) / (2 * a)
+
+    return m.astype(bool), exit_radius
+
+
+# -- the mask in the calibration ----------------------------------------------------------------
+
+def test_mask_round_trips_through_the_calibration_file(tmp_path) -> None:
+    m = np.zeros(CAL.shape, bool)
+    m[200:260, 280:330] = True
+    cal = CAL.with_self_mask(m)
+    path = cal.save(tmp_path / "cal.json")
+    back = Calibration.load(path)
+    assert back == cal
+    np.testing.assert_array_equal(back.self_mask.array(), m)
+    assert back.self_mask.version == 1
+    # a file without the field still loads (no mask) and old files stay valid
+    data = cal.to_dict()
+    del data["self_mask"]
+    assert Calibration.from_dict(data).self_mask is None
+
+
+def test_wrong_size_damaged_and_unknown_version_masks_are_refused(tmp_path) -> None:
+    small = SelfMask.from_array(np.zeros((480, 640), bool))
+    with pytest.raises(ParamsError, match="self_mask is 640x480 px but the calibration is for 659x493"):
+        CAL.with_self_mask(small)
+    d = CAL.with_self_mask(np.eye(493, 659, dtype=bool)).to_dict()
+    bad = dict(d, self_mask=dict(d["self_mask"], sha256="0" * 64))
+    with pytest.raises(ParamsError, match="sha256 does not match"):
+        Calibration.from_dict(bad)
+    with pytest.raises(ParamsError, match="version 2 is not supported"):
+        Calibration.from_dict(dict(d, self_mask=dict(d["self_mask"], version=2)))
+    with pytest.raises(ParamsError, match="not valid base64|not a single-channel PNG"):
+        Calibration.from_dict(dict(d, self_mask=dict(d["self_mask"], png="@@@")))
+
+
+def test_calibrations_that_see_no_floor_are_refused_with_a_clear_message() -> None:
+    # horizon inside the body: refused when built or loaded
+    with pytest.raises(ParamsError, match="sees no floor: the horizon"):
+        Calibration(f_px=60.0)
+    with pytest.raises(ParamsError, match="sees no floor"):
+        Calibration.from_dict(CAL.to_dict() | {"inner_radius_px": 215.0, "outer_radius_px": 230.0})
+    # max_range's image radius inside the body: refused by the vision stage, not an IndexError
+    cal = CAL.replace(inner_radius_px=float(CAL.radius_for_floor_distance(1.0)) + 1.0)
+    with pytest.raises(ValueError, match="no floor within max_range 1 m"):
+        Vision(cal, VisionParams(max_range=1.0))
+
+
+# -- making a mask -------------------------------------------------------------------------------
+
+def test_mask_from_moving_frames_matches_the_renderers_body_labels() -> None:
+    """Twelve frames of the realistic camera at different places and headings: the pixels that
+    stay put are the robot's own; compared with the renderer's BODY and MOUNT labels."""
+    cal = realistic_calibration()
+    frames = setup_frames(cal, realistic_options(seed=3), n_frames=12, layout_seed=4)
+    truth = OmniCamera(cal, __import__("omnilab.sim.field", fromlist=["x"]).generate_layout(4),
+                       realistic_options(seed=3)).robot_mask()
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    disc = np.hypot(u - cal.cx, v - cal.cy) <= cal.outer_radius_px
+    mask = mask_from_frames(frames, cal)
+    assert iou(mask, truth & disc) >= 0.95
+
+
+def test_setup_finds_rim_centre_and_mask_when_the_disc_overflows_the_frame() -> None:
+    cal = realistic_calibration()
+    h = cal.image_height
+    assert cal.cy - cal.outer_radius_px < 0 and cal.cy + cal.outer_radius_px > h  # overflows
+    frames = setup_frames(cal, realistic_options(seed=5), n_frames=12, layout_seed=6)
+    setup = setup_camera(frames, load_calibration())  # start from the wrong centre and radii
+    new = setup.calibration
+    assert abs(new.cx - cal.cx) < 1.0 and abs(new.cy - cal.cy) < 1.0
+    assert abs(setup.rim[2] - cal.outer_radius_px) < 1.5
+    labels = OmniCamera(cal, __import__("omnilab.sim.field", fromlist=["x"]).generate_layout(6),
+                        realistic_options(seed=5)).render(
+        __import__("omnilab.geometry", fromlist=["Pose2"]).Pose2(0.0, 0.0, 0.0)).labels
+    robot = np.isin(labels, (Label.BODY, Label.MOUNT))
+    v, u = np.mgrid[0:h, 0 : cal.image_width]
+    disc = np.hypot(u - new.cx, v - new.cy) <= new.outer_radius_px
+    assert iou(new.self_mask.array(), robot & disc) >= 0.95
+    # every scan line of the new camera starts inside the body: inner radius below the body's edge
+    assert new.inner_radius_px < 40
+
+
+def test_polygons_and_edits() -> None:
+    square = np.array([[10.0, 10.0], [20.0, 10.0], [20.0, 20.0], [10.0, 20.0]])
+    m = mask_from_polygons((40, 40), [square], [(np.array([[0.0, 30.0], [39.0, 30.0]]), 3.0)])
+    assert m[15, 15] and not m[5, 5]
+    assert m[29:32, 20].all() and not m[27, 20] and not m[33, 20]  # a 3 px wide strut
+    assert 90 <= m[5:25, 5:25].sum() <= 140  # the square: ~11 x 11 px
+    e = edit_mask(m, add=[np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]])], remove=[square])
+    assert e[1, 4] and not e[15, 15] and e[30, 20]
+    with pytest.raises(ValueError, match="polygon needs"):
+        mask_from_polygons((40, 40), [np.zeros((2, 2))])
+
+
+# -- scan lines that respect the mask ------------------------------------------------------------
+
+def test_start_radius_per_line_is_where_the_body_outline_ends() -> None:
+    """An off-centre elliptical body, larger than inner_radius_px on one side: each line starts
+    where the ray leaves the ellipse (analytic), to a pixel."""
+    centre, axes, tilt = (CAL.cx + 9.0, CAL.cy - 5.0), (70.0, 48.0), 0.4
+    m, exit_radius = _ellipse_mask(CAL, centre, axes, tilt)
+    cal = CAL.replace(inner_radius_px=20.0).with_self_mask(m)
+    geom = Vision(cal, VisionParams(mask_margin_px=0)).geometry
+    psi = cal.image_angle(geom.lines.angles)
+    expect = exit_radius(psi)
+    assert np.all(np.abs(geom.start_radius_px - expect) < 1.3), np.abs(geom.start_radius_px - expect).max()
+    assert np.all(geom.line_usable) and geom.coverage_problem == ""
+    np.testing.assert_allclose(geom.start_distance, cal.floor_distance(geom.start_radius_px), rtol=0.03)
+
+
+def test_start_radii_follow_the_rendered_body_labels() -> None:
+    """The realistic camera's own body labels as the mask: each line's start radius is where a
+    fine march along the line's ray leaves the labelled body (an independent dense sampling)."""
+    cal = realistic_calibration()
+    cam = OmniCamera(cal, __import__("omnilab.sim.field", fromlist=["x"]).generate_layout(1), realistic_options(seed=1))
+    body = cam.robot_mask()
+    vcal = cal.with_self_mask(body)
+    geom = Vision(vcal, VisionParams(mask_margin_px=0)).geometry
+    psi = vcal.image_angle(geom.lines.angles)
+    r = np.arange(cal.inner_radius_px, 200.0, 0.05)
+    u = np.rint(cal.cx + np.cos(psi)[:, None] * r).astype(int)
+    v = np.rint(cal.cy + np.sin(psi)[:, None] * r).astype(int)
+    on = body[v, u]
+    first_off = np.argmax(~on, axis=1)
+    expect = r[first_off]
+    ok = geom.line_usable
+    assert ok.sum() >= 110
+    assert np.median(np.abs(geom.start_radius_px[ok] - expect[ok])) < 0.6
+    assert np.all(np.abs(geom.start_radius_px[ok] - expect[ok]) < 1.5)
+
+
+def test_a_strut_crossed_by_a_line_still_reports_the_obstacle_behind_it() -> None:
+    cal = CAL
+    img = _carpet(cal)
+    _floor_sector(img, cal, 1.5, 2.3, -0.3, 0.3)  # a box straight ahead at 1.5 m
+    # a dark strut: a straight band across the image in front, between the robot and the box
+    p0, p1 = cal.floor_to_pixel([[1.0, -1.2], [1.0, 1.2]])
+    cv2.line(img, tuple(np.int32(p0)), tuple(np.int32(p1)), BLACK_BGR, 4)
+    strut = np.zeros(cal.shape, np.uint8)
+    cv2.line(strut, tuple(np.int32(p0)), tuple(np.int32(p1)), 1, 4)
+    params = VisionParams(min_blob_px=20)
+    blind = process_frame(img, cal, params).scan
+    front = np.abs(blind.angles) < 0.2
+    assert np.all(blind.ranges[front] < 1.2)  # without a mask: stopped by the strut
+    masked = process_frame(img, cal.with_self_mask(strut.astype(bool)), params).scan
+    assert np.all(np.abs(masked.ranges[front] - 1.5) < 0.05), masked.ranges[front]
+    assert masked.all_usable
+    # lines that see nothing behind the strut see nothing (not the strut)
+    side = (np.abs(masked.angles) > 0.45) & (np.abs(masked.angles) < 0.8)
+    assert np.all(np.isinf(masked.ranges[side]))
+
+
+def test_an_obstacle_hidden_under_a_strut_is_reported_where_the_hidden_stretch_begins() -> None:
+    cal = CAL
+    img = _carpet(cal)
+    _floor_sector(img, cal, 1.0, 2.0, -0.3, 0.3)  # its near edge at 1.0 m lies under the cable
+    y = np.linspace(-1.2, 1.2, 100)
+    curve = np.rint(cal.floor_to_pixel(np.column_stack([np.full_like(y, 1.0), y])) * 16).astype(np.int32)
+    strut = np.zeros(cal.shape, np.uint8)
+    cv2.polylines(strut, [curve], False, 1, 6, lineType=cv2.LINE_8, shift=4)  # a cable along x = 1 m
+    img[strut.astype(bool)] = BLACK_BGR
+    scan = process_frame(img, cal.with_self_mask(strut.astype(bool)), VisionParams(min_blob_px=20, mask_margin_px=0)).scan
+    front = np.abs(scan.angles) < 0.2
+    res = cal.floor_resolution(1.0)
+    assert np.all(scan.ranges[front] <= 1.0 + res)  # never beyond the true edge
+    assert np.all(scan.ranges[front] >= 1.0 - 5 * res)  # at most the strut's width nearer
+
+
+def test_lines_along_the_rod_are_unusable_never_blocked_and_wide_gaps_flag_the_frame() -> None:
+    cal = CAL.replace(inner_radius_px=20.0)
+    rod = np.zeros(cal.shape, np.uint8)
+    end = np.array([cal.cx, cal.cy]) + 240 * np.array([np.cos(cal.image_angle(0.0)), np.sin(cal.image_angle(0.0))])
+    cv2.line(rod, (int(cal.cx), int(cal.cy)), tuple(np.int32(end)), 1, 5)
+    disc = np.zeros(cal.shape, np.uint8)
+    cv2.circle(disc, (int(cal.cx), int(cal.cy)), 45, 1, -1)
+    mask = (rod | disc).astype(bool)
+    img = _carpet(cal)
+    img[rod.astype(bool)] = BLACK_BGR
+    img[disc.astype(bool)] = BLACK_BGR
+    res = process_frame(img, cal.with_self_mask(mask), VisionParams(min_blob_px=20))
+    assert res.ok, res.problem
+    sc = res.scan
+    assert not sc.usable[0] and sc.usable.sum() >= sc.n - 3
+    assert np.all(np.isinf(sc.ranges))  # nothing blocked, not even along the rod
+    # a quarter of the view hidden: the frame is flagged and not driven on
+    wedge = np.zeros(cal.shape, np.uint8)
+    cv2.ellipse(wedge, (int(cal.cx), int(cal.cy)), (260, 260), 0, 80, 170, 1, -1)
+    res2 = process_frame(_carpet(cal), cal.with_self_mask(mask | wedge.astype(bool)), VisionParams(min_blob_px=20))
+    assert not res2.ok and "without usable floor" in res2.problem
+
+
+def test_planners_see_unusable_lines_as_no_freer_than_their_neighbours() -> None:
+    ranges = np.full(12, np.inf)
+    ranges[[2, 5]] = [1.0, 2.0]
+    usable = np.ones(12, bool)
+    usable[[3, 4, 11]] = False
+    sc = Scan(angles=np.arange(12) * np.pi / 6 - np.pi, ranges=ranges, boundary=np.full(12, np.inf), usable=usable)
+    p = sc.for_planning()
+    assert p.all_usable
+    np.testing.assert_array_equal(p.ranges[[3, 4]], [1.0, 1.0])  # nearer of lines 2 and 5
+    assert np.isinf(p.ranges[11])  # neighbours 10 and 0 see nothing
+    full = Scan.from_ranges(ranges)
+    assert full.for_planning() is full  # all usable: unchanged
+    with pytest.raises(ValueError, match="usable"):
+        Scan(angles=sc.angles, ranges=ranges, boundary=ranges, usable=np.ones(5, bool))
+
+
+def test_masked_pixels_are_never_obstacles_on_realistic_frames() -> None:
+    """Realistic frames of an empty field: no line is blocked by the body, the rod or the struts."""
+    from omnilab.sim.field import Layout, generate_layout
+
+    cal = realistic_calibration()
+    empty = dataclasses.replace(generate_layout(0), centers=np.zeros((0, 2)), yaw=np.zeros(0))
+    assert isinstance(empty, Layout)
+    cam = OmniCamera(cal, empty, realistic_options(seed=2))
+    vis = Vision(cal.with_self_mask(cam.robot_mask()), VisionParams(stop_at_boundary=True))
+    from omnilab.geometry import Pose2
+
+    for k, pose in enumerate([Pose2(-1.0, 0.0, 0.0), Pose2(0.5, 0.4, 2.0), Pose2(1.2, -0.5, -1.0)]):
+        res = vis.process(cam.render(pose, time=float(k)).image)
+        assert res.ok, res.problem
+        assert np.all(np.isinf(res.scan.ranges)), np.flatnonzero(np.isfinite(res.scan.ranges))
