@@ -18,6 +18,7 @@ what the vision stage is given is that calibration with a self-mask made from fr
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 from omnilab.calibration import Calibration, load_calibration
 from omnilab.sim.render import RenderOptions
@@ -82,10 +83,12 @@ def setup_frames(cal: Calibration, options: RenderOptions, n_frames: int = 12, l
     return out
 
 
+@functools.lru_cache(maxsize=4)
 def realistic_vision_calibration(base: Calibration | None = None, n_frames: int = 12) -> Calibration:
     """What a user's ``omnilab camera setup`` gives for the realistic camera: the rim, centre
     and self-mask found from ``n_frames`` setup frames (:func:`setup_frames`), starting from
-    ``base`` (default: the bundled calibration, whose centre and radii are wrong for it)."""
+    ``base`` (default: the bundled calibration, whose centre and radii are wrong for it).
+    Cached: computed once per process."""
     from omnilab.selfmask import setup_camera
 
     cal = base or load_calibration()

@@ -77,6 +77,7 @@ class TrialParams(Params):
     image_noise: float = 0.0  # grey levels, std of pixel noise (camera mode)
     blur_sigma: float = 0.0  # px, Gaussian blur of the rendered image (camera mode)
     lighting: float = 0.0  # 1, relative amplitude of uneven lighting (camera mode)
+    camera_preset: Literal["clean", "realistic"] = "clean"  # synthetic camera (omnilab.sim.camera_presets)
     physics_dt: float = 0.01  # s, the simulator's fixed step (0.005..0.01)
     localisation: Literal["true", "odometry"] = "true"  # where the robot believes it is (goal direction)
     odometry_count_noise: float = 0.0  # counts, std of encoder count noise per control period
@@ -91,6 +92,8 @@ class TrialParams(Params):
             check_positive(name, getattr(self, name))
         if self.cruise_speed is not None:
             check_positive("cruise_speed", self.cruise_speed)
+        if self.camera_preset not in ("clean", "realistic"):
+            raise ParamsError(f"camera_preset must be 'clean' or 'realistic', got {self.camera_preset!r}")
         if self.localisation not in ("true", "odometry"):
             raise ParamsError(f"localisation must be 'true' or 'odometry', got {self.localisation!r}")
         for name in ("latency", "range_noise", "image_noise", "blur_sigma", "stall_time", "stall_distance",
@@ -215,10 +218,19 @@ def with_speed(p: Params, speed: float) -> Params:
 
 
 def _vision_stage(params: TrialParams, true_cal: Calibration) -> Any:
+    from omnilab.health import HealthParams
     from omnilab.vision import Vision, VisionParams
 
-    return Vision(params.calibration or true_cal,
-                  VisionParams(n_lines=params.n_lines, max_range=params.max_range))
+    vp = VisionParams(n_lines=params.n_lines, max_range=params.max_range)
+    if params.camera_preset == "realistic":
+        # what `omnilab camera setup` makes of the realistic camera (rim, centre, self-mask)
+        from omnilab.sim.camera_presets import realistic_vision_calibration
+
+        cal = params.calibration or realistic_vision_calibration(params.camera_calibration)
+        return Vision(cal, vp.replace(stop_at_boundary=True))
+    if params.image_noise == 0:  # a noiseless synthetic camera repeats its frame while the robot stands
+        vp = vp.replace(health=HealthParams(frozen_frames=0))
+    return Vision(params.calibration or true_cal, vp)
 
 
 class _FrameSource:
@@ -236,6 +248,11 @@ class _FrameSource:
             self.true_cal = params.camera_calibration or load_calibration()
             options = RenderOptions(noise_std=params.image_noise, blur_sigma=params.blur_sigma,
                                     lighting=params.lighting, seed=seeds[2])
+            if params.camera_preset == "realistic":
+                from omnilab.sim.camera_presets import realistic_calibration, realistic_options
+
+                self.true_cal = realistic_calibration(params.camera_calibration)
+                options = realistic_options(seed=seeds[2])
             self.camera = OmniCamera(self.true_cal, layout, options, n_lines=params.n_lines,
                                      max_range=params.max_range)
         elif params.range_noise > 0 or params.dropout > 0:
@@ -247,7 +264,8 @@ class _FrameSource:
 
     def capture(self, world: Any) -> Any:
         if self.camera is not None:
-            return self.camera.render(world.pose, world.time, self.rng).image
+            return self.camera.render(world.pose, world.time, self.rng,
+                                      velocity_robot=np.asarray(world.velocity_robot, dtype=float)).image
         if self.sensor is not None:
             return self.sensor.measure(world, self.rng)
         return world.scan(self.params.n_lines, self.params.max_range)
