@@ -211,16 +211,19 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=4)
     ap.add_argument("--min-hit-run", type=int, default=1, help="VisionParams.min_hit_run (1: first pixel)")
     ap.add_argument("--method", default="hsv", choices=("hsv", "adaptive_grey"), help="obstacle_method")
-    ap.add_argument("--exposure", default="fixed", choices=("fixed", "floor"), help="VisionParams.exposure")
+    ap.add_argument("--exposure", default="fixed", choices=("fixed", "floor", "radial"), help="VisionParams.exposure")
+    ap.add_argument("--floor-reference", type=float, default=VisionParams().floor_reference,
+                    help="VisionParams.floor_reference (floor/radial exposure)")
     ap.add_argument("--v-max", type=int, default=VisionParams().v_max, help="VisionParams.v_max")
     ap.add_argument("--mask-margin", type=int, default=VisionParams().mask_margin_px, help="VisionParams.mask_margin_px")
     ap.add_argument("--presets", default="clean,degraded,realistic", help="comma-separated: clean, degraded, realistic")
     args = ap.parse_args()
     t0 = time.perf_counter()
     params = VisionParams(min_hit_run=args.min_hit_run, obstacle_method=args.method, exposure=args.exposure,
-                          mask_margin_px=args.mask_margin, v_max=args.v_max)
+                          mask_margin_px=args.mask_margin, v_max=args.v_max, floor_reference=args.floor_reference)
     print(f"VisionParams: min_hit_run={params.min_hit_run}, obstacle_method={params.obstacle_method}, "
-          f"exposure={params.exposure}, mask_margin_px={params.mask_margin_px}, v_max={params.v_max}")
+          f"exposure={params.exposure}, mask_margin_px={params.mask_margin_px}, v_max={params.v_max}, "
+          f"floor_reference={params.floor_reference}")
     heads = []
     presets = [p.strip() for p in args.presets.split(",") if p.strip()]
     for name in presets:

@@ -27,7 +27,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Add ``camera setup`` and ``camera check`` to the ``omnilab`` parser's subcommands."""
     p = subparsers.add_parser("camera", help="set up a new camera (rim, centre, self-mask) and check it",
                               description="Set up a new camera from a few of its frames, and check it.")
-    sub = p.add_subparsers(dest="camera_command", required=True, metavar="ACTION")
+    sub = p.add_subparsers(dest="camera_command", required=True, metavar="ACTION", help="setup or check")
     s = sub.add_parser("setup", help="rim -> centre -> self-mask from frames; writes a new calibration",
                        description="Find the mirror rim, the image centre and the robot's self-mask in FRAMES "
                                    "(8-16 frames taken while the robot moves and turns) and write NEW_CAL.")

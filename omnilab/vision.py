@@ -94,9 +94,12 @@ class VisionParams(Params):
     max_start_range: float = 0.8  # m, a line whose body ends farther out than this is unusable
     min_free_fraction: float = 0.5  # 0-1, a line with less of its pixels free of the robot is unusable
     max_blind_gap_deg: float = 15.0  # deg, unusable lines side by side spanning more: frame flagged
-    exposure: Literal["fixed", "floor"] = "fixed"  # black threshold fixed, or scaled by the floor's brightness
+    exposure: Literal["fixed", "floor", "radial"] = "fixed"  # black level: fixed, or scaled by the floor's brightness (whole frame, or per ring of radius)
     floor_reference: float = 125.0  # grey level, floor brightness v_max is meant for ("floor" exposure)
     floor_percentile: float = 75.0  # %, the frame's floor brightness: this percentile of V on the free lines
+    exposure_scale_min: float = 0.8  # 1, the black level is scaled by at least this ...
+    exposure_scale_max: float = 1.5  # 1, ... and at most this (a box filling a ring cannot drop it to nothing)
+    exposure_rings: int = 10  # rings of equal width in radius, "radial" exposure
     stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
     behind_mount: Literal["nearest", "seen"] = "nearest"  # a hit just past the mount: where it hides from, or as seen
     health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
@@ -128,8 +131,12 @@ class VisionParams(Params):
         check_positive("max_start_range", self.max_start_range)
         check_range("min_free_fraction", self.min_free_fraction, 0.0, 1.0)
         check_range("max_blind_gap_deg", self.max_blind_gap_deg, 0.0, 360.0)
-        if self.exposure not in ("fixed", "floor"):
-            raise ParamsError(f"exposure must be 'fixed' or 'floor', got {self.exposure!r}")
+        if self.exposure not in ("fixed", "floor", "radial"):
+            raise ParamsError(f"exposure must be 'fixed', 'floor' or 'radial', got {self.exposure!r}")
+        check_range("exposure_scale_min", self.exposure_scale_min, 0.1, 1.0)
+        check_range("exposure_scale_max", self.exposure_scale_max, 1.0, 4.0)
+        if isinstance(self.exposure_rings, bool) or not isinstance(self.exposure_rings, int) or not 1 <= self.exposure_rings <= 64:
+            raise ParamsError(f"exposure_rings must be an integer in [1, 64], got {self.exposure_rings!r}")
         check_range("floor_reference", self.floor_reference, 1.0, 255.0)
         check_range("floor_percentile", self.floor_percentile, 1.0, 99.0)
         if self.behind_mount not in ("nearest", "seen"):
@@ -304,6 +311,8 @@ class VisionGeometry:
     hidden_distance: NDArray[np.float64]  # (N, S) m, the range a hit at each pixel is reported at
     coverage_problem: str  # "" or why no frame of this camera can be driven on
     has_mask: bool  # the calibration carries a self-mask
+    radius_roi: NDArray[np.float32]  # (h, w) px from the image centre (ROI)
+    free_radius: NDArray[np.float32]  # (F,) px, radius of each free scan-line pixel (line_free order)
 
     @property
     def usable_count(self) -> int:
@@ -486,12 +495,29 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     line_row, line_col = np.divmod(lines.index, c1 - c0)
     line_map = np.stack([line_col, line_row], axis=-1).astype(np.int16)
     robot_roi = robot.astype(np.uint8)
-    for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d):
+    radius_roi = rad.astype(np.float32)
+    free_radius = radius_roi.ravel()[lines.index[free]]
+    for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d,
+              radius_roi, free_radius):
         a.setflags(write=False)
     return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(region.sum()),
                           seed_index, seed_mask, lines, line_in_region, line_map, robot_roi, start,
                           start_r, start_d, free, free_frac, usable, hidden_d, problem,
-                          cal.self_mask is not None)
+                          cal.self_mask is not None, radius_roi, free_radius)
+
+
+@functools.lru_cache(maxsize=16)
+def _ring_tables(geom: VisionGeometry, rings: int) -> tuple[NDArray[np.uint8], NDArray[np.intp], float, float]:
+    """(ring index of each ROI pixel (h, w) uint8, ring of each free line pixel, r0, ring width)
+    for "radial" exposure: rings of equal width from the lines' innermost to outermost free pixel."""
+    fr = geom.free_radius
+    lo, hi = (float(fr.min()), float(fr.max()) + 1e-6) if fr.size else (0.0, 1.0)
+    width = (hi - lo) / rings
+    ring_roi = np.clip((geom.radius_roi - lo) / width, 0, rings - 1).astype(np.uint8)
+    ring_free = np.clip((fr - lo) / width, 0, rings - 1).astype(np.intp)
+    ring_roi.setflags(write=False)
+    ring_free.setflags(write=False)
+    return ring_roi, ring_free, lo, width
 
 
 def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
@@ -499,6 +525,24 @@ def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
     p = params
     return vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range, p.mask_margin_px,
                            p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg)
+
+
+def _radial_threshold(geom: VisionGeometry, p: VisionParams, v_free: NDArray[np.uint8]
+                      ) -> tuple[NDArray[np.uint8], int]:
+    """"radial" exposure: per ring of radius, the floor's brightness (``floor_percentile`` of V
+    on the ring's free scan-line pixels) scales ``v_max`` (within the exposure_scale limits);
+    rings with too few pixels take the whole frame's. Returns the (h, w) threshold image and the
+    middle ring's threshold (reported as the result's ``threshold``)."""
+    ring_roi, ring_free, _, _ = _ring_tables(geom, p.exposure_rings)
+    k = p.exposure_rings
+    hist = np.bincount(ring_free * 256 + v_free, minlength=k * 256).reshape(k, 256)
+    whole = floor_level(hist.sum(axis=0), p.floor_percentile)
+    levels = np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist])
+    scale = np.clip(levels / p.floor_reference, p.exposure_scale_min, p.exposure_scale_max)
+    thr = np.clip(np.rint(p.v_max * scale), 1, 254).astype(np.uint8)
+    lut = np.full(256, thr[-1], dtype=np.uint8)
+    lut[:k] = thr
+    return cv2.LUT(ring_roi, lut), int(thr[k // 2])
 
 
 def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
@@ -691,13 +735,21 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     health = check_pixels(v_line[geom.line_free], s_line[geom.line_free], contrast_of(image, p.health.contrast_step),
                           p.health)
     v_max = p.v_max
+    thr_roi = None
     if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
         hist = np.bincount(v_line[geom.line_free], minlength=256)
-        v_max = int(round(p.v_max * floor_level(hist, p.floor_percentile) / p.floor_reference))
+        scale = floor_level(hist, p.floor_percentile) / p.floor_reference
+        v_max = int(round(p.v_max * min(max(scale, p.exposure_scale_min), p.exposure_scale_max)))
         v_max = min(max(v_max, 1), 254)
+    elif p.exposure == "radial":  # ... ring by ring of radius (vignetting, a lamp on one side)
+        thr_roi, v_max = _radial_threshold(geom, p, v_line[geom.line_free])
 
     # Only the searched region is looked at: the robot (body, mount) and the rim are painted out.
-    if p.obstacle_method == "adaptive_grey":
+    if thr_roi is not None:
+        value = cv2.max(cv2.max(roi[..., 0], roi[..., 1]), roi[..., 2])
+        black = cv2.min(cv2.compare(value, thr_roi, cv2.CMP_LE), geom.annulus255) // 255
+        threshold = float(v_max)
+    elif p.obstacle_method == "adaptive_grey":
         black, threshold = obstacle_mask_grey(roi, p.grey_level, p.grey_offset, ann)
         black = cv2.bitwise_and(black, ann)
     elif p.s_max >= 255:  # the paper's V <= v_max alone: no HSV conversion needed

@@ -18,7 +18,8 @@ def _subparsers(parser):
 
 def test_every_option_of_every_command_has_help():
     subs = _subparsers(build_parser())
-    assert set(subs) == {"demo", "challenge", "table2", "sweep"}
+    assert set(subs) == {"demo", "challenge", "table2", "sweep", "camera"}
+    subs = dict(subs) | {f"camera {k}": v for k, v in _subparsers(subs["camera"]).items()}
     for name, sub in subs.items():
         for action in sub._actions:
             assert action.help, f"omnilab {name}: option {action.option_strings or action.dest} has no help"

@@ -1,0 +1,54 @@
+"""`omnilab camera setup|check` on image files of the realistic synthetic camera."""
+
+import cv2
+import numpy as np
+import pytest
+
+from omnilab.calibration import Calibration, load_calibration
+from omnilab.cli import main
+from omnilab.selfmask import iou
+from omnilab.sim.camera_presets import realistic_calibration, realistic_options, setup_frames
+from omnilab.sim.field import generate_layout
+from omnilab.sim.render import OmniCamera
+
+
+def test_setup_then_check_from_image_files(tmp_path, capsys) -> None:
+    truth = realistic_calibration()
+    frames = setup_frames(truth, realistic_options(seed=9), n_frames=10, layout_seed=8)
+    paths = []
+    for k, f in enumerate(frames):
+        p = tmp_path / f"frame_{k:02d}.png"
+        cv2.imwrite(str(p), f)
+        paths.append(str(p))
+    cal_path = tmp_path / "cal.json"
+    load_calibration().save(cal_path)
+    new_path = tmp_path / "new_cal.json"
+    assert main(["camera", "setup", *paths, "--calibration", str(cal_path), "--out", str(new_path)]) == 0
+    out = capsys.readouterr().out
+    assert "rim centre" in out and "scan lines usable" in out
+    new = Calibration.load(new_path)
+    assert abs(new.cx - truth.cx) < 1.0 and abs(new.cy - truth.cy) < 1.0
+    robot = OmniCamera(truth, generate_layout(8), realistic_options(seed=9)).robot_mask()
+    assert iou(new.self_mask.array(), robot) >= 0.93
+    assert (tmp_path / "new_cal_mask.png").is_file()
+    check_dir = tmp_path / "check"
+    assert main(["camera", "check", str(new_path), *paths[:2], "--out-dir", str(check_dir)]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.strip()]
+    assert len(lines) == 2 and all("usable 11" in ln and "blocked" in ln and "; ok" in ln for ln in lines)
+    for k in range(2):
+        img = cv2.imread(str(check_dir / f"frame_{k:02d}_check.png"))
+        assert img is not None and img.shape == frames[0].shape
+        assert np.abs(img.astype(int) - frames[k]).max() > 100  # something was drawn
+
+
+def test_check_refuses_a_wrong_size_frame_and_a_missing_file(tmp_path, capsys) -> None:
+    cal_path = tmp_path / "cal.json"
+    load_calibration().save(cal_path)
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((480, 640, 3), np.uint8))
+    assert main(["camera", "check", str(cal_path), str(small), "--out-dir", str(tmp_path / "c")]) == 1
+    assert "calibration is for 659x493" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="cannot read image"):
+        main(["camera", "check", str(cal_path), str(tmp_path / "nope.png")])
+    with pytest.raises(SystemExit, match="at least 3 frames"):
+        main(["camera", "setup", str(small), "--calibration", str(cal_path), "--out", str(tmp_path / "n.json")])
