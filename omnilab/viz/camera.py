@@ -41,6 +41,7 @@ def label_classes() -> tuple[tuple[int, str, tuple[int, int, int]], ...]:
         Label.BOUNDARY: PALETTE.red, Label.OBSTACLE: (255, 0, 255), Label.GOAL_BLUE: PALETTE.blue,
         Label.GOAL_YELLOW: PALETTE.yellow, Label.BODY: PALETTE.robot,
         Label.BACKGROUND: PALETTE.background, Label.MARKER: MARKER_RGB,
+        Label.MOUNT: (90, 60, 160), Label.CLUTTER: (120, 80, 40),
     }
     return tuple((int(lab), lab.name.lower().replace("_", " "), colours[lab]) for lab in Label)
 
