@@ -38,12 +38,14 @@ from omnilab.sim.camera_presets import (
     realistic_calibration,
     realistic_options,
     realistic_vision_calibration,
+    realistic_vision_params,
 )
 from omnilab.sim.field import exact_ranges, generate_layout
 from omnilab.sim.render import OmniCamera, RenderOptions
 from omnilab.vision import Vision, VisionParams
 
 BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 4.0))
+FIXED_REALISTIC = False  # set by --realistic-fixed: the realistic camera with the fixed black level
 DEGRADED = RenderOptions(noise_std=8.0, blur_sigma=1.0, lighting=0.4)
 
 
@@ -89,7 +91,10 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
     if options == "realistic":
         true_cal = realistic_calibration(cal)
         cal = realistic_vision_calibration(cal)
-        params = params.replace(stop_at_boundary=True)
+        if params.exposure == "fixed" and not FIXED_REALISTIC:
+            params = realistic_vision_params(params)  # the preset's own choice (floor exposure)
+        else:
+            params = params.replace(stop_at_boundary=True)
     vision = Vision(cal, params)
     rng = np.random.default_rng(seed)
     err, true, graze_hit, crossed = [], [], [], []
@@ -217,7 +222,11 @@ def main() -> None:
     ap.add_argument("--v-max", type=int, default=VisionParams().v_max, help="VisionParams.v_max")
     ap.add_argument("--mask-margin", type=int, default=VisionParams().mask_margin_px, help="VisionParams.mask_margin_px")
     ap.add_argument("--presets", default="clean,degraded,realistic", help="comma-separated: clean, degraded, realistic")
+    ap.add_argument("--realistic-fixed", action="store_true",
+                    help="realistic preset with the fixed black level instead of its floor exposure")
     args = ap.parse_args()
+    global FIXED_REALISTIC
+    FIXED_REALISTIC = args.realistic_fixed
     t0 = time.perf_counter()
     params = VisionParams(min_hit_run=args.min_hit_run, obstacle_method=args.method, exposure=args.exposure,
                           mask_margin_px=args.mask_margin, v_max=args.v_max, floor_reference=args.floor_reference)

@@ -102,6 +102,7 @@ class VisionParams(Params):
     exposure_rings: int = 10  # rings of equal width in radius, "radial" exposure
     stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
     behind_mount: Literal["nearest", "seen"] = "nearest"  # a hit just past the mount: where it hides from, or as seen
+    body_range: float = 0.22  # m, the robot's own reach: a hit where the body's image ends is reported here
     health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
 
     def __post_init__(self) -> None:
@@ -139,6 +140,7 @@ class VisionParams(Params):
             raise ParamsError(f"exposure_rings must be an integer in [1, 64], got {self.exposure_rings!r}")
         check_range("floor_reference", self.floor_reference, 1.0, 255.0)
         check_range("floor_percentile", self.floor_percentile, 1.0, 99.0)
+        check_positive("body_range", self.body_range)
         if self.behind_mount not in ("nearest", "seen"):
             raise ParamsError(f"behind_mount must be 'nearest' or 'seen', got {self.behind_mount!r}")
         if not isinstance(self.stop_at_boundary, bool):
@@ -285,7 +287,9 @@ class VisionGeometry:
     hit may be found on (past the start, in the region: mount pixels further out are skipped,
     the line carries on past a strut). ``hidden_distance`` is the distance a hit just past a
     strut or the rod is reported at: where the hidden stretch began (the obstacle may start
-    anywhere under the mount; the nearest possible is reported). A line is ``line_usable`` when
+    anywhere under the mount; the nearest possible is reported); a hit on a line's very first
+    pixel past the body is reported at ``body_range``: the obstacle may reach in under the
+    body's image (with a self-mask only). A line is ``line_usable`` when
     its body ends within ``max_start_range`` and at least ``min_free_fraction`` of its pixels
     out to ``max_range`` are free; ``coverage_problem`` is non-empty when unusable lines side by
     side span more than ``max_blind_gap_deg`` (every frame is then flagged).
@@ -426,7 +430,7 @@ def _runs_longest_circular(flags: NDArray[np.bool_]) -> tuple[int, int]:
 def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float = 0.25,
                     seed_radius_px: float = 0.0, max_range: float = np.inf, mask_margin_px: int = 2,
                     max_start_range: float = 0.8, min_free_fraction: float = 0.5,
-                    max_blind_gap_deg: float = 15.0) -> VisionGeometry:
+                    max_blind_gap_deg: float = 15.0, body_range: float = 0.22) -> VisionGeometry:
     """Per-calibration tables for the per-frame path (cached per calibration, mask included).
 
     Raises ``ValueError`` when the calibration cannot see floor within ``max_range``."""
@@ -483,6 +487,11 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     src = np.where(prev_hidden & (last_begin >= 0), np.roll(last_begin, 1, axis=1), s_idx[None, :])
     src = np.where(src < 0, s_idx[None, :], src)
     hidden_d = np.take_along_axis(lines.distance, src, axis=1)
+    if cal.self_mask is not None:
+        # An obstacle already there where the body's image ends may reach in under it, up to the
+        # robot itself: reported at body_range (or the calibration's inner radius, if farther).
+        near = max(body_range, float(cal.floor_distance(cal.inner_radius_px)))
+        hidden_d[rows[has_start], first[has_start]] = np.minimum(hidden_d[rows[has_start], first[has_start]], near)
     blind, at = _runs_longest_circular(~usable)
     gap_deg = blind * 360.0 / lines.n
     problem = ""
@@ -524,7 +533,7 @@ def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
     """The cached :func:`vision_geometry` of ``cal`` for the table-shaping fields of ``params``."""
     p = params
     return vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range, p.mask_margin_px,
-                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg)
+                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg, p.body_range)
 
 
 def _radial_threshold(geom: VisionGeometry, p: VisionParams, v_free: NDArray[np.uint8]

@@ -94,3 +94,16 @@ def realistic_vision_calibration(base: Calibration | None = None, n_frames: int 
     cal = base or load_calibration()
     frames = setup_frames(realistic_calibration(cal), realistic_options(seed=12345), n_frames)
     return setup_camera(frames, cal).calibration
+
+
+def realistic_vision_params(base=None):
+    """Vision parameters for the realistic camera: ``base`` (default VisionParams()) with the
+    black level following the floor's brightness (``exposure="floor"``: the camera's auto exposure
+    brightens a black box that fills the view past a fixed level; chosen by measurement, see
+    benchmarks/vision_accuracy.py), the reference floor level of this camera (150 grey levels at
+    its usual exposure), a scale up to 2 (its exposure gain reaches 2), and obstacles beyond the
+    red boundary line ignored (clutter lies past the carpet)."""
+    from omnilab.vision import VisionParams
+
+    p = base or VisionParams()
+    return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True)

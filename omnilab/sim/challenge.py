@@ -224,10 +224,10 @@ def _vision_stage(params: TrialParams, true_cal: Calibration) -> Any:
     vp = VisionParams(n_lines=params.n_lines, max_range=params.max_range)
     if params.camera_preset == "realistic":
         # what `omnilab camera setup` makes of the realistic camera (rim, centre, self-mask)
-        from omnilab.sim.camera_presets import realistic_vision_calibration
+        from omnilab.sim.camera_presets import realistic_vision_calibration, realistic_vision_params
 
         cal = params.calibration or realistic_vision_calibration(params.camera_calibration)
-        return Vision(cal, vp.replace(stop_at_boundary=True))
+        return Vision(cal, realistic_vision_params(vp))
     if params.image_noise == 0:  # a noiseless synthetic camera repeats its frame while the robot stands
         vp = vp.replace(health=HealthParams(frozen_frames=0))
     return Vision(params.calibration or true_cal, vp)
