@@ -276,3 +276,21 @@ def test_masked_pixels_are_never_obstacles_on_realistic_frames() -> None:
         res = vis.process(cam.render(pose, time=float(k)).image)
         assert res.ok, res.problem
         assert np.all(np.isinf(res.scan.ranges)), np.flatnonzero(np.isfinite(res.scan.ranges))
+
+
+def test_an_obstacle_reaching_under_the_bodys_image_is_reported_at_the_robots_reach() -> None:
+    """The body's image hides the floor out to its edge; a box already there where the body ends
+    may reach in under it: reported at body_range, not at the body's edge."""
+    centre, axes = (CAL.cx, CAL.cy), (66.0, 66.0)  # a round body of 66 px: floor hidden to ~0.43 m
+    m, exit_radius = _ellipse_mask(CAL, centre, axes, 0.0)
+    cal = CAL.replace(inner_radius_px=20.0).with_self_mask(m)
+    edge = float(cal.floor_distance(66.0))
+    img = _carpet(cal)
+    img[m] = (120, 120, 130)
+    _floor_sector(img, cal, 0.30, 1.2, -0.3, 0.3)  # its foot at 0.30 m lies under the body's image
+    _floor_sector(img, cal, edge + 0.25, 1.4, 1.2, 1.8)  # another one in plain view beyond the edge
+    scan = process_frame(img, cal, VisionParams(min_blob_px=20, body_range=0.22, mask_margin_px=0)).scan
+    front = np.abs(scan.angles) < 0.2
+    assert np.allclose(scan.ranges[front], 0.22)
+    left = (scan.angles > 1.3) & (scan.angles < 1.7)
+    assert np.all(np.abs(scan.ranges[left] - (edge + 0.25)) < 0.02)
