@@ -26,6 +26,7 @@ from omnilab.sim.camera_presets import (
     realistic_calibration,
     realistic_options,
     realistic_vision_calibration,
+    realistic_vision_params,
 )
 from omnilab.sim.field import generate_layout
 from omnilab.sim.render import OmniCamera, RenderOptions
@@ -87,7 +88,7 @@ def main() -> None:
     literal = Vision(cal, VisionParams(filter="literal"))
     t_fast, st_fast, cpu_fast = time_stage(fast, images, args.repeats)
     t_lit, st_lit, _ = time_stage(literal, images, 1)
-    masked = Vision(realistic_vision_calibration(cal), VisionParams(stop_at_boundary=True))
+    masked = Vision(realistic_vision_calibration(cal), realistic_vision_params())
     real = realistic_frames(args.frames)
     t_mask, st_mask, cpu_mask = time_stage(masked, real, args.repeats)
     t_fast2, _, _ = time_stage(fast, images, args.repeats)  # again, after: the machine's load drifts
