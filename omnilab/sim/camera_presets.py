@@ -31,7 +31,7 @@ def realistic_options(seed: int | None = 0, camera_seed: int = 7) -> RenderOptio
     ``camera_seed`` (one robot), the world's textures, lighting and noise from ``seed``."""
     return RenderOptions(
         noise_std=2.5, blur_sigma=0.5, lighting=0.15, seed=seed, camera_seed=camera_seed,
-        body_radius_px=55.0, body_irregularity=0.22, body_offset_px=7.0,
+        body_radius_px=45.0, body_irregularity=0.2, body_offset_px=6.0,
         rod_width_px=5.0, struts=3, strut_width_px=4.0,
         vignetting=0.35, tint=0.12, auto_exposure=0.7, exposure_target=105.0,
         motion_blur=0.02, motion_samples=3, specular=0.3, shadow=0.3, shadow_radius=0.12,
