@@ -8,7 +8,7 @@ frame, Z up) appears at image radius
 
     r = f a^2 rho / (2 b c sqrt(rho^2 + Z^2) - (b^2 + c^2) Z)          (f in pixels)
 
-which for a floor point (Z = -H, H the focus height above the floor) is the reference notes'
+which for a floor point (Z = -H, H the focus height above the floor) is the closed form of docs/field-and-camera.md,
 ``r(R) = f a^2 R / ((b^2 + c^2) H + 2 b c sqrt(R^2 + H^2))`` with the inverse
 ``R(r) = H (c^2 - b^2) r / ((b^2 + c^2) f - 2 b c sqrt(r^2 + f^2))``, valid inside the horizon
 circle ``r < f a^2 / (2 b c)``.
@@ -130,8 +130,7 @@ def _decode_mask(png: str, width: int, height: int, sha256: str) -> NDArray[np.b
     mask.setflags(write=False)
     return mask
 
-DATA_DIR = Path(__file__).resolve().parent.parent / "data"
-DEFAULT_CALIBRATION_PATH = DATA_DIR / "calibration_default.json"
+DEFAULT_CALIBRATION = "calibration_default.json"  # in omnilab/data (omnilab.data.path)
 
 
 OPTIONAL_FIELDS = ("self_mask",)  # calibration fields a file may leave out
@@ -139,7 +138,7 @@ OPTIONAL_FIELDS = ("self_mask",)  # calibration fields a file may leave out
 
 @dataclass(frozen=True)
 class Calibration(Params):
-    """Mirror, camera and image geometry. Defaults: the team's camera (reference notes)."""
+    """Mirror, camera and image geometry. Defaults: the team's camera (docs/field-and-camera.md)."""
 
     image_width: int = 659  # px
     image_height: int = 493  # px
@@ -424,5 +423,7 @@ def lookup_table(cal: Calibration) -> FloorLUT:
 
 
 def load_calibration(path: str | Path | None = None) -> Calibration:
-    """Load a calibration file (JSON/YAML); the bundled default when ``path`` is None."""
-    return Calibration.load(DEFAULT_CALIBRATION_PATH if path is None else path)
+    """Load a calibration file (JSON/YAML); the packaged default when ``path`` is None."""
+    from omnilab import data
+
+    return Calibration.load(data.path(DEFAULT_CALIBRATION) if path is None else path)

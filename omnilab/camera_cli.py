@@ -35,7 +35,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--calibration", type=Path, required=True, metavar="CAL",
                    help="the calibration so far (mirror, focal length, front angle; image size of the frames)")
     s.add_argument("--out", type=Path, required=True, metavar="NEW_CAL", help="new calibration (.json or .yaml)")
-    s.set_defaults(camera_handler=cmd_setup)
+    s.set_defaults(func=cmd_setup)
     c = sub.add_parser("check", help="draw scan lines, mask and hits per frame; print usable/blocked lines",
                        description="Run the vision stage with NEW_CAL on each frame; write a PNG per frame "
                                    "and print how many scan lines are usable and blocked.")
@@ -43,7 +43,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("frames", nargs="+", type=Path, metavar="FRAMES", help="image files")
     c.add_argument("--out-dir", type=Path, default=Path("camera_check"), metavar="DIR",
                    help="where the PNGs go (default %(default)s)")
-    c.set_defaults(camera_handler=cmd_check)
+    c.set_defaults(func=cmd_check)
 
 
 def read_frames(paths: list[Path]) -> list[np.ndarray]:

@@ -9,7 +9,7 @@ import pytest
 
 from omnilab.calibration import Calibration, SelfMask, load_calibration
 from omnilab.params import ParamsError
-from omnilab.scan import Scan
+from omnilab.scan import Scan, line_angles
 from omnilab.selfmask import edit_mask, iou, mask_from_frames, mask_from_polygons, setup_camera
 from omnilab.sim.camera_presets import realistic_calibration, realistic_options, setup_frames
 from omnilab.sim.render import Label, OmniCamera
@@ -250,7 +250,7 @@ def test_planners_see_unusable_lines_as_no_freer_than_their_neighbours() -> None
     ranges[[2, 5]] = [1.0, 2.0]
     usable = np.ones(12, bool)
     usable[[3, 4, 11]] = False
-    sc = Scan(angles=np.arange(12) * np.pi / 6 - np.pi, ranges=ranges, boundary=np.full(12, np.inf), usable=usable)
+    sc = Scan(angles=line_angles(12), ranges=ranges, boundary=np.full(12, np.inf), usable=usable)
     p = sc.for_planning()
     assert p.all_usable
     np.testing.assert_array_equal(p.ranges[[3, 4]], [1.0, 1.0])  # nearer of lines 2 and 5
