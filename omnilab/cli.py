@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from omnilab import camera_cli
 from omnilab.batch import BatchError, BatchOutputError
 from omnilab.params import ParamsError
 from omnilab.planning.methods import METHOD_NAMES, PAPER_METHODS
@@ -181,6 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     from omnilab.robot.cli import add_commands as add_robot_commands
 
     add_robot_commands(sub)  # omnilab base emulate|jog|check, omnilab robot run
+    camera_cli.add_commands(sub)  # omnilab camera setup|check
     return parser
 
 

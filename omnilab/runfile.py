@@ -120,6 +120,7 @@ class NoiseParams(Params):
     image_noise: float = 0.0  # grey levels, std of pixel noise (camera mode)
     blur_sigma: float = 0.0  # px, Gaussian blur of the rendered image (camera mode)
     lighting: float = 0.0  # 1, relative amplitude of uneven lighting (camera mode)
+    camera_preset: Literal["clean", "realistic"] = "clean"  # synthetic camera (omnilab.sim.camera_presets)
     odometry_count_noise: float = 0.0  # counts, std of encoder count noise per control period
     odometry_yaw_walk: float = 0.0  # rad/sqrt(s), IMU yaw random walk
 
@@ -128,6 +129,8 @@ class NoiseParams(Params):
             check_nonnegative(name, getattr(self, name))
         check_range("dropout", self.dropout, 0.0, 1.0)
         check_range("lighting", self.lighting, 0.0, 0.8)
+        if self.camera_preset not in ("clean", "realistic"):
+            raise ParamsError(f"camera_preset must be 'clean' or 'realistic', got {self.camera_preset!r}")
 
 
 # Sections looked into, in this order, for a --set path that is not a top-level field.
@@ -194,10 +197,15 @@ class RunConfig(Params):
         """The vision stage, seeing through ``calibration`` (or the camera's own)."""
         from omnilab.vision import Vision
 
-        return Vision(self.calibration or camera_calibration or self.true_camera(), self.vision)
+        vp = self.vision
+        if self.perception == "camera" and self.noise.image_noise == 0 and vp.health.frozen_frames:
+            # a noiseless synthetic camera repeats its frame while the robot stands still
+            vp = vp.replace(health=vp.health.replace(frozen_frames=0))
+        return Vision(self.calibration or camera_calibration or self.true_camera(), vp)
 
     def true_camera(self) -> Calibration:
-        """The simulated camera's true calibration."""
+        """The simulated camera's true calibration (the clean camera's; the realistic preset's is
+        :func:`omnilab.sim.camera_presets.realistic_calibration`, applied by omnilab.sim.trial)."""
         return self.camera_calibration or load_calibration()
 
     # -- files -----------------------------------------------------------------------------------

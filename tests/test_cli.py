@@ -18,7 +18,7 @@ def _subparsers(parser):
 
 def test_every_option_of_every_command_has_help():
     subs = _subparsers(build_parser())
-    assert {"demo", "challenge", "table2", "sweep", "config", "base", "robot"} <= set(subs)
+    assert {"demo", "challenge", "table2", "sweep", "config", "base", "robot", "camera"} <= set(subs)
     todo = [(name, sub) for name, sub in subs.items()]
     while todo:  # nested commands too (omnilab base jog ...)
         name, sub = todo.pop()

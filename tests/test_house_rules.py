@@ -42,7 +42,7 @@ LAYERS = (
     ("omnilab", "omnilab.params", "omnilab.geometry", "omnilab.testing", "omnilab.nbstrip", "omnilab.data"),
     ("omnilab.calibration", "omnilab.calibration_fit", "omnilab.scan", "omnilab.bfs", "omnilab.health",
      "omnilab.robot.kinematics", "omnilab.sim.field", "omnilab.sim.raycast", "omnilab.sim.metrics"),
-    ("omnilab.vision", "omnilab.planning", "omnilab.selfmask"),
+    ("omnilab.vision", "omnilab.planning", "omnilab.selfmask", "omnilab.camera_check"),
     ("omnilab.pipeline",),
     ("omnilab.loop", "omnilab.runfile"),
     ("omnilab.sim", "omnilab.robot", "omnilab.recording"),

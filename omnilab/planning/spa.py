@@ -78,6 +78,7 @@ class SPA:
         self.idwa.reset()
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
         apf = self.params.apf
         if self.params.repulsion_speed == "decided":
@@ -106,6 +107,7 @@ class Protected:
         self.inner.reset()
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         res = self.inner.step(scan, goal_robot, velocity_robot, dt)
         v_new = np.array([res.command.vx, res.command.vy])
         cmd, apf_dbg, v_prot = protect(v_new, res.command.omega, scan, velocity_robot, dt, self.apf,

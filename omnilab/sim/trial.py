@@ -121,9 +121,17 @@ class SimRun:
             from omnilab.sim.render import OmniCamera, RenderOptions
 
             self.true_calibration = cfg.true_camera()
+            if cfg.noise.camera_preset == "realistic":
+                from omnilab.sim.camera_presets import realistic_calibration
+
+                self.true_calibration = realistic_calibration(cfg.camera_calibration)
             nz = cfg.noise
             options = RenderOptions(noise_std=nz.image_noise, blur_sigma=nz.blur_sigma,
                                     lighting=nz.lighting, seed=seeds[2])
+            if nz.camera_preset == "realistic":
+                from omnilab.sim.camera_presets import realistic_options
+
+                options = realistic_options(seed=seeds[2])
             self.camera = OmniCamera(self.true_calibration, self.layout, options, n_lines=n_lines,
                                      max_range=max_range)
         elif cfg.noise.range_noise > 0 or cfg.noise.dropout > 0:
@@ -157,7 +165,8 @@ class SimRun:
 
     def _capture(self) -> Any:
         if self.camera is not None:
-            return self.camera.render(self.world.pose, self.world.time, self.rng).image
+            return self.camera.render(self.world.pose, self.world.time, self.rng,
+                                      velocity_robot=np.asarray(self.world.velocity_robot, dtype=float)).image
         if self.sensor is not None:
             return self.sensor.measure(self.world, self.rng)
         return self.world.scan(self.cfg.vision.n_lines, self.cfg.vision.max_range)
@@ -278,6 +287,13 @@ def run_trial(cfg: RunConfig | None = None, *, layout: Layout | None = None, pla
     sim = SimRun(cfg, layout)
     planner = planner if planner is not None else cfg.build_planner()
     vision = cfg.build_vision(sim.true_calibration) if cfg.perception == "camera" else None
+    if vision is not None and cfg.noise.camera_preset == "realistic":
+        # what `omnilab camera setup` makes of the realistic camera (rim, centre, self-mask)
+        from omnilab.sim.camera_presets import realistic_vision_calibration, realistic_vision_params
+        from omnilab.vision import Vision
+
+        vision = Vision(cfg.calibration or realistic_vision_calibration(cfg.camera_calibration),
+                        realistic_vision_params(cfg.vision))
     pipeline = Pipeline(planner, vision)
     name = getattr(planner, "name", cfg.method)
     info = RunInfo(source="sim", config=cfg.to_dict(), config_hash=config_hash(cfg), layout=sim.layout,

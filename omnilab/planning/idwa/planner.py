@@ -211,6 +211,7 @@ class IDWA:
         self._wide, self._frames = False, 0
 
     def plan(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> IDWADebug:
+        scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         """The decision of one step (no command: :meth:`step` sends it, SPA protects it first)."""
         previous = self._previous
         if self.params.align_gain > 0.0 or self.params.omega != 0.0:  # the frame turned since

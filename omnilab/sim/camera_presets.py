@@ -1,0 +1,109 @@
+"""Camera presets of the synthetic omni camera: today's clean camera and a realistic one.
+
+``clean`` is the default everywhere: the calibration's own camera, a round body, no mount,
+no lens effects. ``realistic`` looks like a real robot-soccer omni camera (module docstring of
+:mod:`omnilab.sim.render`): an irregular body off the axis reaching past the calibration's
+inner radius, the mirror's rod and three struts, a mirror disc larger than the frame (the rim
+radius reaches past the top and bottom of the image), vignetting and a tint, auto exposure,
+motion blur, glossy boxes with soft shadows, a mottled carpet, walls and clutter beyond the
+carpet, sensor noise, a little optical blur and JPEG compression. Every item is a field of
+:class:`~omnilab.sim.render.RenderOptions`, drawn from the preset's seed.
+
+The realistic camera's calibration (:func:`realistic_calibration`) is the default mirror seen
+by a camera whose image centre is off the frame's centre and whose rim is cut by the frame;
+what the vision stage is given is that calibration with a self-mask made from frames
+(:func:`omnilab.selfmask.mask_from_frames`), as a user would.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+from omnilab.calibration import Calibration, load_calibration
+from omnilab.sim.render import RenderOptions
+
+PRESETS = ("clean", "realistic")
+
+
+def realistic_options(seed: int | None = 0, camera_seed: int = 7) -> RenderOptions:
+    """The realistic camera's degradations: the camera itself (body, mount, tint) from
+    ``camera_seed`` (one robot), the world's textures, lighting and noise from ``seed``."""
+    return RenderOptions(
+        noise_std=2.5, blur_sigma=0.5, lighting=0.15, seed=seed, camera_seed=camera_seed,
+        body_radius_px=45.0, body_irregularity=0.2, body_offset_px=6.0,
+        rod_width_px=5.0, struts=3, strut_width_px=4.0,
+        vignetting=0.35, tint=0.12, auto_exposure=0.7, exposure_target=105.0,
+        motion_blur=0.02, motion_samples=3, specular=0.3, shadow=0.3, shadow_radius=0.12,
+        carpet_texture=0.14, surroundings=True, jpeg_quality=90,
+    )
+
+
+def realistic_calibration(base: Calibration | None = None) -> Calibration:
+    """The realistic camera's true calibration: ``base`` (default: the bundled one) with the
+    image centre off the frame's centre, the mirror rim (262 px) overflowing the frame at top
+    and bottom, and the body's inner radius left at 30 px (the body itself is drawn irregular
+    by the renderer)."""
+    cal = base or load_calibration()
+    return dataclasses.replace(cal, cx=cal.cx + 16.0, cy=cal.cy + 9.0, outer_radius_px=262.0, inner_radius_px=30.0,
+                               self_mask=None)
+
+
+def preset(name: str, seed: int | None = 0, base: Calibration | None = None) -> tuple[Calibration, RenderOptions]:
+    """(true calibration, render options) of the preset ``name`` ("clean" or "realistic")."""
+    if name == "clean":
+        return (base or load_calibration()), RenderOptions(seed=seed)
+    if name == "realistic":
+        return realistic_calibration(base), realistic_options(seed)
+    raise ValueError(f"unknown camera preset {name!r}: use one of {PRESETS}")
+
+
+def setup_frames(cal: Calibration, options: RenderOptions, n_frames: int = 12, layout_seed: int = 10_000,
+                 seed: int = 0) -> list:
+    """``n_frames`` frames of a setup drive: the camera at random clear poses (different places
+    and headings) over the layout ``generate_layout(layout_seed)``, as a user would record
+    them for :func:`omnilab.selfmask.setup_camera`."""
+    import numpy as np
+
+    from omnilab.geometry import Pose2
+    from omnilab.sim.field import exact_ranges, generate_layout
+    from omnilab.sim.render import OmniCamera
+
+    layout = generate_layout(layout_seed)
+    cam = OmniCamera(cal, layout, options)
+    rng = np.random.default_rng(seed)
+    fs = layout.field
+    out = []
+    while len(out) < n_frames:
+        pose = Pose2(rng.uniform(fs.start_x, fs.destination_x), rng.uniform(-fs.boundary_y + 0.3, fs.boundary_y - 0.3),
+                     rng.uniform(-np.pi, np.pi))
+        r, _ = exact_ranges(layout, pose, np.linspace(-np.pi, np.pi, 90, endpoint=False), max_range=10.0)
+        if r.min() > 0.4:
+            out.append(cam.render(pose, time=float(len(out))).image)  # 1 s apart: no motion blur
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def realistic_vision_calibration(base: Calibration | None = None, n_frames: int = 12) -> Calibration:
+    """What a user's ``omnilab camera setup`` gives for the realistic camera: the rim, centre
+    and self-mask found from ``n_frames`` setup frames (:func:`setup_frames`), starting from
+    ``base`` (default: the bundled calibration, whose centre and radii are wrong for it).
+    Cached: computed once per process."""
+    from omnilab.selfmask import setup_camera
+
+    cal = base or load_calibration()
+    frames = setup_frames(realistic_calibration(cal), realistic_options(seed=12345), n_frames)
+    return setup_camera(frames, cal).calibration
+
+
+def realistic_vision_params(base=None):
+    """Vision parameters for the realistic camera: ``base`` (default VisionParams()) with the
+    black level following the floor's brightness (``exposure="floor"``: the camera's auto exposure
+    brightens a black box that fills the view past a fixed level; chosen by measurement, see
+    benchmarks/vision_accuracy.py), the reference floor level of this camera (150 grey levels at
+    its usual exposure), a scale up to 2 (its exposure gain reaches 2), and obstacles beyond the
+    red boundary line ignored (clutter lies past the carpet)."""
+    from omnilab.vision import VisionParams
+
+    p = base or VisionParams()
+    return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True)
