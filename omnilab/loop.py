@@ -17,7 +17,9 @@ robot                     camera + base odometry          the base driver
 ========================  ==============================  ==================================
 
 A tick without a new frame re-plans on the last scan (the planner runs at the control rate,
-vision once per frame); before the first usable frame the command is a stop. Rerun logging and
+vision once per frame); before the first usable frame the command is a stop. The pipeline is told
+the tick's time, so its frame health (:mod:`omnilab.health`) stops the robot on a frame that has
+grown stale (a stalled camera), as it does on a dark, washed-out, uniform or frozen one. Rerun logging and
 recording are hooks the caller attaches; nothing below this module imports either.
 """
 
@@ -167,7 +169,7 @@ def run_loop(source: Source, pipeline: Pipeline, sink: Sink, hooks: Sequence[Hoo
             if frame is not None:
                 data = frame.data if new_frame or last_scan is None else last_scan
                 result = pipeline.step(data, tick.goal_robot, tick.velocity_robot, tick.period,
-                                       time=frame.capture_time)
+                                       time=frame.capture_time, now=tick.time)
                 last_scan, last_index = result.scan, frame.index
                 frames += new_frame
                 command = result.command

@@ -96,3 +96,13 @@ def test_hooks_see_the_end_when_the_planner_raises():
     with pytest.raises(RuntimeError, match="planner bug"):
         run_loop(Script([Frame(scan(1.0), 0, 0.0, 0.0)]), Pipeline(Broken()), Sink(), [hook])
     assert hook.calls[-1] == ("end", "interrupted", 0, 0)
+
+
+def test_a_camera_that_stalls_stops_the_robot_once_its_last_frame_is_too_old():
+    # One frame at t = 0, then nothing new: the loop re-plans on it until it is older than the
+    # frame-health budget (HealthParams.max_age, 0.5 s), then stops; a fresh frame drives again.
+    a, b = Frame(scan(2.0), 0, 0.0, 0.0), Frame(scan(2.0), 1, 0.9, 0.9)
+    sink = Sink()
+    run_loop(Script([a] * 9 + [b]), Pipeline(GoStraight(limits=VelocityLimits(max_speed=0.5))), sink)
+    moving = [c.vx > 0 for c in sink.commands]
+    assert moving == [True] * 6 + [False] * 3 + [True]  # ticks at 0.0 ... 0.5 s drive, 0.6-0.8 s stop
