@@ -116,7 +116,9 @@ def test_chunk_rows_isolates_the_job_that_raises_and_keeps_what_came_before():
 
 
 def test_a_raising_job_is_an_error_row_and_the_others_finish_with_two_workers(tmp_path):
-    jobs = squares(24)
+    # Each job takes 0.2 s, so both workers are up (a spawn costs about a second) before the
+    # first one could have taken every chunk.
+    jobs = squares(24, sleep=0.2)
     jobs[7] = Square("sq7", "h1", 7, action="raise")
     batch = run_batch(jobs, square_chunk, tmp_path, workers=2, chunk_size=5)
     assert batch.complete and not batch.interrupted and batch.ran == 24
