@@ -126,3 +126,16 @@ def challenge_06(methods: Sequence[str]) -> rrb.Blueprint:
         rrb.Grid(*views),
         series("Speed of each method (m/s)", [f"{PLOTS}_{m}/speed" for m in methods]),
         shares=[4, 1])
+
+
+def hil_08() -> rrb.Blueprint:
+    """Notebook 08: the robot on the field by odometry and its true path (m), the camera frame
+    (px) and the scan with the command (robot frame, m); the commanded speeds, the wheel speeds
+    the encoders report and the base's status lines below."""
+    return _blueprint(
+        rrb.Horizontal(field("Field: odometry and true path (world frame, m)"), camera(),
+                       robot("Scan and command (robot frame, m)"), column_shares=[3, 2, 2]),
+        rrb.Horizontal(series("Command: speed (m/s), omega (rad/s)", [f"{PLOTS}/speed", f"{PLOTS}/omega"]),
+                       series("Wheel speeds from the encoders (rad/s)", [f"{PLOTS}/wheel_speeds"]),
+                       rrb.TextLogView(name="Base status", origin="base")),
+        shares=[3, 2])
