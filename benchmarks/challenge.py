@@ -28,9 +28,9 @@ import tempfile
 import time
 from collections import Counter
 
-from omnilab.batch import BatchResult, run_batch, warm_trial_kernels
+from omnilab.batch import BatchResult, run_batch
 from omnilab.runfile import RunConfig
-from omnilab.sim.trial import run_jobs_rows, run_trial, trial_jobs
+from omnilab.sim.trial import run_jobs_rows, run_trial, trial_jobs, warm_trial_kernels
 from omnilab.table2 import METHODS
 
 

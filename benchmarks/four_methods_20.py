@@ -17,10 +17,10 @@ import argparse
 
 import numpy as np
 
-from omnilab.batch import run_batch, warm_trial_kernels
+from omnilab.batch import run_batch
 from omnilab.planning.methods import PAPER_METHODS
 from omnilab.runfile import RunConfig
-from omnilab.sim.trial import run_jobs_rows, trial_jobs
+from omnilab.sim.trial import run_jobs_rows, trial_jobs, warm_trial_kernels
 
 
 def main() -> None:

@@ -804,21 +804,3 @@ def _keep_dask(f: Any, chunk: list[Any], write: Callable[[str, str], None]) -> N
         pairs = [(j.key, json.dumps(_error_row(j, exc))) for j in chunk]
     for key, line in pairs:
         write(key, line)
-
-
-# ---------------------------------------------------------------------------------------------
-# Warm workers for simulator trials
-
-
-def warm_trial_kernels() -> None:
-    """Worker initializer for simulator trials (:func:`omnilab.sim.trial.run_jobs_rows`): import
-    the simulator and the paper's four methods and load their compiled kernels (from numba's
-    cache) by running a 0.3 s exact trial of each, so a worker's first real trial runs at full
-    speed."""
-    from omnilab.planning.methods import PAPER_METHODS
-    from omnilab.runfile import RunConfig
-    from omnilab.sim.trial import run_trial
-
-    base = RunConfig().updated(time_limit=0.3)
-    for name in PAPER_METHODS:
-        run_trial(base.replace(method=name, planner=None).with_seed(0))

@@ -30,6 +30,7 @@ from omnilab.batch import BatchError, BatchOutputError
 from omnilab.params import ParamsError
 from omnilab.planning.methods import METHOD_NAMES, PAPER_METHODS
 from omnilab.recording.cli import add_commands, add_record_option, recorder_hooks, report_recording
+from omnilab.robot.base import BaseError
 from omnilab.runfile import PERCEPTIONS, RunConfig, grid, load_run_config
 
 DEMO_SEED = 7  # the demo's default layout
@@ -361,7 +362,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"omnilab {args.command}: error: --out {exc.path}: {exc.reason}", file=sys.stderr)
         return 2
     except (UsageError, ParamsError, FileNotFoundError, NotADirectoryError, PermissionError,
-            ValueError, BatchError) as exc:
+            ValueError, BatchError, BaseError) as exc:
         if args.debug:
             raise
         print(f"omnilab {args.command}: error: {exc}", file=sys.stderr)

@@ -389,11 +389,6 @@ def load_run_config(path: str | Path | None = None, sets: Iterable[str | tuple[s
         raise
 
 
-def save_run_config(cfg: RunConfig, path: str | Path) -> Path:
-    """Write the effective configuration (every field) as YAML or JSON, atomically."""
-    return cfg.save(path)
-
-
 def grid(sets: Iterable[str]) -> list[tuple[str, list[tuple[str, Any]]]]:
     """The points of a sweep: every combination of the listed values, as (label, overrides)."""
     axes = [parse_set(s) for s in sets]

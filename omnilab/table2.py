@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from omnilab.batch import BatchResult, run_batch, warm_trial_kernels
+from omnilab.batch import BatchResult, run_batch
 from omnilab.planning.methods import PAPER_METHODS, method
 from omnilab.runfile import RunConfig, apply_sets, config_hash, provenance
 from omnilab.sim.metrics import WORDS, efficiency_word, stability_word
-from omnilab.sim.trial import metrics_of, run_jobs_rows, trial_jobs
+from omnilab.sim.trial import metrics_of, run_jobs_rows, trial_jobs, warm_trial_kernels
 
 METHODS = PAPER_METHODS
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile

@@ -374,9 +374,8 @@ def test_ctrl_c_in_process_keeps_the_finished_rows(tmp_path):
 
 
 def test_exact_trials_one_and_two_workers_match_direct_runs_and_a_bad_trial_is_an_error_row(tmp_path):
-    from omnilab.batch import warm_trial_kernels
     from omnilab.runfile import RunConfig
-    from omnilab.sim.trial import TrialJob, run_jobs_rows, run_trial, trial_jobs
+    from omnilab.sim.trial import TrialJob, run_jobs_rows, run_trial, trial_jobs, warm_trial_kernels
 
     cfg = RunConfig().updated(time_limit=20.0)
     jobs = trial_jobs(cfg, ("spa", "straight"), (3, 4))

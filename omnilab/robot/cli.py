@@ -142,14 +142,9 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
 
 def cmd_jog(args: argparse.Namespace) -> int:
-    from omnilab.robot.base import BaseDriver, BaseError
+    from omnilab.robot.base import BaseDriver
 
-    try:
-        driver = BaseDriver(args.port, _base_params(args))
-    except BaseError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    with driver:
+    with BaseDriver(args.port, _base_params(args)) as driver:  # a BaseError: omnilab.cli's one-line error
         if not driver.command(args.vx, args.vy, args.omega):
             print(f"error: {driver.status().faults[-1].message}", file=sys.stderr)
             return 2
@@ -171,15 +166,10 @@ def cmd_jog(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from omnilab.robot.base import BaseDriver, BaseError
+    from omnilab.robot.base import BaseDriver
     from omnilab.robot.check import wheel_check
 
-    try:
-        driver = BaseDriver(args.port, _base_params(args))
-    except BaseError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    with driver:
+    with BaseDriver(args.port, _base_params(args)) as driver:  # a BaseError: omnilab.cli's one-line error
         angles = driver.params.base.wheel_angles
         print("wiring check: lift the robot. Each wheel turns alone, positive = turning the body CCW seen from above.")
         for k, a in enumerate(angles):
@@ -207,7 +197,7 @@ def _robot_run(args: argparse.Namespace) -> int:
     """``omnilab robot run``; ``--port emulate --camera sim`` runs it on the emulated robot
     (layout ``--seed``)."""
     from omnilab.recording.cli import recorder_hooks, report_recording
-    from omnilab.robot.base import BaseDriver, BaseError, BaseParams
+    from omnilab.robot.base import BaseDriver, BaseParams
     from omnilab.robot.camera import CameraError, CameraParams, open_camera
     from omnilab.robot.run import emulated_robot, run_robot
     from omnilab.runfile import load_run_config
@@ -228,11 +218,7 @@ def _robot_run(args: argparse.Namespace) -> int:
         if args.camera == "sim":
             print("error: --camera sim needs --port emulate", file=sys.stderr)
             return 2
-        try:
-            driver = BaseDriver(args.port, params or BaseParams(), dry_run=args.dry_run)
-        except BaseError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        driver = BaseDriver(args.port, params or BaseParams(), dry_run=args.dry_run)
         try:
             camera = open_camera(args.camera, CameraParams(), driver.clock)
         except CameraError as exc:

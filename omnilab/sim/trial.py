@@ -378,3 +378,15 @@ def run_jobs_rows(jobs: Sequence[TrialJob]) -> Iterator[dict[str, Any]]:
 def metrics_of(row: dict[str, Any]) -> TrialMetrics:
     """The :class:`TrialMetrics` of an ok row."""
     return TrialMetrics(**row["metrics"])
+
+
+def warm_trial_kernels() -> None:
+    """Worker initializer for simulator trials (:func:`run_jobs_rows`): import
+    the simulator and the paper's four methods and load their compiled kernels (from numba's
+    cache) by running a 0.3 s exact trial of each, so a worker's first real trial runs at full
+    speed."""
+    from omnilab.planning.methods import PAPER_METHODS
+
+    base = RunConfig().updated(time_limit=0.3)
+    for name in PAPER_METHODS:
+        run_trial(base.replace(method=name, planner=None).with_seed(0))
