@@ -172,6 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "--set make a grid), each run on the same seeds; one table per point.")
     _add_config_options(p, method=False)
     _add_batch_options(p, 20)
+    p.add_argument("--figure", type=Path, default=None, metavar="FILE",
+                   help="a sweep over the speed alone (--set speed=V1,V2,...): draw the speed curve "
+                        "(success with intervals, time, path against speed) into FILE (PNG) and write "
+                        "its table as OUT/speed_curve.md")
 
     p = sub.add_parser("config", help="run files: print the effective configuration",
                        description="Print the run's configuration with every default filled in (what a run "
@@ -324,6 +328,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     listed = [s for s in args.sets if "," in s.partition("=")[2]]
     if not listed:
         raise UsageError("sweep: give at least one --set KEY=V1,V2,... to sweep over")
+    if args.figure is not None and [s.partition("=")[0].strip() for s in listed] != ["speed"]:
+        raise UsageError("sweep --figure: the speed curve needs a sweep over the speed alone "
+                         "(one listed --set speed=V1,V2,...)")
     args.sets = [s for s in args.sets if s not in listed]
     cfg = _config(args)
     seeds = range(args.first_seed, args.first_seed + args.trials)
@@ -334,6 +341,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         rates = ", ".join(f"{r.method} {100 * r.success_rate:.1f} % [{100 * r.success_lo:.0f}, "
                           f"{100 * r.success_hi:.0f}] ({_fmt_time(r.time_mean)})" for r in table.rows)
         print(f"{label_}: {rates}")
+    if args.figure is not None and tables and not tables[0][1].interrupted:
+        from omnilab.table2 import speed_curve_markdown, speed_points
+        from omnilab.viz.challenge import plot_speed_curve
+
+        points = speed_points(tables)
+        md = Path(args.out) / "speed_curve.md"
+        md.write_text(speed_curve_markdown(points))
+        print(speed_curve_markdown(points), end="")
+        print(f"speed_curve_table: {md}")
+        print(f"speed_curve_figure: {plot_speed_curve(points, args.figure)}")
     print(f"sweep_wall_time: {time.perf_counter() - t0:.1f} s")
     return 130 if tables and tables[0][1].interrupted else 0
 

@@ -223,6 +223,45 @@ def sweep(cfg: RunConfig | None, points: Sequence[tuple[str, list[tuple[str, Any
                  for label_, c in configs)
 
 
+def speed_points(tables: Sequence[tuple[str, Table2]]) -> tuple[tuple[float, Table2], ...]:
+    """The tables of a sweep over the speed (``--set speed=...``, nothing else swept) as (speed
+    m/s, table) in increasing speed; a clear error for a sweep that is not over the speed alone."""
+    out = []
+    for label_, table in tables:
+        key, _, _ = label_.partition("=")
+        if key != "speed" or "," in label_:
+            raise ValueError(f"a speed curve needs a sweep over `speed` alone (--set speed=V1,V2,...), "
+                             f"got the point {label_!r}")
+        out.append((float(table.config.speed), table))
+    return tuple(sorted(out, key=lambda p: p[0]))
+
+
+def speed_curve_markdown(points: Sequence[tuple[float, Table2]]) -> str:
+    """Table 2 over the speed: one row a method, one column a speed; each cell the success rate
+    with its 95 % Wilson interval, then the mean time and path length of the successes."""
+    if not points:
+        return ""
+    methods = [r.method for r in points[0][1].rows]
+    lines = ["| method | " + " | ".join(f"{v:g} m/s" for v, _ in points) + " |",
+             "|---|" + "---|" * len(points)]
+    for m in methods:
+        cells = []
+        for _, table in points:
+            r = table.row(m)
+            cell = f"{_pct(r.success_rate)} % [{100 * r.success_lo:.0f}, {100 * r.success_hi:.0f}]"
+            cell += (f"; {r.time_mean:.1f} s, {r.distance_mean:.2f} m" if r.successes else "; no success")
+            cells.append(cell)
+        lines.append(f"| {label(m)} | " + " | ".join(cells) + " |")
+    c = points[0][1].config
+    lim = c.limits
+    note = (f"\n{c.perception} perception, seeds {min(points[0][1].seeds)}-{max(points[0][1].seeds)} "
+            f"({len(points[0][1].seeds)} layouts per method and speed); base limits max_accel "
+            f"{lim.max_accel:g} m/s^2, max_omega {lim.max_omega:g} rad/s, max_alpha {lim.max_alpha:g} rad/s^2 "
+            "(max_speed = the speed). Cells: success [95 % Wilson interval]; mean time and path length "
+            "of the successes.")
+    return "\n".join(lines) + "\n" + note + "\n"
+
+
 def _fmt(x: float, digits: int = 2) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 

@@ -78,6 +78,33 @@ def test_sweep_runs_every_point_of_the_grid_on_the_same_seeds(tmp_path, capsys):
     assert len(list(tmp_path.glob("sweep_*_exact.csv"))) == 4
 
 
+def test_sweep_over_the_speed_draws_the_speed_curve(tmp_path, capsys):
+    """GoStraight on an empty field (seed 0 has boxes, so on the box-free layout file): the curve's
+    times are the closed form of an accelerate-then-cruise run, v / a + (d - v^2 / 2a) / v."""
+    import numpy as np
+
+    from omnilab.sim.field import Layout
+
+    empty = tmp_path / "empty.yaml"
+    Layout(np.zeros((0, 2)), np.zeros(0)).save(empty)
+    png = tmp_path / "curve.png"
+    assert main(["sweep", "--set", "speed=0.5,1.0", "--trials", "1", "--methods", "straight",
+                 "--workers", "1", "--set", "limits.max_accel=2.0", "--set", f"layout.file={empty}",
+                 "--out", str(tmp_path), "--no-progress", "--figure", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert png.stat().st_size > 1000
+    table = (tmp_path / "speed_curve.md").read_text()
+    assert "| method | 0.5 m/s | 1 m/s |" in table and "max_accel 2 m/s^2" in table
+    row = next(line for line in table.splitlines() if line.startswith("| straight"))
+    d = 4.2 - 0.15
+    for v, cell in zip((0.5, 1.0), row.strip("|").split("|")[1:]):
+        expected = v / 2.0 + (d - v * v / 4.0) / v
+        assert cell.strip().startswith("100 % [")
+        # within the motors' lag (0.05 s), one control period (0.05 s) and the cell's rounding
+        assert float(cell.split(";")[1].split("s,")[0]) == pytest.approx(expected, abs=0.15)
+    assert "speed_curve_figure:" in out
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["table2", "--trials", "0"], "--trials must be >= 1"),
     (["table2", "--workers", "0"], "--workers must be >= 1"),
@@ -88,6 +115,7 @@ def test_sweep_runs_every_point_of_the_grid_on_the_same_seeds(tmp_path, capsys):
     (["demo", "--calibration", "/nonexistent/cal.json"], "--calibration /nonexistent/cal.json: no such file"),
     (["challenge", "--set", "idwa.speed=0.9"], "the speed is set once"),
     (["sweep", "--methods", "straight"], "give at least one --set KEY=V1,V2"),
+    (["sweep", "--methods", "straight", "--set", "latency=0,0.1", "--figure", "x.png"], "over the speed alone"),
 ])
 def test_cli_errors_are_one_line_naming_the_option_with_status_2(argv, needle):
     done = subprocess.run([sys.executable, "-m", "omnilab", *argv], capture_output=True, text=True)

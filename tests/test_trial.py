@@ -23,7 +23,7 @@ from omnilab.sim.metrics import (
     stability_word,
     turning_per_metre,
 )
-from omnilab.sim.trial import TrialJob, TrialResult, run_jobs_rows, run_trial, trial_jobs
+from omnilab.sim.trial import SimRun, TrialJob, TrialResult, run_jobs_rows, run_trial, trial_jobs
 from omnilab.table2 import aggregate, table2, table_from_rows, wilson_interval, write_table2
 
 
@@ -162,6 +162,26 @@ def test_straight_run_on_an_empty_field_reaches_the_destination_in_the_expected_
     # Efficiency counts the last tolerance to the destination: a straight run scores 1.
     assert r.metrics.path_efficiency == pytest.approx(1.0, abs=0.01)
     assert r.metrics.turning_per_m == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_simulated_base_follows_the_run_files_limits():
+    """The world's base is the run's: at 1.25 m/s with 2.5 m/s^2 a straight run accelerates for
+    v / a = 0.5 s (0.3125 m), then cruises the rest of 4.2 - 0.15 m at 1.25 m/s (the base's own
+    1 m/s and 1 m/s^2 would take 4.55 s)."""
+    fast = cfg(speed=1.25).updated(("limits.max_accel", 2.5), ("limits.max_omega", 3.0),
+                                   ("limits.max_alpha", 5.0))
+    r = run_trial(fast, layout=empty_layout())
+    robot = SimRun(fast).world.robot
+    assert (robot.max_speed, robot.max_accel, robot.max_omega, robot.max_alpha) == (1.25, 2.5, 3.0, 5.0)
+    dist = 4.2 - fast.trial.goal_tolerance
+    v, a = 1.25, 2.5
+    expected = v / a + (dist - v * v / (2 * a)) / v
+    assert r.outcome == "success"
+    assert r.metrics.time == pytest.approx(expected, abs=0.1)
+    assert np.hypot(r.v_world[:, 0], r.v_world[:, 1]).max() == pytest.approx(1.25, abs=0.01)
+    # the speed ramps at 2.5 m/s^2: 0.5 m/s after 0.2 s (plus the motors' lag of 0.05 s)
+    t = r.times
+    assert np.hypot(*r.v_world[np.searchsorted(t, 0.25 - 1e-9), :2]) == pytest.approx(0.5, abs=0.06)
 
 
 def test_sideways_drive_crosses_the_boundary_and_standing_still_times_out():

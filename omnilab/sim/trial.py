@@ -106,13 +106,15 @@ class SimRun:
     """
 
     def __init__(self, cfg: RunConfig, layout: Layout | None = None) -> None:
-        from omnilab.sim.world import World, WorldParams
+        from omnilab.sim.world import RobotParams, World, WorldParams
 
         self.cfg = cfg
         self.layout = layout if layout is not None else cfg.layout.build()
         self.seed = cfg.seed
         seeds = seed_streams(self.seed)
-        self.world = World(self.layout, params=WorldParams(dt=cfg.trial.physics_dt), seed=seeds[0])
+        # The simulated base is the one the run file describes: its limits are the run's limits.
+        self.world = World(self.layout, RobotParams().with_limits(cfg.limits),
+                           WorldParams(dt=cfg.trial.physics_dt), seed=seeds[0])
         self.rng = np.random.default_rng(seeds[1])
         self.camera = self.sensor = self.odometry = None
         self.true_calibration = None

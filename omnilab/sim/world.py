@@ -94,6 +94,14 @@ class RobotParams(Params):
         """The robot's own velocity limits (what reaches the motors at most)."""
         return VelocityLimits(self.max_speed, self.max_omega, self.max_accel, self.max_alpha)
 
+    def with_limits(self, limits: VelocityLimits) -> RobotParams:
+        """This robot with the base limits ``limits`` (a run's ``limits``: what the run file says
+        the base accepts and how fast it accelerates); body, motors and carpet unchanged."""
+        if not isinstance(limits, VelocityLimits):
+            raise TypeError(f"limits must be a VelocityLimits, got {type(limits).__name__}")
+        return self.replace(max_speed=limits.max_speed, max_omega=limits.max_omega,
+                            max_accel=limits.max_accel, max_alpha=limits.max_alpha)
+
     @property
     def traction_force(self) -> float:
         """N, the most the carpet can push the robot (mu m g)."""

@@ -331,3 +331,55 @@ def table2_figures(table: Any, out_dir: str | Path, stem: str = "table2") -> dic
         paths["trajectories"] = plot_trajectories(list(runs.values()),
                                                   out / f"{stem}_{table.perception}_trajectories.png")
     return paths
+
+
+def speed_curve_figure(points: Sequence[tuple[float, Any]]) -> Any:
+    """Table 2 over the speed: success rate with its 95 % Wilson interval, mean time and mean path
+    length of the successes against the speed (m/s), one line a method in the registry's colour.
+    ``points`` is (speed, table) in increasing speed (:func:`omnilab.table2.speed_points`)."""
+    import matplotlib.pyplot as plt
+
+    from omnilab.table2 import label
+
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6))
+    if not points:
+        return fig
+    speeds = np.array([v for v, _ in points])
+    for m in [r.method for r in points[0][1].rows]:
+        rows = [t.row(m) for _, t in points]
+        col = np.array(method_colour(m)) / 255
+        rate = np.array([r.success_rate for r in rows])
+        err = np.array([[r.success_rate - r.success_lo for r in rows], [r.success_hi - r.success_rate for r in rows]])
+        axes[0].errorbar(speeds, 100 * rate, yerr=100 * err, color=col, marker="o", ms=4, capsize=3, label=label(m))
+        for ax, name in ((axes[1], "time_mean"), (axes[2], "distance_mean")):
+            y = np.array([getattr(r, name) if r.successes else np.nan for r in rows])
+            ax.plot(speeds, y, color=col, marker="o", ms=4, label=label(m))
+    n = points[0][1].rows[0].n if points[0][1].rows else 0
+    axes[0].set_ylabel(f"success (%), 95 % interval, n={n}")
+    axes[0].set_ylim(0, 105)
+    axes[1].set_ylabel("mean time of the successes (s)")
+    axes[2].set_ylabel("mean path of the successes (m)")
+    for ax in axes:
+        ax.set_xlabel("speed (m/s)")
+        ax.set_xticks(speeds)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    lim = points[0][1].config.limits
+    fig.suptitle(f"{points[0][1].perception} perception; base: {lim.max_accel:g} m/s^2, "
+                 f"{lim.max_omega:g} rad/s, {lim.max_alpha:g} rad/s^2", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_speed_curve(points: Sequence[tuple[float, Any]], path: str | Path, dpi: int = 80) -> Path:
+    """Save :func:`speed_curve_figure` as a PNG (captioned with the first table's configuration)."""
+    import matplotlib.pyplot as plt
+
+    fig = speed_curve_figure(points)
+    if points:
+        _caption(fig, points[0][1].config)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
