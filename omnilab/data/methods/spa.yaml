@@ -18,13 +18,14 @@ idwa:
   min_blocked_run: 2
   hysteresis: 0.2094
   speed_rule: braking  # ours, for speed: d_s and window II follow the braking distance
-  turn_time: 0.3  # s, slow down before sharp heading changes
+  brake_fraction: 0.9  # the braking rule counts on 90 % of the base's max_accel
+  turn_time: 0.2  # s, slow down before sharp heading changes
   goal_slowdown: true  # slow for the destination and stop at it
   widen_after: 10  # frames, window I widens only after 10 frames without an area ...
   narrow_after: 20  # frames, ... and turns back only after 20 frames with one
 apf:
   alpha: 1.0
-  beta_omni: 1.0
+  beta_omni: 0.5
   safe_distance: 0.6
   form: paper
   repulsion: closest
