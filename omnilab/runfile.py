@@ -12,7 +12,7 @@ rerun from what it wrote::
     layout: {seed: 7}           # or {seed: 7, file: my_layout.yaml} (the seed still seeds the noise)
     planner:                    # the method's parameters (only the fields that differ)
       idwa: {far_distance: 3.0}
-    limits: {max_omega: 2.0, max_accel: 1.0, max_alpha: 4.0}
+    limits: {max_omega: 2.0, max_accel: 1.0, max_alpha: 4.0}   # the base: planner and simulator
     vision: {n_lines: 120, max_range: 4.0}   # also the exact sensor's lines and range
     calibration: my_cal.json    # what vision believes (a file or the mapping); null = the camera's own
     timing: {control_rate: 20.0, camera_fps: 15.0, latency: 0.0}
@@ -148,7 +148,7 @@ class RunConfig(Params):
     perception: Literal["exact", "camera"] = "exact"  # exact ray cast or camera + vision
     layout: LayoutSpec = field(default_factory=LayoutSpec)  # obstacles and the seed
     planner: Params | None = None  # the method's parameters; None = its packaged file
-    limits: VelocityLimits = field(default_factory=VelocityLimits)  # max_speed follows speed
+    limits: VelocityLimits = field(default_factory=VelocityLimits)  # the base (planner and simulator); max_speed follows speed
     vision: VisionParams = field(default_factory=VisionParams)  # also the exact sensor's lines/range
     calibration: Calibration | None = None  # what vision believes; None = the camera's own
     camera_calibration: Calibration | None = None  # the simulated camera's truth; None = packaged default

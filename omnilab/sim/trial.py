@@ -19,6 +19,10 @@ The goal direction and the velocity the planner is given come from where the rob
 is: the true pose and velocity by default (``trial.localisation = "true"``; the paper does not say
 how its robot localised), or dead reckoning from the wheel encoders and the IMU (``"odometry"``).
 
+The simulated base is the one the run file describes: its speed, turn rate and accelerations
+are the run's ``limits`` (:meth:`omnilab.sim.world.RobotParams.with_limits`); body, motors and
+carpet are :class:`~omnilab.sim.world.RobotParams`' defaults.
+
 Timing is explicit: frames are captured at ``camera_fps``, each becomes usable ``latency`` s after
 capture, the planner runs at ``control_rate`` on the newest usable frame (vision runs once per
 frame), and the base holds each command until the next tick.

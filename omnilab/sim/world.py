@@ -60,7 +60,8 @@ CT_WALL = 4
 
 @dataclass(frozen=True)
 class RobotParams(Params):
-    """The simulated robot: body, limits, motors and their imperfections."""
+    """The simulated robot: body, limits, motors and their imperfections. A trial's base takes
+    its limits from the run (:meth:`with_limits`); the defaults here are for a world built by hand."""
 
     size: float = 0.45  # m, side of the square footprint
     mass: float = 6.0  # kg (assumption: not published)
