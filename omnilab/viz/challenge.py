@@ -367,7 +367,7 @@ def speed_curve_figure(points: Sequence[tuple[float, Any]]) -> Any:
     lim = points[0][1].config.limits
     fig.suptitle(f"{points[0][1].perception} perception; base: {lim.max_accel:g} m/s^2, "
                  f"{lim.max_omega:g} rad/s, {lim.max_alpha:g} rad/s^2", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03, 1, 1))  # room for the caption
     return fig
 
 
