@@ -139,6 +139,26 @@ def _wait_idle(page, timeout_s: float) -> None:
                            timeout=timeout_s * 1000, polling=500)
 
 
+def _settled_html(output, page, quiet_s: float = 3.0, limit_s: float = 60.0) -> str:
+    """The SHA-1 of an output's HTML once it has held still for ``quiet_s`` (a redraw that was
+    still arriving after Run All must not count as the slider's)."""
+    deadline, last, since = time.monotonic() + limit_s, None, time.monotonic()
+    while time.monotonic() < deadline:
+        digest = hashlib.sha1(output.inner_html().encode()).hexdigest()
+        if digest != last:
+            last, since = digest, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            break
+        page.wait_for_timeout(500)
+    return last
+
+
+def _log_tail(path: Path) -> str:
+    """The server log's last lines about kernels (a restart there explains a silent widget)."""
+    text = path.read_text(errors="replace").splitlines() if path.exists() else []
+    return " | ".join(line for line in text if "ernel" in line or "rror" in line)[-3000:] or "(nothing)"
+
+
 def _wait_run_all(page, t0: float) -> None:
     """Until Run All is over: the kernel idle and no cell running or queued, three polls in a row
     (a cell that raises stops the queue: the error check then names it)."""
@@ -212,27 +232,34 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
             box = interacts.first
             box.scroll_into_view_if_needed()
             output = box.locator(".widget-output").first
-            before = hashlib.sha1(output.inner_html().encode()).hexdigest()
+            before = _settled_html(output, page)
             readout = box.locator(".widget-readout").first
-            value_before = readout.inner_text()
             handle = box.locator(".noUi-handle").first
-            handle.focus()
-            for key in ("ArrowRight", "ArrowLeft"):  # left when the slider starts at its maximum
-                for _ in range(3):
-                    handle.press(key)
-                page.wait_for_timeout(500)
-                if readout.inner_text() != value_before:
+            changed = False
+            for attempt in range(2):  # a second move if the first one's redraw never comes
+                value_before = readout.inner_text()
+                handle.focus()
+                for key in ("ArrowRight", "ArrowLeft"):  # left when the slider starts at its maximum
+                    for _ in range(3):
+                        handle.press(key)
+                    page.wait_for_timeout(500)
+                    if readout.inner_text() != value_before:
+                        break
+                assert readout.inner_text() != value_before, f"{path.name}: the slider did not move"
+                deadline = time.monotonic() + 120
+                while time.monotonic() < deadline and not changed:
+                    _wait_idle(page, 180)
+                    html = output.inner_html()
+                    changed = bool(html.strip()) and hashlib.sha1(html.encode()).hexdigest() != before
+                    time.sleep(1)
+                if changed:
                     break
-            assert readout.inner_text() != value_before, f"{path.name}: the slider did not move"
-            deadline = time.monotonic() + 180
-            while time.monotonic() < deadline:
-                _wait_idle(page, 180)
-                html = output.inner_html()
-                if hashlib.sha1(html.encode()).hexdigest() != before and html.strip():
-                    break
-                time.sleep(1)
-            else:
-                pytest.fail(f"{path.name}: moving the slider did not change its output")
+                print(f"{path.name}: no redraw 120 s after moving the slider to {readout.inner_text()}"
+                      f" (attempt {attempt + 1}); kernel {page.evaluate(JS_STATE)}")
+            if not changed:
+                pytest.fail(f"{path.name}: moving the slider did not change its output; kernel "
+                            f"{page.evaluate(JS_STATE)}; output text {output.inner_text()[:300]!r}; "
+                            f"server log: {_log_tail(lab['log'])}")
             _wait_idle(page, 180)
             page.wait_for_timeout(1000)
             assert "Traceback" not in output.inner_text(), (
