@@ -32,6 +32,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -361,15 +362,53 @@ def apply_sets(data: dict[str, Any], sets: Iterable[tuple[str, Any]]) -> dict[st
     return out
 
 
+# Fields an earlier omnilab wrote that this one keeps elsewhere (old key -> new key, or None when
+# the setting is gone). A configuration that holds one, above all one read back from a recording
+# or a table's config file (which cannot be edited), loads with the value moved and a warning
+# that names both keys; a key unknown here is still refused.
+MOVED_FIELDS: dict[str, str | None] = {
+    "vision.max_black_fraction": "vision.health.max_dark_fraction",  # frame health replaced it
+}
+
+
+def upgrade_fields(data: Mapping[str, Any], where: str = "configuration") -> dict[str, Any]:
+    """``data`` (a raw run mapping) with every field of :data:`MOVED_FIELDS` moved to its new key
+    (a warning per field); refused when both the old and the new key are given."""
+    out = copy.deepcopy(dict(data))
+    for old, new in MOVED_FIELDS.items():
+        *parents, leaf = old.split(".")
+        node = out
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or leaf not in node:
+            continue
+        value = node.pop(leaf)
+        if new is None:
+            warnings.warn(f"{where}: {old} is no longer a setting; its value {value!r} is ignored",
+                          stacklevel=3)
+            continue
+        *new_parents, new_leaf = new.split(".")
+        target = out
+        for part in new_parents:
+            target = target.setdefault(part, {})
+            if not isinstance(target, dict):
+                raise ParamsError(f"{where}: {part} is not a section (moving {old} to {new})")
+        if new_leaf in target:
+            raise ParamsError(f"{where}: both {old} (an earlier name) and {new} are given: keep {new}")
+        target[new_leaf] = value
+        warnings.warn(f"{where}: {old} is now {new} (value {value!r} moved)", stacklevel=3)
+    return out
+
+
 def load_run_config(path: str | Path | None = None, sets: Iterable[str | tuple[str, Any]] = (),
                     base: Mapping[str, Any] | None = None) -> RunConfig:
     """The run of file ``path`` (None: all defaults) with ``sets`` applied (``"k=v"`` strings or
     (key, value) pairs; a string with commas is a list, refused here: sweeps take lists)."""
-    data: dict[str, Any] = dict(base or {})
+    data: dict[str, Any] = upgrade_fields(base or {})
     base_dir = None
     if path is not None:
         path = Path(path)
-        data = _deep_merge(data, load_mapping(path))
+        data = _deep_merge(data, upgrade_fields(load_mapping(path), str(path)))
         base_dir = path.parent
     pairs: list[tuple[str, Any]] = []
     for s in sets:

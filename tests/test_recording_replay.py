@@ -168,3 +168,21 @@ def test_rerun_diff_recording(exact_rec, tmp_path):
             values = rb.column("Scalars:scalars").to_pylist()
             marks += [f for f, v in zip(frame, values) if v and v[0] == 1.0]
     assert sorted(marks) == diff.differing_ticks
+
+
+def test_a_recording_of_an_earlier_version_replays_with_its_fields_moved(camera_rec, tmp_path):
+    """A recorded configuration with a field this version keeps elsewhere (frame health replaced
+    vision.max_black_fraction) still replays: the value moves to its new key, a warning names it,
+    and the decisions are the recorded ones (the moved value is the one the recording used)."""
+    import copy
+
+    _, rec = camera_rec
+    old = copy.copy(rec)
+    old.config = copy.deepcopy(rec.config)
+    vision = old.config["config"]["vision"]
+    vision["max_black_fraction"] = vision.pop("health").get("max_dark_fraction")
+    with pytest.warns(UserWarning, match=r"camera\.mcap's recorded configuration: vision\.max_black_fraction is now"):
+        res = replay(old)
+    assert res.config.vision.health == load_run_config(None, [], base=rec.config["config"]).vision.health
+    diff = diff_decisions(rec.decisions, res.decisions)
+    assert diff.compared == len(rec.ticks) and diff.identical, diff.report()

@@ -79,3 +79,19 @@ def test_the_latency_is_set_once_and_reaches_the_braking_rule():
     assert "latency" not in cfg.to_dict()["planner"]["idwa"]
     with pytest.raises(ParamsError, match="the latency is set once"):
         load_run_config(sets=["latency=0.1", "idwa.latency=0.2"])
+
+
+def test_a_field_an_earlier_version_wrote_moves_to_its_new_key(tmp_path):
+    with pytest.warns(UserWarning, match=r"vision\.max_black_fraction is now vision\.health\.max_dark_fraction"):
+        cfg = load_run_config(None, base={"vision": {"max_black_fraction": 0.8}})
+    assert cfg.vision.health.max_dark_fraction == 0.8
+    path = tmp_path / "old.yaml"
+    path.write_text("vision:\n  max_black_fraction: 0.7\n")
+    with pytest.warns(UserWarning, match="old.yaml"):
+        assert load_run_config(path).vision.health.max_dark_fraction == 0.7
+    path.write_text("vision:\n  max_black_fraction: 0.7\n  health: {max_dark_fraction: 0.6}\n")
+    with pytest.raises(ParamsError, match="both vision.max_black_fraction .* and vision.health.max_dark_fraction"):
+        load_run_config(path)
+    path.write_text("vision:\n  max_black_fractoin: 0.7\n")  # a typo is still refused
+    with pytest.raises(ParamsError, match="max_black_fractoin"):
+        load_run_config(path)
