@@ -366,16 +366,16 @@ def apply_sets(data: dict[str, Any], sets: Iterable[tuple[str, Any]]) -> dict[st
 # the setting is gone). A configuration that holds one, above all one read back from a recording
 # or a table's config file (which cannot be edited), loads with the value moved and a warning
 # that names both keys; a key unknown here is still refused.
-MOVED_FIELDS: dict[str, str | None] = {
-    "vision.max_black_fraction": "vision.health.max_dark_fraction",  # frame health replaced it
-}
+MOVED_FIELDS: tuple[tuple[str, str | None], ...] = (
+    ("vision.max_black_fraction", "vision.health.max_dark_fraction"),  # frame health replaced it
+)
 
 
 def upgrade_fields(data: Mapping[str, Any], where: str = "configuration") -> dict[str, Any]:
     """``data`` (a raw run mapping) with every field of :data:`MOVED_FIELDS` moved to its new key
     (a warning per field); refused when both the old and the new key are given."""
     out = copy.deepcopy(dict(data))
-    for old, new in MOVED_FIELDS.items():
+    for old, new in MOVED_FIELDS:
         *parents, leaf = old.split(".")
         node = out
         for part in parents:
