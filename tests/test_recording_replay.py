@@ -124,9 +124,12 @@ def test_imported_frames_replay_one_tick_per_frame(camera_rec, tmp_path):
 
 def test_closed_loop_reruns_the_trial(tmp_path):
     """A contact at 0.5 m/s with 100 ms latency; closed loop with the recorded configuration runs
-    the same trial again (same outcome, same commands); with more clearance it gets through."""
+    the same trial again (same outcome, same commands); with more clearance it gets through.
+    (SPA with the speed values of docs/spa-tuning.md section 3, the file the shipped sample
+    recording was made with; the packaged file of section 4 gets through this layout.)"""
     path = tmp_path / "contact.mcap"
-    sets = ("layout.seed=25", "speed=0.5", "latency=0.1")
+    sets = ("layout.seed=25", "speed=0.5", "latency=0.1", "idwa.brake_fraction=1.0", "idwa.turn_time=0.3",
+            "apf.beta_omni=1.0")
     result, rec = _record(path, *sets)
     assert result.outcome == "contact"
     again, old = closed_loop(rec)
