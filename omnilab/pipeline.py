@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from omnilab.health import FrameWatch, HealthParams, frame_digest
 from omnilab.planning.base import STOP, Command, Planner, PlanResult
-from omnilab.scan import Scan
+from omnilab.scan import BlindMemory, Scan
 
 
 class PipelineError(ValueError):
@@ -87,11 +87,17 @@ class Pipeline:
         self.planner = planner
         self.vision = vision
         self.watch = FrameWatch(health)
+        vp = getattr(vision, "params", None)
+        hold = float(getattr(vp, "blind_memory", 0.0) or 0.0)
+        # the blind zone's memory (omnilab.scan.BlindMemory), when the vision stage asks for one
+        self.memory = BlindMemory(hold, float(getattr(vp, "blind_memory_reach", 1.0))) if hold > 0 else None
 
     def reset(self) -> None:
         """Forget the planner's state and the frame watch's history (before a new run)."""
         self.planner.reset()
         self.watch.reset()
+        if self.memory is not None:
+            self.memory.reset()
 
     def perceive(self, source: Scan | NDArray[np.uint8], time: float = 0.0) -> tuple[Any, Scan, float]:
         """The scan behind ``source``: (vision result or None, scan, wall s spent)."""
@@ -131,6 +137,8 @@ class Pipeline:
             # An unhealthy frame is never driven on: stop until the next good one.
             plan = PlanResult(STOP, debug=f"frame unusable: {problem}")
         else:
+            if self.memory is not None and vision is not None and hasattr(vision, "blind_ranges"):
+                scan = self.memory.update(scan, vision.blind_ranges, vision.at_body_edge, vel)
             plan = self.planner.step(scan, goal, vel, float(dt))
         t_plan = _time.perf_counter() - t0
         return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)), problem)

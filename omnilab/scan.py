@@ -179,3 +179,88 @@ class Scan:
             return float("inf"), 0.0
         i = int(np.argmin(self.ranges))
         return float(self.ranges[i]), float(self.angles[i])
+
+
+def move_points(points: NDArray[np.float64], velocity: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """Robot-frame points (K, 2) m seen ``dt`` s ago, in the robot frame now, the robot having
+    moved at the constant robot-frame velocity ``velocity`` = (vx m/s, vy m/s, omega rad/s).
+
+    Exact for a constant twist: over ``dt`` the robot turns by ``a = omega dt`` and moves by the
+    arc's chord, ``(vx, vy) dt`` turned by ``a / 2`` and scaled by ``sinc(a / 2)``; a fixed point
+    ``p`` is then at ``R(-a) (p - chord)``."""
+    vx, vy, om = (float(x) for x in velocity)
+    a = om * dt
+    k = np.sinc(a / (2.0 * np.pi)) * dt  # sin(a/2) / (a/2) * dt  (np.sinc(x) = sin(pi x) / (pi x))
+    ch, sh = np.cos(a / 2.0), np.sin(a / 2.0)
+    chord = np.array([k * (ch * vx - sh * vy), k * (sh * vx + ch * vy)])
+    c, s = np.cos(a), np.sin(a)
+    q = np.asarray(points, dtype=float) - chord
+    return np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1]])
+
+
+class BlindMemory:
+    """A short memory for the stretch of floor the robot's own body hides (the blind zone).
+
+    A camera whose body image reaches out to ``blind[i]`` m along line ``i`` sees nothing
+    nearer: a box beside the robot is seen where the body's image ends, or not at all. Real
+    teams keep what they saw a moment ago. Each frame, the obstacle hits within
+    ``reach`` m (the lines' real hits, not the estimates at the body's edge) are kept as points in
+    the robot frame; every later frame moves them by the robot's own motion (odometry, the
+    velocity given, over the time between the frames' capture times, :func:`move_points`) and
+    forgets them after ``hold`` s. A remembered point is used only where the frame cannot see:
+    inside the blind zone of the line it now lies on (nearer than ``blind[i]``). There it
+    shortens the line's range to the point's distance; a line whose hit lies at the body's
+    edge (``at_edge[i]``: the obstacle reaches in under the body's image, reported at the
+    nearest the robot could be) takes the remembered distance instead of that guess. Floor the
+    frame sees is always the frame's. Usable lines only; the memory starts empty, and a time
+    going backwards or a gap longer than ``hold`` clears it.
+    """
+
+    def __init__(self, hold: float, reach: float = 1.0) -> None:
+        if not (np.isfinite(hold) and hold > 0):
+            raise ValueError(f"BlindMemory.hold must be a positive number of seconds, got {hold}")
+        if not (np.isfinite(reach) and reach > 0):
+            raise ValueError(f"BlindMemory.reach must be a positive distance in m, got {reach}")
+        self.hold = float(hold)
+        self.reach = float(reach)
+        self.reset()
+
+    def reset(self) -> None:
+        self.points = np.zeros((0, 2))  # (K, 2) m, robot frame at self.time
+        self.stamps = np.zeros(0)  # (K,) s, capture time each point was seen
+        self.time: float | None = None
+
+    def update(self, scan: Scan, blind: NDArray[np.float64], at_edge: NDArray[np.bool_],
+               velocity: NDArray[np.float64]) -> Scan:
+        """The scan with its blind zones filled from memory; then remember this frame's hits.
+
+        ``blind`` (N,) m: where each line's view of the floor begins; ``at_edge`` (N,) bool: the
+        line's hit is the estimate at the body's edge; ``velocity`` (3,) robot frame (vx, vy, omega)
+        over the time since the last frame."""
+        n, t = scan.n, float(scan.time)
+        if self.time is None or t < self.time or t - self.time > self.hold:
+            self.points, self.stamps = np.zeros((0, 2)), np.zeros(0)
+        elif t > self.time and self.points.size:
+            self.points = move_points(self.points, velocity, t - self.time)
+        self.time = t
+        fresh = t - self.stamps <= self.hold
+        self.points, self.stamps = self.points[fresh], self.stamps[fresh]
+        ranges = scan.ranges
+        if self.points.size:
+            d = np.hypot(self.points[:, 0], self.points[:, 1])
+            line = np.rint(np.arctan2(self.points[:, 1], self.points[:, 0]) / scan.resolution).astype(np.int64) % n
+            use = (d < blind[line]) & scan.usable[line]
+            mem = np.full(n, np.inf)
+            np.minimum.at(mem, line[use], d[use])
+            known = np.isfinite(mem)
+            if known.any():
+                ranges = np.where(known & at_edge, mem, np.where(known, np.minimum(ranges, mem), ranges))
+        keep = np.isfinite(scan.ranges) & scan.usable & ~at_edge & (scan.ranges <= self.reach)
+        if keep.any():
+            pts = polar_to_cartesian(scan.ranges[keep], scan.angles[keep])
+            self.points = np.concatenate([self.points, pts])
+            self.stamps = np.concatenate([self.stamps, np.full(pts.shape[0], t)])
+        if ranges is scan.ranges:
+            return scan
+        return Scan(scan.angles, ranges, scan.boundary, scan.max_range, scan.time, scan.hit_px, scan.boundary_px,
+                    scan.usable)

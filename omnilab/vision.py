@@ -103,6 +103,8 @@ class VisionParams(Params):
     stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
     behind_mount: Literal["nearest", "seen"] = "nearest"  # a hit just past the mount: where it hides from, or as seen
     body_range: float = 0.22  # m, the robot's own reach: a hit where the body's image ends is reported here
+    blind_memory: float = 0.0  # s, how long obstacles seen near the robot are remembered for its blind zone (0 = off; omnilab.scan.BlindMemory)
+    blind_memory_reach: float = 1.0  # m, hits within this range are remembered
     health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
 
     def __post_init__(self) -> None:
@@ -141,6 +143,8 @@ class VisionParams(Params):
         check_range("floor_reference", self.floor_reference, 1.0, 255.0)
         check_range("floor_percentile", self.floor_percentile, 1.0, 99.0)
         check_positive("body_range", self.body_range)
+        check_range("blind_memory", self.blind_memory, 0.0, 60.0)
+        check_positive("blind_memory_reach", self.blind_memory_reach)
         if self.behind_mount not in ("nearest", "seen"):
             raise ParamsError(f"behind_mount must be 'nearest' or 'seen', got {self.behind_mount!r}")
         if not isinstance(self.stop_at_boundary, bool):
@@ -604,6 +608,18 @@ class VisionResult:
     ok: bool = True
     problem: str = ""
     health: HealthCheck | None = None  # the frame-health figures (dark, washed-out share, contrast)
+
+    @property
+    def blind_ranges(self) -> NDArray[np.float64]:
+        """(N,) m: where each scan line's view of the floor begins (the body's edge along it)."""
+        return self.geometry.start_distance
+
+    @property
+    def at_body_edge(self) -> NDArray[np.bool_]:
+        """(N,) bool: the line's hit is on its first pixel past the body (with a self-mask), so
+        its range is the estimate ``body_range``, not a measured edge."""
+        g = self.geometry
+        return g.has_mask & (self.hit_index == g.line_start) & np.isfinite(self.scan.ranges)
 
     @functools.cached_property
     def hsv_roi(self) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:

@@ -102,8 +102,11 @@ def realistic_vision_params(base=None):
     brightens a black box that fills the view past a fixed level; chosen by measurement, see
     benchmarks/vision_accuracy.py), the reference floor level of this camera (150 grey levels at
     its usual exposure), a scale up to 2 (its exposure gain reaches 2), and obstacles beyond the
-    red boundary line ignored (clutter lies past the carpet)."""
+    red boundary line ignored (clutter lies past the carpet), and a memory of 1.5 s for the
+    stretch of floor its body hides (``blind_memory``, :class:`omnilab.scan.BlindMemory`): a box
+    close beside the robot is seen only where the body's image ends."""
     from omnilab.vision import VisionParams
 
     p = base or VisionParams()
-    return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True)
+    return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True,
+                     blind_memory=p.blind_memory or 1.5)
