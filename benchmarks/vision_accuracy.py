@@ -97,7 +97,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             params = params.replace(stop_at_boundary=True)
     vision = Vision(cal, params)
     rng = np.random.default_rng(seed)
-    err, true, graze_hit, crossed = [], [], [], []
+    err, true, graze_hit, crossed, past, estimated = [], [], [], [], [], []
     geom = vision.geometry
     lines_ = geom.lines
     false_all = false_clean = false_open = miss_all = miss_clean = lines = 0
@@ -144,6 +144,10 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             before = (s_idx >= geom.line_start[:, None]) & (s_idx < res.hit_index[:, None])
             hidden = before & ~geom.line_free & (lines_.index != lines_.pad_index)
             crossed.append(hidden.any(axis=1)[both])
+            nb = np.zeros(m.shape, bool) if res.behind_mount is None else res.behind_mount
+            ne = np.zeros(m.shape, bool) if res.mount_estimated is None else res.mount_estimated
+            past.append(nb[both])
+            estimated.append(ne[both])
             true.append(t[both])
             graze_hit.append(g[both])
             false_all += int((seen & ~real).sum())
@@ -155,7 +159,8 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             bb = np.isfinite(scan.boundary) & np.isfinite(frame.true_boundary)
             b_err.append(scan.boundary[bb] - frame.true_boundary[bb])
     e, t, g = np.concatenate(err), np.concatenate(true), np.concatenate(graze_hit)
-    return dict(e=e, t=t, g=g, crossed=np.concatenate(crossed), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
+    return dict(e=e, t=t, g=g, crossed=np.concatenate(crossed), past=np.concatenate(past),
+                estimated=np.concatenate(estimated), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
                 miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err),
                 false_robot=false_robot, unusable=unusable, unhealthy=unhealthy)
 
@@ -184,18 +189,27 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
           f"{r['false_open']} farther than 1 deg from every obstacle, i.e. on open floor); "
           f"missed lines: {r['miss_all']} ({r['miss_clean']} not grazing); "
           f"false obstacles on the robot's body or mount: {r['false_robot']}")
-    cr = r["crossed"]
+    cr, pa, es = r["crossed"], r["past"], r["estimated"]
     if cr.any():
-        print(f"lines whose way to the hit crosses the mount: {int(cr.sum())} of {cr.size}; mean |e| cm of the "
-              "others (clear) / of these (reported where the hidden stretch begins):")
+        print(f"lines whose way to the hit crosses the mount: {int(cr.sum())} of {cr.size}, of which {int(pa.sum())} "
+              f"hit just past it ({int(es.sum())} estimated from the neighbouring lines, {int((pa & ~es).sum())} "
+              "with no estimate, reported where the hidden stretch begins); mean |e| cm (lines):")
+        def cell(sel: np.ndarray) -> str:
+            return f"{a[sel].mean() if sel.any() else float('nan'):.2f} ({int(sel.sum())})"
+        a = np.abs(e) * 100
         for lo, hi in BANDS[:3] + ((2.0, 2.5),):
             s = (t >= lo) & (t < hi)
-            a = np.abs(e) * 100
             if (s & ~cr).any():
                 clear_mean = a[s & ~cr].mean()
-                print(f"  {lo:g}-{hi:g} m: clear {clear_mean:.2f} ({int((s & ~cr).sum())} lines), crossing "
-                      f"{a[s & cr].mean() if (s & cr).any() else float('nan'):.2f} ({int((s & cr).sum())} lines)")
+                print(f"  {lo:g}-{hi:g} m: clear {cell(s & ~cr)}, crossing {cell(s & cr)}: seen directly past it "
+                      f"{cell(s & cr & ~pa)}, estimated {cell(s & es)}, no estimate {cell(s & pa & ~es)}")
                 out.append((f"range_err_mean_cm_{lo:g}-{hi:g}m_clear_of_mount{sfx}", clear_mean, "cm"))
+                if (s & es).any():
+                    out.append((f"range_err_mean_cm_{lo:g}-{hi:g}m_mount_estimated{sfx}", a[s & es].mean(), "cm"))
+                if (s & pa & ~es).any():
+                    out.append((f"range_err_mean_cm_{lo:g}-{hi:g}m_mount_no_estimate{sfx}", a[s & pa & ~es].mean(), "cm"))
+        out.append((f"mount_lines_estimated{sfx}", int(es.sum()), "lines"))
+        out.append((f"mount_lines_no_estimate{sfx}", int((pa & ~es).sum()), "lines"))
     b = np.abs(r["b"]) * 100
     print(f"boundary lines: {b.size}, mean |e| {b.mean():.2f} cm, p95 {np.percentile(b, 95):.2f} cm")
     out += [(f"false_obstacle_lines{sfx}", r["false_all"], "lines"),

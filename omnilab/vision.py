@@ -101,7 +101,10 @@ class VisionParams(Params):
     exposure_scale_max: float = 1.5  # 1, ... and at most this (a box filling a ring cannot drop it to nothing)
     exposure_rings: int = 10  # rings of equal width in radius, "radial" exposure
     stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
-    behind_mount: Literal["nearest", "seen"] = "nearest"  # a hit just past the mount: where it hides from, or as seen
+    behind_mount: Literal["nearest", "seen", "neighbours"] = "neighbours"  # a hit just past the mount: where it hides from, as seen, or from the neighbouring lines' edge (else nearest)
+    bridge_px: int = 12  # px, a mount at most this wide between two black pieces joins them for the noise filter (0 = never)
+    neighbour_lines: int = 2  # lines, "neighbours": look this many lines to each side for a seen edge
+    neighbour_tolerance: float = 0.1  # 1, "neighbours": a neighbour's edge may lie this fraction outside the hidden stretch
     body_range: float = 0.22  # m, the robot's own reach: a hit where the body's image ends is reported here
     blind_memory: float = 0.0  # s, how long obstacles seen near the robot are remembered for its blind zone (0 = off; omnilab.scan.BlindMemory)
     blind_memory_reach: float = 1.0  # m, hits within this range are remembered
@@ -145,8 +148,13 @@ class VisionParams(Params):
         check_positive("body_range", self.body_range)
         check_range("blind_memory", self.blind_memory, 0.0, 60.0)
         check_positive("blind_memory_reach", self.blind_memory_reach)
-        if self.behind_mount not in ("nearest", "seen"):
-            raise ParamsError(f"behind_mount must be 'nearest' or 'seen', got {self.behind_mount!r}")
+        if self.behind_mount not in ("nearest", "seen", "neighbours"):
+            raise ParamsError(f"behind_mount must be 'nearest', 'seen' or 'neighbours', got {self.behind_mount!r}")
+        if isinstance(self.neighbour_lines, bool) or not isinstance(self.neighbour_lines, int) or not 1 <= self.neighbour_lines <= 10:
+            raise ParamsError(f"neighbour_lines must be an integer in [1, 10], got {self.neighbour_lines!r}")
+        check_range("neighbour_tolerance", self.neighbour_tolerance, 0.0, 1.0)
+        if isinstance(self.bridge_px, bool) or not isinstance(self.bridge_px, int) or not 0 <= self.bridge_px <= 40:
+            raise ParamsError(f"bridge_px must be an integer in [0, 40], got {self.bridge_px!r}")
         if not isinstance(self.stop_at_boundary, bool):
             raise ParamsError(f"stop_at_boundary must be true or false, got {self.stop_at_boundary!r}")
         if not isinstance(self.health, HealthParams):
@@ -321,6 +329,7 @@ class VisionGeometry:
     has_mask: bool  # the calibration carries a self-mask
     radius_roi: NDArray[np.float32]  # (h, w) px from the image centre (ROI)
     free_radius: NDArray[np.float32]  # (F,) px, radius of each free scan-line pixel (line_free order)
+    bridges: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None  # mount_bridges (flat ROI indices); None: no mask
 
     @property
     def usable_count(self) -> int:
@@ -430,11 +439,58 @@ def _runs_longest_circular(flags: NDArray[np.bool_]) -> tuple[int, int]:
     return int(ends[i] - starts[i]), int((starts[i] + k) % n)
 
 
+def mount_bridges(robot: NDArray[np.bool_], region: NDArray[np.bool_], max_width_px: int
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The robot's pixels that may bridge an obstacle across the mount: (index, side_a, side_b)
+    flat indices into the (h, w) image.
+
+    A strut or the rod crossing a box's image cuts its black blob in two, and the near piece
+    alone may be too small for the noise filter (``min_blob_px``): the box's real near edge
+    would be dropped. For every robot pixel within ``max_width_px`` of the robot's edge, the
+    nearest pixel outside the robot (``side_a``) and the first pixel outside it straight on
+    through the pixel (``side_b``, at most ``max_width_px`` from ``side_a``) are the two sides
+    of the mount there. Per frame, a bridge pixel counts as black for the blob search when
+    both its sides are black (:func:`process_frame`): a thin mount between two black pieces
+    joins them, a mount beside one black piece joins nothing, and the body (wider than
+    ``max_width_px``) never bridges. Only pixels whose sides both lie in the searched ``region``
+    are kept."""
+    h, w = robot.shape
+    if not robot.any() or max_width_px <= 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty, empty
+    inside = robot.astype(np.uint8)
+    dist, lab = cv2.distanceTransformWithLabels(inside, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    zr, zc = np.nonzero(inside == 0)
+    lab_r = np.zeros(int(lab.max()) + 1, dtype=np.int64)
+    lab_c = np.zeros_like(lab_r)
+    lab_r[lab[zr, zc]], lab_c[lab[zr, zc]] = zr, zc
+    pr, pc = np.nonzero(robot & (dist <= max_width_px))
+    ar, ac = lab_r[lab[pr, pc]], lab_c[lab[pr, pc]]
+    ur, uc = (pr - ar).astype(float), (pc - ac).astype(float)
+    norm = np.maximum(np.hypot(ur, uc), 1e-9)
+    ur, uc = ur / norm, uc / norm
+    br = np.full(pr.shape, -1, dtype=np.int64)
+    bc = np.full(pr.shape, -1, dtype=np.int64)
+    for t in range(1, 2 * max_width_px + 2):  # march on through the pixel to the far side
+        qr = np.rint(pr + t * ur).astype(np.int64)
+        qc = np.rint(pc + t * uc).astype(np.int64)
+        ok = (qr >= 0) & (qr < h) & (qc >= 0) & (qc < w)
+        out = np.zeros(pr.shape, dtype=bool)
+        out[ok] = ~robot[qr[ok], qc[ok]]
+        new = out & (br < 0)
+        br[new], bc[new] = qr[new], qc[new]
+    keep = (br >= 0)
+    keep[keep] &= np.hypot(br[keep] - ar[keep], bc[keep] - ac[keep]) <= max_width_px + 1
+    keep[keep] &= region[ar[keep], ac[keep]] & region[br[keep], bc[keep]]
+    return ((pr * w + pc)[keep].astype(np.intp), (ar * w + ac)[keep].astype(np.intp),
+            (br * w + bc)[keep].astype(np.intp))
+
+
 @functools.lru_cache(maxsize=16)
 def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float = 0.25,
                     seed_radius_px: float = 0.0, max_range: float = np.inf, mask_margin_px: int = 2,
                     max_start_range: float = 0.8, min_free_fraction: float = 0.5,
-                    max_blind_gap_deg: float = 15.0, body_range: float = 0.22) -> VisionGeometry:
+                    max_blind_gap_deg: float = 15.0, body_range: float = 0.22, bridge_px: int = 12) -> VisionGeometry:
     """Per-calibration tables for the per-frame path (cached per calibration, mask included).
 
     Raises ``ValueError`` when the calibration cannot see floor within ``max_range``."""
@@ -510,13 +566,14 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     robot_roi = robot.astype(np.uint8)
     radius_roi = rad.astype(np.float32)
     free_radius = radius_roi.ravel()[lines.index[free]]
+    bridges = mount_bridges(robot & ann, region, bridge_px) if cal.self_mask is not None else None
     for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d,
               radius_roi, free_radius):
         a.setflags(write=False)
     return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(region.sum()),
                           seed_index, seed_mask, lines, line_in_region, line_map, robot_roi, start,
                           start_r, start_d, free, free_frac, usable, hidden_d, problem,
-                          cal.self_mask is not None, radius_roi, free_radius)
+                          cal.self_mask is not None, radius_roi, free_radius, bridges)
 
 
 @functools.lru_cache(maxsize=16)
@@ -537,7 +594,7 @@ def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
     """The cached :func:`vision_geometry` of ``cal`` for the table-shaping fields of ``params``."""
     p = params
     return vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range, p.mask_margin_px,
-                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg, p.body_range)
+                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg, p.body_range, p.bridge_px)
 
 
 def _radial_threshold(geom: VisionGeometry, p: VisionParams, v_free: NDArray[np.uint8]
@@ -608,6 +665,8 @@ class VisionResult:
     ok: bool = True
     problem: str = ""
     health: HealthCheck | None = None  # the frame-health figures (dark, washed-out share, contrast)
+    behind_mount: NDArray[np.bool_] | None = None  # (N,) the hit lies just past a hidden stretch (mount); None: not looked at
+    mount_estimated: NDArray[np.bool_] | None = None  # (N,) ... and its range was estimated from the neighbouring lines
 
     @property
     def blind_ranges(self) -> NDArray[np.float64]:
@@ -723,6 +782,53 @@ def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, 
     return ranges, px, np.where(found, first, -1)
 
 
+def mount_estimates(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], geom: VisionGeometry,
+                    max_range: float, k: int = 2, tolerance: float = 0.1
+                    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Ranges of hits just past a stretch the mount hides, estimated from the neighbouring lines.
+
+    A line whose first obstacle pixel comes right after hidden pixels (a strut, the rod) knows
+    only that the obstacle's edge lies between ``lo``, where the hidden stretch began (what
+    ``ranges`` holds, the nearest it can be), and ``hi``, where the obstacle is seen. A box's
+    edge is continuous across a thin strut, so the nearest lines within ``k`` to each side whose
+    hits were seen directly (not past the mount, not at the body's edge) and lie within
+    [lo (1 - tolerance), hi (1 + tolerance)] give it: with one on each side, the edge is
+    interpolated between them by line index; with one side only, that line's range is taken.
+    The estimate is kept within [lo, hi]. Lines with no such neighbour keep ``lo``.
+
+    Returns (ranges (N,) m, behind (N,) the hit is past a hidden stretch, estimated (N,) the
+    range was estimated)."""
+    n = ranges.shape[0]
+    rows = np.arange(n)
+    first = np.maximum(hit_index, 0)
+    found = (hit_index >= 0) & np.isfinite(ranges)
+    seen_d = geom.lines.distance[rows, first]
+    lo = geom.hidden_distance[rows, first]
+    behind = found & (hit_index != geom.line_start) & (lo < seen_d)
+    if not behind.any():
+        return ranges, behind, np.zeros(n, dtype=bool)
+    direct = found & ~behind & (hit_index != geom.line_start)
+    r_dir = np.where(direct, ranges, np.nan)
+    lo_t, hi_t = lo * (1.0 - tolerance), seen_d * (1.0 + tolerance)
+    sides = []
+    for sign in (1, -1):  # the nearest acceptable direct line counter-clockwise, then clockwise
+        val = np.full(n, np.nan)
+        dist = np.full(n, np.inf)
+        for j in range(k, 0, -1):  # nearer lines overwrite farther ones
+            r = np.roll(r_dir, -sign * j)  # r[i] = r_dir[i + sign j]
+            ok = np.isfinite(r) & (r >= lo_t) & (r <= hi_t)
+            val = np.where(ok, r, val)
+            dist = np.where(ok, j, dist)
+        sides.append((val, dist))
+    (va, da), (vb, db) = sides
+    both = np.isfinite(va) & np.isfinite(vb)
+    est = np.where(both, (va * db + vb * da) / np.where(both, da + db, 1.0), np.where(np.isfinite(va), va, vb))
+    estimated = behind & np.isfinite(est)
+    est = np.clip(est, lo, seen_d)
+    out = np.where(estimated & (est <= max_range), est, ranges)
+    return out, behind, estimated
+
+
 def _goal(colour: str, mask: NDArray[np.uint8], geom: VisionGeometry) -> GoalSighting:
     m = cv2.moments(mask, binaryImage=True)
     if m["m00"] <= 0:
@@ -792,6 +898,15 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
         ok, problem = False, geom.coverage_problem
 
     mask_b = black.view(bool)
+    if geom.bridges is not None and geom.bridges[0].size:
+        # a thin mount between two black pieces joins them (mount_bridges): the noise filter
+        # judges the obstacle the mount cuts across as one
+        at, side_a, side_b = geom.bridges
+        flat = black.reshape(-1)
+        joined = np.take(flat, side_a) & np.take(flat, side_b)
+        if joined.any():
+            mask_b = black.copy().view(bool)
+            mask_b.reshape(-1)[at[joined.view(bool)]] = True
     if p.filter == "fast":
         blobs = filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index)
     else:
@@ -811,8 +926,12 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
         hits &= lines.distance <= b_ranges[:, None]
     ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
-                                               distance=geom.hidden_distance if geom.has_mask and p.behind_mount == "nearest"
+                                               distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
                                                else None)
+    behind = estimated = None
+    if geom.has_mask and p.behind_mount == "neighbours":
+        ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range, p.neighbour_lines,
+                                                    p.neighbour_tolerance)
     usable = geom.line_usable
     if not usable.all():  # no usable floor: nothing is known along the line, never "blocked"
         ranges = np.where(usable, ranges, np.inf)
@@ -831,7 +950,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
                 time=time_s, hit_px=hit_px, boundary_px=b_px, usable=usable)
     timings["total"] = time.perf_counter() - t_start
     return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem,
-                        health)
+                        health, behind, estimated)
 
 
 class Vision:
