@@ -25,6 +25,7 @@ usable is returned unchanged, so every planner behaves exactly as before on such
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,10 +39,18 @@ ANGLE_TOLERANCE = 1e-9  # rad, how far a scan's line angle may lie from line_ang
 
 def line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
     """Angles (rad) of ``n`` evenly spaced scan lines, index 0 at the front, CCW, in [-pi, pi)."""
+    return _line_angles(int(n)).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _line_angles(n: int) -> NDArray[np.float64]:
+    """:func:`line_angles` computed once per ``n`` (read-only)."""
     if n < 4:
         raise ValueError(f"a scan needs at least 4 lines, got {n}")
     a = np.arange(n) * (2.0 * np.pi / n)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    a = (a + np.pi) % (2.0 * np.pi) - np.pi
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,7 +75,7 @@ class Scan:
         if not np.isfinite(angles).all():
             raise ValueError("Scan.angles must be finite")
         n = angles.shape[0]
-        off = (angles - line_angles(n) + np.pi) % (2.0 * np.pi) - np.pi
+        off = (angles - _line_angles(n) + np.pi) % (2.0 * np.pi) - np.pi
         if np.abs(off).max() > ANGLE_TOLERANCE:
             i = int(np.argmax(np.abs(off)))
             raise ValueError(f"Scan.angles must be {n} evenly spaced lines, 2 pi / {n} apart from index 0 at "

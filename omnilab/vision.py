@@ -330,6 +330,9 @@ class VisionGeometry:
     radius_roi: NDArray[np.float32]  # (h, w) px from the image centre (ROI)
     free_radius: NDArray[np.float32]  # (F,) px, radius of each free scan-line pixel (line_free order)
     bridges: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None  # mount_bridges (flat ROI indices); None: no mask
+    inner: tuple[int, int, int, int] | None = None  # (row0, row1, col0, col1) in the ROI: the lines' bounding box; None = whole ROI
+    inner_line_map: NDArray[np.int16] | None = None  # (N, S, 2) line_map in the inner box's coordinates
+    free_flat: NDArray[np.intp] | None = None  # (F,) flat indices of line_free's pixels into (N, S), in its order
 
     @property
     def usable_count(self) -> int:
@@ -567,13 +570,23 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     radius_roi = rad.astype(np.float32)
     free_radius = radius_roi.ravel()[lines.index[free]]
     bridges = mount_bridges(robot & ann, region, bridge_px) if cal.self_mask is not None else None
+    # the lines' bounding box (one pixel more each side): the noise filter's fast path (_inner_hits)
+    ir0, ir1 = max(int(line_row[real].min()) - 1, 0), min(int(line_row[real].max()) + 2, r1 - r0)
+    ic0, ic1 = max(int(line_col[real].min()) - 1, 0), min(int(line_col[real].max()) + 2, c1 - c0)
+    inner = (ir0, ir1, ic0, ic1)
+    if (ir1 - ir0) * (ic1 - ic0) > 0.8 * (r1 - r0) * (c1 - c0) or not (ir0 <= round(cal.cy) - r0 < ir1
+                                                                       and ic0 <= round(cal.cx) - c0 < ic1):
+        inner = None  # hardly smaller (or the padding pixel outside): the whole ROI
+    inner_map = (line_map - np.array([ic0, ir0], dtype=np.int16)).astype(np.int16)
+    inner_map.setflags(write=False)
     for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d,
               radius_roi, free_radius):
         a.setflags(write=False)
     return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(region.sum()),
                           seed_index, seed_mask, lines, line_in_region, line_map, robot_roi, start,
                           start_r, start_d, free, free_frac, usable, hidden_d, problem,
-                          cal.self_mask is not None, radius_roi, free_radius, bridges)
+                          cal.self_mask is not None, radius_roi, free_radius, bridges, inner, inner_map,
+                          np.flatnonzero(free))
 
 
 @functools.lru_cache(maxsize=16)
@@ -656,7 +669,7 @@ class VisionResult:
     params: VisionParams
     obstacle_roi: NDArray[np.uint8]  # (h, w) 0/1 binarised obstacle mask inside the annulus
     image_roi: NDArray[np.uint8]  # (h, w, 3) BGR: a copy of the frame in the ROI
-    blobs: BlobFilter  # on the ROI
+    blob_filter: BlobFilter | None  # on the ROI; None when the per-frame path needed only the lines' box (see blobs)
     scan: Scan
     hit_index: NDArray[np.int64]  # (N,) index along each line of its first obstacle pixel, -1 none
     boundary_index: NDArray[np.int64]  # (N,) the same for the red boundary
@@ -667,6 +680,16 @@ class VisionResult:
     health: HealthCheck | None = None  # the frame-health figures (dark, washed-out share, contrast)
     behind_mount: NDArray[np.bool_] | None = None  # (N,) the hit lies just past a hidden stretch (mount); None: not looked at
     mount_estimated: NDArray[np.bool_] | None = None  # (N,) ... and its range was estimated from the neighbouring lines
+    blob_mask: NDArray[np.bool_] | None = None  # (h, w) the mask the noise filter was given (obstacles, mount bridges joined)
+
+    @functools.cached_property
+    def blobs(self) -> BlobFilter:
+        """The noise filter on the whole ROI (computed on first use when the per-frame path ran
+        it on the lines' bounding box only: the scans are the same, :func:`_inner_hits`)."""
+        if self.blob_filter is not None:
+            return self.blob_filter
+        mask = self.blob_mask if self.blob_mask is not None else self.obstacle_roi.view(bool)
+        return filter_blobs_fast(mask, self.params.min_blob_px, seed_index=self.geometry.seed_index)
 
     @property
     def blind_ranges(self) -> NDArray[np.float64]:
@@ -782,6 +805,43 @@ def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, 
     return ranges, px, np.where(found, first, -1)
 
 
+def _inner_hits(mask: NDArray[np.bool_], geom: VisionGeometry, min_blob_px: int,
+                allowed: NDArray[np.bool_] | None) -> NDArray[np.bool_] | None:
+    """The scan lines' hits (N, S) from the noise filter run on the lines' bounding box only
+    (``geom.inner``), or None when that could differ from the filter on the whole ROI.
+
+    The lines read only the pixels within the image radius of ``max_range``; the rest of the
+    ROI matters only through the size of blobs reaching in from outside. A blob that does not
+    touch the box's border lies wholly inside it: the same blob, the same size. A blob touching
+    the border is at least as large in the whole ROI, so one kept inside is kept there too. Only
+    a border blob too small inside the box may differ; when such a blob's pixel comes on a line
+    (where a hit is ``allowed``) before the line's first hit, the caller runs the filter on the
+    whole ROI instead. Every seeded (no ``seed_radius_px``), first-pixel (``min_hit_run`` 1) scan is
+    then exactly that of the whole ROI (tested)."""
+    r0, r1, c0, c1 = geom.inner
+    blobs = filter_blobs_fast(mask[r0:r1, c0:c1], min_blob_px)
+    labels = cv2.remap(blobs.labels, geom.inner_line_map, None, cv2.INTER_NEAREST)
+    hits = np.take(blobs.keep, labels)
+    border = np.concatenate([blobs.labels[0], blobs.labels[-1], blobs.labels[:, 0], blobs.labels[:, -1]])
+    unsure = np.zeros(blobs.keep.shape, dtype=bool)
+    unsure[border] = True
+    unsure &= ~blobs.keep
+    unsure[0] = False
+    if allowed is not None:
+        hits &= allowed
+    if unsure.any():
+        doubt = np.take(unsure, labels)
+        if allowed is not None:
+            doubt &= allowed
+        if doubt.any():
+            s = hits.shape[1]
+            first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), s)
+            first_doubt = np.where(doubt.any(axis=1), doubt.argmax(axis=1), s)
+            if (first_doubt < first_hit).any():
+                return None
+    return hits
+
+
 def mount_estimates(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], geom: VisionGeometry,
                     max_range: float, k: int = 2, tolerance: float = 0.1
                     ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
@@ -863,17 +923,18 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     timings["hsv"] = t1 - t0
 
     # Frame health on the free scan-line pixels (the floor region) and a grid of the frame.
-    health = check_pixels(v_line[geom.line_free], s_line[geom.line_free], contrast_of(image, p.health.contrast_step),
+    v_free, s_free = np.take(v_line, geom.free_flat), np.take(s_line, geom.free_flat)  # = v_line[geom.line_free]
+    health = check_pixels(v_free, s_free, contrast_of(image, p.health.contrast_step),
                           p.health)
     v_max = p.v_max
     thr_roi = None
     if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
-        hist = np.bincount(v_line[geom.line_free], minlength=256)
+        hist = np.bincount(v_free, minlength=256)
         scale = floor_level(hist, p.floor_percentile) / p.floor_reference
         v_max = int(round(p.v_max * min(max(scale, p.exposure_scale_min), p.exposure_scale_max)))
         v_max = min(max(v_max, 1), 254)
     elif p.exposure == "radial":  # ... ring by ring of radius (vignetting, a lamp on one side)
-        thr_roi, v_max = _radial_threshold(geom, p, v_line[geom.line_free])
+        thr_roi, v_max = _radial_threshold(geom, p, v_free)
 
     # Only the searched region is looked at: the robot (body, mount) and the rim are painted out.
     if thr_roi is not None:
@@ -897,6 +958,12 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     if ok and geom.coverage_problem:
         ok, problem = False, geom.coverage_problem
 
+    red_hits = red_line.view(bool) & geom.line_free
+    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range,
+                                             distance=geom.hidden_distance if p.behind_mount != "seen" else None)
+    t3 = time.perf_counter()
+    timings["boundary"] = t3 - t2
+
     mask_b = black.view(bool)
     if geom.bridges is not None and geom.bridges[0].size:
         # a thin mount between two black pieces joins them (mount_bridges): the noise filter
@@ -907,24 +974,22 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
         if joined.any():
             mask_b = black.copy().view(bool)
             mask_b.reshape(-1)[at[joined.view(bool)]] = True
-    if p.filter == "fast":
-        blobs = filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index)
-    else:
-        blobs = filter_blobs_literal(mask_b, p.min_blob_px, geom.seed_mask)
-    t3 = time.perf_counter()
-    timings["blobs"] = t3 - t2
-
-    red_hits = red_line.view(bool) & geom.line_free
-    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range,
-                                             distance=geom.hidden_distance if p.behind_mount == "nearest" else None)
-    t4 = time.perf_counter()
-    timings["boundary"] = t4 - t3
-
-    hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
-    if geom.has_mask:
-        hits &= geom.line_free
+    allowed = geom.line_free if geom.has_mask else None  # scan-line pixels a hit may be found on
     if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
-        hits &= lines.distance <= b_ranges[:, None]
+        inside = lines.distance <= b_ranges[:, None]
+        allowed = inside if allowed is None else allowed & inside
+    blobs, hits = None, None
+    if geom.inner is not None and p.filter == "fast" and geom.seed_index is None and p.min_hit_run == 1:
+        hits = _inner_hits(mask_b, geom, p.min_blob_px, allowed)  # None: the whole ROI is needed
+    if hits is None:
+        blobs = (filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index) if p.filter == "fast"
+                 else filter_blobs_literal(mask_b, p.min_blob_px, geom.seed_mask))
+        hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
+        if allowed is not None:
+            hits &= allowed
+    t4 = time.perf_counter()
+    timings["blobs"] = t4 - t3
+
     ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
                                                distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
                                                else None)
@@ -950,7 +1015,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
                 time=time_s, hit_px=hit_px, boundary_px=b_px, usable=usable)
     timings["total"] = time.perf_counter() - t_start
     return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem,
-                        health, behind, estimated)
+                        health, behind, estimated, mask_b)
 
 
 class Vision:
@@ -976,5 +1041,6 @@ class Vision:
 
 def literal_filter(result: VisionResult) -> BlobFilter:
     """Re-run the literal BFS on a result's obstacle mask (for teaching and comparison)."""
-    return filter_blobs_literal(result.obstacle_roi.view(bool), result.params.min_blob_px,
+    mask = result.blob_mask if result.blob_mask is not None else result.obstacle_roi.view(bool)
+    return filter_blobs_literal(mask, result.params.min_blob_px,
                                 result.geometry.seed_mask, record_order=True)

@@ -294,3 +294,71 @@ def test_an_obstacle_reaching_under_the_bodys_image_is_reported_at_the_robots_re
     assert np.allclose(scan.ranges[front], 0.22)
     left = (scan.angles > 1.3) & (scan.angles < 1.7)
     assert np.all(np.abs(scan.ranges[left] - (edge + 0.25)) < 0.02)
+
+
+def _strut_band(cal, p0_floor, p1_floor, width_px):
+    """A dark band ``width_px`` wide along the image of the floor segment p0-p1 (a strut or a
+    cable seen over the floor), as a bool mask."""
+    t = np.linspace(0.0, 1.0, 100)[:, None]
+    pts = cal.floor_to_pixel((1 - t) * np.asarray(p0_floor, float) + t * np.asarray(p1_floor, float))
+    m = np.zeros(cal.shape, np.uint8)
+    cv2.polylines(m, [np.rint(pts * 16).astype(np.int32)], False, 1, width_px, lineType=cv2.LINE_8, shift=4)
+    return m.astype(bool)
+
+
+def test_a_strut_cutting_a_sliver_off_a_box_still_reports_the_boxs_near_edge() -> None:
+    cal = CAL
+    img = _carpet(cal)
+    _floor_sector(img, cal, 1.0, 1.8, -0.25, 0.25)  # a box ahead, its near edge at 1.0 m
+    # a strut across it at 1.1 m: the sliver between 1.0 m and the strut is a small blob alone
+    strut = _strut_band(cal, [1.1, -1.0], [1.1, 1.0], 5)
+    img[strut] = BLACK_BGR
+    params = VisionParams(min_blob_px=300, mask_margin_px=0)
+    masked = cal.with_self_mask(strut)
+    res = process_frame(img, masked, params)
+    front = np.abs(res.scan.angles) < 0.15
+    res_px = cal.floor_resolution(1.0)
+    # the strut joins the sliver to the rest of the box: the near edge itself is reported
+    assert np.all(np.abs(res.scan.ranges[front] - 1.0) <= 2 * res_px), res.scan.ranges[front]
+    assert not res.behind_mount[front].any()  # seen directly on the sliver, not guessed past the strut
+    # without the bridge the sliver is noise: the box is first seen past the strut
+    alone = process_frame(img, masked, params.replace(bridge_px=0, behind_mount="seen")).scan
+    assert np.all(alone.ranges[front] > 1.1), alone.ranges[front]
+
+
+def test_a_strut_beside_one_black_speck_joins_nothing() -> None:
+    cal = CAL
+    img = _carpet(cal)
+    strut = _strut_band(cal, [1.0, -1.0], [1.0, 1.0], 5)
+    img[strut] = BLACK_BGR
+    # a speck of noise (about 40 px) touching the strut's far side only
+    _floor_sector(img, cal, 1.0, 1.1, -0.04, 0.04)
+    res = process_frame(img, cal.with_self_mask(strut), VisionParams(min_blob_px=100, mask_margin_px=0))
+    assert np.all(np.isinf(res.scan.ranges))  # still noise: nothing across the strut to join
+    assert res.blobs.n_kept == 0
+
+
+def test_an_edge_hidden_by_a_strut_is_estimated_from_the_neighbouring_lines() -> None:
+    cal = CAL
+    img = _carpet(cal)
+    # a box with a straight near edge on x = 1.2 m, from y = -0.5 to 0.5 m
+    y = np.linspace(-0.5, 0.5, 200)
+    outline = np.concatenate([np.column_stack([np.full_like(y, 1.2), y]), np.column_stack([np.full_like(y, 1.9), y[::-1]])])
+    cv2.fillPoly(img, [np.rint(cal.floor_to_pixel(outline) * 16).astype(np.int32)], BLACK_BGR, lineType=cv2.LINE_8,
+                 shift=4)
+    # a short strut crossing the edge obliquely near the front: it hides the edge on a few lines only
+    strut = _strut_band(cal, [1.05, -0.06], [1.35, 0.06], 5)
+    img[strut] = BLACK_BGR
+    masked = cal.with_self_mask(strut)
+    params = VisionParams(min_blob_px=50, mask_margin_px=0)
+    res = process_frame(img, masked, params)
+    assert res.behind_mount is not None and res.behind_mount.any()
+    est = res.mount_estimated
+    assert est.any()
+    truth = 1.2 / np.cos(res.scan.angles[est])  # the edge along each such line
+    res_px = cal.floor_resolution(1.2)
+    assert np.all(np.abs(res.scan.ranges[est] - truth) <= 2 * res_px), (res.scan.ranges[est], truth)
+    # the conservative form reports those lines where the strut's hidden stretch begins: nearer
+    near = process_frame(img, masked, params.replace(behind_mount="nearest")).scan
+    assert np.all(near.ranges[est] < truth - 2 * res_px)
+    assert np.all(near.ranges[est] <= res.scan.ranges[est])
