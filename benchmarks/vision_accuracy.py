@@ -97,7 +97,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             params = params.replace(stop_at_boundary=True)
     vision = Vision(cal, params)
     rng = np.random.default_rng(seed)
-    err, true, graze_hit, crossed, past, estimated = [], [], [], [], [], []
+    err, true, graze_hit, crossed, past, estimated, edge = [], [], [], [], [], [], []
     geom = vision.geometry
     lines_ = geom.lines
     false_all = false_clean = false_open = miss_all = miss_clean = lines = 0
@@ -147,6 +147,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             nb = np.zeros(m.shape, bool) if res.behind_mount is None else res.behind_mount
             ne = np.zeros(m.shape, bool) if res.mount_estimated is None else res.mount_estimated
             past.append(nb[both])
+            edge.append(res.at_body_edge[both])
             estimated.append(ne[both])
             true.append(t[both])
             graze_hit.append(g[both])
@@ -160,7 +161,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             b_err.append(scan.boundary[bb] - frame.true_boundary[bb])
     e, t, g = np.concatenate(err), np.concatenate(true), np.concatenate(graze_hit)
     return dict(e=e, t=t, g=g, crossed=np.concatenate(crossed), past=np.concatenate(past),
-                estimated=np.concatenate(estimated), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
+                estimated=np.concatenate(estimated), edge=np.concatenate(edge), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
                 miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err),
                 false_robot=false_robot, unusable=unusable, unhealthy=unhealthy)
 
@@ -208,6 +209,12 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
                     out.append((f"range_err_mean_cm_{lo:g}-{hi:g}m_mount_estimated{sfx}", a[s & es].mean(), "cm"))
                 if (s & pa & ~es).any():
                     out.append((f"range_err_mean_cm_{lo:g}-{hi:g}m_mount_no_estimate{sfx}", a[s & pa & ~es].mean(), "cm"))
+        ed = r["edge"]
+        if ed.any():
+            print(f"lines whose hit is on their first pixel past the body (reported at body_range): {int(ed.sum())}, "
+                  f"mean |e| {a[ed].mean():.2f} cm; the 0-1 m band without them: "
+                  f"{a[(t < 1.0) & ~ed].mean():.2f} cm ({int(((t < 1.0) & ~ed).sum())} lines)")
+            out.append((f"body_edge_lines{sfx}", int(ed.sum()), "lines"))
         out.append((f"mount_lines_estimated{sfx}", int(es.sum()), "lines"))
         out.append((f"mount_lines_no_estimate{sfx}", int((pa & ~es).sum()), "lines"))
     b = np.abs(r["b"]) * 100

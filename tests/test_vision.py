@@ -19,10 +19,10 @@ from omnilab.vision import (
     Vision,
     VisionParams,
     colour_mask,
+    geometry_for,
     hue_codes,
     literal_filter,
     obstacle_mask_grey,
-    geometry_for,
     process_frame,
     to_hsv,
 )
@@ -295,8 +295,12 @@ def _whole_roi(geom):
 
 
 def test_noise_filter_on_the_lines_box_equals_the_whole_roi_on_rendered_frames() -> None:
-    from omnilab.sim.camera_presets import realistic_calibration, realistic_options, realistic_vision_calibration
-    from omnilab.sim.camera_presets import realistic_vision_params
+    from omnilab.sim.camera_presets import (
+        realistic_calibration,
+        realistic_options,
+        realistic_vision_calibration,
+        realistic_vision_params,
+    )
     cases = [(CAL, VisionParams(), CAL, RenderOptions(noise_std=8.0, blur_sigma=1.0, lighting=0.4, seed=3)),
              (realistic_vision_calibration(CAL), realistic_vision_params(), realistic_calibration(CAL),
               realistic_options(seed=3))]
