@@ -100,12 +100,14 @@ def main() -> None:
     print(f"self-mask: {masked.geometry.usable_count}/{masked.geometry.lines.n} lines usable; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
     print(f"vision_ms_median: {t_fast * 1e3:.3f} ms")
+    print(f"vision_ms_median_clean_after: {t_fast2 * 1e3:.3f} ms (the clean frames again, after the self-mask's)")
     print(f"vision_ms_median_self_mask: {t_mask * 1e3:.3f} ms")
     print(f"vision_cpu_ms_median_self_mask: {cpu_mask * 1e3:.3f} ms (CPU time, process_time)")
     print(f"vision_self_mask_over_clean: {t_mask / (0.5 * (t_fast + t_fast2)):.2f} x")
     print(f"vision_cpu_ms_median: {cpu_fast * 1e3:.3f} ms (CPU time, process_time)")
     print(f"vision_literal_bfs_ms_median: {t_lit * 1e3:.1f} ms")
     print(f"vision_speedup_vs_literal: {t_lit / t_fast:.0f} x")
+    print(f"load_average_1min: {os.getloadavg()[0]:.2f} (on {os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,11 @@ a self-mask that leaves the robot blind) is never driven on: the command is a st
 next good frame. So are frozen frames (the same pixels ``frozen_frames`` times in a row) and,
 when the caller says what time it is (``step(..., now=...)``), stale ones (older than
 ``max_age``): one :class:`~omnilab.health.FrameWatch` per pipeline (:mod:`omnilab.health`).
-``PipelineResult.problem`` says why a frame was not driven on.
+``PipelineResult.problem`` says why a frame was not driven on. When the vision stage's
+``blind_memory`` is above 0 s, the pipeline keeps a :class:`~omnilab.scan.BlindMemory`: the
+obstacles seen near the robot, moved by its own motion (the velocity given each step) and
+forgotten after that time, fill the stretch of floor the robot's body hides along each line;
+``PipelineResult.scan`` is the scan so filled (what the planner saw).
 Whoever owns the frame source only supplies frames and applies the commands; the pipeline
 never knows where a frame came from.
 """

@@ -35,8 +35,25 @@ is where the true floor edge lies on average (a pixel shows obstacle when its ce
 The distances are computed once per (calibration, line count) from the mirror model, the
 per-frame work is a gather and an argmax over an (N, S) index array.
 
-Everything per calibration (annulus bounding box, seed region, scan-line index arrays) is
-computed once and cached (:func:`vision_geometry`).
+The robot's own pixels (a calibration with a self-mask). Each line starts where the body ends
+along it and skips the mount's pixels (:class:`VisionGeometry`). A strut or the rod crossing a
+box's image would cut its blob in two, and the near piece alone may be too small for the noise
+filter: a mount at most ``bridge_px`` wide with black on both sides joins the two pieces
+(:func:`mount_bridges`). A hit right after a hidden stretch is known only to lie between where
+the stretch began and where the obstacle is seen; with ``behind_mount="neighbours"`` (default)
+the edge is taken from the nearest lines to either side that see it directly (a box's edge is
+continuous across a thin strut, :func:`mount_estimates`), and a line with no such neighbour is
+reported where the stretch began (``"nearest"``, the nearest it can be). A hit on a line's first
+pixel past the body is reported at ``body_range``; the pipeline's blind-zone memory
+(``blind_memory``, :class:`omnilab.scan.BlindMemory`) can replace that guess with what was seen
+a moment before.
+
+Everything per calibration (annulus bounding box, seed region, scan-line index arrays, mount
+bridges) is computed once and cached (:func:`vision_geometry`). The noise filter runs on the
+scan lines' bounding box only (the lines end at the image radius of ``max_range``), and on the
+whole annulus only when a blob reaching in from outside that box could change a hit
+(:func:`_inner_hits`): the scans are the same as on the whole annulus (tested); the result's
+full blob record is computed on first use.
 """
 
 from __future__ import annotations
