@@ -114,3 +114,61 @@ def test_bad_parameters_are_refused():
         BlindMemory(hold=0.0)
     with pytest.raises(ValueError, match="reach"):
         BlindMemory(hold=1.0, reach=-1.0)
+
+
+class _Result:
+    """A vision result as the pipeline reads it: the scan, the blind zone, the body-edge lines."""
+
+    def __init__(self, scan, blind, edge):
+        self.scan, self.blind_ranges, self.at_body_edge, self.ok = scan, blind, edge, True
+
+
+class _Vision:
+    def __init__(self, params, results):
+        self.params, self.results = params, iter(results)
+
+    def process(self, image, time=0.0):
+        return next(self.results)
+
+
+class _Planner:
+    name = "recorder"
+
+    def __init__(self):
+        self.scans = []
+
+    def reset(self):
+        pass
+
+    def step(self, scan, goal, vel, dt):
+        from omnilab.planning.base import STOP, PlanResult
+        self.scans.append(scan)
+        return PlanResult(STOP)
+
+
+def test_the_pipeline_fills_the_blind_zone_from_memory_when_the_vision_stage_asks():
+    from omnilab.pipeline import Pipeline
+    from omnilab.sim.camera_presets import realistic_vision_params
+    from omnilab.vision import VisionParams
+
+    assert realistic_vision_params().blind_memory == 1.5
+    assert realistic_vision_params(VisionParams(blind_memory=0.5)).blind_memory == 0.5
+    r0 = np.full(N, np.inf)
+    r0[0] = 0.5
+    r1 = np.full(N, np.inf)
+    r1[0] = 0.22
+    edge = NO_EDGE.copy()
+    edge[0] = True
+    results = [_Result(scan(r0, 0.0), BLIND, NO_EDGE), _Result(scan(r1, 1.0), BLIND, edge)]
+    image = np.zeros((4, 4, 3), np.uint8)
+    image[0, 0, 0] = 1  # two different frames (not frozen)
+    image2 = image.copy()
+    image2[0, 0, 0] = 2
+    for params, expect in ((VisionParams(blind_memory=1.5), 0.3), (VisionParams(), 0.22)):
+        planner = _Planner()
+        pipe = Pipeline(planner, _Vision(params, list(results)))
+        assert (pipe.memory is not None) == (params.blind_memory > 0)
+        pipe.step(image, np.array([1.0, 0.0]), np.array([0.2, 0.0, 0.0]), 0.05, time=0.0)
+        res = pipe.step(image2, np.array([1.0, 0.0]), np.array([0.2, 0.0, 0.0]), 0.05, time=1.0)
+        assert planner.scans[-1].ranges[0] == pytest.approx(expect)
+        assert res.scan.ranges[0] == pytest.approx(expect)  # the scan the planner saw

@@ -103,8 +103,9 @@ def realistic_vision_params(base=None):
     benchmarks/vision_accuracy.py), the reference floor level of this camera (150 grey levels at
     its usual exposure), a scale up to 2 (its exposure gain reaches 2), and obstacles beyond the
     red boundary line ignored (clutter lies past the carpet), and a memory of 1.5 s for the
-    stretch of floor its body hides (``blind_memory``, :class:`omnilab.scan.BlindMemory`): a box
-    close beside the robot is seen only where the body's image ends."""
+    stretch of floor its body hides (``blind_memory``, :class:`omnilab.scan.BlindMemory`: a box
+    close beside the robot is seen only where the body's image ends; a ``base`` with its own
+    ``blind_memory`` keeps it, 0 takes the preset's)."""
     from omnilab.vision import VisionParams
 
     p = base or VisionParams()
