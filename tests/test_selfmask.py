@@ -362,3 +362,23 @@ def test_an_edge_hidden_by_a_strut_is_estimated_from_the_neighbouring_lines() ->
     near = process_frame(img, masked, params.replace(behind_mount="nearest")).scan
     assert np.all(near.ranges[est] < truth - 2 * res_px)
     assert np.all(near.ranges[est] <= res.scan.ranges[est])
+
+
+def test_mount_bridges_pair_the_two_sides_of_a_thin_band_and_skip_a_wide_body() -> None:
+    from omnilab.vision import mount_bridges
+    h, w = 40, 60
+    robot = np.zeros((h, w), bool)
+    robot[:, 20:25] = True  # a band 5 px wide: columns 20-24
+    robot[5:35, 40:58] = True  # a block 18 px wide: wider than the bridge limit
+    region = ~robot
+    at, a, b = mount_bridges(robot, region, 8)
+    r, c = np.divmod(at, w)
+    ar, ac = np.divmod(a, w)
+    br, bc = np.divmod(b, w)
+    band = (c >= 20) & (c <= 24)
+    assert band.sum() == 5 * h  # every band pixel bridges
+    # across the band: one side at column 19, the other at 25, on the pixel's own row
+    assert set(zip(ac[band], bc[band])) <= {(19, 25), (25, 19)}
+    assert np.array_equal(ar[band], r[band]) and np.array_equal(br[band], r[band])
+    # the block is more than 8 px across every way: none of its pixels bridges
+    assert not ((c >= 40) & (c <= 57)).any()
