@@ -16,7 +16,8 @@ self-mask, :mod:`omnilab.vision`) marks them in ``usable`` (default: every line 
 line reports ``inf`` (nothing known), never an obstacle at the body's edge. Planners do not read
 ``usable`` themselves: they plan on :meth:`Scan.for_planning`, where each unusable line takes
 the nearer of the ranges of the nearest usable line on either side (and the same for the
-boundary): an unknown direction is assumed no freer than its neighbours. This is conservative
+boundary; or its own range, if something, e.g. :class:`BlindMemory`, gave it a nearer one): an
+unknown direction is assumed no freer than its neighbours. This is conservative
 for the narrow gaps a mount leaves (one or two 3-degree lines: an obstacle near enough to matter
 is wider than the gap and shows on the neighbours); wide gaps are refused by the vision stage
 (``max_blind_gap_deg``: the frame is flagged and the robot stops). A scan whose lines are all
@@ -131,7 +132,7 @@ class Scan:
 
     def for_planning(self) -> Scan:
         """The scan a planner plans on: itself when every line is usable, else a copy whose
-        unusable lines take the nearer range of the nearest usable line on each side (module
+        unusable lines take the nearer range of the nearest usable line on each side, or their own if nearer (module
         docstring); with no usable line at all, every line is inf (the vision stage flags
         such a frame, and the pipeline stops)."""
         if self.all_usable:
@@ -149,7 +150,7 @@ class Scan:
         down = np.where(ok, idx, down)
 
         def fill(a: NDArray[np.float64]) -> NDArray[np.float64]:
-            return np.where(ok, a, np.minimum(a[up], a[down]))
+            return np.where(ok, a, np.minimum(a, np.minimum(a[up], a[down])))
 
         return Scan(self.angles, fill(self.ranges), fill(self.boundary), self.max_range, self.time,
                     self.hit_px, self.boundary_px)
@@ -220,9 +221,11 @@ class BlindMemory:
     inside the blind zone of the line it now lies on (nearer than ``blind[i]``). There it
     shortens the line's range to the point's distance; a line whose hit lies at the body's
     edge (``at_edge[i]``: the obstacle reaches in under the body's image, reported at the
-    nearest the robot could be) takes the remembered distance instead of that guess. Floor the
-    frame sees is always the frame's. Usable lines only; the memory starts empty, and a time
-    going backwards or a gap longer than ``hold`` clears it.
+    nearest the robot could be) takes the remembered distance instead of that guess. A line the
+    mask leaves unusable (along the rod) sees nothing at all, so any remembered point on it is
+    used (:meth:`Scan.for_planning` then takes the nearer of it and the neighbours). Floor the
+    frame sees is always the frame's. The memory starts empty, and a time going backwards or a
+    gap longer than ``hold`` clears it.
     """
 
     def __init__(self, hold: float, reach: float = 1.0) -> None:
@@ -258,7 +261,7 @@ class BlindMemory:
         if self.points.size:
             d = np.hypot(self.points[:, 0], self.points[:, 1])
             line = np.rint(np.arctan2(self.points[:, 1], self.points[:, 0]) / scan.resolution).astype(np.int64) % n
-            use = (d < blind[line]) & scan.usable[line]
+            use = np.where(scan.usable[line], d < blind[line], True)  # an unusable line sees nothing at all
             mem = np.full(n, np.inf)
             np.minimum.at(mem, line[use], d[use])
             known = np.isfinite(mem)

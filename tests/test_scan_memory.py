@@ -104,7 +104,8 @@ def test_unusable_lines_and_time_going_back():
     use = np.ones(N, bool)
     use[0] = False
     out = mem.update(scan(np.full(N, np.inf), 5.1, use), BLIND, NO_EDGE, np.zeros(3))
-    assert np.isinf(out.ranges[0])  # an unusable line is left to Scan.for_planning
+    assert out.ranges[0] == pytest.approx(0.3)  # an unusable line sees nothing: the memory is all there is
+    assert out.for_planning().ranges[0] == pytest.approx(0.3)  # nearer than its neighbours (inf)
     out = mem.update(scan(np.full(N, np.inf), 4.0), BLIND, NO_EDGE, np.zeros(3))  # clock went back: cleared
     assert np.isinf(out.ranges).all() and mem.points.shape == (0, 2)
 
