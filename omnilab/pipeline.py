@@ -12,7 +12,8 @@ when the caller says what time it is (``step(..., now=...)``), stale ones (older
 ``PipelineResult.problem`` says why a frame was not driven on. When the vision stage's
 ``blind_memory`` is above 0 s, the pipeline keeps a :class:`~omnilab.scan.BlindMemory`: the
 obstacles seen near the robot, moved by its own motion (the velocity given each step) and
-forgotten after that time, fill the stretch of floor the robot's body hides along each line;
+forgotten after that time, fill the stretch of floor the robot's body hides along each line
+(and the lines the mask leaves unusable);
 ``PipelineResult.scan`` is the scan so filled (what the planner saw).
 Whoever owns the frame source only supplies frames and applies the commands; the pipeline
 never knows where a frame came from.
