@@ -143,7 +143,8 @@ class Pipeline:
             plan = PlanResult(STOP, debug=f"frame unusable: {problem}")
         else:
             if self.memory is not None and vision is not None and hasattr(vision, "blind_ranges"):
-                scan = self.memory.update(scan, vision.blind_ranges, vision.at_body_edge, vel)
+                scan = self.memory.update(scan, vision.blind_ranges, vision.at_body_edge, vel,
+                                          getattr(vision, "guessed", None))
             plan = self.planner.step(scan, goal, vel, float(dt))
         t_plan = _time.perf_counter() - t0
         return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)), problem)

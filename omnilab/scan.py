@@ -214,7 +214,7 @@ class BlindMemory:
     A camera whose body image reaches out to ``blind[i]`` m along line ``i`` sees nothing
     nearer: a box beside the robot is seen where the body's image ends, or not at all. Real
     teams keep what they saw a moment ago. Each frame, the obstacle hits within
-    ``reach`` m (the lines' real hits, not the estimates at the body's edge) are kept as points in
+    ``reach`` m (the lines' seen edges, not the guesses at the body's edge or past the mount) are kept as points in
     the robot frame; every later frame moves them by the robot's own motion (odometry, the
     velocity given, over the time between the frames' capture times, :func:`move_points`) and
     forgets them after ``hold`` s. A remembered point is used only where the frame cannot see:
@@ -243,12 +243,14 @@ class BlindMemory:
         self.time: float | None = None
 
     def update(self, scan: Scan, blind: NDArray[np.float64], at_edge: NDArray[np.bool_],
-               velocity: NDArray[np.float64]) -> Scan:
+               velocity: NDArray[np.float64], guessed: NDArray[np.bool_] | None = None) -> Scan:
         """The scan with its blind zones filled from memory; then remember this frame's hits.
 
         ``blind`` (N,) m: where each line's view of the floor begins; ``at_edge`` (N,) bool: the
         line's hit is the estimate at the body's edge; ``velocity`` (3,) robot frame (vx, vy, omega)
-        over the time since the last frame."""
+        over the time since the last frame; ``guessed`` (N,) bool: lines whose range is a guess,
+        not a seen edge (default ``at_edge``; e.g. also a hit past the mount reported at the
+        nearest it could be), which are not remembered."""
         n, t = scan.n, float(scan.time)
         if self.time is None or t < self.time or t - self.time > self.hold:
             self.points, self.stamps = np.zeros((0, 2)), np.zeros(0)
@@ -267,7 +269,8 @@ class BlindMemory:
             known = np.isfinite(mem)
             if known.any():
                 ranges = np.where(known & at_edge, mem, np.where(known, np.minimum(ranges, mem), ranges))
-        keep = np.isfinite(scan.ranges) & scan.usable & ~at_edge & (scan.ranges <= self.reach)
+        guess = at_edge if guessed is None else (guessed | at_edge)
+        keep = np.isfinite(scan.ranges) & scan.usable & ~guess & (scan.ranges <= self.reach)
         if keep.any():
             pts = polar_to_cartesian(scan.ranges[keep], scan.angles[keep])
             self.points = np.concatenate([self.points, pts])

@@ -720,6 +720,21 @@ class VisionResult:
         g = self.geometry
         return g.has_mask & (self.hit_index == g.line_start) & np.isfinite(self.scan.ranges)
 
+    @property
+    def guessed(self) -> NDArray[np.bool_]:
+        """(N,) bool: the line's range is a guess, not a seen edge: at the body's edge
+        (``body_range``) or past the mount with no estimate from the neighbours (the nearest it
+        could be)."""
+        g = self.at_body_edge
+        if self.behind_mount is not None:
+            g = g | (self.behind_mount & ~self.mount_estimated)
+        elif self.geometry.has_mask and self.params.behind_mount == "nearest":
+            n = np.arange(self.hit_index.shape[0])
+            f = np.maximum(self.hit_index, 0)
+            past = (self.hit_index >= 0) & (self.geometry.hidden_distance[n, f] < self.geometry.lines.distance[n, f])
+            g = g | (past & np.isfinite(self.scan.ranges))
+        return g
+
     @functools.cached_property
     def hsv_roi(self) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
         """(H, S, V) planes of ``image_roi`` (:func:`to_hsv`)."""

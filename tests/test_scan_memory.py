@@ -173,3 +173,17 @@ def test_the_pipeline_fills_the_blind_zone_from_memory_when_the_vision_stage_ask
         res = pipe.step(image2, np.array([1.0, 0.0]), np.array([0.2, 0.0, 0.0]), 0.05, time=1.0)
         assert planner.scans[-1].ranges[0] == pytest.approx(expect)
         assert res.scan.ranges[0] == pytest.approx(expect)  # the scan the planner saw
+
+
+def test_a_guessed_range_is_not_remembered():
+    # a hit past the mount reported at the nearest it could be (0.4 m) is a guess: a second later,
+    # 0.2 m/s on, it would put an obstacle at 0.2 m in the blind zone; it is not kept
+    r = np.full(N, np.inf)
+    r[0] = 0.4
+    guessed = NO_EDGE.copy()
+    guessed[0] = True
+    for g, expect in ((guessed, np.inf), (None, 0.2)):
+        mem = BlindMemory(hold=1.5)
+        mem.update(scan(r, 0.0), BLIND, NO_EDGE, np.zeros(3), g)
+        out = mem.update(scan(np.full(N, np.inf), 1.0), BLIND, NO_EDGE, np.array([0.2, 0.0, 0.0]))
+        assert out.ranges[0] == pytest.approx(expect)
