@@ -9,7 +9,12 @@ a self-mask that leaves the robot blind) is never driven on: the command is a st
 next good frame. So are frozen frames (the same pixels ``frozen_frames`` times in a row) and,
 when the caller says what time it is (``step(..., now=...)``), stale ones (older than
 ``max_age``): one :class:`~omnilab.health.FrameWatch` per pipeline (:mod:`omnilab.health`).
-``PipelineResult.problem`` says why a frame was not driven on.
+``PipelineResult.problem`` says why a frame was not driven on. When the vision stage's
+``blind_memory`` is above 0 s, the pipeline keeps a :class:`~omnilab.scan.BlindMemory`: the
+obstacles seen near the robot, moved by its own motion (the velocity given each step) and
+forgotten after that time, fill the stretch of floor the robot's body hides along each line
+(and the lines the mask leaves unusable);
+``PipelineResult.scan`` is the scan so filled (what the planner saw).
 Whoever owns the frame source only supplies frames and applies the commands; the pipeline
 never knows where a frame came from.
 """
@@ -25,7 +30,7 @@ from numpy.typing import NDArray
 
 from omnilab.health import FrameWatch, HealthParams, frame_digest
 from omnilab.planning.base import STOP, Command, Planner, PlanResult
-from omnilab.scan import Scan
+from omnilab.scan import BlindMemory, Scan
 
 
 class PipelineError(ValueError):
@@ -87,11 +92,17 @@ class Pipeline:
         self.planner = planner
         self.vision = vision
         self.watch = FrameWatch(health)
+        vp = getattr(vision, "params", None)
+        hold = float(getattr(vp, "blind_memory", 0.0) or 0.0)
+        # the blind zone's memory (omnilab.scan.BlindMemory), when the vision stage asks for one
+        self.memory = BlindMemory(hold, float(getattr(vp, "blind_memory_reach", 1.0))) if hold > 0 else None
 
     def reset(self) -> None:
         """Forget the planner's state and the frame watch's history (before a new run)."""
         self.planner.reset()
         self.watch.reset()
+        if self.memory is not None:
+            self.memory.reset()
 
     def perceive(self, source: Scan | NDArray[np.uint8], time: float = 0.0) -> tuple[Any, Scan, float]:
         """The scan behind ``source``: (vision result or None, scan, wall s spent)."""
@@ -131,6 +142,9 @@ class Pipeline:
             # An unhealthy frame is never driven on: stop until the next good one.
             plan = PlanResult(STOP, debug=f"frame unusable: {problem}")
         else:
+            if self.memory is not None and vision is not None and hasattr(vision, "blind_ranges"):
+                scan = self.memory.update(scan, vision.blind_ranges, vision.at_body_edge, vel,
+                                          getattr(vision, "guessed", None))
             plan = self.planner.step(scan, goal, vel, float(dt))
         t_plan = _time.perf_counter() - t0
         return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)), problem)

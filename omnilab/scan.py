@@ -16,7 +16,8 @@ self-mask, :mod:`omnilab.vision`) marks them in ``usable`` (default: every line 
 line reports ``inf`` (nothing known), never an obstacle at the body's edge. Planners do not read
 ``usable`` themselves: they plan on :meth:`Scan.for_planning`, where each unusable line takes
 the nearer of the ranges of the nearest usable line on either side (and the same for the
-boundary): an unknown direction is assumed no freer than its neighbours. This is conservative
+boundary; or its own range, if something, e.g. :class:`BlindMemory`, gave it a nearer one): an
+unknown direction is assumed no freer than its neighbours. This is conservative
 for the narrow gaps a mount leaves (one or two 3-degree lines: an obstacle near enough to matter
 is wider than the gap and shows on the neighbours); wide gaps are refused by the vision stage
 (``max_blind_gap_deg``: the frame is flagged and the robot stops). A scan whose lines are all
@@ -25,6 +26,7 @@ usable is returned unchanged, so every planner behaves exactly as before on such
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,10 +40,18 @@ ANGLE_TOLERANCE = 1e-9  # rad, how far a scan's line angle may lie from line_ang
 
 def line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
     """Angles (rad) of ``n`` evenly spaced scan lines, index 0 at the front, CCW, in [-pi, pi)."""
+    return _line_angles(int(n)).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _line_angles(n: int) -> NDArray[np.float64]:
+    """:func:`line_angles` computed once per ``n`` (read-only)."""
     if n < 4:
         raise ValueError(f"a scan needs at least 4 lines, got {n}")
     a = np.arange(n) * (2.0 * np.pi / n)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    a = (a + np.pi) % (2.0 * np.pi) - np.pi
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,7 +76,7 @@ class Scan:
         if not np.isfinite(angles).all():
             raise ValueError("Scan.angles must be finite")
         n = angles.shape[0]
-        off = (angles - line_angles(n) + np.pi) % (2.0 * np.pi) - np.pi
+        off = (angles - _line_angles(n) + np.pi) % (2.0 * np.pi) - np.pi
         if np.abs(off).max() > ANGLE_TOLERANCE:
             i = int(np.argmax(np.abs(off)))
             raise ValueError(f"Scan.angles must be {n} evenly spaced lines, 2 pi / {n} apart from index 0 at "
@@ -122,7 +132,7 @@ class Scan:
 
     def for_planning(self) -> Scan:
         """The scan a planner plans on: itself when every line is usable, else a copy whose
-        unusable lines take the nearer range of the nearest usable line on each side (module
+        unusable lines take the nearer range of the nearest usable line on each side, or their own if nearer (module
         docstring); with no usable line at all, every line is inf (the vision stage flags
         such a frame, and the pipeline stops)."""
         if self.all_usable:
@@ -140,7 +150,7 @@ class Scan:
         down = np.where(ok, idx, down)
 
         def fill(a: NDArray[np.float64]) -> NDArray[np.float64]:
-            return np.where(ok, a, np.minimum(a[up], a[down]))
+            return np.where(ok, a, np.minimum(a, np.minimum(a[up], a[down])))
 
         return Scan(self.angles, fill(self.ranges), fill(self.boundary), self.max_range, self.time,
                     self.hit_px, self.boundary_px)
@@ -179,3 +189,93 @@ class Scan:
             return float("inf"), 0.0
         i = int(np.argmin(self.ranges))
         return float(self.ranges[i]), float(self.angles[i])
+
+
+def move_points(points: NDArray[np.float64], velocity: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """Robot-frame points (K, 2) m seen ``dt`` s ago, in the robot frame now, the robot having
+    moved at the constant robot-frame velocity ``velocity`` = (vx m/s, vy m/s, omega rad/s).
+
+    Exact for a constant twist: over ``dt`` the robot turns by ``a = omega dt`` and moves by the
+    arc's chord, ``(vx, vy) dt`` turned by ``a / 2`` and scaled by ``sinc(a / 2)``; a fixed point
+    ``p`` is then at ``R(-a) (p - chord)``."""
+    vx, vy, om = (float(x) for x in velocity)
+    a = om * dt
+    k = np.sinc(a / (2.0 * np.pi)) * dt  # sin(a/2) / (a/2) * dt  (np.sinc(x) = sin(pi x) / (pi x))
+    ch, sh = np.cos(a / 2.0), np.sin(a / 2.0)
+    chord = np.array([k * (ch * vx - sh * vy), k * (sh * vx + ch * vy)])
+    c, s = np.cos(a), np.sin(a)
+    q = np.asarray(points, dtype=float) - chord
+    return np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1]])
+
+
+class BlindMemory:
+    """A short memory for the stretch of floor the robot's own body hides (the blind zone).
+
+    A camera whose body image reaches out to ``blind[i]`` m along line ``i`` sees nothing
+    nearer: a box beside the robot is seen where the body's image ends, or not at all. Real
+    teams keep what they saw a moment ago. Each frame, the obstacle hits within
+    ``reach`` m (the lines' seen edges, not the guesses at the body's edge or past the mount) are kept as points in
+    the robot frame; every later frame moves them by the robot's own motion (odometry, the
+    velocity given, over the time between the frames' capture times, :func:`move_points`) and
+    forgets them after ``hold`` s. A remembered point is used only where the frame cannot see:
+    inside the blind zone of the line it now lies on (nearer than ``blind[i]``). There it
+    shortens the line's range to the point's distance; a line whose hit lies at the body's
+    edge (``at_edge[i]``: the obstacle reaches in under the body's image, reported at the
+    nearest the robot could be) takes the remembered distance instead of that guess. A line the
+    mask leaves unusable (along the rod) sees nothing at all, so any remembered point on it is
+    used (:meth:`Scan.for_planning` then takes the nearer of it and the neighbours). Floor the
+    frame sees is always the frame's. The memory starts empty, and a time going backwards or a
+    gap longer than ``hold`` clears it.
+    """
+
+    def __init__(self, hold: float, reach: float = 1.0) -> None:
+        if not (np.isfinite(hold) and hold > 0):
+            raise ValueError(f"BlindMemory.hold must be a positive number of seconds, got {hold}")
+        if not (np.isfinite(reach) and reach > 0):
+            raise ValueError(f"BlindMemory.reach must be a positive distance in m, got {reach}")
+        self.hold = float(hold)
+        self.reach = float(reach)
+        self.reset()
+
+    def reset(self) -> None:
+        self.points = np.zeros((0, 2))  # (K, 2) m, robot frame at self.time
+        self.stamps = np.zeros(0)  # (K,) s, capture time each point was seen
+        self.time: float | None = None
+
+    def update(self, scan: Scan, blind: NDArray[np.float64], at_edge: NDArray[np.bool_],
+               velocity: NDArray[np.float64], guessed: NDArray[np.bool_] | None = None) -> Scan:
+        """The scan with its blind zones filled from memory; then remember this frame's hits.
+
+        ``blind`` (N,) m: where each line's view of the floor begins; ``at_edge`` (N,) bool: the
+        line's hit is the estimate at the body's edge; ``velocity`` (3,) robot frame (vx, vy, omega)
+        over the time since the last frame; ``guessed`` (N,) bool: lines whose range is a guess,
+        not a seen edge (default ``at_edge``; e.g. also a hit past the mount reported at the
+        nearest it could be), which are not remembered."""
+        n, t = scan.n, float(scan.time)
+        if self.time is None or t < self.time or t - self.time > self.hold:
+            self.points, self.stamps = np.zeros((0, 2)), np.zeros(0)
+        elif t > self.time and self.points.size:
+            self.points = move_points(self.points, velocity, t - self.time)
+        self.time = t
+        fresh = t - self.stamps <= self.hold
+        self.points, self.stamps = self.points[fresh], self.stamps[fresh]
+        ranges = scan.ranges
+        if self.points.size:
+            d = np.hypot(self.points[:, 0], self.points[:, 1])
+            line = np.rint(np.arctan2(self.points[:, 1], self.points[:, 0]) / scan.resolution).astype(np.int64) % n
+            use = np.where(scan.usable[line], d < blind[line], True)  # an unusable line sees nothing at all
+            mem = np.full(n, np.inf)
+            np.minimum.at(mem, line[use], d[use])
+            known = np.isfinite(mem)
+            if known.any():
+                ranges = np.where(known & at_edge, mem, np.where(known, np.minimum(ranges, mem), ranges))
+        guess = at_edge if guessed is None else (guessed | at_edge)
+        keep = np.isfinite(scan.ranges) & scan.usable & ~guess & (scan.ranges <= self.reach)
+        if keep.any():
+            pts = polar_to_cartesian(scan.ranges[keep], scan.angles[keep])
+            self.points = np.concatenate([self.points, pts])
+            self.stamps = np.concatenate([self.stamps, np.full(pts.shape[0], t)])
+        if ranges is scan.ranges:
+            return scan
+        return Scan(scan.angles, ranges, scan.boundary, scan.max_range, scan.time, scan.hit_px, scan.boundary_px,
+                    scan.usable)

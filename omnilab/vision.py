@@ -35,8 +35,25 @@ is where the true floor edge lies on average (a pixel shows obstacle when its ce
 The distances are computed once per (calibration, line count) from the mirror model, the
 per-frame work is a gather and an argmax over an (N, S) index array.
 
-Everything per calibration (annulus bounding box, seed region, scan-line index arrays) is
-computed once and cached (:func:`vision_geometry`).
+The robot's own pixels (a calibration with a self-mask). Each line starts where the body ends
+along it and skips the mount's pixels (:class:`VisionGeometry`). A strut or the rod crossing a
+box's image would cut its blob in two, and the near piece alone may be too small for the noise
+filter: a mount at most ``bridge_px`` wide with black on both sides joins the two pieces
+(:func:`mount_bridges`). A hit right after a hidden stretch is known only to lie between where
+the stretch began and where the obstacle is seen; with ``behind_mount="neighbours"`` (default)
+the edge is taken from the nearest lines to either side that see it directly (a box's edge is
+continuous across a thin strut, :func:`mount_estimates`), and a line with no such neighbour is
+reported where the stretch began (``"nearest"``, the nearest it can be). A hit on a line's first
+pixel past the body is reported at ``body_range``; the pipeline's blind-zone memory
+(``blind_memory``, :class:`omnilab.scan.BlindMemory`) can replace that guess with what was seen
+a moment before.
+
+Everything per calibration (annulus bounding box, seed region, scan-line index arrays, mount
+bridges) is computed once and cached (:func:`vision_geometry`). The noise filter runs on the
+scan lines' bounding box only (the lines end at the image radius of ``max_range``), and on the
+whole annulus only when a blob reaching in from outside that box could change a hit
+(:func:`_inner_hits`): the scans are the same as on the whole annulus (tested); the result's
+full blob record is computed on first use.
 """
 
 from __future__ import annotations
@@ -101,8 +118,13 @@ class VisionParams(Params):
     exposure_scale_max: float = 1.5  # 1, ... and at most this (a box filling a ring cannot drop it to nothing)
     exposure_rings: int = 10  # rings of equal width in radius, "radial" exposure
     stop_at_boundary: bool = False  # ignore obstacles beyond a line's first red boundary hit (field's end)
-    behind_mount: Literal["nearest", "seen"] = "nearest"  # a hit just past the mount: where it hides from, or as seen
+    behind_mount: Literal["nearest", "seen", "neighbours"] = "neighbours"  # a hit just past the mount: where it hides from, as seen, or from the neighbouring lines' edge (else nearest)
+    bridge_px: int = 12  # px, a mount at most this wide between two black pieces joins them for the noise filter (0 = never)
+    neighbour_lines: int = 2  # lines, "neighbours": look this many lines to each side for a seen edge
+    neighbour_tolerance: float = 0.1  # 1, "neighbours": a neighbour's edge may lie this fraction outside the hidden stretch
     body_range: float = 0.22  # m, the robot's own reach: a hit where the body's image ends is reported here
+    blind_memory: float = 0.0  # s, how long obstacles seen near the robot are remembered for its blind zone (0 = off; omnilab.scan.BlindMemory)
+    blind_memory_reach: float = 1.0  # m, hits within this range are remembered
     health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
 
     def __post_init__(self) -> None:
@@ -141,8 +163,15 @@ class VisionParams(Params):
         check_range("floor_reference", self.floor_reference, 1.0, 255.0)
         check_range("floor_percentile", self.floor_percentile, 1.0, 99.0)
         check_positive("body_range", self.body_range)
-        if self.behind_mount not in ("nearest", "seen"):
-            raise ParamsError(f"behind_mount must be 'nearest' or 'seen', got {self.behind_mount!r}")
+        check_range("blind_memory", self.blind_memory, 0.0, 60.0)
+        check_positive("blind_memory_reach", self.blind_memory_reach)
+        if self.behind_mount not in ("nearest", "seen", "neighbours"):
+            raise ParamsError(f"behind_mount must be 'nearest', 'seen' or 'neighbours', got {self.behind_mount!r}")
+        if isinstance(self.neighbour_lines, bool) or not isinstance(self.neighbour_lines, int) or not 1 <= self.neighbour_lines <= 10:
+            raise ParamsError(f"neighbour_lines must be an integer in [1, 10], got {self.neighbour_lines!r}")
+        check_range("neighbour_tolerance", self.neighbour_tolerance, 0.0, 1.0)
+        if isinstance(self.bridge_px, bool) or not isinstance(self.bridge_px, int) or not 0 <= self.bridge_px <= 40:
+            raise ParamsError(f"bridge_px must be an integer in [0, 40], got {self.bridge_px!r}")
         if not isinstance(self.stop_at_boundary, bool):
             raise ParamsError(f"stop_at_boundary must be true or false, got {self.stop_at_boundary!r}")
         if not isinstance(self.health, HealthParams):
@@ -317,6 +346,10 @@ class VisionGeometry:
     has_mask: bool  # the calibration carries a self-mask
     radius_roi: NDArray[np.float32]  # (h, w) px from the image centre (ROI)
     free_radius: NDArray[np.float32]  # (F,) px, radius of each free scan-line pixel (line_free order)
+    bridges: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None  # mount_bridges (flat ROI indices); None: no mask
+    inner: tuple[int, int, int, int] | None = None  # (row0, row1, col0, col1) in the ROI: the lines' bounding box; None = whole ROI
+    inner_line_map: NDArray[np.int16] | None = None  # (N, S, 2) line_map in the inner box's coordinates
+    free_flat: NDArray[np.intp] | None = None  # (F,) flat indices of line_free's pixels into (N, S), in its order
 
     @property
     def usable_count(self) -> int:
@@ -426,11 +459,58 @@ def _runs_longest_circular(flags: NDArray[np.bool_]) -> tuple[int, int]:
     return int(ends[i] - starts[i]), int((starts[i] + k) % n)
 
 
+def mount_bridges(robot: NDArray[np.bool_], region: NDArray[np.bool_], max_width_px: int
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The robot's pixels that may bridge an obstacle across the mount: (index, side_a, side_b)
+    flat indices into the (h, w) image.
+
+    A strut or the rod crossing a box's image cuts its black blob in two, and the near piece
+    alone may be too small for the noise filter (``min_blob_px``): the box's real near edge
+    would be dropped. For every robot pixel within ``max_width_px`` of the robot's edge, the
+    nearest pixel outside the robot (``side_a``) and the first pixel outside it straight on
+    through the pixel (``side_b``, at most ``max_width_px`` from ``side_a``) are the two sides
+    of the mount there. Per frame, a bridge pixel counts as black for the blob search when
+    both its sides are black (:func:`process_frame`): a thin mount between two black pieces
+    joins them, a mount beside one black piece joins nothing, and the body (wider than
+    ``max_width_px``) never bridges. Only pixels whose sides both lie in the searched ``region``
+    are kept."""
+    h, w = robot.shape
+    if not robot.any() or max_width_px <= 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty, empty
+    inside = robot.astype(np.uint8)
+    dist, lab = cv2.distanceTransformWithLabels(inside, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    zr, zc = np.nonzero(inside == 0)
+    lab_r = np.zeros(int(lab.max()) + 1, dtype=np.int64)
+    lab_c = np.zeros_like(lab_r)
+    lab_r[lab[zr, zc]], lab_c[lab[zr, zc]] = zr, zc
+    pr, pc = np.nonzero(robot & (dist <= max_width_px))
+    ar, ac = lab_r[lab[pr, pc]], lab_c[lab[pr, pc]]
+    ur, uc = (pr - ar).astype(float), (pc - ac).astype(float)
+    norm = np.maximum(np.hypot(ur, uc), 1e-9)
+    ur, uc = ur / norm, uc / norm
+    br = np.full(pr.shape, -1, dtype=np.int64)
+    bc = np.full(pr.shape, -1, dtype=np.int64)
+    for t in range(1, 2 * max_width_px + 2):  # march on through the pixel to the far side
+        qr = np.rint(pr + t * ur).astype(np.int64)
+        qc = np.rint(pc + t * uc).astype(np.int64)
+        ok = (qr >= 0) & (qr < h) & (qc >= 0) & (qc < w)
+        out = np.zeros(pr.shape, dtype=bool)
+        out[ok] = ~robot[qr[ok], qc[ok]]
+        new = out & (br < 0)
+        br[new], bc[new] = qr[new], qc[new]
+    keep = (br >= 0)
+    keep[keep] &= np.hypot(br[keep] - ar[keep], bc[keep] - ac[keep]) <= max_width_px + 1
+    keep[keep] &= region[ar[keep], ac[keep]] & region[br[keep], bc[keep]]
+    return ((pr * w + pc)[keep].astype(np.intp), (ar * w + ac)[keep].astype(np.intp),
+            (br * w + bc)[keep].astype(np.intp))
+
+
 @functools.lru_cache(maxsize=16)
 def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float = 0.25,
                     seed_radius_px: float = 0.0, max_range: float = np.inf, mask_margin_px: int = 2,
                     max_start_range: float = 0.8, min_free_fraction: float = 0.5,
-                    max_blind_gap_deg: float = 15.0, body_range: float = 0.22) -> VisionGeometry:
+                    max_blind_gap_deg: float = 15.0, body_range: float = 0.22, bridge_px: int = 12) -> VisionGeometry:
     """Per-calibration tables for the per-frame path (cached per calibration, mask included).
 
     Raises ``ValueError`` when the calibration cannot see floor within ``max_range``."""
@@ -506,13 +586,24 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     robot_roi = robot.astype(np.uint8)
     radius_roi = rad.astype(np.float32)
     free_radius = radius_roi.ravel()[lines.index[free]]
+    bridges = mount_bridges(robot & ann, region, bridge_px) if cal.self_mask is not None else None
+    # the lines' bounding box (one pixel more each side): the noise filter's fast path (_inner_hits)
+    ir0, ir1 = max(int(line_row[real].min()) - 1, 0), min(int(line_row[real].max()) + 2, r1 - r0)
+    ic0, ic1 = max(int(line_col[real].min()) - 1, 0), min(int(line_col[real].max()) + 2, c1 - c0)
+    inner = (ir0, ir1, ic0, ic1)
+    if (ir1 - ir0) * (ic1 - ic0) > 0.8 * (r1 - r0) * (c1 - c0) or not (ir0 <= round(cal.cy) - r0 < ir1
+                                                                       and ic0 <= round(cal.cx) - c0 < ic1):
+        inner = None  # hardly smaller (or the padding pixel outside): the whole ROI
+    inner_map = (line_map - np.array([ic0, ir0], dtype=np.int16)).astype(np.int16)
+    inner_map.setflags(write=False)
     for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d,
               radius_roi, free_radius):
         a.setflags(write=False)
     return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(region.sum()),
                           seed_index, seed_mask, lines, line_in_region, line_map, robot_roi, start,
                           start_r, start_d, free, free_frac, usable, hidden_d, problem,
-                          cal.self_mask is not None, radius_roi, free_radius)
+                          cal.self_mask is not None, radius_roi, free_radius, bridges, inner, inner_map,
+                          np.flatnonzero(free))
 
 
 @functools.lru_cache(maxsize=16)
@@ -533,7 +624,7 @@ def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
     """The cached :func:`vision_geometry` of ``cal`` for the table-shaping fields of ``params``."""
     p = params
     return vision_geometry(cal, p.n_lines, p.sample_step_px, p.seed_radius_px, p.max_range, p.mask_margin_px,
-                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg, p.body_range)
+                           p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg, p.body_range, p.bridge_px)
 
 
 def _radial_threshold(geom: VisionGeometry, p: VisionParams, v_free: NDArray[np.uint8]
@@ -595,7 +686,7 @@ class VisionResult:
     params: VisionParams
     obstacle_roi: NDArray[np.uint8]  # (h, w) 0/1 binarised obstacle mask inside the annulus
     image_roi: NDArray[np.uint8]  # (h, w, 3) BGR: a copy of the frame in the ROI
-    blobs: BlobFilter  # on the ROI
+    blob_filter: BlobFilter | None  # on the ROI; None when the per-frame path needed only the lines' box (see blobs)
     scan: Scan
     hit_index: NDArray[np.int64]  # (N,) index along each line of its first obstacle pixel, -1 none
     boundary_index: NDArray[np.int64]  # (N,) the same for the red boundary
@@ -604,6 +695,45 @@ class VisionResult:
     ok: bool = True
     problem: str = ""
     health: HealthCheck | None = None  # the frame-health figures (dark, washed-out share, contrast)
+    behind_mount: NDArray[np.bool_] | None = None  # (N,) the hit lies just past a hidden stretch (mount); None: not looked at
+    mount_estimated: NDArray[np.bool_] | None = None  # (N,) ... and its range was estimated from the neighbouring lines
+    blob_mask: NDArray[np.bool_] | None = None  # (h, w) the mask the noise filter was given (obstacles, mount bridges joined)
+
+    @functools.cached_property
+    def blobs(self) -> BlobFilter:
+        """The noise filter on the whole ROI (computed on first use when the per-frame path ran
+        it on the lines' bounding box only: the scans are the same, :func:`_inner_hits`)."""
+        if self.blob_filter is not None:
+            return self.blob_filter
+        mask = self.blob_mask if self.blob_mask is not None else self.obstacle_roi.view(bool)
+        return filter_blobs_fast(mask, self.params.min_blob_px, seed_index=self.geometry.seed_index)
+
+    @property
+    def blind_ranges(self) -> NDArray[np.float64]:
+        """(N,) m: where each scan line's view of the floor begins (the body's edge along it)."""
+        return self.geometry.start_distance
+
+    @property
+    def at_body_edge(self) -> NDArray[np.bool_]:
+        """(N,) bool: the line's hit is on its first pixel past the body (with a self-mask), so
+        its range is the estimate ``body_range``, not a measured edge."""
+        g = self.geometry
+        return g.has_mask & (self.hit_index == g.line_start) & np.isfinite(self.scan.ranges)
+
+    @property
+    def guessed(self) -> NDArray[np.bool_]:
+        """(N,) bool: the line's range is a guess, not a seen edge: at the body's edge
+        (``body_range``) or past the mount with no estimate from the neighbours (the nearest it
+        could be)."""
+        g = self.at_body_edge
+        if self.behind_mount is not None:
+            g = g | (self.behind_mount & ~self.mount_estimated)
+        elif self.geometry.has_mask and self.params.behind_mount == "nearest":
+            n = np.arange(self.hit_index.shape[0])
+            f = np.maximum(self.hit_index, 0)
+            past = (self.hit_index >= 0) & (self.geometry.hidden_distance[n, f] < self.geometry.lines.distance[n, f])
+            g = g | (past & np.isfinite(self.scan.ranges))
+        return g
 
     @functools.cached_property
     def hsv_roi(self) -> tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.uint8]]:
@@ -707,6 +837,90 @@ def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, 
     return ranges, px, np.where(found, first, -1)
 
 
+def _inner_hits(mask: NDArray[np.bool_], geom: VisionGeometry, min_blob_px: int,
+                allowed: NDArray[np.bool_] | None) -> NDArray[np.bool_] | None:
+    """The scan lines' hits (N, S) from the noise filter run on the lines' bounding box only
+    (``geom.inner``), or None when that could differ from the filter on the whole ROI.
+
+    The lines read only the pixels within the image radius of ``max_range``; the rest of the
+    ROI matters only through the size of blobs reaching in from outside. A blob that does not
+    touch the box's border lies wholly inside it: the same blob, the same size. A blob touching
+    the border is at least as large in the whole ROI, so one kept inside is kept there too. Only
+    a border blob too small inside the box may differ; when such a blob's pixel comes on a line
+    (where a hit is ``allowed``) before the line's first hit, the caller runs the filter on the
+    whole ROI instead. Every seeded (no ``seed_radius_px``), first-pixel (``min_hit_run`` 1) scan is
+    then exactly that of the whole ROI (tested)."""
+    r0, r1, c0, c1 = geom.inner
+    blobs = filter_blobs_fast(mask[r0:r1, c0:c1], min_blob_px)
+    labels = cv2.remap(blobs.labels, geom.inner_line_map, None, cv2.INTER_NEAREST)
+    hits = np.take(blobs.keep, labels)
+    border = np.concatenate([blobs.labels[0], blobs.labels[-1], blobs.labels[:, 0], blobs.labels[:, -1]])
+    unsure = np.zeros(blobs.keep.shape, dtype=bool)
+    unsure[border] = True
+    unsure &= ~blobs.keep
+    unsure[0] = False
+    if allowed is not None:
+        hits &= allowed
+    if unsure.any():
+        doubt = np.take(unsure, labels)
+        if allowed is not None:
+            doubt &= allowed
+        if doubt.any():
+            s = hits.shape[1]
+            first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), s)
+            first_doubt = np.where(doubt.any(axis=1), doubt.argmax(axis=1), s)
+            if (first_doubt < first_hit).any():
+                return None
+    return hits
+
+
+def mount_estimates(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], geom: VisionGeometry,
+                    max_range: float, k: int = 2, tolerance: float = 0.1
+                    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Ranges of hits just past a stretch the mount hides, estimated from the neighbouring lines.
+
+    A line whose first obstacle pixel comes right after hidden pixels (a strut, the rod) knows
+    only that the obstacle's edge lies between ``lo``, where the hidden stretch began (what
+    ``ranges`` holds, the nearest it can be), and ``hi``, where the obstacle is seen. A box's
+    edge is continuous across a thin strut, so the nearest lines within ``k`` to each side whose
+    hits were seen directly (not past the mount, not at the body's edge) and lie within
+    [lo (1 - tolerance), hi (1 + tolerance)] give it: with one on each side, the edge is
+    interpolated between them by line index; with one side only, that line's range is taken.
+    The estimate is kept within [lo, hi]. Lines with no such neighbour keep ``lo``.
+
+    Returns (ranges (N,) m, behind (N,) the hit is past a hidden stretch, estimated (N,) the
+    range was estimated)."""
+    n = ranges.shape[0]
+    rows = np.arange(n)
+    first = np.maximum(hit_index, 0)
+    found = (hit_index >= 0) & np.isfinite(ranges)
+    seen_d = geom.lines.distance[rows, first]
+    lo = geom.hidden_distance[rows, first]
+    behind = found & (hit_index != geom.line_start) & (lo < seen_d)
+    if not behind.any():
+        return ranges, behind, np.zeros(n, dtype=bool)
+    direct = found & ~behind & (hit_index != geom.line_start)
+    r_dir = np.where(direct, ranges, np.nan)
+    lo_t, hi_t = lo * (1.0 - tolerance), seen_d * (1.0 + tolerance)
+    sides = []
+    for sign in (1, -1):  # the nearest acceptable direct line counter-clockwise, then clockwise
+        val = np.full(n, np.nan)
+        dist = np.full(n, np.inf)
+        for j in range(k, 0, -1):  # nearer lines overwrite farther ones
+            r = np.roll(r_dir, -sign * j)  # r[i] = r_dir[i + sign j]
+            ok = np.isfinite(r) & (r >= lo_t) & (r <= hi_t)
+            val = np.where(ok, r, val)
+            dist = np.where(ok, j, dist)
+        sides.append((val, dist))
+    (va, da), (vb, db) = sides
+    both = np.isfinite(va) & np.isfinite(vb)
+    est = np.where(both, (va * db + vb * da) / np.where(both, da + db, 1.0), np.where(np.isfinite(va), va, vb))
+    estimated = behind & np.isfinite(est)
+    est = np.clip(est, lo, seen_d)
+    out = np.where(estimated & (est <= max_range), est, ranges)
+    return out, behind, estimated
+
+
 def _goal(colour: str, mask: NDArray[np.uint8], geom: VisionGeometry) -> GoalSighting:
     m = cv2.moments(mask, binaryImage=True)
     if m["m00"] <= 0:
@@ -741,17 +955,18 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     timings["hsv"] = t1 - t0
 
     # Frame health on the free scan-line pixels (the floor region) and a grid of the frame.
-    health = check_pixels(v_line[geom.line_free], s_line[geom.line_free], contrast_of(image, p.health.contrast_step),
+    v_free, s_free = np.take(v_line, geom.free_flat), np.take(s_line, geom.free_flat)  # = v_line[geom.line_free]
+    health = check_pixels(v_free, s_free, contrast_of(image, p.health.contrast_step),
                           p.health)
     v_max = p.v_max
     thr_roi = None
     if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
-        hist = np.bincount(v_line[geom.line_free], minlength=256)
+        hist = np.bincount(v_free, minlength=256)
         scale = floor_level(hist, p.floor_percentile) / p.floor_reference
         v_max = int(round(p.v_max * min(max(scale, p.exposure_scale_min), p.exposure_scale_max)))
         v_max = min(max(v_max, 1), 254)
     elif p.exposure == "radial":  # ... ring by ring of radius (vignetting, a lamp on one side)
-        thr_roi, v_max = _radial_threshold(geom, p, v_line[geom.line_free])
+        thr_roi, v_max = _radial_threshold(geom, p, v_free)
 
     # Only the searched region is looked at: the robot (body, mount) and the rim are painted out.
     if thr_roi is not None:
@@ -775,28 +990,45 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     if ok and geom.coverage_problem:
         ok, problem = False, geom.coverage_problem
 
-    mask_b = black.view(bool)
-    if p.filter == "fast":
-        blobs = filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index)
-    else:
-        blobs = filter_blobs_literal(mask_b, p.min_blob_px, geom.seed_mask)
-    t3 = time.perf_counter()
-    timings["blobs"] = t3 - t2
-
     red_hits = red_line.view(bool) & geom.line_free
     b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range,
-                                             distance=geom.hidden_distance if p.behind_mount == "nearest" else None)
-    t4 = time.perf_counter()
-    timings["boundary"] = t4 - t3
+                                             distance=geom.hidden_distance if p.behind_mount != "seen" else None)
+    t3 = time.perf_counter()
+    timings["boundary"] = t3 - t2
 
-    hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
-    if geom.has_mask:
-        hits &= geom.line_free
+    mask_b = black.view(bool)
+    if geom.bridges is not None and geom.bridges[0].size:
+        # a thin mount between two black pieces joins them (mount_bridges): the noise filter
+        # judges the obstacle the mount cuts across as one
+        at, side_a, side_b = geom.bridges
+        flat = black.reshape(-1)
+        joined = np.take(flat, side_a) & np.take(flat, side_b)
+        if joined.any():
+            mask_b = black.copy().view(bool)
+            mask_b.reshape(-1)[at[joined.view(bool)]] = True
+    allowed = geom.line_free if geom.has_mask else None  # scan-line pixels a hit may be found on
     if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
-        hits &= lines.distance <= b_ranges[:, None]
+        inside = lines.distance <= b_ranges[:, None]
+        allowed = inside if allowed is None else allowed & inside
+    blobs, hits = None, None
+    if geom.inner is not None and p.filter == "fast" and geom.seed_index is None and p.min_hit_run == 1:
+        hits = _inner_hits(mask_b, geom, p.min_blob_px, allowed)  # None: the whole ROI is needed
+    if hits is None:
+        blobs = (filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index) if p.filter == "fast"
+                 else filter_blobs_literal(mask_b, p.min_blob_px, geom.seed_mask))
+        hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
+        if allowed is not None:
+            hits &= allowed
+    t4 = time.perf_counter()
+    timings["blobs"] = t4 - t3
+
     ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
-                                               distance=geom.hidden_distance if geom.has_mask and p.behind_mount == "nearest"
+                                               distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
                                                else None)
+    behind = estimated = None
+    if geom.has_mask and p.behind_mount == "neighbours":
+        ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range, p.neighbour_lines,
+                                                    p.neighbour_tolerance)
     usable = geom.line_usable
     if not usable.all():  # no usable floor: nothing is known along the line, never "blocked"
         ranges = np.where(usable, ranges, np.inf)
@@ -815,7 +1047,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
                 time=time_s, hit_px=hit_px, boundary_px=b_px, usable=usable)
     timings["total"] = time.perf_counter() - t_start
     return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem,
-                        health)
+                        health, behind, estimated, mask_b)
 
 
 class Vision:
@@ -841,5 +1073,6 @@ class Vision:
 
 def literal_filter(result: VisionResult) -> BlobFilter:
     """Re-run the literal BFS on a result's obstacle mask (for teaching and comparison)."""
-    return filter_blobs_literal(result.obstacle_roi.view(bool), result.params.min_blob_px,
+    mask = result.blob_mask if result.blob_mask is not None else result.obstacle_roi.view(bool)
+    return filter_blobs_literal(mask, result.params.min_blob_px,
                                 result.geometry.seed_mask, record_order=True)
