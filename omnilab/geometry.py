@@ -30,6 +30,22 @@ def rot2(theta: float) -> Array:
     return np.array([[c, -s], [s, c]])
 
 
+def twist_motion(vx: Array | float, vy: Array | float, omega: Array | float, tau: Array | float
+                 ) -> tuple[Array, Array, Array]:
+    """(dx m, dy m, dtheta rad): where the robot is after holding the robot-frame twist (vx, vy
+    m/s, omega rad/s) for ``tau`` s, in the frame it started in (arguments broadcast).
+
+    Closed form of the circular motion: the robot turns by ``theta = omega tau`` and moves along
+    the arc's chord, ``tau sinc(theta/2) Rot(theta/2) (vx, vy)``."""
+    theta = np.asarray(omega, dtype=float) * tau
+    half = 0.5 * theta
+    x = np.pi * (half / np.pi)  # chord = tau sinc(half / pi), as np.sinc computes it
+    x = np.where(x == 0, np.finfo(float).eps, x)
+    chord = tau * (np.sin(x) / x)
+    c, s = np.cos(half), np.sin(half)
+    return chord * (c * vx - s * vy), chord * (s * vx + c * vy), theta
+
+
 def polar_to_cartesian(r: Array, angle: Array) -> Points2:
     """(N,) ranges (m) and angles (rad) to (N, 2) points."""
     r = np.asarray(r, dtype=float)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.geometry import polar_to_cartesian
+from omnilab.geometry import polar_to_cartesian, twist_motion
 
 DEFAULT_LINES = 120  # the team's 120 lines, 3 degrees apart
 ANGLE_TOLERANCE = 1e-9  # rad, how far a scan's line angle may lie from line_angles(n)
@@ -197,14 +197,11 @@ def move_points(points: NDArray[np.float64], velocity: NDArray[np.float64], dt: 
 
     Exact for a constant twist: over ``dt`` the robot turns by ``a = omega dt`` and moves by the
     arc's chord, ``(vx, vy) dt`` turned by ``a / 2`` and scaled by ``sinc(a / 2)``; a fixed point
-    ``p`` is then at ``R(-a) (p - chord)``."""
+    ``p`` is then at ``R(-a) (p - chord)`` (:func:`omnilab.geometry.twist_motion`)."""
     vx, vy, om = (float(x) for x in velocity)
-    a = om * dt
-    k = np.sinc(a / (2.0 * np.pi)) * dt  # sin(a/2) / (a/2) * dt  (np.sinc(x) = sin(pi x) / (pi x))
-    ch, sh = np.cos(a / 2.0), np.sin(a / 2.0)
-    chord = np.array([k * (ch * vx - sh * vy), k * (sh * vx + ch * vy)])
+    dx, dy, a = twist_motion(vx, vy, om, dt)
     c, s = np.cos(a), np.sin(a)
-    q = np.asarray(points, dtype=float) - chord
+    q = np.asarray(points, dtype=float) - np.array([dx, dy])
     return np.column_stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1]])
 
 

@@ -3,7 +3,14 @@ import pymunk
 from hypothesis import given
 from hypothesis import strategies as st
 
-from omnilab.geometry import Pose2, box_corners, polygon_distance, ray_polygons, wrap_angle
+from omnilab.geometry import (
+    Pose2,
+    box_corners,
+    polygon_distance,
+    ray_polygons,
+    twist_motion,
+    wrap_angle,
+)
 
 finite = st.floats(-10, 10, allow_nan=False)
 
@@ -50,3 +57,11 @@ def test_polygon_distance_axis_aligned_closed_form():
     assert np.isclose(polygon_distance(a, b), np.hypot(2.0, 3.0))
     c = box_corners(np.array([0.5, 0.2]), np.array([1.0, 1.0]), np.array([0.3]))[0]
     assert polygon_distance(a, c) == 0.0
+
+
+def test_twist_motion_quarter_circle_and_straight_line():
+    """At 1 m/s turning pi/2 rad/s for 1 s the robot runs a quarter of a circle of radius 2/pi:
+    it ends at (r, r), turned by pi/2. Without turning it moves straight."""
+    r = 2.0 / np.pi
+    assert np.allclose(twist_motion(1.0, 0.0, np.pi / 2, 1.0), (r, r, np.pi / 2))
+    assert np.allclose(twist_motion(0.3, -0.4, 0.0, 2.0), (0.6, -0.8, 0.0))

@@ -60,7 +60,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.geometry import polar_to_cartesian
+from omnilab.geometry import polar_to_cartesian, twist_motion
 from omnilab.params import (
     Params,
     ParamsError,
@@ -339,13 +339,7 @@ def _pose_parts(samples: Array, tau: Array) -> tuple[Array, Array, Array]:
     tau = np.asarray(tau, dtype=float)
     shape = (-1,) + (1,) * max(tau.ndim - 1, 0)
     vx, vy, w = (samples[:, i].reshape(shape) for i in range(3))
-    theta = w * tau
-    half = 0.5 * theta
-    x = np.pi * (half / np.pi)  # chord = tau sinc(half / pi), as np.sinc computes it
-    x[x == 0] = np.finfo(float).eps
-    chord = tau * (np.sin(x) / x)
-    c, s = np.cos(half), np.sin(half)
-    return chord * (c * vx - s * vy), chord * (s * vx + c * vy), theta
+    return twist_motion(vx, vy, w, tau)
 
 
 def poses_after(samples: Array, tau: Array) -> Array:
