@@ -52,10 +52,12 @@ def interact(f, **widgets):
 
     Live, every slider shows its whole name (``description_width: initial``, 480 px wide) and
     redraws when released rather than at every pixel of a drag (``continuous_update=False``:
-    the callbacks draw figures). Returns the ``interactive`` widget (live) or ``f()``'s result.
+    the callbacks draw figures). Returns None: the widget is displayed here, and a cell that
+    ends with ``interact(...)`` must not display it a second time as its result.
     """
     if is_headless():
-        return f()
+        f()
+        return None
     from IPython.display import display
     from ipywidgets import Layout, interactive
 
@@ -67,7 +69,7 @@ def interact(f, **widgets):
             control.style.description_width = "initial"
         control.layout = Layout(width="480px")
     display(built)
-    return built
+    return None
 
 
 def execute_notebook(path, timeout: float = 1800.0) -> list[str]:

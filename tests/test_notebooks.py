@@ -122,3 +122,17 @@ def test_pre_save_hook_strips_only_notebooks_dirs(tmp_path: Path, monkeypatch: p
     assert stripped["content"]["cells"][0]["outputs"] == []
     assert stripped["content"]["cells"][0]["execution_count"] is None
     assert nbstrip.is_stripped_here(ROOT / "notebooks" / "01_calibration.ipynb")
+
+
+@pytest.mark.parametrize("headless", ["0", "1"])
+def test_interact_shows_its_widget_once(headless, monkeypatch):
+    """interact() displays the sliders itself (live) or calls the function once (headless); it
+    returns None, so a cell ending with it does not show the widget a second time as its result."""
+    from ipywidgets import IntSlider
+
+    from omnilab.testing import interact
+
+    monkeypatch.setenv("OMNILAB_HEADLESS", headless)
+    calls = []
+    assert interact(lambda tick=3: calls.append(tick), tick=IntSlider(value=3, min=0, max=5)) is None
+    assert calls == [3]  # headless: the defaults; live: ipywidgets' first draw
