@@ -269,13 +269,14 @@ ranges_st = st.lists(st.one_of(st.floats(0.05, 4.0), st.just(math.inf)), min_siz
        vel=st.tuples(st.floats(-0.25, 0.25), st.floats(-0.25, 0.25)),
        dt=st.floats(0.01, 0.2), yaw_rate=st.floats(-2.0, 2.0),
        rule=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
-       align=st.sampled_from([0.0, 4.0, 50.0]))
+       align=st.sampled_from([0.0, 4.0, 50.0]), guards=st.sampled_from([(0.0, 0.0), (0.1, 0.15), (0.01, 1.0)]))
 def test_command_is_finite_and_within_limits(ranges, boundary, goal, vel, dt, yaw_rate, rule, heading,
-                                             align) -> None:
+                                             align, guards) -> None:
     v0 = np.array([vel[0], vel[1], yaw_rate])
     if np.hypot(*v0[:2]) > LIMITS.max_speed:
         v0[:2] *= LIMITS.max_speed / np.hypot(*v0[:2])
-    p = IDWAParams(deflection=rule, heading_rule=heading, align_gain=align)
+    p = IDWAParams(deflection=rule, heading_rule=heading, align_gain=align, face_guard_time=guards[0],
+                   turn_guard_time=guards[1])
     res = IDWA(p, LIMITS).step(Scan.from_ranges(np.array(ranges), np.array(boundary)), np.array(goal), v0, dt)
     c = res.command.as_array()
     assert np.all(np.isfinite(c))
@@ -510,3 +511,154 @@ def test_widening_hysteresis_breaks_the_seed_129_limit_cycle() -> None:
     widened = [hyst.plan(s, goal, np.array([0.2, 0.0, 0.0]), 0.05).window1.widened for s in seq]
     expect = [False] * 9 + [True] * 3 + [True] * 5 + [True] + [True] * 19 + [False] * 3
     assert widened == expect
+
+
+# ------------------------------------------------------------------ ours: the turn guard, crossed edges
+
+
+def _chebyshev_after_turn(pts: np.ndarray, phi: float) -> np.ndarray:
+    """The points' Chebyshev distances from the body centre once the body has turned by ``phi``
+    (CCW): the points seen in the turned body's frame."""
+    c, s = math.cos(phi), math.sin(phi)
+    x, y = c * pts[:, 0] + s * pts[:, 1], -s * pts[:, 0] + c * pts[:, 1]
+    return np.maximum(np.abs(x), np.abs(y))
+
+
+def test_turn_bounds_of_a_box_face_beside_the_body_by_hand() -> None:
+    from omnilab.planning.idwa.planner import turn_bounds
+
+    # A box face 0.30 m left of the centre, parallel to the body's left face, from 1 m behind to
+    # 1 m ahead (points 0.5 mm apart); the body's half-side with the margin r = 0.275 m. Turning by
+    # phi brings a left corner (r, r) or (-r, r) to y = r (cos phi + sin |phi|) = r sqrt(2)
+    # sin(|phi| + 45 deg), at the face when sin(|phi| + 45 deg) = 0.30 / (0.275 sqrt(2)): 5.48 deg.
+    r, wall = 0.275, 0.30
+    x = np.linspace(-1.0, 1.0, 4001)
+    pts = np.column_stack([x, np.full_like(x, wall)])
+    phi_min, phi_max = turn_bounds(np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0]), r)
+    by_hand = math.asin(wall / (r * math.sqrt(2.0))) - math.pi / 4
+    assert by_hand == pytest.approx(5.48 * DEG, abs=0.01 * DEG)
+    assert phi_max == pytest.approx(by_hand, abs=0.05 * DEG) and phi_min == pytest.approx(-by_hand, abs=0.05 * DEG)
+    # One point of that face straight left: only its own corner distance counts, acos(r / 0.30).
+    assert turn_bounds(np.array([wall]), np.array([math.pi / 2]), r) == pytest.approx(
+        (-math.acos(r / wall), math.acos(r / wall)))
+    # A point within the margin (0.25, 0.05), 11.3 deg off the front face's normal: only turns
+    # towards it, until it sits as far the other side (2 atan(0.05 / 0.25)), keep it as far out.
+    lo, hi = turn_bounds(np.array([math.hypot(0.25, 0.05)]), np.array([math.atan2(0.05, 0.25)]), r)
+    assert (lo, hi) == pytest.approx((0.0, 2.0 * math.atan2(0.05, 0.25)))
+    # Nothing within the half-diagonal: no bound.
+    assert turn_bounds(np.array([0.39, math.inf]), np.array([0.0, 1.0]), r) == (-math.inf, math.inf)
+
+
+@settings(max_examples=80, deadline=None)
+@given(pts=st.lists(st.tuples(st.floats(-0.45, 0.45), st.floats(-0.45, 0.45)), min_size=1, max_size=6),
+       r=st.floats(0.2, 0.3))
+def test_turn_bounds_keep_every_point_out_by_brute_force(pts, r) -> None:
+    from omnilab.planning.idwa.planner import turn_bounds
+
+    pts = np.array(pts)
+    rho = np.hypot(pts[:, 0], pts[:, 1])
+    pts = pts[rho > 1e-3]
+    if pts.shape[0] == 0:
+        return
+    phi_min, phi_max = turn_bounds(np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0]), r)
+    assert phi_min <= 0.0 <= phi_max
+    floor = np.minimum(r, _chebyshev_after_turn(pts, 0.0))
+    lo, hi = max(phi_min, -math.pi / 4), min(phi_max, math.pi / 4)
+    for phi in np.linspace(lo, hi, 41):  # every turn within the bounds keeps each point out
+        assert np.all(_chebyshev_after_turn(pts, float(phi)) >= floor - 1e-9)
+    on_diagonal = np.any(np.abs(np.abs(pts[:, 0]) - np.abs(pts[:, 1])) < 1e-6)  # both faces as near
+    for phi in (phi_max + 1e-2, phi_min - 1e-2):  # just beyond a finite bound, some point comes in
+        if math.isfinite(phi) and abs(phi) < math.pi / 4 and not on_diagonal:
+            assert np.any(_chebyshev_after_turn(pts, phi) < floor - 1e-9)
+
+
+def test_turn_guard_stops_the_turn_within_the_bound() -> None:
+    from omnilab.planning.idwa.planner import guard_turn, turn_bounds
+
+    d, a, r, horizon, alpha = np.array([0.30]), np.array([math.pi / 2]), 0.275, 0.1, 4.0
+    _, phi_max = turn_bounds(d, a, r)  # acos(0.275 / 0.30) = 0.4115 rad
+    omega = guard_turn(5.0, d, a, r, horizon, alpha)
+    # horizon s at omega, then braking at alpha: omega horizon + omega^2 / (2 alpha) = phi_max
+    assert omega * horizon + omega**2 / (2 * alpha) == pytest.approx(phi_max)
+    assert guard_turn(-5.0, d, a, r, horizon, alpha) == pytest.approx(-omega)  # the symmetric side
+    assert guard_turn(0.5 * omega, d, a, r, horizon, alpha) == 0.5 * omega  # slower turns pass
+    assert guard_turn(3.0, np.array([1.0]), a, r, horizon, alpha) == 3.0  # nothing near: unchanged
+
+
+def test_turn_guard_holds_the_align_turn_beside_a_box() -> None:
+    # The goal 30 deg right (align turns clockwise), a box face 0.25 m left of the centre, from
+    # 0.3 m behind to 0.3 m ahead: its lines lie within the margin square (0.275 m), and those
+    # behind the left face's normal come closer in a clockwise turn (the rear left corner swings
+    # out), so no clockwise turn is allowed; with the guard off the alignment turns as before.
+    ranges = np.full(N, np.inf)
+    angles = line_angles(N)
+    for k in range(N):
+        dist = 0.25 / max(math.sin(angles[k]), 1e-9)
+        if math.sin(angles[k]) > 0 and abs(dist * math.cos(angles[k])) < 0.3:
+            ranges[k] = dist
+    goal = 3.0 * np.array([math.cos(-30 * DEG), math.sin(-30 * DEG)])
+    scan = Scan.from_ranges(ranges)
+    free = IDWA(IDWAParams(align_gain=2.0), LIMITS).plan(scan, goal, np.zeros(3), 0.05)
+    guarded = IDWA(IDWAParams(align_gain=2.0, turn_guard_time=0.1), LIMITS).plan(scan, goal, np.zeros(3), 0.05)
+    assert free.omega < -0.1 and free.theta_Vnew == guarded.theta_Vnew
+    assert guarded.omega == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize(("rule", "expected"), [
+    ("middle", lambda lo, hi, dr, dl: 0.5 * (lo + hi)),
+    ("nearer", lambda lo, hi, dr, dl: lo),  # the right obstacle is the nearer
+    ("weighted", lambda lo, hi, dr, dl: (lo * dl + hi * dr) / (dl + dr)),
+])
+def test_crossed_edges_by_hand(rule, expected) -> None:
+    from omnilab.planning.idwa.areas import area_geometry
+
+    # Five free lines (0, 3, ..., 12 deg from the first), one line of each obstacle beside them:
+    # right at -3 deg, 0.3 m; left at 15 deg, 0.6 m. Eq. 14's atan rule with r = 0.275 m: lo =
+    # -3 deg + atan(0.275 / 0.3) = 39.5 deg, hi = 15 deg - atan(0.275 / 0.6) = -9.6 deg: crossed.
+    d = np.full(N, 4.0)
+    d[9], d[15] = 0.3, 0.6
+    g = area_geometry(d, 10, 5, 1, 1, 0.0, 3 * DEG, 0.275, "atan", rule)
+    lo, hi = -3 * DEG + math.atan(0.275 / 0.3), 15 * DEG - math.atan(0.275 / 0.6)
+    assert lo > hi
+    assert g.lo == g.hi == pytest.approx(expected(lo, hi, 0.3, 0.6))
+
+
+def _points(pts) -> tuple[np.ndarray, np.ndarray]:
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    return np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
+
+
+def test_face_guard_slides_along_a_box_face_by_hand() -> None:
+    from omnilab.planning.idwa.planner import guard_velocity
+
+    # A box face 0.30 m left of the centre, within the left face's span (x in [-0.2, 0.2]): the
+    # gap is 0.30 - 0.225 = 0.075 m, so with 0.15 s the body may close at 0.5 m/s: (0.3, 0.8)
+    # keeps its forward 0.3 m/s and slides, (0.3, 0.5); moving away or along it is not touched.
+    d, a = _points([(x, 0.30) for x in np.linspace(-0.2, 0.2, 41)])
+    assert guard_velocity(np.array([0.3, 0.8]), d, a, 0.225, 0.15) == pytest.approx([0.3, 0.5])
+    for v in ([0.3, 0.4], [0.9, 0.0], [0.2, -0.6]):
+        assert guard_velocity(np.array(v), d, a, 0.225, 0.15) == pytest.approx(v)
+    # A box corner diagonally ahead left at (0.325, 0.325): 0.1 m beyond the body's corner on
+    # each axis, gap 0.1 sqrt(2) = 0.1414 m along n = (1, 1) / sqrt(2); with 0.2 s the corner may
+    # close at 0.707 m/s. Straight ahead at 1 m/s closes at exactly that; (0.8, 0.8) closes at
+    # 1.131 m/s and loses 0.424 m/s along n: (0.5, 0.5).
+    d, a = _points([(0.325, 0.325)])
+    assert guard_velocity(np.array([1.0, 0.0]), d, a, 0.225, 0.2) == pytest.approx([1.0, 0.0])
+    assert guard_velocity(np.array([0.8, 0.8]), d, a, 0.225, 0.2) == pytest.approx([0.5, 0.5])
+
+
+@settings(max_examples=100, deadline=None)
+@given(pts=st.lists(st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)), min_size=1, max_size=12),
+       v=st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), time=st.floats(0.05, 0.5))
+def test_face_guard_never_closes_faster_than_the_gap_allows(pts, v, time) -> None:
+    from omnilab.planning.idwa.planner import guard_velocity
+
+    r = 0.225
+    d, a = _points(pts)
+    out = guard_velocity(np.array(v), d, a, r, time)
+    assert np.linalg.norm(out) <= np.linalg.norm(v) + 1e-9
+    for x, y in np.asarray(pts, dtype=float):  # the gap to each point, by its own vector
+        o = np.array([math.copysign(max(abs(x) - r, 0.0), x), math.copysign(max(abs(y) - r, 0.0), y)])
+        gap = float(np.linalg.norm(o))
+        if gap > 1e-9:
+            assert float(out @ (o / gap)) <= gap / time + 1e-9

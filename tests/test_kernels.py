@@ -143,13 +143,14 @@ def assert_same_decisions(a: WindowsDecision, b: WindowsDecision) -> None:
        choice=st.sampled_from(["paper", "team"]), chord=st.integers(1, 15), free=st.integers(1, 6),
        blocked=st.integers(1, 4), half1=st.floats(0.2, 2.0), wide=st.floats(0.0, 1.2),
        half2=st.floats(0.2, math.pi), hyst=st.sampled_from([0.0, 0.2094, 1.0]), may_widen=st.booleans(),
-       keep_wide=st.booleans())
+       keep_wide=st.booleans(), crossed=st.sampled_from(["middle", "nearer", "weighted"]))
 def test_twin_decides_as_the_readable_form_on_hypothesis_scans(ranges, far, near, theta_v, prev1, prev2, deflection,
                                                                heading, choice, chord, free, blocked, half1, wide,
-                                                               half2, hyst, may_widen, keep_wide) -> None:
+                                                               half2, hyst, may_widen, keep_wide, crossed) -> None:
     p = IDWAParams(deflection=deflection, heading_rule=heading, choice_rule=choice, chord_lines=chord,
                    min_free_run=free, min_blocked_run=blocked, far_half_sector=half1,
-                   far_wide_half_sector=min(half1 + wide, math.pi), near_half_sector=half2, hysteresis=hyst)
+                   far_wide_half_sector=min(half1 + wide, math.pi), near_half_sector=half2, hysteresis=hyst,
+                   crossed_rule=crossed)
     near, far = min(near, far), max(near, far)
     args = (np.array(ranges), line_angles(N), far, near, theta_v, (prev1, prev2))
     assert_same_decisions(plan_windows(*args, p, may_widen, keep_wide),
@@ -183,9 +184,14 @@ def test_twin_decides_as_the_readable_form_on_simulator_runs() -> None:
     calls = _simulator_corpus()
     assert len(calls) > 300
     for d, angles, far, near, theta_v, previous, p, *_ in calls:
-        for q in (p, p.replace(deflection="atan", clearance=0.1), p.replace(choice_rule="team", heading_rule="team")):
+        for q in (p, p.replace(deflection="atan", clearance=0.1), p.replace(choice_rule="team", heading_rule="team"),
+                  p.replace(crossed_rule="nearer"), p.replace(crossed_rule="weighted")):
             assert_same_decisions(plan_windows(d, angles, far, near, theta_v, previous, q),
                                   plan_windows(d, angles, far, near, theta_v, previous, q.replace(backend="numba")))
+    # the corpus meets areas whose edges cross (where the crossed rules differ)
+    assert any(plan_windows(d, angles, far, near, theta_v, previous, p).heading
+               != plan_windows(d, angles, far, near, theta_v, previous, p.replace(crossed_rule="weighted")).heading
+               for d, angles, far, near, theta_v, previous, p, *_ in calls)
 
 
 def test_twin_gives_the_same_commands_in_closed_loop() -> None:

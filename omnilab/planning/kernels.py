@@ -30,6 +30,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from omnilab.planning.idwa.areas import CROSSED_RULES
+
 if TYPE_CHECKING:
     from omnilab.planning.idwa.params import IDWAParams
 
@@ -61,6 +63,7 @@ class TwinParams(NamedTuple):
     prev2: float
     may_widen: bool  # window I may widen when its sector has no wide enough area
     keep_wide: bool  # window I looks widened whatever its sector has
+    crossed: int  # CROSSED_RULES.index(crossed_rule)
 
 
 class TwinAreas(NamedTuple):
@@ -113,7 +116,8 @@ def twin_params(p: IDWAParams, previous: tuple[float | None, float | None], may_
                       p.choice_rule == "team", RULES.index(p.deflection), float(p.robot_half_width + p.clearance),
                       int(p.chord_lines), int(p.min_free_run), int(p.min_blocked_run), float(p.ahead_half_angle),
                       prev1 is not None, 0.0 if prev1 is None else float(prev1),
-                      prev2 is not None, 0.0 if prev2 is None else float(prev2), bool(may_widen), bool(keep_wide))
+                      prev2 is not None, 0.0 if prev2 is None else float(prev2), bool(may_widen), bool(keep_wide),
+                      CROSSED_RULES.index(p.crossed_rule))
 
 
 def plan_windows_twin(d: Array, angles: Array, far: float, near: float, theta_v: float,
@@ -256,8 +260,14 @@ def _window_geometry(d: Array, distance: float, starts: IntArray, lengths: IntAr
             v = (length + j) * res - ccw
             if v < hi:
                 hi, il = v, j
-        if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
-            lo = hi = 0.5 * (lo + hi)
+        if lo > hi:  # wide enough by Eq. 11 but both edges bind
+            d_ir, d_il = min(d[(start - ir) % n], distance), min(d[(start + length + il) % n], distance)
+            if q.crossed == 1 and d_ir != d_il:  # clear the nearer obstacle
+                lo = hi = lo if d_ir < d_il else hi
+            elif q.crossed == 2:  # nearer the nearer obstacle's bound, by the distances
+                lo = hi = (lo * d_il + hi * d_ir) / (d_il + d_ir)
+            else:  # pass through the middle
+                lo = hi = 0.5 * (lo + hi)
         geo[k, 0], geo[k, 1] = lo, hi
         if (length + 1) * res > math.pi:  # never narrow
             geo[k, 2], geo[k, 3] = np.inf, 0.0

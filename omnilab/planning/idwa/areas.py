@@ -24,7 +24,8 @@ heading in each (Eqs. 12-14). The readable numpy form the planner runs by defaul
    together they leave the admissible interval ``[lo, hi]`` and ``theta_Vnew`` is ``theta_V``
    clipped into it: Eq. 14's case split, line by line. *Our reading of X*: the line that binds
    (Eq. 12's ``theta_min``). When the two edges leave nothing although Eq. 11's chord is wide
-   enough, the heading is the middle of the two bounds.
+   enough, the heading is the middle of the two bounds (``crossed_rule``, ours: or the bound of
+   the nearer binding line, or their mean weighted towards it; :data:`CROSSED_RULES`).
 
 The deflection rules (:data:`DEFLECTIONS`, :func:`deflection_angles`): ``"atan"`` the paper's
 ``atan(r / D_R)``; ``"asin"`` the team's ``asin(r / d)`` (exact for a round robot);
@@ -52,6 +53,7 @@ from omnilab.scan import Scan
 Array = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
 DEFLECTIONS = ("atan", "asin", "square")  # the rules of deflection_angles (and of the compiled twin)
+CROSSED_RULES = ("middle", "nearer", "weighted")  # area_geometry's heading when both edges bind (lo > hi)
 Runs = tuple[list[int], list[int], list[bool]]  # (starts, lengths, blocked) of circular runs
 
 
@@ -215,10 +217,12 @@ def bounding_lines(lengths: list[int], k: int, chord_lines: int) -> tuple[int, i
 
 
 def area_geometry(d: Array, start: int, length: int, kr: int, kl: int, angle0: float, res: float,
-                  r: float, rule: str) -> AreaGeometry:
+                  r: float, rule: str, crossed: str = "middle") -> AreaGeometry:
     """Eqs. 10-14's geometry of the free area of ``length`` lines from line ``start``, bounded by
     ``kr`` lines on its right and ``kl`` on its left; ``d`` (N,) m the ranges capped at the
-    window's distance, line ``k`` at ``angle0 + k res``."""
+    window's distance, line ``k`` at ``angle0 + k res``. ``crossed`` (:data:`CROSSED_RULES`):
+    where the heading goes when the two edges cross (``lo > hi``): ``"middle"`` of the two
+    bounds, or the bound of the ``"nearer"`` binding line (the middle on a tie)."""
     n = d.shape[0]
     a_s = angle0 + start * res
     steps_r, steps_l = np.arange(1, kr + 1), np.arange(kl)
@@ -234,13 +238,18 @@ def area_geometry(d: Array, start: int, length: int, kr: int, kl: int, angle0: f
     bounds_r, bounds_l = a_r + cw_r, a_l - ccw_l
     ir, il = int(np.argmax(bounds_r)), int(np.argmin(bounds_l))
     lo, hi = float(bounds_r[ir]), float(bounds_l[il])
-    if lo > hi:  # wide enough by Eq. 11 but both edges bind: pass through the middle
-        lo = hi = 0.5 * (lo + hi)
+    if lo > hi:  # wide enough by Eq. 11 but both edges bind
+        if crossed == "nearer" and d_r[ir] != d_l[il]:  # clear the nearer obstacle
+            lo = hi = lo if d_r[ir] < d_l[il] else hi
+        elif crossed == "weighted":  # nearer the nearer obstacle's bound, by the distances
+            lo = hi = (lo * float(d_l[il]) + hi * float(d_r[ir])) / float(d_l[il] + d_r[ir])
+        else:  # pass through the middle
+            lo = hi = 0.5 * (lo + hi)
     return AreaGeometry(lo, hi, width, chord, (float(a_r[ir]), float(d_r[ir])), (float(a_l[il]), float(d_l[il])))
 
 
 def window_geometry(d: Array, runs: Runs, distance: float, angle0: float, res: float, r: float, rule: str,
-                    chord_lines: int) -> dict[int, AreaGeometry]:
+                    chord_lines: int, crossed: str = "middle") -> dict[int, AreaGeometry]:
     """:func:`area_geometry` of every bounded free run of a window at ``distance`` (m), by run
     index (empty when nothing, or everything, is blocked)."""
     starts, lengths, blocked = runs
@@ -248,7 +257,7 @@ def window_geometry(d: Array, runs: Runs, distance: float, angle0: float, res: f
         return {}
     capped = np.minimum(d, distance)
     return {k: area_geometry(capped, starts[k], lengths[k], *bounding_lines(lengths, k, chord_lines),
-                             angle0, res, r, rule)
+                             angle0, res, r, rule, crossed)
             for k in range(len(starts)) if not blocked[k]}
 
 

@@ -14,7 +14,7 @@ from omnilab.params import (
     check_positive,
     check_range,
 )
-from omnilab.planning.idwa.areas import DEFLECTIONS
+from omnilab.planning.idwa.areas import CROSSED_RULES, DEFLECTIONS
 
 BACKENDS = ("numpy", "numba")
 
@@ -42,12 +42,16 @@ class IDWAParams(Params):
     hysteresis: float = 0.2094  # rad (4 lines), margin by which a new area must beat the last one
     heading_rule: Literal["paper", "team"] = "paper"  # Eq. 14: target clipped into the area | team: middle
     deflection: str = "atan"  # one of areas.DEFLECTIONS: Eq. 14 "atan" | team "asin" | "square" body
+    crossed_rule: Literal["middle", "nearer", "weighted"] = "middle"  # both edges bind: areas.area_geometry (ours)
     choice_rule: Literal["paper", "team"] = "paper"  # closest to the target (Fig. 17) | widest (team)
     boundary_as_obstacle: bool = True  # red boundary lines block scan lines like obstacles
     goal_tolerance: float = 0.05  # m, stop when the goal is this close
     accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
     omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
     align_gain: float = 0.0  # 1/s, turn the body to put a face square to the heading (0: never; ours)
+    turn_guard_time: float = 0.0  # s, no turn that would sweep the body onto a scan point within this time (0: off; ours)
+    turn_guard_margin: float = 0.05  # m, added to robot_half_width for that sweep check
+    face_guard_time: float = 0.0  # s, close on a scan point at most at its gap to the body / this (0: off; ours)
     backend: Literal["numpy", "numba"] = "numpy"  # the windows: readable numpy form | its compiled twin
     # Ours, for speed (planner.py's docstring); the defaults are the paper's form at 0.25 m/s.
     speed_rule: Literal["paper", "braking"] = "paper"  # fixed distances | distances follow the braking distance
@@ -63,7 +67,8 @@ class IDWAParams(Params):
                      "ahead_half_angle"):
             check_positive(name, getattr(self, name))
         for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance",
-                     "align_gain", "latency", "turn_time"):
+                     "align_gain", "latency", "turn_time",
+                     "turn_guard_time", "turn_guard_margin", "face_guard_time"):
             check_nonnegative(name, getattr(self, name))
         for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
             check_range(name, getattr(self, name), 1e-3, math.pi)
@@ -85,6 +90,8 @@ class IDWAParams(Params):
             raise ParamsError(f"heading_rule must be 'paper' or 'team', got {self.heading_rule!r}")
         if self.deflection not in DEFLECTIONS:
             raise ParamsError(f"deflection must be one of {DEFLECTIONS}, got {self.deflection!r}")
+        if self.crossed_rule not in CROSSED_RULES:
+            raise ParamsError(f"crossed_rule must be one of {CROSSED_RULES}, got {self.crossed_rule!r}")
         if self.choice_rule not in ("paper", "team"):
             raise ParamsError(f"choice_rule must be 'paper' or 'team', got {self.choice_rule!r}")
         if self.backend not in BACKENDS:

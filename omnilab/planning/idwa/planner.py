@@ -46,6 +46,17 @@ towards the nearest attitude that puts one of its four faces square to the headi
 ``omega = omega_0 + k e``, ``e = theta - (pi/2) round(theta / (pi/2))`` in [-pi/4, pi/4], within
 ``max_alpha * dt`` of the current yaw rate. The headings the windows remember (the hysteresis)
 are turned back by the yaw since the last step.
+
+**Guards near the boxes** (ours, off by default). With ``face_guard_time`` tau > 0 the decided
+velocity (Eq. 9's) closes on no scan point faster than the point's gap to the square body
+over tau (:func:`guard_velocity`): beside a face the velocity slides along it instead of
+pushing the face into the box, whatever heading window II chose. (When both edges of window
+II's area bind, its heading is the middle of the crossed bounds, and that heading often has a
+component towards a box a few centimetres beside the body: the contacts at 0.5-1 m/s.) With
+``turn_guard_time`` > 0 the alignment turn stays within the rotations that bring no corner or
+face nearer a scan point than ``robot_half_width + turn_guard_margin`` (or than it already is),
+counting the time to stop the turn at ``max_alpha`` (:func:`turn_bounds`,
+:func:`guard_turn`).
 """
 
 from __future__ import annotations
@@ -109,6 +120,77 @@ def turn_speed(delta: float, decel: float, turn_time: float) -> float:
     ``decel`` m/s^2: the change ``2 v sin(delta / 2)`` must be at most ``decel turn_time``."""
     chord = 2.0 * abs(math.sin(0.5 * delta))
     return math.inf if chord == 0.0 else decel * turn_time / chord
+
+
+def turn_bounds(d: Array, angles: Array, r: float) -> tuple[float, float]:
+    """rad, the rotations ``(phi_min <= 0, phi_max >= 0)`` of the square body (half-side ``r``
+    m, its faces along the robot frame's axes) about its centre that keep every point (distance
+    ``d`` (M,) m, direction ``angles`` (M,) rad) at least as far out as it is now, or at ``r``.
+
+    A point at distance rho and direction beta lies at the Chebyshev distance
+    ``f = rho cos(e)`` from the centre, ``e = beta - (pi/2) round(beta / (pi/2))`` in
+    [-pi/4, pi/4] its angle from the nearest face normal; turning the body by phi (CCW) makes it
+    ``rho cos(e - phi)`` while ``|e - phi| <= pi/4``. Keeping it at least ``L = min(r, f)``
+    allows ``|e - phi| <= acos(L / rho)``: a point outside the square allows every turn until a
+    corner comes to ``r``; a point inside only turns that bring a face square to it (between 0
+    and 2 e). Points beyond the square's half-diagonal ``r sqrt(2)`` never bind (nor
+    unmeasured lines)."""
+    d = np.asarray(d, dtype=float)
+    near = np.isfinite(d) & (d < r * math.sqrt(2.0))
+    if not near.any():
+        return -math.inf, math.inf
+    rho, beta = d[near], np.asarray(angles, dtype=float)[near]
+    quarter = 0.5 * math.pi
+    e = beta - quarter * np.round(beta / quarter)
+    level = np.minimum(r, rho * np.cos(e))
+    gamma = np.arccos(np.minimum(level / rho, 1.0))
+    return min(0.0, float(np.max(e - gamma))), max(0.0, float(np.min(e + gamma)))  # 0 within rounding
+
+
+def guard_turn(omega: float, d: Array, angles: Array, r: float, horizon: float, max_alpha: float) -> float:
+    """rad/s, ``omega`` limited so that the body can still stop its turn (at ``max_alpha``
+    rad/s^2, after ``horizon`` s at ``omega``) within :func:`turn_bounds` ``(d, angles, r)``:
+    ``|omega| <= braking_speed(|phi|, max_alpha, horizon)`` on each side."""
+    phi_min, phi_max = turn_bounds(d, angles, r)
+    if omega > 0.0 and math.isfinite(phi_max):
+        return min(omega, braking_speed(phi_max, max_alpha, horizon))
+    if omega < 0.0 and math.isfinite(phi_min):
+        return max(omega, -braking_speed(-phi_min, max_alpha, horizon))
+    return omega
+
+
+def guard_velocity(v: Array, d: Array, angles: Array, r: float, time: float, passes: int = 4) -> Array:
+    """m/s, the velocity ``v`` (2,) limited so that the square body (half-side ``r`` m, faces
+    along the robot frame's axes) closes on no point (distance ``d`` (M,) m, direction
+    ``angles`` (M,) rad) faster than its gap over ``time`` s: the gap then shrinks no faster
+    than exponentially with that time constant and never reaches zero.
+
+    A point's gap is its distance from the square, ``g = |(max(|x| - r, 0), max(|y| - r, 0))|``,
+    and ``n`` that vector's direction (a face's normal beside a face, from the corner beyond
+    one); the body closes on it at ``v . n``, which must stay at most ``g / time``. The most
+    violated of these half-planes is projected on, ``passes`` times (the velocity slides along
+    the face), then what still closes too fast scales the whole velocity down. Points within the
+    body (g = 0) and unmeasured lines do not count."""
+    v = np.asarray(v, dtype=float).copy()
+    d = np.asarray(d, dtype=float)
+    ok = np.isfinite(d)
+    x, y = d[ok] * np.cos(angles[ok]), d[ok] * np.sin(angles[ok])
+    ox, oy = np.sign(x) * np.maximum(np.abs(x) - r, 0.0), np.sign(y) * np.maximum(np.abs(y) - r, 0.0)
+    g = np.hypot(ox, oy)
+    keep = (g > 0.0) & (g < (math.hypot(v[0], v[1]) + 1e-9) * time)  # only these can bind
+    if not keep.any():
+        return v
+    g, n = g[keep], np.column_stack([ox[keep], oy[keep]]) / g[keep, None]
+    cap = g / time
+    for _ in range(passes):
+        excess = n @ v - cap
+        k = int(np.argmax(excess))
+        if excess[k] <= 1e-12:
+            return v
+        v = v - excess[k] * n[k]
+    closing = n @ v
+    worst = np.max(np.where(closing > 1e-12, closing / cap, 0.0))
+    return v / worst if worst > 1.0 else v
 
 
 def command_of(vx: float, vy: float, omega: float, velocity_robot: Array, dt: float, limits: VelocityLimits,
@@ -177,10 +259,15 @@ def idwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p
         speed, fallback = 0.0, "at goal"
     speed = min(speed, limits.max_speed)
     v_des = omni_velocity(heading, speed)  # Eq. 9
+    if p.face_guard_time > 0.0 and speed > 0.0:  # slide along a face, never push it into a box
+        v_des = guard_velocity(v_des, d, scan.angles, p.robot_half_width, p.face_guard_time)
     omega = p.omega
     if p.align_gain > 0.0 and speed > 0.0:  # turn a face square to the heading
         quarter = 0.5 * math.pi
         omega += p.align_gain * (heading - quarter * round(heading / quarter))
+        if p.turn_guard_time > 0.0:  # no turn that sweeps the body onto a scan point
+            omega = guard_turn(omega, d, scan.angles, p.robot_half_width + p.turn_guard_margin, p.turn_guard_time,
+                               limits.max_alpha)
         if p.accel_window:
             step = limits.max_alpha * dt
             omega = min(max(omega, omega_now - step), omega_now + step)

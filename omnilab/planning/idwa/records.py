@@ -71,6 +71,6 @@ class IDWADebug:
     fallback: str  # "" | "no area in window II" | "blocked ahead" | "at goal"
     ahead_distance: float  # m, nearest thing within the ahead cone of the heading
     speed: float  # m/s, |v| decided
-    v_desired: Array  # (2,) m/s, Eq. 9 of (theta_Vnew, speed): the decided velocity
+    v_desired: Array  # (2,) m/s, Eq. 9 of (theta_Vnew, speed): the decided velocity (then the face guard's)
     omega: float = 0.0  # rad/s, the rotation decided (omega + the alignment, within the angular window)
     areas_scored: tuple[tuple[str, int, float, float, bool], ...] = field(default=())  # (window, area, width, cost, chosen)

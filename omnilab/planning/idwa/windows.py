@@ -96,7 +96,8 @@ def plan_windows(d: Array, angles: Array, far: float, near: float, theta_v: floa
 
     def window(distance: float) -> tuple[NDArray[np.bool_], tuple, dict]:
         blocked, runs = classify(d, distance, p.min_free_run, p.min_blocked_run)
-        return blocked, runs, window_geometry(d, runs, distance, angle0, res, r, p.deflection, p.chord_lines)
+        return blocked, runs, window_geometry(d, runs, distance, angle0, res, r, p.deflection, p.chord_lines,
+                                                  p.crossed_rule)
 
     def look(name: str, win: tuple, distance: float, center: float, half: float, prev: float | None,
              widened: bool = False) -> WindowResult:
