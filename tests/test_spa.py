@@ -125,3 +125,19 @@ def test_repulsion_at_the_decided_speed_by_hand() -> None:
         assert res.debug.inner.speed == pytest.approx(0.5)
         rep = res.debug.v_protected - res.debug.v_new
         assert rep == pytest.approx([0.0, push], abs=1e-12)
+
+
+def test_face_guard_keeps_the_side_face_off_a_box_in_the_simulator() -> None:
+    """Tuning layout 1064 at 0.75 m/s (base at 2.5 m/s^2, the real physics engine): window II's
+    area has crossed edges and its middle heading drives the front face into the box ahead
+    (contact); with the face guard of spa.yaml the body slides along the box and arrives."""
+    from omnilab.runfile import RunConfig
+    from omnilab.sim.trial import run_trial
+
+    cfg = RunConfig(method="spa").with_seed(1064).updated(("speed", 0.75), ("limits.max_accel", 2.5),
+                                                          ("idwa.backend", "numba"))
+    assert cfg.planner.idwa.face_guard_time == 0.1  # spa.yaml's
+    guarded = run_trial(cfg)
+    unguarded = run_trial(cfg.updated(("idwa.face_guard_time", 0.0)))
+    assert unguarded.outcome == "contact" and unguarded.contacts[0].kind == "obstacle"
+    assert guarded.outcome == "success" and not guarded.contacts

@@ -23,6 +23,7 @@ idwa:
   goal_slowdown: true  # slow for the destination and stop at it
   widen_after: 10  # frames, window I widens only after 10 frames without an area ...
   narrow_after: 20  # frames, ... and turns back only after 20 frames with one
+  face_guard_time: 0.1  # s, ours: close on a box at most at its gap to the body / 0.1 s (slide along it; section 5)
 apf:
   alpha: 1.0
   beta_omni: 0.5
