@@ -1,5 +1,6 @@
-"""Speed of the vision stage on one core: median ms per 659 x 493 frame, and the ratio against the
-same stage with the literal (pure-Python queue) BFS noise filter.
+"""Speed of the vision stage on one core: median ms per 659 x 493 frame, and the ratios against the
+same stage with the noise filter run on the whole region of interest: OpenCV's labelling
+(``filter="label"``, the readable form) and the literal (pure-Python queue) BFS.
 
 Frames are rendered by the synthetic camera over random layouts and poses (clean and degraded),
 and by the realistic camera preset (``omnilab.sim.camera_presets``) for the stage with a
@@ -85,15 +86,25 @@ def main() -> None:
     cal = load_calibration()
     images = frames(args.frames)
     fast = Vision(cal, VisionParams())
+    t0 = time.perf_counter()
+    fast.process(images[0])  # the compiled line search: compiled now, or loaded from numba's cache
+    print(f"vision kernels ready in {time.perf_counter() - t0:.1f} s (compiled on the first run after a change, "
+          "then loaded from the cache)", flush=True)
     literal = Vision(cal, VisionParams(filter="literal"))
+    label = Vision(cal, VisionParams(filter="label"))
     t_fast, st_fast, cpu_fast = time_stage(fast, images, args.repeats)
+    t_label, st_label, cpu_label = time_stage(label, images, args.repeats)
     t_lit, st_lit, _ = time_stage(literal, images, 1)
-    masked = Vision(realistic_vision_calibration(cal), realistic_vision_params())
+    mcal = realistic_vision_calibration(cal)
+    masked = Vision(mcal, realistic_vision_params())
+    masked_label = Vision(mcal, realistic_vision_params(VisionParams(filter="label")))
     real = realistic_frames(args.frames)
     t_mask, st_mask, cpu_mask = time_stage(masked, real, args.repeats)
+    t_mask_label, _, cpu_mask_label = time_stage(masked_label, real, args.repeats)
     t_fast2, _, _ = time_stage(fast, images, args.repeats)  # again, after: the machine's load drifts
     print(f"{len(images)} frames {cal.image_width}x{cal.image_height}, cv2 threads {cv2.getNumThreads()}")
     print("per-stage medians (ms), fast filter:   " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_fast.items()))
+    print("per-stage medians (ms), whole-ROI labelling: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_label.items()))
     print("per-stage medians (ms), literal filter: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_lit.items()))
     print("per-stage medians (ms), self-mask, realistic frames: "
           + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_mask.items()))
@@ -105,6 +116,10 @@ def main() -> None:
     print(f"vision_cpu_ms_median_self_mask: {cpu_mask * 1e3:.3f} ms (CPU time, process_time)")
     print(f"vision_self_mask_over_clean: {t_mask / (0.5 * (t_fast + t_fast2)):.2f} x")
     print(f"vision_cpu_ms_median: {cpu_fast * 1e3:.3f} ms (CPU time, process_time)")
+    print(f"vision_label_ms_median: {t_label * 1e3:.3f} ms (CPU {cpu_label * 1e3:.3f} ms; the whole ROI labelled, clean frames)")
+    print(f"vision_label_ms_median_self_mask: {t_mask_label * 1e3:.3f} ms (CPU {cpu_mask_label * 1e3:.3f} ms)")
+    print(f"vision_speedup_vs_label: {t_label / t_fast:.2f} x (CPU {cpu_label / cpu_fast:.2f} x)")
+    print(f"vision_speedup_vs_label_self_mask: {t_mask_label / t_mask:.2f} x (CPU {cpu_mask_label / cpu_mask:.2f} x)")
     print(f"vision_literal_bfs_ms_median: {t_lit * 1e3:.1f} ms")
     print(f"vision_speedup_vs_literal: {t_lit / t_fast:.0f} x")
     print(f"load_average_1min: {os.getloadavg()[0]:.2f} (on {os.cpu_count()} cores)")

@@ -89,9 +89,19 @@ def check_pixels(v: NDArray[np.uint8], s: NDArray[np.uint8], contrast: float,
     """The image checks on the floor region's pixels ``v`` (V = max(B, G, R)) and ``s``
     (HSV saturation), any shape, and the frame's ``contrast`` (:func:`contrast_of`)."""
     p = params
-    n = max(int(v.size), 1)
-    dark = float(np.count_nonzero(v <= p.dark_level)) / n
-    bright = float(np.count_nonzero((v >= p.bright_level) & (s <= p.bright_s_max))) / n
+    return check_counts(int(v.size), int(np.count_nonzero(v <= p.dark_level)),
+                        int(np.count_nonzero((v >= p.bright_level) & (s <= p.bright_s_max))), contrast, p)
+
+
+def check_counts(n_pixels: int, n_dark: int, n_bright: int, contrast: float,
+                 params: HealthParams = HealthParams()) -> HealthCheck:
+    """The image checks from counts over the floor region's ``n_pixels`` pixels: ``n_dark`` with
+    V <= ``dark_level``, ``n_bright`` with V >= ``bright_level`` and S <= ``bright_s_max``, and the
+    frame's ``contrast`` (:func:`contrast_of`)."""
+    p = params
+    n = max(int(n_pixels), 1)
+    dark = float(n_dark) / n
+    bright = float(n_bright) / n
     problem = ""
     if dark > p.max_dark_fraction:
         problem = (f"frame too dark: {dark:.0%} of the floor region is dark (> max_dark_fraction "

@@ -5,7 +5,7 @@
     s = scene(3, (-1.7, 0.0, 0.0), camera=True)     # ... and the omni camera's frame, seen by vision
     s.goal                                           # the destination in the robot frame, m
     s.at(-1.0, 0.1)                                  # the same layout from another pose
-    warm_up()                                        # compile the planner's kernels, saying so
+    warm_up()                                        # compile the vision's and planners' kernels, saying so
 
 This module is for notebooks (and a student's own scripts): it calls the package and never logs;
 it imports no viewer. The Rerun side is :mod:`omnilab.viz`.
@@ -102,24 +102,26 @@ def _check_pose(layout: Layout, pose: Pose2) -> None:
 
 
 def _dispatchers() -> list[Any]:
+    from omnilab import vision_kernels
     from omnilab.planning import kernels
     from omnilab.sim import raycast
 
-    return [f for mod in (kernels, raycast) for f in vars(mod).values()
+    return [f for mod in (kernels, raycast, vision_kernels) for f in vars(mod).values()
             if hasattr(f, "stats") and hasattr(f, "signatures")]
 
 
 def warm_up(verbose: bool = True) -> float:
-    """Compile (or load from numba's cache) the planner's and the ray cast's kernels now, and
-    say so: the first run after installing or changing omnilab compiles them for 10-20 s, later
-    runs load them from ``__pycache__`` in well under a second. Returns the seconds taken."""
+    """Compile (or load from numba's cache) the planners', the ray cast's and the vision stage's
+    kernels now, and say so: the first run after installing or changing omnilab compiles them for
+    10-20 s, later runs load them from ``__pycache__`` in well under a second. Returns the seconds
+    taken."""
     t0 = time.perf_counter()
     if verbose:
-        print("Preparing the compiled planner kernels (numba): the first run after an install or a "
+        print("Preparing the compiled planner and vision kernels (numba): the first run after an install or a "
               "change compiles them, 10-20 s; later runs load them from the cache ...", flush=True)
     from omnilab.runfile import RunConfig
 
-    s = scene(generate_layout(0), (-1.7, 0.0, 0.0))
+    s = scene(generate_layout(0), (-1.7, 0.0, 0.0), camera=True)  # the frame through the vision stage
     for method in ("spa", "dwa_apf"):
         RunConfig(method=method).build_planner().step(s.scan, s.goal, np.zeros(3), 0.05)
     dt = time.perf_counter() - t0

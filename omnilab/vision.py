@@ -62,7 +62,7 @@ import functools
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import cv2
 import numpy as np
@@ -70,9 +70,16 @@ from numpy.typing import NDArray
 
 from omnilab.bfs import BlobFilter, filter_blobs_fast, filter_blobs_literal
 from omnilab.calibration import Calibration
-from omnilab.health import HealthCheck, HealthParams, check_pixels, contrast_of
+from omnilab.health import HealthCheck, HealthParams, check_counts, contrast_of
 from omnilab.params import Params, ParamsError, check_positive, check_range
 from omnilab.scan import Scan, line_angles
+from omnilab.vision_kernels import (
+    RULE_MASK,
+    RULE_VALUE,
+    RULE_VALUE_SAT,
+    line_pass,
+    obstacle_pass,
+)
 
 STAGES = ("hsv", "masks", "blobs", "scan", "boundary")  # per-frame timings (the goal masks are lazy)
 
@@ -106,7 +113,7 @@ class VisionParams(Params):
     max_range: float = 4.0  # m, farthest range reported; beyond is inf
     sample_step_px: float = 0.25  # px, sampling step along a scan line (sub-pixel)
     min_hit_run: int = 1  # px, a hit needs this many obstacle pixels in a row (1 = the paper's first pixel)
-    filter: Literal["fast", "literal"] = "fast"  # BFS implementation (same result)
+    filter: Literal["fast", "label", "literal"] = "fast"  # noise filter: compiled line search | labelling of the whole ROI | the paper's queue (same result)
     mask_margin_px: int = 2  # px, the calibration's self-mask is grown by this much (blur, JPEG fringes)
     max_start_range: float = 0.8  # m, a line whose body ends farther out than this is unusable
     min_free_fraction: float = 0.5  # 0-1, a line with less of its pixels free of the robot is unusable
@@ -130,8 +137,8 @@ class VisionParams(Params):
     def __post_init__(self) -> None:
         if self.obstacle_method not in ("hsv", "adaptive_grey"):
             raise ParamsError(f"obstacle_method must be 'hsv' or 'adaptive_grey', got {self.obstacle_method!r}")
-        if self.filter not in ("fast", "literal"):
-            raise ParamsError(f"filter must be 'fast' or 'literal', got {self.filter!r}")
+        if self.filter not in ("fast", "label", "literal"):
+            raise ParamsError(f"filter must be 'fast', 'label' or 'literal', got {self.filter!r}")
         for name in ("v_max", "s_max", "grey_level", "red_s_min", "red_v_min", "goal_s_min", "goal_v_min"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
@@ -347,9 +354,6 @@ class VisionGeometry:
     radius_roi: NDArray[np.float32]  # (h, w) px from the image centre (ROI)
     free_radius: NDArray[np.float32]  # (F,) px, radius of each free scan-line pixel (line_free order)
     bridges: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]] | None = None  # mount_bridges (flat ROI indices); None: no mask
-    inner: tuple[int, int, int, int] | None = None  # (row0, row1, col0, col1) in the ROI: the lines' bounding box; None = whole ROI
-    inner_line_map: NDArray[np.int16] | None = None  # (N, S, 2) line_map in the inner box's coordinates
-    free_flat: NDArray[np.intp] | None = None  # (F,) flat indices of line_free's pixels into (N, S), in its order
 
     @property
     def usable_count(self) -> int:
@@ -587,37 +591,66 @@ def vision_geometry(cal: Calibration, n_lines: int = 120, sample_step_px: float 
     radius_roi = rad.astype(np.float32)
     free_radius = radius_roi.ravel()[lines.index[free]]
     bridges = mount_bridges(robot & ann, region, bridge_px) if cal.self_mask is not None else None
-    # the lines' bounding box (one pixel more each side): the noise filter's fast path (_inner_hits)
-    ir0, ir1 = max(int(line_row[real].min()) - 1, 0), min(int(line_row[real].max()) + 2, r1 - r0)
-    ic0, ic1 = max(int(line_col[real].min()) - 1, 0), min(int(line_col[real].max()) + 2, c1 - c0)
-    inner = (ir0, ir1, ic0, ic1)
-    if (ir1 - ir0) * (ic1 - ic0) > 0.8 * (r1 - r0) * (c1 - c0) or not (ir0 <= round(cal.cy) - r0 < ir1
-                                                                       and ic0 <= round(cal.cx) - c0 < ic1):
-        inner = None  # hardly smaller (or the padding pixel outside): the whole ROI
-    inner_map = (line_map - np.array([ic0, ir0], dtype=np.int16)).astype(np.int16)
-    inner_map.setflags(write=False)
     for a in (line_in_region, line_map, robot_roi, start, start_r, start_d, free, free_frac, usable, hidden_d,
-              radius_roi, free_radius):
+              radius_roi, free_radius, annulus, *(bridges or ())):
         a.setflags(write=False)
     return VisionGeometry(cal, (r0, r1, c0, c1), annulus, annulus * np.uint8(255), int(region.sum()),
                           seed_index, seed_mask, lines, line_in_region, line_map, robot_roi, start,
                           start_r, start_d, free, free_frac, usable, hidden_d, problem,
-                          cal.self_mask is not None, radius_roi, free_radius, bridges, inner, inner_map,
-                          np.flatnonzero(free))
+                          cal.self_mask is not None, radius_roi, free_radius, bridges)
+
+
+class RingTables(NamedTuple):
+    """Rings of equal width in image radius, from the lines' innermost to outermost free pixel
+    (one ring unless "radial" exposure): the black level is set per ring."""
+
+    ring_roi: NDArray[np.uint8]  # (h, w) ring index of each ROI pixel
+    ring_free: NDArray[np.intp]  # (F,) ring of each free scan-line pixel (line_free order)
+    ring_line: NDArray[np.uint8]  # (N, S) ring of each scan-line pixel (0 where not free)
+    r0: float  # px, inner radius of ring 0
+    width: float  # px, ring width
 
 
 @functools.lru_cache(maxsize=16)
-def _ring_tables(geom: VisionGeometry, rings: int) -> tuple[NDArray[np.uint8], NDArray[np.intp], float, float]:
-    """(ring index of each ROI pixel (h, w) uint8, ring of each free line pixel, r0, ring width)
-    for "radial" exposure: rings of equal width from the lines' innermost to outermost free pixel."""
+def _ring_tables(geom: VisionGeometry, rings: int) -> RingTables:
+    """The :class:`RingTables` of a geometry (cached)."""
     fr = geom.free_radius
     lo, hi = (float(fr.min()), float(fr.max()) + 1e-6) if fr.size else (0.0, 1.0)
     width = (hi - lo) / rings
     ring_roi = np.clip((geom.radius_roi - lo) / width, 0, rings - 1).astype(np.uint8)
     ring_free = np.clip((fr - lo) / width, 0, rings - 1).astype(np.intp)
-    ring_roi.setflags(write=False)
-    ring_free.setflags(write=False)
-    return ring_roi, ring_free, lo, width
+    ring_line = np.zeros(geom.line_free.shape, dtype=np.uint8)
+    ring_line[geom.line_free] = ring_free
+    for a in (ring_roi, ring_free, ring_line):
+        a.setflags(write=False)
+    return RingTables(ring_roi, ring_free, ring_line, lo, width)
+
+
+class SearchTables(NamedTuple):
+    """What the compiled line search (:func:`omnilab.vision_kernels.obstacle_pass`) needs of a
+    geometry, as flat ROI arrays (read-only)."""
+
+    region: NDArray[np.uint8]  # (P,) 1 in the searched region
+    bridge_of: NDArray[np.int32]  # (P,) index into side_a/side_b of a mount bridge pixel, else -1 ((1,) without bridges)
+    side_a: NDArray[np.intp]  # (K,) the bridges' sides (mount_bridges)
+    side_b: NDArray[np.intp]
+    seeds: NDArray[np.uint8]  # (P,) 1 in the seed region ((1,) without one: every blob is seeded)
+    use_seeds: bool
+
+
+@functools.lru_cache(maxsize=16)
+def _search_tables(geom: VisionGeometry) -> SearchTables:
+    """The :class:`SearchTables` of a geometry (cached)."""
+    size = geom.annulus.size
+    empty = np.zeros(0, dtype=np.intp)
+    at, side_a, side_b = geom.bridges if geom.bridges is not None else (empty, empty, empty)
+    bridge_of = np.full(size if at.size else 1, -1, dtype=np.int32)
+    bridge_of[at] = np.arange(at.size, dtype=np.int32)
+    seeds = (geom.seed_mask.ravel().astype(np.uint8) if geom.seed_mask is not None else np.zeros(1, np.uint8))
+    side_a, side_b = np.array(side_a, dtype=np.intp), np.array(side_b, dtype=np.intp)
+    for a in (bridge_of, side_a, side_b, seeds):
+        a.setflags(write=False)
+    return SearchTables(geom.annulus.ravel(), bridge_of, side_a, side_b, seeds, geom.seed_mask is not None)
 
 
 def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
@@ -627,22 +660,88 @@ def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
                            p.max_start_range, p.min_free_fraction, p.max_blind_gap_deg, p.body_range, p.bridge_px)
 
 
-def _radial_threshold(geom: VisionGeometry, p: VisionParams, v_free: NDArray[np.uint8]
-                      ) -> tuple[NDArray[np.uint8], int]:
-    """"radial" exposure: per ring of radius, the floor's brightness (``floor_percentile`` of V
-    on the ring's free scan-line pixels) scales ``v_max`` (within the exposure_scale limits);
-    rings with too few pixels take the whole frame's. Returns the (h, w) threshold image and the
-    middle ring's threshold (reported as the result's ``threshold``)."""
-    ring_roi, ring_free, _, _ = _ring_tables(geom, p.exposure_rings)
-    k = p.exposure_rings
-    hist = np.bincount(ring_free * 256 + v_free, minlength=k * 256).reshape(k, 256)
-    whole = floor_level(hist.sum(axis=0), p.floor_percentile)
-    levels = np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist])
-    scale = np.clip(levels / p.floor_reference, p.exposure_scale_min, p.exposure_scale_max)
-    thr = np.clip(np.rint(p.v_max * scale), 1, 254).astype(np.uint8)
-    lut = np.full(256, thr[-1], dtype=np.uint8)
-    lut[:k] = thr
-    return cv2.LUT(ring_roi, lut), int(thr[k // 2])
+# -- the obstacle rule of one frame -------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class BlackLevel:
+    """How one frame's obstacle pixels are told (:func:`black_level`): the rule
+    (:data:`~omnilab.vision_kernels.RULE_VALUE`: V <= the level of the pixel's ring of radius;
+    ``RULE_VALUE_SAT``: and S <= ``s_max``; ``RULE_MASK``: the team's adaptive grey level, as a
+    mask of the whole ROI), per ring of :func:`_ring_tables` ``rings``."""
+
+    rule: int
+    levels: NDArray[np.uint8]  # (256,) black level (V at most) of each ring index
+    rings: int  # rings the levels are given for (1 unless "radial" exposure)
+    s_max: int  # 0-255, RULE_VALUE_SAT
+    threshold: float  # grey level reported as the result's threshold
+    mask: NDArray[np.uint8] | None = None  # (h, w) 0/1, RULE_MASK
+
+
+def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, hist: NDArray[np.int64]
+                ) -> BlackLevel:
+    """The frame's obstacle rule from the parameters and ``hist`` (R, 256), the V histogram of the
+    free scan-line pixels per ring (R = ``exposure_rings`` for "radial" exposure, else 1).
+
+    "radial" exposure: per ring of radius, the floor's brightness (``floor_percentile`` of V on the
+    ring's free scan-line pixels) scales ``v_max`` (within the exposure_scale limits); rings with too
+    few pixels take the whole frame's; the middle ring's level is reported as ``threshold``. Else
+    "floor" exposure scales ``v_max`` by the whole frame's floor brightness, and the obstacle
+    method picks the test: the team's adaptive grey level (on the whole ROI), V alone
+    (``s_max`` 255) or V and S."""
+    if p.exposure == "radial":  # ring by ring of radius (vignetting, a lamp on one side)
+        k = p.exposure_rings
+        whole = floor_level(hist.sum(axis=0), p.floor_percentile)
+        levels = np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist])
+        scale = np.clip(levels / p.floor_reference, p.exposure_scale_min, p.exposure_scale_max)
+        thr = np.clip(np.rint(p.v_max * scale), 1, 254).astype(np.uint8)
+        lut = np.full(256, thr[-1], dtype=np.uint8)
+        lut[:k] = thr
+        return BlackLevel(RULE_VALUE, lut, k, 255, float(int(thr[k // 2])))
+    v_max = p.v_max
+    if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
+        scale = floor_level(hist.sum(axis=0), p.floor_percentile) / p.floor_reference
+        v_max = int(round(p.v_max * min(max(scale, p.exposure_scale_min), p.exposure_scale_max)))
+        v_max = min(max(v_max, 1), 254)
+    levels = np.full(256, v_max, dtype=np.uint8)
+    if p.obstacle_method == "adaptive_grey":
+        black, threshold = obstacle_mask_grey(roi, p.grey_level, p.grey_offset, geom.annulus)
+        return BlackLevel(RULE_MASK, levels, 1, 255, threshold, cv2.bitwise_and(black, geom.annulus))
+    if p.s_max >= 255:  # the paper's V <= v_max alone
+        return BlackLevel(RULE_VALUE, levels, 1, 255, float(v_max))
+    return BlackLevel(RULE_VALUE_SAT, levels, 1, p.s_max, float(v_max))
+
+
+def obstacle_roi_mask(roi: NDArray[np.uint8], geom: VisionGeometry, level: BlackLevel) -> NDArray[np.uint8]:
+    """(h, w) uint8 0/1: the obstacle pixels of the whole ROI under ``level`` (the full-image form
+    of :func:`omnilab.vision_kernels.is_black`; only the searched region is looked at: the robot
+    and the rim are painted out)."""
+    ann = geom.annulus
+    if level.rule == RULE_MASK:
+        return level.mask
+    if level.rings > 1:
+        thr_roi = cv2.LUT(_ring_tables(geom, level.rings).ring_roi, level.levels)
+        value = cv2.max(cv2.max(roi[..., 0], roi[..., 1]), roi[..., 2])
+        return cv2.min(cv2.compare(value, thr_roi, cv2.CMP_LE), geom.annulus255) // 255
+    v_max = int(level.levels[0])
+    if level.rule == RULE_VALUE:  # no HSV conversion needed
+        return value_at_most(roi, v_max, ann)
+    _, s, v = to_hsv(roi)
+    return cv2.bitwise_and(obstacle_mask_hsv(s, v, v_max, level.s_max), ann)
+
+
+def with_bridges(black: NDArray[np.uint8], geom: VisionGeometry) -> NDArray[np.bool_]:
+    """(h, w) bool: the noise filter's mask, ``black`` with the mount bridges whose two sides are
+    black joined in (:func:`mount_bridges`: the filter judges the obstacle a thin mount cuts
+    across as one)."""
+    mask_b = black.view(bool)
+    if geom.bridges is not None and geom.bridges[0].size:
+        at, side_a, side_b = geom.bridges
+        flat = black.reshape(-1)
+        joined = np.take(flat, side_a) & np.take(flat, side_b)
+        if joined.any():
+            mask_b = black.copy().view(bool)
+            mask_b.reshape(-1)[at[joined.view(bool)]] = True
+    return mask_b
 
 
 def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
@@ -677,16 +776,16 @@ class VisionResult:
     as full (H, W) bool images. ``ok`` is False when the frame was unusable (``problem`` says
     why); the scan is then empty (all inf) and must not be driven on.
 
-    The colour masks (``boundary_roi``, ``blue_roi``, ``yellow_roi``) are not needed by the
-    scans (the boundary scan converts only the scan-line pixels), so they are computed on
-    first use from ``image_roi``, the frame's own copy of its pixels in the ROI.
+    The scans read only the scan-line pixels and the blobs they touch, so the whole-ROI masks
+    (``obstacle_roi``, ``blob_mask``, ``blobs`` and the kept/removed masks; the colour masks
+    ``boundary_roi``, ``blue_roi``, ``yellow_roi``) are computed on first use from
+    ``image_roi``, the frame's own copy of its pixels in the ROI, by the same rules.
     """
 
     geometry: VisionGeometry
     params: VisionParams
-    obstacle_roi: NDArray[np.uint8]  # (h, w) 0/1 binarised obstacle mask inside the annulus
+    level: BlackLevel  # the frame's obstacle rule (black levels per ring, or the adaptive grey mask)
     image_roi: NDArray[np.uint8]  # (h, w, 3) BGR: a copy of the frame in the ROI
-    blob_filter: BlobFilter | None  # on the ROI; None when the per-frame path needed only the lines' box (see blobs)
     scan: Scan
     hit_index: NDArray[np.int64]  # (N,) index along each line of its first obstacle pixel, -1 none
     boundary_index: NDArray[np.int64]  # (N,) the same for the red boundary
@@ -697,16 +796,26 @@ class VisionResult:
     health: HealthCheck | None = None  # the frame-health figures (dark, washed-out share, contrast)
     behind_mount: NDArray[np.bool_] | None = None  # (N,) the hit lies just past a hidden stretch (mount); None: not looked at
     mount_estimated: NDArray[np.bool_] | None = None  # (N,) ... and its range was estimated from the neighbouring lines
-    blob_mask: NDArray[np.bool_] | None = None  # (h, w) the mask the noise filter was given (obstacles, mount bridges joined)
+    blob_filter: BlobFilter | None = None  # the noise filter on the whole ROI when the per-frame path ran it ("label", "literal"), else None (see blobs)
+
+    @functools.cached_property
+    def obstacle_roi(self) -> NDArray[np.uint8]:
+        """(h, w) 0/1 binarised obstacle mask inside the searched region (computed on first use:
+        the compiled per-frame path judges only the pixels it reads, by the same rule)."""
+        return obstacle_roi_mask(self.image_roi, self.geometry, self.level)
+
+    @functools.cached_property
+    def blob_mask(self) -> NDArray[np.bool_]:
+        """(h, w) bool: the mask the noise filter is given (obstacles, mount bridges joined)."""
+        return with_bridges(self.obstacle_roi, self.geometry)
 
     @functools.cached_property
     def blobs(self) -> BlobFilter:
-        """The noise filter on the whole ROI (computed on first use when the per-frame path ran
-        it on the lines' bounding box only: the scans are the same, :func:`_inner_hits`)."""
+        """The noise filter on the whole ROI (computed on first use when the per-frame path searched
+        only the blobs the scan lines touch: the keep decision is the same, pixel for pixel)."""
         if self.blob_filter is not None:
             return self.blob_filter
-        mask = self.blob_mask if self.blob_mask is not None else self.obstacle_roi.view(bool)
-        return filter_blobs_fast(mask, self.params.min_blob_px, seed_index=self.geometry.seed_index)
+        return filter_blobs_fast(self.blob_mask, self.params.min_blob_px, seed_index=self.geometry.seed_index)
 
     @property
     def blind_ranges(self) -> NDArray[np.float64]:
@@ -828,50 +937,22 @@ def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, 
             run[:, -k:] = False
         hits = run
     first = hits.argmax(axis=1)
-    rows = np.arange(hits.shape[0])
-    found = hits[rows, first]
-    dist = (lines.distance if distance is None else distance)[rows, first]
+    found = hits[np.arange(hits.shape[0]), first]
+    return scan_from_first(np.where(found, first, -1), lines, max_range, distance)
+
+
+def scan_from_first(first: NDArray[np.int64], lines: ScanLines, max_range: float,
+                    distance: NDArray[np.float64] | None = None
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """:func:`scan_from_hits` from each line's first hit index ``first`` (N,) (-1: none)."""
+    rows = np.arange(first.shape[0])
+    found = first >= 0
+    at = np.maximum(first, 0)
+    dist = (lines.distance if distance is None else distance)[rows, at]
     ok = found & (dist <= max_range)
     ranges = np.where(ok, dist, np.inf)
-    px = np.where(ok[:, None], lines.entry_px[rows, first], np.nan)
+    px = np.where(ok[:, None], lines.entry_px[rows, at], np.nan)
     return ranges, px, np.where(found, first, -1)
-
-
-def _inner_hits(mask: NDArray[np.bool_], geom: VisionGeometry, min_blob_px: int,
-                allowed: NDArray[np.bool_] | None) -> NDArray[np.bool_] | None:
-    """The scan lines' hits (N, S) from the noise filter run on the lines' bounding box only
-    (``geom.inner``), or None when that could differ from the filter on the whole ROI.
-
-    The lines read only the pixels within the image radius of ``max_range``; the rest of the
-    ROI matters only through the size of blobs reaching in from outside. A blob that does not
-    touch the box's border lies wholly inside it: the same blob, the same size. A blob touching
-    the border is at least as large in the whole ROI, so one kept inside is kept there too. Only
-    a border blob too small inside the box may differ; when such a blob's pixel comes on a line
-    (where a hit is ``allowed``) before the line's first hit, the caller runs the filter on the
-    whole ROI instead. Every seeded (no ``seed_radius_px``), first-pixel (``min_hit_run`` 1) scan is
-    then exactly that of the whole ROI (tested)."""
-    r0, r1, c0, c1 = geom.inner
-    blobs = filter_blobs_fast(mask[r0:r1, c0:c1], min_blob_px)
-    labels = cv2.remap(blobs.labels, geom.inner_line_map, None, cv2.INTER_NEAREST)
-    hits = np.take(blobs.keep, labels)
-    border = np.concatenate([blobs.labels[0], blobs.labels[-1], blobs.labels[:, 0], blobs.labels[:, -1]])
-    unsure = np.zeros(blobs.keep.shape, dtype=bool)
-    unsure[border] = True
-    unsure &= ~blobs.keep
-    unsure[0] = False
-    if allowed is not None:
-        hits &= allowed
-    if unsure.any():
-        doubt = np.take(unsure, labels)
-        if allowed is not None:
-            doubt &= allowed
-        if doubt.any():
-            s = hits.shape[1]
-            first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), s)
-            first_doubt = np.where(doubt.any(axis=1), doubt.argmax(axis=1), s)
-            if (first_doubt < first_hit).any():
-                return None
-    return hits
 
 
 def mount_estimates(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], geom: VisionGeometry,
@@ -945,44 +1026,24 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     geom = geometry or geometry_for(cal, p)
     timings: dict[str, float] = {}
     lines = geom.lines
-    ann = geom.annulus
 
     t0 = time.perf_counter()
-    roi = geom.crop(image).copy()  # the result's own copy, for the lazy colour masks
-    # HSV of the scan-line pixels only: all the boundary scan needs (HSV is per pixel).
-    h_line, s_line, v_line = to_hsv(geom.on_lines(roi))
+    roi = geom.crop(image).copy()  # the result's own copy, for the lazy whole-ROI masks
+    px = roi.reshape(-1, 3)
+    n_rings = p.exposure_rings if p.exposure == "radial" else 1
+    rings = _ring_tables(geom, n_rings)
+    red_start, red_width = hue_codes(p.red_hue_lo, p.red_hue_hi)
+    hp = p.health
+    # The scan-line pixels' HSV (all the boundary scan and the frame's health need: HSV is per
+    # pixel), the health counts and the floor's brightness on the free pixels, the first red pixels.
+    red_first, hist, n_free, n_dark, n_bright = line_pass(
+        px, lines.index, lines.count, geom.line_free, rings.ring_line, n_rings,
+        red_start, red_width, p.red_s_min, p.red_v_min, hp.dark_level, hp.bright_level, hp.bright_s_max)
     t1 = time.perf_counter()
     timings["hsv"] = t1 - t0
 
-    # Frame health on the free scan-line pixels (the floor region) and a grid of the frame.
-    v_free, s_free = np.take(v_line, geom.free_flat), np.take(s_line, geom.free_flat)  # = v_line[geom.line_free]
-    health = check_pixels(v_free, s_free, contrast_of(image, p.health.contrast_step),
-                          p.health)
-    v_max = p.v_max
-    thr_roi = None
-    if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
-        hist = np.bincount(v_free, minlength=256)
-        scale = floor_level(hist, p.floor_percentile) / p.floor_reference
-        v_max = int(round(p.v_max * min(max(scale, p.exposure_scale_min), p.exposure_scale_max)))
-        v_max = min(max(v_max, 1), 254)
-    elif p.exposure == "radial":  # ... ring by ring of radius (vignetting, a lamp on one side)
-        thr_roi, v_max = _radial_threshold(geom, p, v_free)
-
-    # Only the searched region is looked at: the robot (body, mount) and the rim are painted out.
-    if thr_roi is not None:
-        value = cv2.max(cv2.max(roi[..., 0], roi[..., 1]), roi[..., 2])
-        black = cv2.min(cv2.compare(value, thr_roi, cv2.CMP_LE), geom.annulus255) // 255
-        threshold = float(v_max)
-    elif p.obstacle_method == "adaptive_grey":
-        black, threshold = obstacle_mask_grey(roi, p.grey_level, p.grey_offset, ann)
-        black = cv2.bitwise_and(black, ann)
-    elif p.s_max >= 255:  # the paper's V <= v_max alone: no HSV conversion needed
-        black, threshold = value_at_most(roi, v_max, ann), float(v_max)
-    else:
-        _, s, v = to_hsv(roi)
-        black = cv2.bitwise_and(obstacle_mask_hsv(s, v, v_max, p.s_max), ann)
-        threshold = float(v_max)
-    red_line = colour_mask(h_line, s_line, v_line, p.red_hue_lo, p.red_hue_hi, p.red_s_min, p.red_v_min)
+    health = check_counts(n_free, n_dark, n_bright, contrast_of(image, hp.contrast_step), hp)
+    level = black_level(roi, geom, p, hist)  # the frame's obstacle rule (exposure, method)
     t2 = time.perf_counter()
     timings["masks"] = t2 - t1
 
@@ -990,41 +1051,37 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     if ok and geom.coverage_problem:
         ok, problem = False, geom.coverage_problem
 
-    red_hits = red_line.view(bool) & geom.line_free
-    b_ranges, b_px, b_index = scan_from_hits(red_hits, lines, p.max_range,
-                                             distance=geom.hidden_distance if p.behind_mount != "seen" else None)
+    b_ranges, b_px, b_index = scan_from_first(red_first, lines, p.max_range,
+                                              distance=geom.hidden_distance if p.behind_mount != "seen" else None)
     t3 = time.perf_counter()
     timings["boundary"] = t3 - t2
 
-    mask_b = black.view(bool)
-    if geom.bridges is not None and geom.bridges[0].size:
-        # a thin mount between two black pieces joins them (mount_bridges): the noise filter
-        # judges the obstacle the mount cuts across as one
-        at, side_a, side_b = geom.bridges
-        flat = black.reshape(-1)
-        joined = np.take(flat, side_a) & np.take(flat, side_b)
-        if joined.any():
-            mask_b = black.copy().view(bool)
-            mask_b.reshape(-1)[at[joined.view(bool)]] = True
-    allowed = geom.line_free if geom.has_mask else None  # scan-line pixels a hit may be found on
-    if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
-        inside = lines.distance <= b_ranges[:, None]
-        allowed = inside if allowed is None else allowed & inside
-    blobs, hits = None, None
-    if geom.inner is not None and p.filter == "fast" and geom.seed_index is None and p.min_hit_run == 1:
-        hits = _inner_hits(mask_b, geom, p.min_blob_px, allowed)  # None: the whole ROI is needed
-    if hits is None:
-        blobs = (filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index) if p.filter == "fast"
+    blobs = None
+    if p.filter == "fast":  # only the line pixels and the blobs they touch (omnilab.vision_kernels)
+        t = _search_tables(geom)
+        reach = b_ranges if p.stop_at_boundary else np.full(lines.n, np.inf)
+        mask = level.mask.reshape(-1) if level.rule == RULE_MASK else np.zeros(1, np.uint8)
+        h, w = roi.shape[:2]
+        first = obstacle_pass(px, h, w, lines.index, geom.line_map, lines.count, geom.line_free, geom.has_mask, lines.distance,
+                              reach, t.region, rings.ring_roi.reshape(-1), level.levels, level.rule, level.s_max,
+                              mask, t.bridge_of, t.side_a, t.side_b, t.seeds, t.use_seeds, p.min_blob_px,
+                              p.min_hit_run)
+    else:  # the readable form: the whole ROI thresholded and labelled
+        mask_b = with_bridges(obstacle_roi_mask(roi, geom, level), geom)
+        blobs = (filter_blobs_fast(mask_b, p.min_blob_px, seed_index=geom.seed_index) if p.filter == "label"
                  else filter_blobs_literal(mask_b, p.min_blob_px, geom.seed_mask))
         hits = np.take(blobs.keep, geom.on_lines(blobs.labels))
-        if allowed is not None:
-            hits &= allowed
+        if geom.has_mask:  # only the scan-line pixels a hit may be found on
+            hits &= geom.line_free
+        if p.stop_at_boundary:  # the field ends at the red line: what lies beyond is not an obstacle
+            hits &= lines.distance <= b_ranges[:, None]
+        first = scan_from_hits(hits, lines, p.max_range, p.min_hit_run)[2]
     t4 = time.perf_counter()
     timings["blobs"] = t4 - t3
 
-    ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
-                                               distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
-                                               else None)
+    ranges, hit_px, hit_index = scan_from_first(first, lines, p.max_range,
+                                                distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
+                                                else None)
     behind = estimated = None
     if geom.has_mask and p.behind_mount == "neighbours":
         ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range, p.neighbour_lines,
@@ -1046,8 +1103,8 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     scan = Scan(angles=lines.angles, ranges=ranges, boundary=b_ranges, max_range=p.max_range,
                 time=time_s, hit_px=hit_px, boundary_px=b_px, usable=usable)
     timings["total"] = time.perf_counter() - t_start
-    return VisionResult(geom, p, black, roi, blobs, scan, hit_index, b_index, threshold, timings, ok, problem,
-                        health, behind, estimated, mask_b)
+    return VisionResult(geom, p, level, roi, scan, hit_index, b_index, level.threshold, timings, ok, problem,
+                        health, behind, estimated, blobs)
 
 
 class Vision:
@@ -1073,6 +1130,5 @@ class Vision:
 
 def literal_filter(result: VisionResult) -> BlobFilter:
     """Re-run the literal BFS on a result's obstacle mask (for teaching and comparison)."""
-    mask = result.blob_mask if result.blob_mask is not None else result.obstacle_roi.view(bool)
-    return filter_blobs_literal(mask, result.params.min_blob_px,
+    return filter_blobs_literal(result.blob_mask, result.params.min_blob_px,
                                 result.geometry.seed_mask, record_order=True)

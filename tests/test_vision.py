@@ -288,13 +288,7 @@ def test_line_count_follows_params() -> None:
     assert set(res.timings) >= {"hsv", "masks", "blobs", "scan", "boundary", "total"}
 
 
-def _whole_roi(geom):
-    """The same tables without the lines' bounding box: the noise filter on the whole ROI (the
-    straightforward form the per-frame fast path must equal)."""
-    return dataclasses.replace(geom, inner=None)
-
-
-def test_noise_filter_on_the_lines_box_equals_the_whole_roi_on_rendered_frames() -> None:
+def test_the_line_search_equals_the_whole_roi_labelling_on_rendered_frames() -> None:
     from omnilab.sim.camera_presets import (
         realistic_calibration,
         realistic_options,
@@ -306,7 +300,6 @@ def test_noise_filter_on_the_lines_box_equals_the_whole_roi_on_rendered_frames()
               realistic_options(seed=3))]
     for cal, params, true_cal, opts in cases:
         geom = geometry_for(cal, params)
-        assert geom.inner is not None
         rng = np.random.default_rng(1)
         for k in range(4):
             cam = OmniCamera(true_cal, generate_layout(40 + k), opts)
@@ -316,33 +309,34 @@ def test_noise_filter_on_the_lines_box_equals_the_whole_roi_on_rendered_frames()
                     break
             img = cam.render(pose).image
             a = process_frame(img, cal, params, 0.0, geom)
-            b = process_frame(img, cal, params, 0.0, _whole_roi(geom))
+            b = process_frame(img, cal, params.replace(filter="label"), 0.0, geom)
+            assert a.blob_filter is None and b.blob_filter is not None  # only the labelling labels the ROI
             np.testing.assert_array_equal(a.scan.ranges, b.scan.ranges)
             np.testing.assert_array_equal(a.hit_index, b.hit_index)
             np.testing.assert_array_equal(a.scan.boundary, b.scan.boundary)
             np.testing.assert_array_equal(a.kept_mask, b.kept_mask)
 
 
-def test_a_blob_reaching_in_from_outside_the_lines_box_is_judged_on_the_whole_roi() -> None:
+def test_a_blob_reaching_in_from_beyond_the_lines_is_judged_whole() -> None:
     cal = CAL
     params = VisionParams(min_blob_px=300)
     geom = geometry_for(cal, params)
     r0, _, c0, _ = geom.roi
-    ir0, ir1, ic0, ic1 = geom.inner
-    # a 9 px tall bar along the image's +u axis, from 12 px inside the box's right border out to
-    # the mirror rim: about 100 px inside the box (noise, alone), about 400 px in all (kept)
+    real = geom.lines.index != geom.lines.pad_index
+    col_end = int(geom.line_map[..., 0][real].max())  # the lines' farthest column (ROI)
+    # a 9 px tall bar along the image's +u axis, from 12 px inside the lines' reach out to the
+    # mirror rim: about 100 px where the lines read (noise, alone), about 400 px in all (kept)
     img = _carpet(cal)
     v0 = int(round(cal.cy))
-    u_in, u_out = c0 + ic1 - 12, int(cal.cx + cal.outer_radius_px) - 1
+    u_in, u_out = c0 + col_end - 11, int(cal.cx + cal.outer_radius_px) - 1
     img[v0 - 4:v0 + 5, u_in:u_out] = BLACK_BGR
     a = process_frame(img, cal, params, 0.0, geom)
-    b = process_frame(img, cal, params, 0.0, _whole_roi(geom))
-    assert a.blob_filter is not None  # the fast path saw the doubt and ran the whole ROI
+    b = process_frame(img, cal, params.replace(filter="label"), 0.0, geom)
     np.testing.assert_array_equal(a.scan.ranges, b.scan.ranges)
     line = int(np.argmin(np.abs(np.angle(np.exp(1j * (a.scan.angles - cal.azimuth(0.0)))))))
     assert np.isfinite(a.scan.ranges[line])  # the bar is an obstacle: kept as on the whole ROI
-    # the same bar cut short at the box's border is noise
+    # the same bar cut short where the lines end is noise
     img2 = _carpet(cal)
-    img2[v0 - 4:v0 + 5, u_in:c0 + ic1 - 1] = BLACK_BGR
+    img2[v0 - 4:v0 + 5, u_in:c0 + col_end + 2] = BLACK_BGR
     c = process_frame(img2, cal, params, 0.0, geom)
-    assert np.isinf(c.scan.ranges).all() and c.blob_filter is None
+    assert np.isinf(c.scan.ranges).all() and c.blobs.n_kept == 0

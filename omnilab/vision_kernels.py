@@ -1,0 +1,237 @@
+"""The vision stage's compiled per-frame pass (numba): only the scan-line pixels and the blobs they
+touch are looked at.
+
+The scans need, for each scan line, the first line pixel that is black, may carry a hit, and lies
+in a blob of more than ``min_blob_px`` pixels; and the first red pixel for the boundary scan. The
+readable form (:mod:`omnilab.vision` with ``filter="label"``) thresholds the whole region of
+interest, labels every blob of it (OpenCV) and reads the lines off the labels. The compiled form
+here gives the same pixels with a fraction of the work:
+
+- :func:`line_pass` walks each line's pixels once: their HSV (OpenCV's integer formula, bit for
+  bit: :func:`hsv_of`), the frame-health counts and the floor's V histogram (per ring of radius)
+  on the free pixels, and each line's first red boundary pixel.
+- :func:`obstacle_pass` walks each line again, judging each pixel black or not where it is read
+  (:func:`is_black`, the one per-pixel obstacle predicate; a pixel of the robot's mount counts as
+  black where both its sides are, :func:`omnilab.vision.mount_bridges`), and for a black pixel that may
+  carry a hit it runs the paper's breadth-first search from that pixel, stopped as soon as the blob
+  has more than ``min_blob_px`` pixels (and, with a seed region, a seeded pixel): the blob is
+  kept, whatever else it holds. A search that runs out of pixels first has found the whole blob:
+  too small. Every pixel a search reaches is remembered as kept or too small, so a blob is searched
+  once however many lines cross it, and a search that reaches a kept pixel stops there (it is the
+  same blob). The keep decision is the labelling's exactly (same 8-connectivity, same region, same
+  size rule), without labelling what no line reads (tests/test_vision_kernels.py checks it against
+  the literal BFS and the labelling).
+
+A change of the obstacle rule goes into :func:`is_black` (and its full-image form,
+:func:`omnilab.vision.obstacle_roi_mask`, with which tests compare it); the rule's modes are
+:data:`RULE_VALUE` (V at most a level per ring of radius), :data:`RULE_VALUE_SAT` (and S at most
+``s_max``) and :data:`RULE_MASK` (a mask computed beforehand on the whole region: the team's
+adaptive grey level, whose threshold is a mean over the whole region anyway).
+
+Compiled with ``cache=True`` (kept in ``__pycache__``): the first run after a change compiles for a
+few seconds (:func:`omnilab.notebook.warm_up` says so), later runs load the machine code. The
+arguments have fixed types (per-geometry tables read-only, per-frame arrays writable), so nothing
+recompiles for a new frame or calibration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+RULE_VALUE, RULE_VALUE_SAT, RULE_MASK = 0, 1, 2  # is_black's modes
+# a pixel's 3 x 3 neighbourhood, itself first (row and column offsets)
+NEIGHBOUR_ROW = np.array([0, -1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
+NEIGHBOUR_COL = np.array([0, -1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
+NEIGHBOUR_ROW.setflags(write=False)
+NEIGHBOUR_COL.setflags(write=False)
+
+# OpenCV's 8-bit BGR -> HSV (COLOR_BGR2HSV_FULL) in integers: S = diff * (255 / V) and
+# H = delta * (256 / (6 diff)) with the divisions as 12-bit fixed-point tables, rounded.
+HSV_SHIFT = 12
+_I = np.arange(1, 256, dtype=np.float64)
+S_DIV = np.concatenate([[0], np.rint((255 << HSV_SHIFT) / _I)]).astype(np.int64)
+H_DIV = np.concatenate([[0], np.rint((256 << HSV_SHIFT) / (6.0 * _I))]).astype(np.int64)
+S_DIV.setflags(write=False)
+H_DIV.setflags(write=False)
+del _I
+
+
+@njit(cache=True)
+def saturation_of(v: int, vmin: int) -> int:
+    """HSV's S of a pixel with V = ``v`` = max(B, G, R) and ``vmin`` = min(B, G, R), as OpenCV."""
+    return ((v - vmin) * S_DIV[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT
+
+
+@njit(cache=True)
+def hue_of(b: int, g: int, r: int, v: int, vmin: int) -> int:
+    """HSV's H (codes of 360/256 degrees) of a pixel, V = ``v``, min(B, G, R) = ``vmin``, as OpenCV."""
+    diff = v - vmin
+    if v == r:
+        h = g - b
+    elif v == g:
+        h = b - r + 2 * diff
+    else:
+        h = r - g + 4 * diff
+    h = (h * H_DIV[diff] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT
+    if h < 0:
+        h += 256
+    return min(h, 255)
+
+
+@njit(cache=True)
+def hsv_of(b: int, g: int, r: int) -> tuple[int, int, int]:
+    """(H, S, V) of one BGR pixel, exactly as ``cv2.cvtColor(..., COLOR_BGR2HSV_FULL)`` (hue in
+    codes of 360/256 degrees; checked on all 2^24 colours by the tests)."""
+    v, vmin = max(b, g, r), min(b, g, r)
+    return hue_of(b, g, r, v, vmin), saturation_of(v, vmin), v
+
+
+@njit(cache=True)
+def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, rule: int, s_max: int) -> bool:
+    """THE obstacle predicate of one ROI pixel, from what is known of it: its colour (B, G, R), whether
+    it lies in the searched region (``in_region`` != 0), the black level of its ring of radius
+    (``level``, one ring unless "radial" exposure) and, for :data:`RULE_MASK`, its value in the
+    mask computed beforehand (``masked``). :data:`RULE_VALUE`: V = max(B, G, R) at most ``level``;
+    :data:`RULE_VALUE_SAT`: and S at most ``s_max``. (Scalars only: numba keeps a call with
+    array arguments in a hot loop slow.)"""
+    if rule == RULE_MASK:
+        return masked != 0
+    if in_region == 0 or max(b, g, r) > level:
+        return False
+    if rule == RULE_VALUE_SAT:
+        return saturation_of(max(b, g, r), min(b, g, r)) <= s_max
+    return True
+
+
+@njit(cache=True)
+def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64],
+              free: NDArray[np.bool_], ring_line: NDArray[np.uint8], rings: int,
+              red_start: int, red_width: int, red_s_min: int, red_v_min: int,
+              dark_level: int, bright_level: int, bright_s_max: int
+              ) -> tuple[NDArray[np.int64], NDArray[np.int64], int, int, int]:
+    """One walk along every scan line's pixels (``index`` (N, S) flat ROI indices, ``count`` (N,)
+    real pixels each, ``free`` (N, S) the pixels a hit may be found on).
+
+    Returns (red_first (N,) index along each line of its first free red pixel, -1 none; hist
+    (rings, 256) V histogram of the free pixels per ring ``ring_line`` (N, S); n_free; n_dark
+    (V <= dark_level); n_bright (V >= bright_level and S <= bright_s_max)). Red: hue code c with
+    (c - red_start) mod 256 <= red_width (none when red_width < 0), S >= red_s_min, V >= red_v_min."""
+    n = index.shape[0]
+    red_first = np.full(n, -1, dtype=np.int64)
+    hist = np.zeros((rings, 256), dtype=np.int64)
+    n_free = n_dark = n_bright = 0
+    for i in range(n):
+        for s in range(count[i]):
+            if not free[i, s]:
+                continue
+            p = index[i, s]
+            b, g, r = np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2])
+            v, vmin = max(b, g, r), min(b, g, r)  # HSV's parts only as far as they are needed
+            n_free += 1
+            hist[ring_line[i, s], v] += 1
+            if v <= dark_level:
+                n_dark += 1
+            if v >= bright_level and saturation_of(v, vmin) <= bright_s_max:
+                n_bright += 1
+            if (red_first[i] < 0 and red_width >= 0 and v >= red_v_min and saturation_of(v, vmin) >= red_s_min
+                    and ((hue_of(b, g, r, v, vmin) - red_start) & 255) <= red_width):
+                red_first[i] = s
+    return red_first, hist, n_free, n_dark, n_bright
+
+
+@njit(cache=True)
+def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray[np.intp],
+                  line_map: NDArray[np.int16], count: NDArray[np.int64], free: NDArray[np.bool_], use_free: bool,
+                  distance: NDArray[np.float64], reach: NDArray[np.float64],
+                  region: NDArray[np.uint8], ring: NDArray[np.uint8], levels: NDArray[np.uint8],
+                  rule: int, s_max: int, mask: NDArray[np.uint8],
+                  bridge_of: NDArray[np.int32], side_a: NDArray[np.intp], side_b: NDArray[np.intp],
+                  seeds: NDArray[np.uint8], use_seeds: bool, min_blob_px: int, min_run: int
+                  ) -> NDArray[np.int64]:
+    """Index along each scan line of its first hit, -1 none: the first of ``min_run`` line pixels
+    (``index`` (N, S) flat ROI indices, ``line_map`` (N, S, 2) their (column, row))
+    in a row that may carry a hit (``free``, when ``use_free``, and ``distance`` <= the line's
+    ``reach``), are pixels of the noise filter's mask and lie in a kept blob: 8-connected within the
+    (height, width) ROI, more than ``min_blob_px`` pixels and, when ``use_seeds``, a pixel with
+    ``seeds`` set. See the module's docstring for the search.
+
+    A pixel q of the noise filter's mask is black (:func:`is_black` on ``px[q]`` (B, G, R),
+    ``region[q]``, ``levels[ring[q]]``, ``mask[q]``), or a mount bridge pixel (``bridge_of[q]`` = k
+    >= 0; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and
+    ``side_b[k]`` are both black."""
+    n = index.shape[0]
+    first = np.full(n, -1, dtype=np.int64)
+    state = np.zeros(height * width, dtype=np.uint8)  # 0 unseen, 1 queued now, 2 kept, 3 too small
+    queue = np.empty((height * width, 2), dtype=np.int32)  # (row, column) of the queued pixels
+    has_mask = rule == RULE_MASK
+    has_bridges = side_a.shape[0] > 0
+    for i in range(n):
+        run = 0
+        for s in range(count[i]):
+            hit = False
+            if (not use_free or free[i, s]) and distance[i, s] <= reach[i]:
+                p = index[i, s]
+                if state[p] == 2:
+                    hit = True
+                elif state[p] == 0:
+                    # Breadth-first search of p's blob, stopped once it is known to be kept. The
+                    # first round examines p itself, then its neighbours; every later one the 8
+                    # neighbours of the next queued pixel: one place where a pixel is judged.
+                    head = tail = 0
+                    r0, c0 = np.int64(line_map[i, s, 1]), np.int64(line_map[i, s, 0])
+                    seeded = not use_seeds
+                    kept = False
+                    start = True
+                    while True:
+                        for k in range(0 if start else 1, 9):
+                            rr, cc = r0 + NEIGHBOUR_ROW[k], c0 + NEIGHBOUR_COL[k]
+                            if rr < 0 or rr >= height or cc < 0 or cc >= width:
+                                continue
+                            q = rr * width + cc
+                            sq = state[q]
+                            if sq == 2:  # a pixel of a kept blob: this is that blob
+                                kept = True
+                                break
+                            if sq == 0:
+                                black = is_black(np.int64(px[q, 0]), np.int64(px[q, 1]), np.int64(px[q, 2]),
+                                                 region[q], levels[ring[q]], mask[q] if has_mask else 0, rule, s_max)
+                                if not black and has_bridges and bridge_of[q] >= 0:
+                                    a, b = side_a[bridge_of[q]], side_b[bridge_of[q]]
+                                    black = (is_black(np.int64(px[a, 0]), np.int64(px[a, 1]), np.int64(px[a, 2]),
+                                                      region[a], levels[ring[a]], mask[a] if has_mask else 0, rule,
+                                                      s_max)
+                                             and is_black(np.int64(px[b, 0]), np.int64(px[b, 1]), np.int64(px[b, 2]),
+                                                          region[b], levels[ring[b]], mask[b] if has_mask else 0,
+                                                          rule, s_max))
+                                if black:
+                                    state[q] = 1
+                                    queue[tail, 0], queue[tail, 1] = rr, cc
+                                    tail += 1
+                                    if use_seeds and seeds[q] != 0:
+                                        seeded = True
+                            if tail == 0:  # p itself is not black: no blob
+                                break
+                        if tail > min_blob_px and seeded:
+                            kept = True
+                        if start:  # p's neighbours were examined in the first round
+                            start = False
+                            head = 1
+                        if kept or head >= tail:
+                            break
+                        r0, c0 = np.int64(queue[head, 0]), np.int64(queue[head, 1])
+                        head += 1
+                    mark = np.uint8(2) if kept else np.uint8(3)
+                    for j in range(tail):
+                        state[queue[j, 0] * width + queue[j, 1]] = mark
+                    hit = kept
+            if hit:
+                run += 1
+                if run >= min_run:
+                    first[i] = s - min_run + 1
+                    break
+            else:
+                run = 0
+    return first
+

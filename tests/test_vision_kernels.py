@@ -1,0 +1,243 @@
+"""The vision stage's compiled pass (omnilab.vision_kernels) against independent answers: OpenCV's
+HSV conversion on every colour; the line pass against the scan-line pixels
+converted by OpenCV; the bounded line search against the literal BFS on Hypothesis masks (with
+bridges, seeds, rings of black levels, every rule); whole frames against the whole-ROI labelling and
+the literal BFS (``filter="label"``, ``"literal"``): the same scans, pixel for pixel."""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numba import njit
+
+from omnilab import vision_kernels as vk
+from omnilab.bfs import filter_blobs_literal
+from omnilab.calibration import load_calibration
+from omnilab.geometry import Pose2
+from omnilab.health import check_pixels
+from omnilab.sim.camera_presets import (
+    realistic_calibration,
+    realistic_options,
+    realistic_vision_calibration,
+    realistic_vision_params,
+)
+from omnilab.sim.field import generate_layout
+from omnilab.sim.render import OmniCamera, RenderOptions
+from omnilab.vision import (
+    VisionParams,
+    _ring_tables,
+    colour_mask,
+    geometry_for,
+    hue_codes,
+    process_frame,
+    to_hsv,
+    with_bridges,
+)
+
+CAL = load_calibration()
+
+
+@njit(cache=True)
+def _hsv_all(px, out):
+    for k in range(px.shape[0]):
+        h, s, v = vk.hsv_of(np.int64(px[k, 0]), np.int64(px[k, 1]), np.int64(px[k, 2]))
+        out[k, 0], out[k, 1], out[k, 2] = h, s, v
+
+
+def test_hsv_of_equals_opencv_on_every_colour() -> None:
+    c = np.arange(1 << 24, dtype=np.uint32)
+    px = np.stack([c & 255, (c >> 8) & 255, c >> 16], axis=-1).astype(np.uint8)
+    out = np.empty_like(px)
+    _hsv_all(px, out)
+    ref = cv2.cvtColor(px.reshape(4096, 4096, 3), cv2.COLOR_BGR2HSV_FULL).reshape(-1, 3)
+    assert np.array_equal(out, ref)
+
+
+def _ro(a, dtype=None):
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), masked=st.booleans(), radial=st.booleans(),
+       band=st.sampled_from([(340.0, 20.0), (0.0, 360.0), (100.0, 160.0), (200.0, 190.0)]),
+       red_s=st.integers(0, 200), red_v=st.integers(0, 200))
+def test_line_pass_equals_the_scan_line_pixels_converted_by_opencv(seed, masked, radial, band, red_s, red_v) -> None:
+    cal = realistic_vision_calibration(CAL) if masked else CAL
+    p = VisionParams()
+    geom = geometry_for(cal, p)
+    rings = 10 if radial else 1
+    tables = _ring_tables(geom, rings)
+    rng = np.random.default_rng(seed)
+    r0, r1, c0, c1 = geom.roi
+    roi = rng.integers(0, 256, (r1 - r0, c1 - c0, 3), dtype=np.uint8)
+    roi[rng.random(roi.shape[:2]) < 0.3] //= 4  # dark pixels too
+    start, width = hue_codes(*band)
+    hp = p.health
+    red_first, hist, n_free, n_dark, n_bright = vk.line_pass(
+        roi.reshape(-1, 3), geom.lines.index, geom.lines.count, geom.line_free, tables.ring_line, rings,
+        start, width, red_s, red_v, hp.dark_level, hp.bright_level, hp.bright_s_max)
+    # independently: OpenCV's HSV of the line pixels and numpy
+    h, s, v = to_hsv(geom.on_lines(roi))
+    free = geom.line_free
+    red = colour_mask(h, s, v, band[0], band[1], red_s, red_v).astype(bool) & free
+    want_first = np.where(red.any(axis=1), red.argmax(axis=1), -1)
+    np.testing.assert_array_equal(red_first, want_first)
+    want_hist = np.bincount(tables.ring_free * 256 + v[free], minlength=rings * 256).reshape(rings, 256)
+    np.testing.assert_array_equal(hist, want_hist)
+    ref = check_pixels(v[free], s[free], 10.0, hp)
+    assert n_free == free.sum()
+    assert n_dark / n_free == ref.dark_fraction and n_bright / n_free == ref.bright_fraction
+
+
+def _first_of_runs(hits: np.ndarray, m: int) -> np.ndarray:
+    out = np.full(hits.shape[0], -1)
+    for i, row in enumerate(hits):
+        for s in range(row.size - m + 1):
+            if row[s:s + m].all():
+                out[i] = s
+                break
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(h=st.integers(1, 18), w=st.integers(1, 18), seed=st.integers(0, 2**31 - 1),
+       dark=st.floats(0.1, 0.9), rule=st.sampled_from([vk.RULE_VALUE, vk.RULE_VALUE_SAT, vk.RULE_MASK]),
+       rings=st.integers(1, 4), min_blob=st.integers(0, 20), min_run=st.integers(1, 3),
+       n_bridges=st.integers(0, 12), use_seeds=st.booleans(), use_free=st.booleans())
+def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, rule, rings, min_blob, min_run,
+                                                             n_bridges, use_seeds, use_free) -> None:
+    rng = np.random.default_rng(seed)
+    n_px = h * w
+    px = rng.integers(0, 256, (n_px, 3), dtype=np.uint8)
+    px[rng.random(n_px) < dark] //= 3
+    region = _ro(rng.random(n_px) < 0.9, np.uint8)
+    ring = _ro(rng.integers(0, rings, n_px), np.uint8)
+    levels = np.zeros(256, np.uint8)
+    levels[:rings] = rng.integers(40, 120, rings)
+    s_max = int(rng.integers(0, 256))
+    mask = (rng.random(n_px) < dark).astype(np.uint8)
+    # bridges: distinct pixels, each with two side pixels
+    at = rng.permutation(n_px)[:n_bridges]
+    side_a, side_b = _ro(rng.integers(0, n_px, at.size), np.intp), _ro(rng.integers(0, n_px, at.size), np.intp)
+    bridge_of = np.full(n_px if at.size else 1, -1, np.int32)
+    bridge_of[at] = np.arange(at.size)
+    seeds = _ro(rng.random(n_px) < 0.2, np.uint8) if use_seeds else _ro(np.zeros(1), np.uint8)
+    # scan lines: random pixel sequences
+    n, s_len = int(rng.integers(1, 7)), int(rng.integers(1, 26))
+    index = rng.integers(0, n_px, (n, s_len))
+    count = rng.integers(0, s_len + 1, n)
+    free = rng.random((n, s_len)) < 0.8
+    distance = rng.uniform(0, 4, (n, s_len))
+    reach = np.where(rng.random(n) < 0.5, np.inf, rng.uniform(0, 4, n))
+    line_map = np.stack([index % w, index // w], axis=-1)
+    first = vk.obstacle_pass(px, h, w, _ro(index, np.intp), _ro(line_map, np.int16), _ro(count, np.int64),
+                             _ro(free), use_free, _ro(distance, np.float64), reach, region, ring, levels, rule,
+                             s_max, mask, _ro(bridge_of), side_a, side_b, seeds, use_seeds, min_blob, min_run)
+    # independently: the obstacle rule in numpy / OpenCV, the bridges, the paper's queue search
+    value = px.max(axis=1)
+    sat = cv2.cvtColor(px[None], cv2.COLOR_BGR2HSV_FULL)[0, :, 1]
+    if rule == vk.RULE_MASK:
+        black = mask.astype(bool)
+    else:
+        black = region.astype(bool) & (value <= levels[ring])
+        if rule == vk.RULE_VALUE_SAT:
+            black &= sat <= s_max
+    blob = black.copy()
+    blob[at[black[side_a] & black[side_b]]] = True
+    kept = filter_blobs_literal(blob.reshape(h, w), min_blob,
+                                seeds.astype(bool).reshape(h, w) if use_seeds else None).kept_mask.ravel()
+    hits = kept[index] & (distance <= reach[:, None]) & (np.arange(s_len)[None, :] < count[:, None])
+    if use_free:
+        hits &= free
+    np.testing.assert_array_equal(first, _first_of_runs(hits, min_run))
+
+
+# -- whole frames --------------------------------------------------------------------------------
+
+def _blotches(img: np.ndarray, rng: np.random.Generator, k: int) -> np.ndarray:
+    """Dark ellipses and strokes of random size across the frame (across the mount's struts and rod
+    too), and a little noise."""
+    out = img.copy()
+    hgt, wid = out.shape[:2]
+    for _ in range(k):
+        centre = (int(rng.integers(0, wid)), int(rng.integers(0, hgt)))
+        axes = (int(rng.integers(1, 30)), int(rng.integers(1, 12)))
+        grey = int(rng.integers(0, 110))
+        cv2.ellipse(out, centre, axes, float(rng.uniform(0, 180)), 0, 360, (grey, grey, grey + 10), -1)
+    noise = rng.normal(0, 6, out.shape)
+    return np.clip(out + noise, 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    """(calibration seen by vision, params, frames): the clean camera and the realistic preset with its
+    self-mask, rendered frames with dark blotches added."""
+    rng = np.random.default_rng(11)
+    out = []
+    for masked in (False, True):
+        true_cal = realistic_calibration(CAL) if masked else CAL
+        cal = realistic_vision_calibration(CAL) if masked else CAL
+        params = realistic_vision_params() if masked else VisionParams()
+        imgs = []
+        for k in range(3):
+            layout = generate_layout(300 + k)
+            opts = realistic_options(seed=k) if masked else RenderOptions(noise_std=6.0, lighting=0.4, seed=k)
+            img = OmniCamera(true_cal, layout, opts).render(Pose2(-1.5 + k, 0.2 * k, 0.7 * k)).image
+            imgs.append(img)
+            imgs.append(_blotches(img, rng, 60))
+        out.append((cal, params, imgs))
+    return out
+
+
+VARIANTS = [
+    {},
+    {"exposure": "radial"},
+    {"exposure": "floor", "s_max": 110},
+    {"obstacle_method": "adaptive_grey"},
+    {"min_hit_run": 2, "min_blob_px": 60},
+    {"seed_radius_px": 140.0},
+    {"stop_at_boundary": False, "behind_mount": "seen", "min_blob_px": 1500},
+]
+
+
+def _same(a, b) -> None:
+    for f in ("ranges", "boundary", "hit_px", "boundary_px", "usable"):
+        np.testing.assert_array_equal(getattr(a.scan, f), getattr(b.scan, f), err_msg=f)
+    np.testing.assert_array_equal(a.hit_index, b.hit_index)
+    np.testing.assert_array_equal(a.boundary_index, b.boundary_index)
+    for f in ("behind_mount", "mount_estimated"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert (x is None) == (y is None)
+        if x is not None:
+            np.testing.assert_array_equal(x, y, err_msg=f)
+    assert a.threshold == b.threshold and a.ok == b.ok and a.health == b.health
+
+
+@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "default")
+def test_the_line_search_gives_the_whole_roi_labellings_scans(frames, variant) -> None:
+    joined = 0
+    for cal, params, imgs in frames:
+        p = params.replace(**variant)
+        for img in imgs:
+            fast = process_frame(img, cal, p)
+            label = process_frame(img, cal, p.replace(filter="label"))
+            _same(fast, label)
+            # the lazily computed whole-ROI masks are the labelling's
+            np.testing.assert_array_equal(fast.obstacle_roi, label.obstacle_roi)
+            np.testing.assert_array_equal(fast.kept_mask, label.kept_mask)
+            if fast.geometry.bridges is not None:
+                joined += int((fast.blob_mask & ~fast.obstacle_roi.astype(bool)).sum())
+    assert joined > 0  # the blotches did join pieces across the mount
+
+
+def test_the_line_search_gives_the_literal_bfs_scans(frames) -> None:
+    for cal, params, imgs in frames:
+        for img in imgs[1::2]:
+            fast = process_frame(img, cal, params)
+            lit = process_frame(img, cal, params.replace(filter="literal"))
+            _same(fast, lit)
+            np.testing.assert_array_equal(fast.kept_mask, lit.kept_mask)
+            np.testing.assert_array_equal(with_bridges(lit.obstacle_roi, lit.geometry), fast.blob_mask)
