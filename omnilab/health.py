@@ -22,6 +22,7 @@ the reason (``PipelineResult.problem``) on any failed check; the robot link read
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from dataclasses import dataclass
@@ -79,9 +80,22 @@ class HealthCheck:
 def contrast_of(image_bgr: NDArray[np.uint8], step: int = 8) -> float:
     """Std (grey levels) of the grey level over every ``step``-th pixel of the frame, the
     largest of the three channels' (a uniform frame of any colour gives ~0)."""
-    grid = np.ascontiguousarray(image_bgr[::step, ::step])
+    h, w = image_bgr.shape[:2]
+    if image_bgr.flags.c_contiguous and max(h, w) < 32768:
+        grid = cv2.remap(image_bgr, _grid_map(h, w, step), None, cv2.INTER_NEAREST)  # an exact gather, faster
+    else:
+        grid = np.ascontiguousarray(image_bgr[::step, ::step])
     _, std = cv2.meanStdDev(grid)
     return float(std.max())
+
+
+@functools.lru_cache(maxsize=8)
+def _grid_map(h: int, w: int, step: int) -> NDArray[np.int16]:
+    """(rows, cols, 2) (x, y) int16 remap map of the pixels [::step, ::step] of an (h, w) image."""
+    ys, xs = np.arange(0, h, step), np.arange(0, w, step)
+    m = np.stack(np.broadcast_arrays(xs[None, :], ys[:, None]), axis=-1).astype(np.int16)
+    m.setflags(write=False)
+    return m
 
 
 def check_pixels(v: NDArray[np.uint8], s: NDArray[np.uint8], contrast: float,

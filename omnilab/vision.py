@@ -10,11 +10,8 @@ per-calibration tables), turns a BGR omni image into a :class:`~omnilab.scan.Sca
    :func:`obstacle_mask_grey`). The red boundary lines are a hue band that wraps through 0
    degrees; the blue and yellow goals are hue bands too. Only the calibration's annulus
    (``inner_radius_px <= r <= outer_radius_px``) is searched: the robot body inside and the
-   dark region outside the mirror rim are painted out. Per frame, only what the scans need is
-   computed: V = max(B, G, R) needs no HSV conversion (:func:`value_at_most`), and the red
-   mask is needed only on the scan-line pixels, so only those are converted. The full red and
-   goal masks (identical, pixel for pixel, since HSV is per pixel) are computed on first use
-   from the frame's copy kept in the result (:class:`VisionResult`).
+   dark region outside the mirror rim are painted out. The black level can follow the floor's
+   brightness (``exposure``): :func:`black_level` gives each frame's rule.
 2. **BFS noise filter** (:mod:`omnilab.bfs`): 8-connected blobs seeded inside
    ``seed_radius_px``; blobs of ``min_blob_px`` pixels or fewer are noise.
 3. **Scan lines.** ``n_lines`` radial lines (index 0 at the robot's front, counter-clockwise,
@@ -32,8 +29,8 @@ it crosses. A line's range is the floor distance where it *enters* its first obs
 the midpoint between the last sample of the previous pixel and the first sample of the
 obstacle pixel: the boundary between the last floor pixel and the first obstacle pixel, which
 is where the true floor edge lies on average (a pixel shows obstacle when its centre does).
-The distances are computed once per (calibration, line count) from the mirror model, the
-per-frame work is a gather and an argmax over an (N, S) index array.
+The distances are computed once per (calibration, line count) from the mirror model; per frame,
+each line's precomputed pixel indices are walked to its first hit.
 
 The robot's own pixels (a calibration with a self-mask). Each line starts where the body ends
 along it and skips the mount's pixels (:class:`VisionGeometry`). A strut or the rod crossing a
@@ -48,12 +45,18 @@ pixel past the body is reported at ``body_range``; the pipeline's blind-zone mem
 (``blind_memory``, :class:`omnilab.scan.BlindMemory`) can replace that guess with what was seen
 a moment before.
 
-Everything per calibration (annulus bounding box, seed region, scan-line index arrays, mount
-bridges) is computed once and cached (:func:`vision_geometry`). The noise filter runs on the
-scan lines' bounding box only (the lines end at the image radius of ``max_range``), and on the
-whole annulus only when a blob reaching in from outside that box could change a hit
-(:func:`_inner_hits`): the scans are the same as on the whole annulus (tested); the result's
-full blob record is computed on first use.
+Per frame, only what the scans need is computed. Everything per calibration (annulus bounding
+box, seed region, scan-line index arrays, mount bridges) is computed once and cached
+(:func:`vision_geometry`). The default ``filter="fast"`` then reads only the scan-line pixels and
+the blobs they touch, in compiled code (:mod:`omnilab.vision_kernels`): each line's pixels are
+judged where they are read, and a black pixel that may carry a hit is the start of the paper's
+breadth-first search, stopped as soon as its blob is known to have more than ``min_blob_px``
+pixels; searched pixels are remembered, so each blob is searched once. The keep decision is that
+of labelling every blob of the annulus, so the scans are identical (tested against
+``filter="label"``, OpenCV's labelling of the whole annulus, the readable form, and against the
+literal BFS, ``filter="literal"``). The whole-image masks (obstacles, kept and removed blobs, the
+red and goal colours) are computed on first use by the same rules from the frame's copy kept in
+the result (:class:`VisionResult`).
 """
 
 from __future__ import annotations
@@ -81,7 +84,11 @@ from omnilab.vision_kernels import (
     obstacle_pass,
 )
 
-STAGES = ("hsv", "masks", "blobs", "scan", "boundary")  # per-frame timings (the goal masks are lazy)
+# per-frame timings: "hsv" the frame's copy and the scan-line pixels' colours (HSV, health counts,
+# floor brightness, first red pixels), "masks" the health verdict and the frame's obstacle rule,
+# "boundary" the boundary scan, "blobs" the obstacle hits (thresholding and noise filter), "scan"
+# the ranges; the whole-image masks are lazy
+STAGES = ("hsv", "masks", "blobs", "scan", "boundary")
 
 
 @dataclass(frozen=True)
@@ -945,13 +952,13 @@ def scan_from_first(first: NDArray[np.int64], lines: ScanLines, max_range: float
                     distance: NDArray[np.float64] | None = None
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """:func:`scan_from_hits` from each line's first hit index ``first`` (N,) (-1: none)."""
-    rows = np.arange(first.shape[0])
     found = first >= 0
-    at = np.maximum(first, 0)
-    dist = (lines.distance if distance is None else distance)[rows, at]
+    s = lines.index.shape[1]
+    flat = np.arange(0, first.shape[0] * s, s) + np.maximum(first, 0)  # into the (N, S) tables, flat
+    dist = (lines.distance if distance is None else distance).reshape(-1).take(flat)
     ok = found & (dist <= max_range)
     ranges = np.where(ok, dist, np.inf)
-    px = np.where(ok[:, None], lines.entry_px[rows, at], np.nan)
+    px = np.where(ok[:, None], lines.entry_px.reshape(-1, 2).take(flat, axis=0), np.nan)
     return ranges, px, np.where(found, first, -1)
 
 

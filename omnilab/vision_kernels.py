@@ -175,7 +175,9 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                 p = index[i, s]
                 if state[p] == 2:
                     hit = True
-                elif state[p] == 0:
+                elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
+                                                 levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
+                                        or (has_bridges and bridge_of[p] >= 0)):  # a quick look first: most are floor
                     # Breadth-first search of p's blob, stopped once it is known to be kept. The
                     # first round examines p itself, then its neighbours; every later one the 8
                     # neighbours of the next queued pixel: one place where a pixel is judged.

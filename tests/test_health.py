@@ -1,12 +1,13 @@
 """Frame health: frames that cannot be seen in stop the base (white, uniform grey, dark, frozen,
 stale), healthy frames drive; SPA in the pipeline is the planner that would otherwise drive."""
 
+import cv2
 import numpy as np
 import pytest
 
 from omnilab.calibration import load_calibration
 from omnilab.geometry import Pose2
-from omnilab.health import FrameWatch, HealthParams, check_image, frame_digest
+from omnilab.health import FrameWatch, HealthParams, check_image, contrast_of, frame_digest
 from omnilab.params import ParamsError
 from omnilab.pipeline import Pipeline
 from omnilab.planning.spa import SPA
@@ -99,3 +100,14 @@ def test_image_checks_measure_what_they_say() -> None:
     assert not check_image(half).ok and check_image(half).bright_fraction > 0.99
     dim = (img // 8).astype(np.uint8)
     assert "too dark" in check_image(dim).problem
+
+
+@pytest.mark.parametrize("step", [1, 5, 8])
+def test_contrast_is_opencvs_std_of_the_strided_grid(step) -> None:
+    rng = np.random.default_rng(step)
+    for shape in ((493, 659, 3), (37, 50, 3), (1, 1, 3)):
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        want = float(cv2.meanStdDev(np.ascontiguousarray(img[::step, ::step]))[1].max())
+        assert contrast_of(img, step) == want
+        view = img[:, ::-1]  # not contiguous: the strided copy
+        assert contrast_of(view, step) == float(cv2.meanStdDev(np.ascontiguousarray(view[::step, ::step]))[1].max())
