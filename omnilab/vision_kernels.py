@@ -22,8 +22,10 @@ here gives the same pixels with a fraction of the work:
   size rule), without labelling what no line reads (tests/test_vision_kernels.py checks it against
   the literal BFS and the labelling).
 
-A change of the obstacle rule goes into :func:`is_black` (and its full-image form,
-:func:`omnilab.vision.obstacle_roi_mask`, with which tests compare it); the rule's modes are
+A change of the obstacle rule goes into :func:`is_black` and its full-image form,
+:func:`omnilab.vision.obstacle_roi_mask` (what ``filter="label"`` and the lazy masks use; the tests
+compare the two paths' scans and masks), with the rule's choice per frame in
+:func:`omnilab.vision.black_level`; the rule's modes are
 :data:`RULE_VALUE` (V at most a level per ring of radius), :data:`RULE_VALUE_SAT` (and S at most
 ``s_max``) and :data:`RULE_MASK` (a mask computed beforehand on the whole region: the team's
 adaptive grey level, whose threshold is a mean over the whole region anyway).
