@@ -29,6 +29,16 @@ def test_the_limited_command_never_exceeds_its_limits_in_floating_point(vx, vy, 
         assert math.isclose(math.atan2(c.vy, c.vx), math.atan2(vy, vx), abs_tol=1e-9)
 
 
+def test_a_signed_zero_keeps_its_sign_at_the_limit():
+    # Found by Hypothesis: (-343.5, -0.0) scaled onto 0.21 m/s lands one ulp above the limit and
+    # needs a step towards zero; stepping -0.0 "towards 0.0" gave +0.0, and the direction
+    # atan2(vy, vx) jumped from -pi to +pi.
+    c = limit_command(np.array([-343.5, -0.0, 0.0]), VelocityLimits(max_speed=0.21))
+    assert float(np.hypot(c.vx, c.vy)) <= 0.21
+    assert math.copysign(1.0, c.vy) == -1.0
+    assert math.atan2(c.vy, c.vx) == math.atan2(-0.0, -343.5)
+
+
 def test_the_known_one_ulp_case_is_held_at_the_limit():
     # 0.3 m/s along (1, 1) scaled to 0.25 m/s: the scaled components' norm rounds to
     # 0.25000000000000006 before the fix; a search over such cases finds them quickly.

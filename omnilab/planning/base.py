@@ -78,7 +78,8 @@ def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> C
         scale = limits.max_speed / speed
         vx, vy = vx * scale, vy * scale
         while float(np.hypot(vx, vy)) > limits.max_speed:  # at most a step or two
-            vx, vy = math.nextafter(vx, 0.0), math.nextafter(vy, 0.0)
+            vx = math.copysign(math.nextafter(abs(vx), 0.0), vx)  # towards zero, keeping the sign of a zero
+            vy = math.copysign(math.nextafter(abs(vy), 0.0), vy)
     return Command(vx, vy, min(max(omega, -limits.max_omega), limits.max_omega))
 
 
