@@ -67,6 +67,14 @@ class Fixed:
 
 # --- metrics against hand-worked answers --------------------------------------------------------
 
+def test_wilson_interval_holds_the_observed_rate_exactly():
+    # 10 of 10 gave hi = 0.9999999999999999 < 1.0 and a figure's error bar of negative length
+    for n in range(1, 301):
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
 def test_wilson_interval_matches_the_quadratic_it_solves():
     # Wilson's interval is the set of p with (phat - p)^2 <= z^2 p (1 - p) / n: solve the quadratic.
     z = 1.959963984540054
