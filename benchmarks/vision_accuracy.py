@@ -20,13 +20,19 @@ beyond the carpet lies past the red lines). Lines the self-mask leaves unusable 
 apart (they report nothing by design); a false obstacle whose hit pixel lies on a robot-fixed
 part (the body or the mount in the renderer's labels) is counted as "on the robot".
 
+``--realistic-off shadow,specular`` renders the realistic camera with those items switched off
+(names in ``REALISTIC_ITEMS``; the vision stage and its self-mask unchanged): the diagnosis in
+docs/field-and-camera.md ("Range accuracy of the realistic camera") is made of such runs.
+
 Run: .venv/bin/python benchmarks/vision_accuracy.py  [--layouts N] [--poses K] [--min-hit-run 2]
      [--method adaptive_grey] [--presets clean,degraded,realistic] [--exposure floor]
+     [--realistic-off ITEM,...] [--edge-level 0.5] [--mask-margin 2] [--fringe-check off]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import cv2
@@ -47,6 +53,15 @@ from omnilab.vision import Vision, VisionParams
 BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 4.0))
 FIXED_REALISTIC = False  # set by --realistic-fixed: the realistic camera with the fixed black level
 DEGRADED = RenderOptions(noise_std=8.0, blur_sigma=1.0, lighting=0.4)
+REALISTIC_ITEMS = {  # --realistic-off: the RenderOptions fields that switch each item off
+    "noise": dict(noise_std=0.0), "blur": dict(blur_sigma=0.0), "lighting": dict(lighting=0.0),
+    "mount": dict(rod_width_px=0.0, struts=0), "body": dict(body_radius_px=0.0, body_irregularity=0.0, body_offset_px=0.0),
+    "vignetting": dict(vignetting=0.0), "tint": dict(tint=0.0), "auto_exposure": dict(auto_exposure=0.0),
+    "motion_blur": dict(motion_blur=0.0), "specular": dict(specular=0.0), "shadow": dict(shadow=0.0),
+    "carpet": dict(carpet_texture=0.0), "surroundings": dict(surroundings=False), "jpeg": dict(jpeg_quality=0),
+}
+REALISTIC_OFF: dict = {}  # set by --realistic-off
+OVERRIDES: dict = {}  # --edge-level / --mask-margin when given: applied after the realistic preset's own choice
 
 
 def free_pose(layout, rng: np.random.Generator, clearance: float = 0.4) -> Pose2:
@@ -92,7 +107,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
         true_cal = realistic_calibration(cal)
         cal = realistic_vision_calibration(cal)
         if params.exposure == "fixed" and not FIXED_REALISTIC:
-            params = realistic_vision_params(params)  # the preset's own choice (floor exposure)
+            params = realistic_vision_params(params).replace(**OVERRIDES)  # the preset's own choice (floor exposure)
         else:
             params = params.replace(stop_at_boundary=True)
     vision = Vision(cal, params)
@@ -106,7 +121,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
     for k in range(n_layouts):
         layout = generate_layout(k)
         if options == "realistic":
-            opts = realistic_options(seed=1000 + k)
+            opts = dataclasses.replace(realistic_options(seed=1000 + k), **REALISTIC_OFF)
         else:
             opts = RenderOptions(noise_std=options.noise_std, blur_sigma=options.blur_sigma,
                                  lighting=options.lighting, seed=1000 + k)
@@ -241,19 +256,38 @@ def main() -> None:
     ap.add_argument("--floor-reference", type=float, default=VisionParams().floor_reference,
                     help="VisionParams.floor_reference (floor/radial exposure)")
     ap.add_argument("--v-max", type=int, default=VisionParams().v_max, help="VisionParams.v_max")
-    ap.add_argument("--mask-margin", type=int, default=VisionParams().mask_margin_px, help="VisionParams.mask_margin_px")
+    ap.add_argument("--mask-margin", type=int, default=None,
+                    help="VisionParams.mask_margin_px (default: 2, the realistic preset's own 1)")
     ap.add_argument("--presets", default="clean,degraded,realistic", help="comma-separated: clean, degraded, realistic")
+    ap.add_argument("--realistic-off", default="", help=f"comma-separated items of the realistic camera to switch off: "
+                    f"{', '.join(REALISTIC_ITEMS)}")
+    ap.add_argument("--edge-level", type=float, default=None,
+                    help="VisionParams.edge_level, 0 = off (default: off, the realistic preset's own 0.5)")
+    ap.add_argument("--fringe-check", choices=("on", "off"), default=None,
+                    help="VisionParams.fringe_check (default: off, the realistic preset's own on)")
     ap.add_argument("--realistic-fixed", action="store_true",
                     help="realistic preset with the fixed black level instead of its floor exposure")
     args = ap.parse_args()
     global FIXED_REALISTIC
     FIXED_REALISTIC = args.realistic_fixed
+    for item in filter(None, (x.strip() for x in args.realistic_off.split(","))):
+        if item not in REALISTIC_ITEMS:
+            ap.error(f"unknown --realistic-off item {item!r}: use {', '.join(REALISTIC_ITEMS)}")
+        REALISTIC_OFF.update(REALISTIC_ITEMS[item])
     t0 = time.perf_counter()
     params = VisionParams(min_hit_run=args.min_hit_run, obstacle_method=args.method, exposure=args.exposure,
-                          mask_margin_px=args.mask_margin, v_max=args.v_max, floor_reference=args.floor_reference)
+                          v_max=args.v_max, floor_reference=args.floor_reference)
+    fringe = None if args.fringe_check is None else args.fringe_check == "on"
+    for name, value in (("edge_level", args.edge_level), ("mask_margin_px", args.mask_margin), ("fringe_check", fringe)):
+        if value is not None:
+            OVERRIDES[name] = value
+    params = params.replace(**OVERRIDES)
     print(f"VisionParams: min_hit_run={params.min_hit_run}, obstacle_method={params.obstacle_method}, "
           f"exposure={params.exposure}, mask_margin_px={params.mask_margin_px}, v_max={params.v_max}, "
-          f"floor_reference={params.floor_reference}")
+          f"floor_reference={params.floor_reference}, edge_level={params.edge_level}"
+          + f", fringe_check={params.fringe_check} (the realistic camera: its own exposure, edge level, "
+          "mask margin and fringe check unless given)"
+          + (f"; realistic camera with {args.realistic_off} off" if REALISTIC_OFF else ""))
     heads = []
     presets = [p.strip() for p in args.presets.split(",") if p.strip()]
     for name in presets:

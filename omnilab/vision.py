@@ -35,6 +35,15 @@ is where the true floor edge lies on average (a pixel shows obstacle when its ce
 The distances are computed once per (calibration, line count) from the mirror model, the
 per-frame work is a gather and an argmax over an (N, S) index array.
 
+Sub-pixel edges (``edge_level`` > 0, off by default; 0.5 for the realistic camera preset). A
+fixed black level is met where a blurred edge has fallen most of the way from the floor to the
+box, and where exactly depends on the local brightness (a lit box face near the black level, a
+dim corner) and on the blur (lens, motion, JPEG). :func:`refine_edges` moves each directly seen
+hit to where V along the line's own pixels crosses ``edge_level`` of the way from the local black
+level to the local floor level, interpolated between pixel centres; it reads only the V values
+of the scan-line pixels (already computed for the boundary scan) and runs after the first hit is
+found, before the mount estimates (which then use the refined neighbours).
+
 The robot's own pixels (a calibration with a self-mask). Each line starts where the body ends
 along it and skips the mount's pixels (:class:`VisionGeometry`). A strut or the rod crossing a
 box's image would cut its blob in two, and the near piece alone may be too small for the noise
@@ -125,6 +134,9 @@ class VisionParams(Params):
     body_range: float = 0.22  # m, the robot's own reach: a hit where the body's image ends is reported here
     blind_memory: float = 0.0  # s, how long obstacles seen near the robot are remembered for its blind zone (0 = off; omnilab.scan.BlindMemory)
     blind_memory_reach: float = 1.0  # m, hits within this range are remembered
+    edge_level: float = 0.0  # 0-0.9, sub-pixel edge (refine_edges): the hit moves to where V along the line crosses this fraction of the way from the local black level up to the local floor level; 0 = off (the first obstacle pixel's entry, the paper's)
+    edge_window_px: int = 3  # px, refine_edges: the crossing is looked for this many pixels before the first obstacle pixel
+    fringe_check: bool = False  # a hit pixel beside the mount along a line counts only if the obstacle goes on across it (drop_mount_fringe)
     health: HealthParams = field(default_factory=HealthParams)  # frame health checks (too dark, washed out, uniform)
 
     def __post_init__(self) -> None:
@@ -165,6 +177,9 @@ class VisionParams(Params):
         check_positive("body_range", self.body_range)
         check_range("blind_memory", self.blind_memory, 0.0, 60.0)
         check_positive("blind_memory_reach", self.blind_memory_reach)
+        check_range("edge_level", self.edge_level, 0.0, 0.9)
+        if isinstance(self.edge_window_px, bool) or not isinstance(self.edge_window_px, int) or not 1 <= self.edge_window_px <= 8:
+            raise ParamsError(f"edge_window_px must be an integer in [1, 8], got {self.edge_window_px!r}")
         if self.behind_mount not in ("nearest", "seen", "neighbours"):
             raise ParamsError(f"behind_mount must be 'nearest', 'seen' or 'neighbours', got {self.behind_mount!r}")
         if isinstance(self.neighbour_lines, bool) or not isinstance(self.neighbour_lines, int) or not 1 <= self.neighbour_lines <= 10:
@@ -172,6 +187,8 @@ class VisionParams(Params):
         check_range("neighbour_tolerance", self.neighbour_tolerance, 0.0, 1.0)
         if isinstance(self.bridge_px, bool) or not isinstance(self.bridge_px, int) or not 0 <= self.bridge_px <= 40:
             raise ParamsError(f"bridge_px must be an integer in [0, 40], got {self.bridge_px!r}")
+        if not isinstance(self.fringe_check, bool):
+            raise ParamsError(f"fringe_check must be true or false, got {self.fringe_check!r}")
         if not isinstance(self.stop_at_boundary, bool):
             raise ParamsError(f"stop_at_boundary must be true or false, got {self.stop_at_boundary!r}")
         if not isinstance(self.health, HealthParams):
@@ -837,6 +854,123 @@ def scan_from_hits(hits: NDArray[np.bool_], lines: ScanLines, max_range: float, 
     return ranges, px, np.where(found, first, -1)
 
 
+EDGE_FLOOR_PX = (2, 5)  # px: the pixels this far before the first obstacle pixel give the local floor level (median of V)
+EDGE_BLACK_PX = 3  # px: the first obstacle pixel and the next ones, this many in all, give the local black level (min of V)
+EDGE_MIN_CONTRAST = 10.0  # grey levels: a floor level less than this above the black level is not refined
+
+
+def refine_edges(value: NDArray[np.uint8], distance: NDArray[np.float64], free: NDArray[np.bool_],
+                 hit_index: NDArray[np.int64], ranges: NDArray[np.float64], level: float, window: int = 3,
+                 max_range: float = np.inf) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Sub-pixel edges: each line's range moved to where its brightness crosses a level between
+    the local floor and the local black level (``VisionParams.edge_level``).
+
+    A fixed black level (``v_max``) is met where a blurred edge has fallen most of the way from
+    the floor's brightness to the box's, and where exactly depends on how bright the floor and
+    the box are there (a lit box face, a dim corner of the image) and on how wide the blur is
+    (lens, motion, JPEG): the first obstacle pixel comes up to a pixel or two late, or early. Here
+    each line with a hit seen directly is looked at along its own pixels: the local floor level F
+    is the median of V over the pixels 2 to 5 before its first obstacle pixel, the local black
+    level B the minimum of V over that pixel and the next two, and the edge is placed where V
+    crosses L = B + ``level`` (F - B) (``level`` 0.5: halfway, where a symmetric blur puts a step
+    edge), within ``window`` pixels before the first obstacle pixel: linear interpolation between
+    the centres of the last pixel above L and the first at or below it (a pixel's centre along the
+    line is midway between its entry and the next pixel's). A sharp step (F then B) at ``level``
+    0.5 gives back the first obstacle pixel's entry.
+
+    Lines are left as they were when any pixel of that neighbourhood (from ``max(5, window + 1)``
+    before the hit to 2 after it) is not free (the body's edge, the mount: those ranges are estimates, not edges), when F - B is
+    below ``EDGE_MIN_CONTRAST``, when V stays at or below L over the whole window (a dark stretch,
+    e.g. a shadow, not an edge), or when the crossing lies beyond ``max_range``.
+
+    ``value`` (N, S) uint8 V at each line pixel, ``distance`` (N, S) m entry distances
+    (:class:`ScanLines`), ``free`` (N, S) pixels a hit may be found on, ``hit_index`` (N,) first
+    obstacle pixel (-1 none), ``ranges`` (N,) m. Returns (ranges (N,) m, refined (N,) bool)."""
+    n, s = value.shape
+    refined = np.zeros(n, dtype=bool)
+    first = -max(EDGE_FLOOR_PX[1], window + 1)  # the neighbourhood, relative to the hit: [first, EDGE_BLACK_PX)
+    cand = (hit_index + first >= 0) & (hit_index + EDGE_BLACK_PX < s) & np.isfinite(ranges)
+    rows = np.flatnonzero(cand)
+    if rows.size == 0:
+        return ranges, refined
+    hit_flat = rows * s + hit_index[rows]  # flat (N, S) index of each first obstacle pixel
+    k = hit_flat[:, None] + np.arange(first, EDGE_BLACK_PX)  # (M, W) flat indices of the neighbourhood
+    ok = np.take(free.reshape(-1), k).all(axis=1)
+    v = np.take(value.reshape(-1), k).astype(np.float64)
+    at = -first  # column of the first obstacle pixel
+    fl = np.sort(v[:, at - EDGE_FLOOR_PX[1]: at - EDGE_FLOOR_PX[0] + 1], axis=1)
+    floor = 0.5 * (fl[:, 1] + fl[:, 2])  # the median of the four
+    black = v[:, at: at + EDGE_BLACK_PX].min(axis=1)
+    ok &= floor - black >= EDGE_MIN_CONTRAST
+    cut = black + level * (floor - black)
+    j = np.full(rows.size, at)  # first pixel at or below the level, walking back from the hit
+    going = np.ones(rows.size, dtype=bool)
+    for b in range(1, window + 1):
+        going &= v[:, at - b] <= cut
+        j[going] = at - b
+    ok &= ~going
+    m = np.arange(rows.size)
+    v0, v1 = v[m, j - 1], v[m, j]
+    f = np.clip((v0 - cut) / np.maximum(v0 - v1, 1e-6), 0.0, 1.0)
+    dj = np.take(distance.reshape(-1), (hit_flat + (j - at))[:, None] + np.arange(-1, 2))  # entries of j-1, j, j+1
+    c_prev = 0.5 * (dj[:, 0] + dj[:, 1])  # centre of the last pixel above the level
+    c_this = 0.5 * (dj[:, 1] + dj[:, 2])  # centre of the first at or below it
+    pos = c_prev + f * (c_this - c_prev)
+    ok &= np.isfinite(pos) & (pos <= max_range)
+    out = ranges.copy()
+    out[rows[ok]] = pos[ok]
+    refined[rows[ok]] = True
+    return out, refined
+
+
+@functools.lru_cache(maxsize=16)
+def _fringe_tables(geom: VisionGeometry) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """For :func:`drop_mount_fringe`, flat indices into the lines' (N, S) arrays: (before, beyond,
+    after): the free pixels followed along their line by hidden pixels and, for each, the first
+    free pixel past those; the free pixels right after hidden pixels (their next pixel is the one
+    after them)."""
+    free = geom.line_free
+    n, s = free.shape
+    real = geom.lines.index != geom.lines.pad_index
+    past = np.arange(s)[None, :] >= geom.line_start[:, None]
+    hidden = ~free & past & real
+    beyond = np.full((n, s), -1, dtype=np.intp)
+    nxt = np.full(n, -1, dtype=np.intp)  # the next free pixel at or after k+1, scanning from the end
+    for k in range(s - 2, -1, -1):  # once per calibration
+        nxt = np.where(free[:, k + 1], k + 1, nxt)
+        beyond[:, k] = np.where(free[:, k] & hidden[:, k + 1], nxt, -1)
+    rows = np.arange(n)[:, None] * s
+    before = np.flatnonzero(beyond >= 0)
+    beyond_flat = (rows + beyond).reshape(-1)[before]
+    after = np.zeros((n, s), dtype=bool)
+    after[:, 1:-1] = free[:, 1:-1] & hidden[:, :-2]
+    after_flat = np.flatnonzero(after)
+    for x in (before, beyond_flat, after_flat):
+        x.setflags(write=False)
+    return before, beyond_flat, after_flat
+
+
+def drop_mount_fringe(hits: NDArray[np.bool_], geom: VisionGeometry) -> NDArray[np.bool_]:
+    """The hits (N, S) without the mount's fringe (``VisionParams.fringe_check``).
+
+    Lens blur and JPEG darken the pixels beside the rod and the struts, which are dark: a pixel
+    just outside the self-mask may pass the black level, and along a strut such pixels form a
+    blob big enough for the noise filter. A box's edge next to the mount is told from that fringe
+    by the box going on across the mount: a hit on the last free pixel before a hidden stretch
+    counts only if the first free pixel past the stretch is a hit too, and a hit on the first free
+    pixel after a hidden stretch only if the next pixel is a hit too (a box seen past a strut
+    is more than one pixel deep). Both are judged on ``hits`` as given; a pixel at the line's end
+    has no next pixel and is left as it is."""
+    before, beyond, after = _fringe_tables(geom)
+    flat = hits.reshape(-1)
+    bad = np.concatenate([before[flat[before] & ~flat[beyond]], after[flat[after] & ~flat[after + 1]]])
+    if bad.size == 0:
+        return hits
+    out = hits.copy()
+    out.reshape(-1)[bad] = False
+    return out
+
+
 def _inner_hits(mask: NDArray[np.bool_], geom: VisionGeometry, min_blob_px: int,
                 allowed: NDArray[np.bool_] | None) -> NDArray[np.bool_] | None:
     """The scan lines' hits (N, S) from the noise filter run on the lines' bounding box only
@@ -1022,9 +1156,14 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t4 = time.perf_counter()
     timings["blobs"] = t4 - t3
 
+    if p.fringe_check and geom.has_mask:
+        hits = drop_mount_fringe(hits, geom)
     ranges, hit_px, hit_index = scan_from_hits(hits, lines, p.max_range, p.min_hit_run,
                                                distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
                                                else None)
+    if p.edge_level > 0:  # sub-pixel edges on the lines' own pixels (refine_edges)
+        ranges = refine_edges(v_line, lines.distance, geom.line_free, hit_index, ranges, p.edge_level,
+                              p.edge_window_px, p.max_range)[0]
     behind = estimated = None
     if geom.has_mask and p.behind_mount == "neighbours":
         ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range, p.neighbour_lines,

@@ -105,9 +105,21 @@ def realistic_vision_params(base=None):
     red boundary line ignored (clutter lies past the carpet), and a memory of 1.5 s for the
     stretch of floor its body hides (``blind_memory``, :class:`omnilab.scan.BlindMemory`: a box
     close beside the robot is seen only where the body's image ends; a ``base`` with its own
-    ``blind_memory`` keeps it, 0 takes the preset's)."""
+    ``blind_memory`` keeps it, 0 takes the preset's).
+
+    Near edges (docs/field-and-camera.md, "Range accuracy of the realistic camera"): sub-pixel
+    edges halfway between the local black level and the local floor level along each line
+    (``edge_level`` 0.5, :func:`omnilab.vision.refine_edges`: lens and motion blur, JPEG and lit
+    box faces move where a fixed black level is crossed), the self-mask grown by 1 px instead of 2
+    (``mask_margin_px``: this camera's blur is half a pixel, and the wider margin hides box edges
+    just past the struts), and with it the mount's fringe checked (``fringe_check``,
+    :func:`omnilab.vision.drop_mount_fringe`: the blurred pixels beside a strut, no longer masked,
+    are not taken for a box). Chosen on layouts 100-119, not the benchmark's own. A ``base`` with
+    its own ``edge_level`` (above 0) or ``mask_margin_px`` (other than the default 2) keeps it."""
     from omnilab.vision import VisionParams
 
     p = base or VisionParams()
+    margin = 1 if p.mask_margin_px == VisionParams().mask_margin_px else p.mask_margin_px
     return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True,
-                     blind_memory=p.blind_memory or 1.5)
+                     blind_memory=p.blind_memory or 1.5, edge_level=p.edge_level or 0.5, mask_margin_px=margin,
+                     fringe_check=True)
