@@ -106,9 +106,9 @@ def _first_of_runs(hits: np.ndarray, m: int) -> np.ndarray:
 @given(h=st.integers(1, 18), w=st.integers(1, 18), seed=st.integers(0, 2**31 - 1),
        dark=st.floats(0.1, 0.9), rule=st.sampled_from([vk.RULE_VALUE, vk.RULE_VALUE_SAT, vk.RULE_MASK]),
        rings=st.integers(1, 4), min_blob=st.integers(0, 20), min_run=st.integers(1, 3),
-       n_bridges=st.integers(0, 12), use_seeds=st.booleans(), use_free=st.booleans())
+       n_bridges=st.integers(0, 12), use_seeds=st.booleans(), use_free=st.booleans(), use_fringe=st.booleans())
 def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, rule, rings, min_blob, min_run,
-                                                             n_bridges, use_seeds, use_free) -> None:
+                                                             n_bridges, use_seeds, use_free, use_fringe) -> None:
     rng = np.random.default_rng(seed)
     n_px = h * w
     px = rng.integers(0, 256, (n_px, 3), dtype=np.uint8)
@@ -133,9 +133,12 @@ def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, ru
     distance = rng.uniform(0, 4, (n, s_len))
     reach = np.where(rng.random(n) < 0.5, np.inf, rng.uniform(0, 4, n))
     line_map = np.stack([index % w, index // w], axis=-1)
+    # the fringe check: some line pixels need another pixel of their line to be a hit too
+    fringe = np.where(rng.random((2, n, s_len)) < 0.3, rng.integers(0, s_len, (2, n, s_len)), -1)
     first = vk.obstacle_pass(px, h, w, _ro(index, np.intp), _ro(line_map, np.int16), _ro(count, np.int64),
                              _ro(free), use_free, _ro(distance, np.float64), reach, region, ring, levels, rule,
-                             s_max, mask, _ro(bridge_of), side_a, side_b, seeds, use_seeds, min_blob, min_run)
+                             s_max, mask, _ro(bridge_of), side_a, side_b, seeds, use_seeds, min_blob, min_run,
+                             _ro(fringe, np.int64), use_fringe)
     # independently: the obstacle rule in numpy / OpenCV, the bridges, the paper's queue search
     value = px.max(axis=1)
     sat = cv2.cvtColor(px[None], cv2.COLOR_BGR2HSV_FULL)[0, :, 1]
@@ -152,6 +155,12 @@ def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, ru
     hits = kept[index] & (distance <= reach[:, None]) & (np.arange(s_len)[None, :] < count[:, None])
     if use_free:
         hits &= free
+    if use_fringe:  # judged on the hits as they are, then dropped
+        rows = np.arange(n)[:, None]
+        bad = np.zeros_like(hits)
+        for partner in fringe:
+            bad |= hits & (partner >= 0) & ~hits[rows, np.maximum(partner, 0)]
+        hits = hits & ~bad
     np.testing.assert_array_equal(first, _first_of_runs(hits, min_run))
 
 
@@ -200,6 +209,7 @@ VARIANTS = [
     {"min_hit_run": 2, "min_blob_px": 60},
     {"seed_radius_px": 140.0},
     {"stop_at_boundary": False, "behind_mount": "seen", "min_blob_px": 1500},
+    {"fringe_check": False, "edge_level": 0.0, "mask_margin_px": 2},  # the realistic preset's earlier rules
 ]
 
 
