@@ -143,70 +143,6 @@ def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.
     return red_first, hist, n_free, n_dark, n_bright
 
 
-@njit(cache=True, inline="always")
-def _judge(p: int, r0: int, c0: int, state: NDArray[np.uint8], queue: NDArray[np.int32], px: NDArray[np.uint8],
-           height: int, width: int, region: NDArray[np.uint8], ring: NDArray[np.uint8], levels: NDArray[np.uint8],
-           rule: int, s_max: int, mask: NDArray[np.uint8], has_mask: bool,
-           bridge_of: NDArray[np.int32], side_a: NDArray[np.intp], side_b: NDArray[np.intp], has_bridges: bool,
-           seeds: NDArray[np.uint8], use_seeds: bool, min_blob_px: int) -> bool:
-    """Whether ROI pixel ``p`` (row ``r0``, column ``c0``) lies in a kept blob of the noise filter's
-    mask, from what ``state`` remembers (0 unseen, 2 kept, 3 too small) or by a breadth-first
-    search of its blob, stopped once the blob is known to be kept (see :func:`obstacle_pass`).
-    Inlined where it is called."""
-    if state[p] == 2:
-        return True
-    if state[p] != 0 or not (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
-                                      levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
-                             or (has_bridges and bridge_of[p] >= 0)):  # a quick look first: most are floor
-        return False
-    # The first round examines p itself, then its neighbours; every later one the 8 neighbours of
-    # the next queued pixel: one place where a pixel is judged.
-    head = tail = 0
-    seeded = not use_seeds
-    kept = False
-    start = True
-    while True:
-        for k in range(0 if start else 1, 9):
-            rr, cc = r0 + NEIGHBOUR_ROW[k], c0 + NEIGHBOUR_COL[k]
-            if rr < 0 or rr >= height or cc < 0 or cc >= width:
-                continue
-            q = rr * width + cc
-            sq = state[q]
-            if sq == 2:  # a pixel of a kept blob: this is that blob
-                kept = True
-                break
-            if sq == 0:
-                black = is_black(np.int64(px[q, 0]), np.int64(px[q, 1]), np.int64(px[q, 2]),
-                                 region[q], levels[ring[q]], mask[q] if has_mask else 0, rule, s_max)
-                if not black and has_bridges and bridge_of[q] >= 0:
-                    a, b = side_a[bridge_of[q]], side_b[bridge_of[q]]
-                    black = (is_black(np.int64(px[a, 0]), np.int64(px[a, 1]), np.int64(px[a, 2]),
-                                      region[a], levels[ring[a]], mask[a] if has_mask else 0, rule, s_max)
-                             and is_black(np.int64(px[b, 0]), np.int64(px[b, 1]), np.int64(px[b, 2]),
-                                          region[b], levels[ring[b]], mask[b] if has_mask else 0, rule, s_max))
-                if black:
-                    state[q] = 1
-                    queue[tail, 0], queue[tail, 1] = rr, cc
-                    tail += 1
-                    if use_seeds and seeds[q] != 0:
-                        seeded = True
-            if tail == 0:  # p itself is not black: no blob
-                break
-        if tail > min_blob_px and seeded:
-            kept = True
-        if start:  # p's neighbours were examined in the first round
-            start = False
-            head = 1
-        if kept or head >= tail:
-            break
-        r0, c0 = np.int64(queue[head, 0]), np.int64(queue[head, 1])
-        head += 1
-    mark = np.uint8(2) if kept else np.uint8(3)
-    for j in range(tail):
-        state[queue[j, 0] * width + queue[j, 1]] = mark
-    return kept
-
-
 @njit(cache=True)
 def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray[np.intp],
                   line_map: NDArray[np.int16], count: NDArray[np.int64], free: NDArray[np.bool_], use_free: bool,
@@ -230,31 +166,90 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
 
     With ``use_fringe``, a hit at line pixel s counts only if the pixels ``fringe[0, i, s]`` and
     ``fringe[1, i, s]`` of the same line (-1: none) are hits too
-    (:func:`omnilab.vision.fringe_partners`, the mount-fringe check)."""
+    (:func:`omnilab.vision.fringe_partners`, the mount-fringe check): they are judged right after
+    s, by the same code."""
     n = index.shape[0]
     first = np.full(n, -1, dtype=np.int64)
     state = np.zeros(height * width, dtype=np.uint8)  # 0 unseen, 1 queued now, 2 kept, 3 too small
     queue = np.empty((height * width, 2), dtype=np.int32)  # (row, column) of the queued pixels
     has_mask = rule == RULE_MASK
     has_bridges = side_a.shape[0] > 0
+    judge = np.empty(3, dtype=np.int64)  # the line pixels a hit at s needs: s, then its fringe partners
     for i in range(n):
         run = 0
         for s in range(count[i]):
             hit = False
             if (not use_free or free[i, s]) and distance[i, s] <= reach[i]:
-                hit = _judge(index[i, s], np.int64(line_map[i, s, 1]), np.int64(line_map[i, s, 0]), state, queue, px,
-                             height, width, region, ring, levels, rule, s_max, mask, has_mask,
-                             bridge_of, side_a, side_b, has_bridges, seeds, use_seeds, min_blob_px)
-                if hit and use_fringe:  # the obstacle must go on across the mount beside it
+                judge[0], n_judge = s, 1
+                if use_fringe:
                     for f in range(2):
                         t = fringe[f, i, s]
-                        if t >= 0 and not (t < count[i] and (not use_free or free[i, t]) and distance[i, t] <= reach[i]
-                                           and _judge(index[i, t], np.int64(line_map[i, t, 1]),
-                                                      np.int64(line_map[i, t, 0]), state, queue, px, height, width,
-                                                      region, ring, levels, rule, s_max, mask, has_mask, bridge_of,
-                                                      side_a, side_b, has_bridges, seeds, use_seeds, min_blob_px)):
-                            hit = False
-                            break
+                        if t >= 0:
+                            judge[n_judge] = t
+                            n_judge += 1
+                for c in range(n_judge):
+                    t = judge[c]
+                    hit = False
+                    if c > 0 and not (t < count[i] and (not use_free or free[i, t]) and distance[i, t] <= reach[i]):
+                        break  # a partner that may carry no hit: no hit at s
+                    p = index[i, t]
+                    if state[p] == 2:
+                        hit = True
+                    elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
+                                                     levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
+                                            or (has_bridges and bridge_of[p] >= 0)):  # a quick look first: most are floor
+                        # Breadth-first search of p's blob, stopped once it is known to be kept. The
+                        # first round examines p itself, then its neighbours; every later one the 8
+                        # neighbours of the next queued pixel: one place where a pixel is judged.
+                        head = tail = 0
+                        r0, c0 = np.int64(line_map[i, t, 1]), np.int64(line_map[i, t, 0])
+                        seeded = not use_seeds
+                        kept = False
+                        start = True
+                        while True:
+                            for k in range(0 if start else 1, 9):
+                                rr, cc = r0 + NEIGHBOUR_ROW[k], c0 + NEIGHBOUR_COL[k]
+                                if rr < 0 or rr >= height or cc < 0 or cc >= width:
+                                    continue
+                                q = rr * width + cc
+                                sq = state[q]
+                                if sq == 2:  # a pixel of a kept blob: this is that blob
+                                    kept = True
+                                    break
+                                if sq == 0:
+                                    black = is_black(np.int64(px[q, 0]), np.int64(px[q, 1]), np.int64(px[q, 2]),
+                                                     region[q], levels[ring[q]], mask[q] if has_mask else 0, rule, s_max)
+                                    if not black and has_bridges and bridge_of[q] >= 0:
+                                        a, b = side_a[bridge_of[q]], side_b[bridge_of[q]]
+                                        black = (is_black(np.int64(px[a, 0]), np.int64(px[a, 1]), np.int64(px[a, 2]),
+                                                          region[a], levels[ring[a]], mask[a] if has_mask else 0, rule,
+                                                          s_max)
+                                                 and is_black(np.int64(px[b, 0]), np.int64(px[b, 1]), np.int64(px[b, 2]),
+                                                              region[b], levels[ring[b]], mask[b] if has_mask else 0,
+                                                              rule, s_max))
+                                    if black:
+                                        state[q] = 1
+                                        queue[tail, 0], queue[tail, 1] = rr, cc
+                                        tail += 1
+                                        if use_seeds and seeds[q] != 0:
+                                            seeded = True
+                                if tail == 0:  # p itself is not black: no blob
+                                    break
+                            if tail > min_blob_px and seeded:
+                                kept = True
+                            if start:  # p's neighbours were examined in the first round
+                                start = False
+                                head = 1
+                            if kept or head >= tail:
+                                break
+                            r0, c0 = np.int64(queue[head, 0]), np.int64(queue[head, 1])
+                            head += 1
+                        mark = np.uint8(2) if kept else np.uint8(3)
+                        for j in range(tail):
+                            state[queue[j, 0] * width + queue[j, 1]] = mark
+                        hit = kept
+                    if not hit:  # s, or a partner it needs, is no hit
+                        break
             if hit:
                 run += 1
                 if run >= min_run:
@@ -263,3 +258,4 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
             else:
                 run = 0
     return first
+
