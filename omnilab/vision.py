@@ -89,6 +89,7 @@ from omnilab.vision_kernels import (
     RULE_MASK,
     RULE_VALUE,
     RULE_VALUE_SAT,
+    edge_pass,
     line_pass,
     obstacle_pass,
 )
@@ -1015,41 +1016,9 @@ def refine_edges(px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArr
     all the lines' pixels would cost more than the rest of the step), ``distance`` (N, S) m entry distances
     (:class:`ScanLines`), ``free`` (N, S) pixels a hit may be found on, ``hit_index`` (N,) first
     obstacle pixel (-1 none), ``ranges`` (N,) m. Returns (ranges (N,) m, refined (N,) bool)."""
-    n, s = index.shape
-    refined = np.zeros(n, dtype=bool)
-    first = -max(EDGE_FLOOR_PX[1], window + 1)  # the neighbourhood, relative to the hit: [first, EDGE_BLACK_PX)
-    cand = (hit_index + first >= 0) & (hit_index + EDGE_BLACK_PX < s) & np.isfinite(ranges)
-    rows = np.flatnonzero(cand)
-    if rows.size == 0:
-        return ranges, refined
-    hit_flat = rows * s + hit_index[rows]  # flat (N, S) index of each first obstacle pixel
-    k = hit_flat[:, None] + np.arange(first, EDGE_BLACK_PX)  # (M, W) flat indices of the neighbourhood
-    ok = np.take(free.reshape(-1), k).all(axis=1)
-    v = np.take(px, np.take(index.reshape(-1), k), axis=0).max(axis=-1).astype(np.float64)
-    at = -first  # column of the first obstacle pixel
-    fl = np.sort(v[:, at - EDGE_FLOOR_PX[1]: at - EDGE_FLOOR_PX[0] + 1], axis=1)
-    floor = 0.5 * (fl[:, 1] + fl[:, 2])  # the median of the four
-    black = v[:, at: at + EDGE_BLACK_PX].min(axis=1)
-    ok &= floor - black >= EDGE_MIN_CONTRAST
-    cut = black + level * (floor - black)
-    j = np.full(rows.size, at)  # first pixel at or below the level, walking back from the hit
-    going = np.ones(rows.size, dtype=bool)
-    for b in range(1, window + 1):
-        going &= v[:, at - b] <= cut
-        j[going] = at - b
-    ok &= ~going
-    m = np.arange(rows.size)
-    v0, v1 = v[m, j - 1], v[m, j]
-    f = np.clip((v0 - cut) / np.maximum(v0 - v1, 1e-6), 0.0, 1.0)
-    dj = np.take(distance.reshape(-1), (hit_flat + (j - at))[:, None] + np.arange(-1, 2))  # entries of j-1, j, j+1
-    c_prev = 0.5 * (dj[:, 0] + dj[:, 1])  # centre of the last pixel above the level
-    c_this = 0.5 * (dj[:, 1] + dj[:, 2])  # centre of the first at or below it
-    pos = c_prev + f * (c_this - c_prev)
-    ok &= np.isfinite(pos) & (pos <= max_range)
-    out = ranges.copy()
-    out[rows[ok]] = pos[ok]
-    refined[rows[ok]] = True
-    return out, refined
+    return edge_pass(px, index, distance, free, np.asarray(hit_index, dtype=np.int64),
+                     np.asarray(ranges, dtype=np.float64), float(level), int(window), float(max_range),
+                     EDGE_FLOOR_PX[0], EDGE_FLOOR_PX[1], EDGE_BLACK_PX, EDGE_MIN_CONTRAST)  # compiled: vision_kernels
 
 
 @functools.lru_cache(maxsize=16)

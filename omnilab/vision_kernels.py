@@ -259,3 +259,63 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                 run = 0
     return first
 
+
+
+@njit(cache=True)
+def edge_pass(px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[np.float64], free: NDArray[np.bool_],
+              hit_index: NDArray[np.int64], ranges: NDArray[np.float64], level: float, window: int, max_range: float,
+              floor_lo: int, floor_hi: int, black_px: int, min_contrast: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`omnilab.vision.refine_edges` (its docstring gives the rule), line by line: V =
+    max(B, G, R) of the ``floor_hi`` pixels before each first obstacle pixel, the pixel itself and
+    the next ``black_px - 1``; the local floor level the median of the pixels ``floor_hi`` to
+    ``floor_lo`` before it (four of them), the local black level the minimum from the pixel on.
+    Returns (ranges (N,) m, refined (N,) bool)."""
+    n, s = index.shape
+    out = ranges.copy()
+    refined = np.zeros(n, dtype=np.bool_)
+    at = max(floor_hi, window + 1)  # the first obstacle pixel's place in the neighbourhood
+    v = np.empty(at + black_px, dtype=np.float64)
+    fl = np.empty(floor_hi - floor_lo + 1, dtype=np.float64)
+    for i in range(n):
+        h = hit_index[i]
+        if h - at < 0 or h + black_px >= s or not np.isfinite(ranges[i]):
+            continue
+        ok = True
+        for c in range(at + black_px):  # the neighbourhood: all free (no body's edge, no mount)
+            t = h - at + c
+            if not free[i, t]:
+                ok = False
+                break
+            p = index[i, t]
+            v[c] = max(px[p, 0], px[p, 1], px[p, 2])
+        if not ok:
+            continue
+        for c in range(fl.shape[0]):
+            fl[c] = v[at - floor_hi + c]
+        fl.sort()
+        floor = 0.5 * (fl[1] + fl[2])
+        black = v[at]
+        for c in range(1, black_px):
+            black = min(black, v[at + c])
+        if not floor - black >= min_contrast:
+            continue
+        cut = black + level * (floor - black)
+        j = at  # the first pixel at or below the level, walking back from the hit
+        going = True
+        for b in range(1, window + 1):
+            going = going and v[at - b] <= cut
+            if going:
+                j = at - b
+        if going:  # at or below the level over the whole window: a dark stretch, not an edge
+            continue
+        v0, v1 = v[j - 1], v[j]
+        f = min(max((v0 - cut) / max(v0 - v1, 1e-6), 0.0), 1.0)
+        base = h + (j - at)
+        c_prev = 0.5 * (distance[i, base - 1] + distance[i, base])  # centre of the last pixel above the level
+        c_this = 0.5 * (distance[i, base] + distance[i, base + 1])  # centre of the first at or below it
+        pos = c_prev + f * (c_this - c_prev)
+        if np.isfinite(pos) and pos <= max_range:
+            out[i] = pos
+            refined[i] = True
+    return out, refined
