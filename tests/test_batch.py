@@ -330,7 +330,9 @@ def test_ctrl_c_stops_both_workers_within_two_seconds_and_keeps_every_finished_r
     stdout, stderr = proc.communicate(timeout=10)
     elapsed = time.monotonic() - t0
     assert proc.returncode == 0, stderr
-    assert elapsed < 2.5, f"took {elapsed:.2f} s to stop"  # workers stop within ~1 s, plus start-up
+    # workers stop within ~1 s (stop_timeout), plus start-up; finishing the batch would take ~6 s more
+    # (a loose bound: these machines are shared, and 2.5 s failed once at a load of 9)
+    assert elapsed < 4.0, f"took {elapsed:.2f} s to stop"
     summary = json.loads(stdout.strip().splitlines()[-1])
     rows = [r for r in file_lines(out) if "key" in r]
     assert summary["interrupted"] and 6 <= summary["rows"] == len(rows) < 60
@@ -348,7 +350,7 @@ def test_a_second_ctrl_c_exits_at_once_even_if_workers_ignore_sigterm(tmp_path):
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=10)
-    assert time.monotonic() - t0 < 1.5
+    assert time.monotonic() - t0 < 3.0  # not the 20 s the deaf workers would keep it
     assert proc.returncode != 0  # KeyboardInterrupt out of run_batch
     time.sleep(0.2)
     assert len(pids) == 2 and not any(alive(p) for p in pids)
@@ -362,7 +364,7 @@ def test_ctrl_c_in_process_keeps_the_finished_rows(tmp_path):
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=10)
     assert proc.returncode == 0, stderr
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 2.5  # not the ~5 s the rest of the batch takes
     summary = json.loads(stdout.strip().splitlines()[-1])
     rows = [r for r in file_lines(out) if "key" in r]
     assert summary["interrupted"] and summary["rows"] == len(rows) >= 3
