@@ -269,14 +269,13 @@ ranges_st = st.lists(st.one_of(st.floats(0.05, 4.0), st.just(math.inf)), min_siz
        vel=st.tuples(st.floats(-0.25, 0.25), st.floats(-0.25, 0.25)),
        dt=st.floats(0.01, 0.2), yaw_rate=st.floats(-2.0, 2.0),
        rule=st.sampled_from(["atan", "asin", "square"]), heading=st.sampled_from(["paper", "team"]),
-       align=st.sampled_from([0.0, 4.0, 50.0]), guards=st.sampled_from([(0.0, 0.0), (0.1, 0.15), (0.01, 1.0)]))
+       align=st.sampled_from([0.0, 4.0, 50.0]), face_guard=st.sampled_from([0.0, 0.1, 0.01]))
 def test_command_is_finite_and_within_limits(ranges, boundary, goal, vel, dt, yaw_rate, rule, heading,
-                                             align, guards) -> None:
+                                             align, face_guard) -> None:
     v0 = np.array([vel[0], vel[1], yaw_rate])
     if np.hypot(*v0[:2]) > LIMITS.max_speed:
         v0[:2] *= LIMITS.max_speed / np.hypot(*v0[:2])
-    p = IDWAParams(deflection=rule, heading_rule=heading, align_gain=align, face_guard_time=guards[0],
-                   turn_guard_time=guards[1])
+    p = IDWAParams(deflection=rule, heading_rule=heading, align_gain=align, face_guard_time=face_guard)
     res = IDWA(p, LIMITS).step(Scan.from_ranges(np.array(ranges), np.array(boundary)), np.array(goal), v0, dt)
     c = res.command.as_array()
     assert np.all(np.isfinite(c))
@@ -513,95 +512,7 @@ def test_widening_hysteresis_breaks_the_seed_129_limit_cycle() -> None:
     assert widened == expect
 
 
-# ------------------------------------------------------------------ ours: the turn guard, crossed edges
-
-
-def _chebyshev_after_turn(pts: np.ndarray, phi: float) -> np.ndarray:
-    """The points' Chebyshev distances from the body centre once the body has turned by ``phi``
-    (CCW): the points seen in the turned body's frame."""
-    c, s = math.cos(phi), math.sin(phi)
-    x, y = c * pts[:, 0] + s * pts[:, 1], -s * pts[:, 0] + c * pts[:, 1]
-    return np.maximum(np.abs(x), np.abs(y))
-
-
-def test_turn_bounds_of_a_box_face_beside_the_body_by_hand() -> None:
-    from omnilab.planning.idwa.planner import turn_bounds
-
-    # A box face 0.30 m left of the centre, parallel to the body's left face, from 1 m behind to
-    # 1 m ahead (points 0.5 mm apart); the body's half-side with the margin r = 0.275 m. Turning by
-    # phi brings a left corner (r, r) or (-r, r) to y = r (cos phi + sin |phi|) = r sqrt(2)
-    # sin(|phi| + 45 deg), at the face when sin(|phi| + 45 deg) = 0.30 / (0.275 sqrt(2)): 5.48 deg.
-    r, wall = 0.275, 0.30
-    x = np.linspace(-1.0, 1.0, 4001)
-    pts = np.column_stack([x, np.full_like(x, wall)])
-    phi_min, phi_max = turn_bounds(np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0]), r)
-    by_hand = math.asin(wall / (r * math.sqrt(2.0))) - math.pi / 4
-    assert by_hand == pytest.approx(5.48 * DEG, abs=0.01 * DEG)
-    assert phi_max == pytest.approx(by_hand, abs=0.05 * DEG) and phi_min == pytest.approx(-by_hand, abs=0.05 * DEG)
-    # One point of that face straight left: only its own corner distance counts, acos(r / 0.30).
-    assert turn_bounds(np.array([wall]), np.array([math.pi / 2]), r) == pytest.approx(
-        (-math.acos(r / wall), math.acos(r / wall)))
-    # A point within the margin (0.25, 0.05), 11.3 deg off the front face's normal: only turns
-    # towards it, until it sits as far the other side (2 atan(0.05 / 0.25)), keep it as far out.
-    lo, hi = turn_bounds(np.array([math.hypot(0.25, 0.05)]), np.array([math.atan2(0.05, 0.25)]), r)
-    assert (lo, hi) == pytest.approx((0.0, 2.0 * math.atan2(0.05, 0.25)))
-    # Nothing within the half-diagonal: no bound.
-    assert turn_bounds(np.array([0.39, math.inf]), np.array([0.0, 1.0]), r) == (-math.inf, math.inf)
-
-
-@settings(max_examples=80, deadline=None)
-@given(pts=st.lists(st.tuples(st.floats(-0.45, 0.45), st.floats(-0.45, 0.45)), min_size=1, max_size=6),
-       r=st.floats(0.2, 0.3))
-def test_turn_bounds_keep_every_point_out_by_brute_force(pts, r) -> None:
-    from omnilab.planning.idwa.planner import turn_bounds
-
-    pts = np.array(pts)
-    rho = np.hypot(pts[:, 0], pts[:, 1])
-    pts = pts[rho > 1e-3]
-    if pts.shape[0] == 0:
-        return
-    phi_min, phi_max = turn_bounds(np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0]), r)
-    assert phi_min <= 0.0 <= phi_max
-    floor = np.minimum(r, _chebyshev_after_turn(pts, 0.0))
-    lo, hi = max(phi_min, -math.pi / 4), min(phi_max, math.pi / 4)
-    for phi in np.linspace(lo, hi, 41):  # every turn within the bounds keeps each point out
-        assert np.all(_chebyshev_after_turn(pts, float(phi)) >= floor - 1e-9)
-    on_diagonal = np.any(np.abs(np.abs(pts[:, 0]) - np.abs(pts[:, 1])) < 1e-6)  # both faces as near
-    for phi in (phi_max + 1e-2, phi_min - 1e-2):  # just beyond a finite bound, some point comes in
-        if math.isfinite(phi) and abs(phi) < math.pi / 4 and not on_diagonal:
-            assert np.any(_chebyshev_after_turn(pts, phi) < floor - 1e-9)
-
-
-def test_turn_guard_stops_the_turn_within_the_bound() -> None:
-    from omnilab.planning.idwa.planner import guard_turn, turn_bounds
-
-    d, a, r, horizon, alpha = np.array([0.30]), np.array([math.pi / 2]), 0.275, 0.1, 4.0
-    _, phi_max = turn_bounds(d, a, r)  # acos(0.275 / 0.30) = 0.4115 rad
-    omega = guard_turn(5.0, d, a, r, horizon, alpha)
-    # horizon s at omega, then braking at alpha: omega horizon + omega^2 / (2 alpha) = phi_max
-    assert omega * horizon + omega**2 / (2 * alpha) == pytest.approx(phi_max)
-    assert guard_turn(-5.0, d, a, r, horizon, alpha) == pytest.approx(-omega)  # the symmetric side
-    assert guard_turn(0.5 * omega, d, a, r, horizon, alpha) == 0.5 * omega  # slower turns pass
-    assert guard_turn(3.0, np.array([1.0]), a, r, horizon, alpha) == 3.0  # nothing near: unchanged
-
-
-def test_turn_guard_holds_the_align_turn_beside_a_box() -> None:
-    # The goal 30 deg right (align turns clockwise), a box face 0.25 m left of the centre, from
-    # 0.3 m behind to 0.3 m ahead: its lines lie within the margin square (0.275 m), and those
-    # behind the left face's normal come closer in a clockwise turn (the rear left corner swings
-    # out), so no clockwise turn is allowed; with the guard off the alignment turns as before.
-    ranges = np.full(N, np.inf)
-    angles = line_angles(N)
-    for k in range(N):
-        dist = 0.25 / max(math.sin(angles[k]), 1e-9)
-        if math.sin(angles[k]) > 0 and abs(dist * math.cos(angles[k])) < 0.3:
-            ranges[k] = dist
-    goal = 3.0 * np.array([math.cos(-30 * DEG), math.sin(-30 * DEG)])
-    scan = Scan.from_ranges(ranges)
-    free = IDWA(IDWAParams(align_gain=2.0), LIMITS).plan(scan, goal, np.zeros(3), 0.05)
-    guarded = IDWA(IDWAParams(align_gain=2.0, turn_guard_time=0.1), LIMITS).plan(scan, goal, np.zeros(3), 0.05)
-    assert free.omega < -0.1 and free.theta_Vnew == guarded.theta_Vnew
-    assert guarded.omega == pytest.approx(0.0, abs=1e-12)
+# ------------------------------------------------------------------ ours: crossed edges
 
 
 @pytest.mark.parametrize(("rule", "expected"), [

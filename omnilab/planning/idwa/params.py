@@ -49,8 +49,6 @@ class IDWAParams(Params):
     accel_window: bool = True  # keep the command within max_accel * dt of the current velocity
     omega: float = 0.0  # rad/s, rotation asked for (0: the paper's pure translation)
     align_gain: float = 0.0  # 1/s, turn the body to put a face square to the heading (0: never; ours)
-    turn_guard_time: float = 0.0  # s, no turn that would sweep the body onto a scan point within this time (0: off; ours)
-    turn_guard_margin: float = 0.05  # m, added to robot_half_width for that sweep check
     face_guard_time: float = 0.0  # s, close on a scan point at most at its gap to the body / this (0: off; ours)
     backend: Literal["numpy", "numba"] = "numpy"  # the windows: readable numpy form | its compiled twin
     # Ours, for speed (planner.py's docstring); the defaults are the paper's form at 0.25 m/s.
@@ -68,7 +66,7 @@ class IDWAParams(Params):
             check_positive(name, getattr(self, name))
         for name in ("min_speed", "stop_distance", "width_margin", "clearance", "hysteresis", "goal_tolerance",
                      "align_gain", "latency", "turn_time",
-                     "turn_guard_time", "turn_guard_margin", "face_guard_time"):
+                     "face_guard_time"):
             check_nonnegative(name, getattr(self, name))
         for name in ("far_half_sector", "far_wide_half_sector", "near_half_sector"):
             check_range(name, getattr(self, name), 1e-3, math.pi)

@@ -52,11 +52,7 @@ velocity (Eq. 9's) closes on no scan point faster than the point's gap to the sq
 over tau (:func:`guard_velocity`): beside a face the velocity slides along it instead of
 pushing the face into the box, whatever heading window II chose. (When both edges of window
 II's area bind, its heading is the middle of the crossed bounds, and that heading often has a
-component towards a box a few centimetres beside the body: the contacts at 0.5-1 m/s.) With
-``turn_guard_time`` > 0 the alignment turn stays within the rotations that bring no corner or
-face nearer a scan point than ``robot_half_width + turn_guard_margin`` (or than it already is),
-counting the time to stop the turn at ``max_alpha`` (:func:`turn_bounds`,
-:func:`guard_turn`).
+component towards a box a few centimetres beside the body: the contacts at 0.5-1 m/s.)
 """
 
 from __future__ import annotations
@@ -120,43 +116,6 @@ def turn_speed(delta: float, decel: float, turn_time: float) -> float:
     ``decel`` m/s^2: the change ``2 v sin(delta / 2)`` must be at most ``decel turn_time``."""
     chord = 2.0 * abs(math.sin(0.5 * delta))
     return math.inf if chord == 0.0 else decel * turn_time / chord
-
-
-def turn_bounds(d: Array, angles: Array, r: float) -> tuple[float, float]:
-    """rad, the rotations ``(phi_min <= 0, phi_max >= 0)`` of the square body (half-side ``r``
-    m, its faces along the robot frame's axes) about its centre that keep every point (distance
-    ``d`` (M,) m, direction ``angles`` (M,) rad) at least as far out as it is now, or at ``r``.
-
-    A point at distance rho and direction beta lies at the Chebyshev distance
-    ``f = rho cos(e)`` from the centre, ``e = beta - (pi/2) round(beta / (pi/2))`` in
-    [-pi/4, pi/4] its angle from the nearest face normal; turning the body by phi (CCW) makes it
-    ``rho cos(e - phi)`` while ``|e - phi| <= pi/4``. Keeping it at least ``L = min(r, f)``
-    allows ``|e - phi| <= acos(L / rho)``: a point outside the square allows every turn until a
-    corner comes to ``r``; a point inside only turns that bring a face square to it (between 0
-    and 2 e). Points beyond the square's half-diagonal ``r sqrt(2)`` never bind (nor
-    unmeasured lines)."""
-    d = np.asarray(d, dtype=float)
-    near = np.isfinite(d) & (d < r * math.sqrt(2.0))
-    if not near.any():
-        return -math.inf, math.inf
-    rho, beta = d[near], np.asarray(angles, dtype=float)[near]
-    quarter = 0.5 * math.pi
-    e = beta - quarter * np.round(beta / quarter)
-    level = np.minimum(r, rho * np.cos(e))
-    gamma = np.arccos(np.minimum(level / rho, 1.0))
-    return min(0.0, float(np.max(e - gamma))), max(0.0, float(np.min(e + gamma)))  # 0 within rounding
-
-
-def guard_turn(omega: float, d: Array, angles: Array, r: float, horizon: float, max_alpha: float) -> float:
-    """rad/s, ``omega`` limited so that the body can still stop its turn (at ``max_alpha``
-    rad/s^2, after ``horizon`` s at ``omega``) within :func:`turn_bounds` ``(d, angles, r)``:
-    ``|omega| <= braking_speed(|phi|, max_alpha, horizon)`` on each side."""
-    phi_min, phi_max = turn_bounds(d, angles, r)
-    if omega > 0.0 and math.isfinite(phi_max):
-        return min(omega, braking_speed(phi_max, max_alpha, horizon))
-    if omega < 0.0 and math.isfinite(phi_min):
-        return max(omega, -braking_speed(-phi_min, max_alpha, horizon))
-    return omega
 
 
 def guard_velocity(v: Array, d: Array, angles: Array, r: float, time: float, passes: int = 4) -> Array:
@@ -265,9 +224,6 @@ def idwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p
     if p.align_gain > 0.0 and speed > 0.0:  # turn a face square to the heading
         quarter = 0.5 * math.pi
         omega += p.align_gain * (heading - quarter * round(heading / quarter))
-        if p.turn_guard_time > 0.0:  # no turn that sweeps the body onto a scan point
-            omega = guard_turn(omega, d, scan.angles, p.robot_half_width + p.turn_guard_margin, p.turn_guard_time,
-                               limits.max_alpha)
         if p.accel_window:
             step = limits.max_alpha * dt
             omega = min(max(omega, omega_now - step), omega_now + step)
