@@ -32,8 +32,11 @@ def test_a_built_wheel_installed_in_a_fresh_venv_runs_a_trial_from_another_direc
     purelib = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                   capture_output=True, text=True, check=True).stdout.strip())
     (purelib / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", str(wheel)], check=True)
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # nothing but the install
+    # nothing but the install (a PYTHONPATH to a checkout with an editable install's egg-info would
+    # make pip take the wheel's omnilab as installed already, and skip it)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", str(wheel)], check=True,
+                   env=env)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     where = subprocess.run([str(py), "-c", "import omnilab, omnilab.data; print(omnilab.__file__); "
