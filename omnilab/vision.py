@@ -37,9 +37,9 @@ fixed black level is met where a blurred edge has fallen most of the way from th
 box, and where exactly depends on the local brightness (a lit box face near the black level, a
 dim corner) and on the blur (lens, motion, JPEG). :func:`refine_edges` moves each directly seen
 hit to where V along the line's own pixels crosses ``edge_level`` of the way from the local black
-level to the local floor level, interpolated between pixel centres; it reads only the V values
-of the scan-line pixels (already computed for the boundary scan) and runs after the first hit is
-found, before the mount estimates (which then use the refined neighbours).
+level to the local floor level, interpolated between pixel centres; it reads V = max(B, G, R) only at
+the few line pixels around each hit (compiled, :func:`omnilab.vision_kernels.edge_pass`) and runs
+after the first hit is found, before the mount estimates (which then use the refined neighbours).
 
 The robot's own pixels (a calibration with a self-mask). Each line starts where the body ends
 along it and skips the mount's pixels (:class:`VisionGeometry`). A strut or the rod crossing a

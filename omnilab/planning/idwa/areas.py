@@ -222,7 +222,8 @@ def area_geometry(d: Array, start: int, length: int, kr: int, kl: int, angle0: f
     ``kr`` lines on its right and ``kl`` on its left; ``d`` (N,) m the ranges capped at the
     window's distance, line ``k`` at ``angle0 + k res``. ``crossed`` (:data:`CROSSED_RULES`):
     where the heading goes when the two edges cross (``lo > hi``): ``"middle"`` of the two
-    bounds, or the bound of the ``"nearer"`` binding line (the middle on a tie)."""
+    bounds, the bound of the ``"nearer"`` binding line (the middle on a tie), or the two bounds'
+    mean ``"weighted"`` by the other line's distance (nearer the nearer line's bound)."""
     n = d.shape[0]
     a_s = angle0 + start * res
     steps_r, steps_l = np.arange(1, kr + 1), np.arange(kl)

@@ -62,6 +62,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from omnilab.geometry import polar_to_cartesian
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command, make_record
 from omnilab.planning.idwa.areas import effective_ranges, wrap
 from omnilab.planning.idwa.params import IDWAParams
@@ -133,7 +134,7 @@ def guard_velocity(v: Array, d: Array, angles: Array, r: float, time: float, pas
     v = np.asarray(v, dtype=float).copy()
     d = np.asarray(d, dtype=float)
     ok = np.isfinite(d)
-    x, y = d[ok] * np.cos(angles[ok]), d[ok] * np.sin(angles[ok])
+    x, y = polar_to_cartesian(d[ok], np.asarray(angles)[ok]).T
     ox, oy = np.sign(x) * np.maximum(np.abs(x) - r, 0.0), np.sign(y) * np.maximum(np.abs(y) - r, 0.0)
     g = np.hypot(ox, oy)
     keep = (g > 0.0) & (g < (math.hypot(v[0], v[1]) + 1e-9) * time)  # only these can bind
