@@ -14,6 +14,7 @@ Run: .venv/bin/python benchmarks/vision.py  [--frames N] [--repeats K]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
 import time
@@ -58,23 +59,37 @@ def realistic_frames(n: int) -> list[np.ndarray]:
     return out
 
 
-def time_stage(vision: Vision, images: list[np.ndarray], repeats: int) -> tuple[float, dict[str, float], float]:
-    """Median wall time (s) per frame over ``repeats`` passes, median per-stage times, and the
-    median CPU time (s) per frame (``time.process_time``: less disturbed by other processes on a
-    shared machine)."""
-    for img in images[:2]:
-        vision.process(img)  # warm up (tables are cached at construction already)
-    totals, cpu, stages = [], [], {s: [] for s in STAGES}
-    for _ in range(repeats):
-        for img in images:
-            c0 = time.process_time()
-            t0 = time.perf_counter()
-            res = vision.process(img)
-            totals.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-            for s in STAGES:
-                stages[s].append(res.timings[s])
-    return statistics.median(totals), {s: statistics.median(v) for s, v in stages.items()}, statistics.median(cpu)
+@dataclasses.dataclass
+class Timing:
+    median: float  # s: median over every frame of every pass
+    best: float  # s: median over the frames of each frame's fastest pass (what the code costs)
+    cpu: float  # s: median CPU time (time.process_time) per frame
+    stages: dict[str, float]  # s: median per stage
+
+
+def time_stages(cases: dict[str, tuple[Vision, list[np.ndarray]]], repeats: int) -> dict[str, Timing]:
+    """Each case's time per frame over ``repeats`` passes. The passes take the cases in turn
+    (every case's frames once per pass), so a slow spell of the shared machine falls on all
+    of them alike; a frame's fastest pass is its cost with the least disturbance (the
+    ``timeit`` convention)."""
+    for vision, images in cases.values():
+        for img in images[:2]:
+            vision.process(img)  # warm up (tables are cached at construction already)
+    wall = {k: np.zeros((repeats, len(imgs))) for k, (_, imgs) in cases.items()}
+    cpu = {k: np.zeros((repeats, len(imgs))) for k, (_, imgs) in cases.items()}
+    stages = {k: {s: [] for s in STAGES} for k in cases}
+    for r in range(repeats):
+        for k, (vision, images) in cases.items():
+            for i, img in enumerate(images):
+                c0 = time.process_time()
+                t0 = time.perf_counter()
+                res = vision.process(img)
+                wall[k][r, i] = time.perf_counter() - t0
+                cpu[k][r, i] = time.process_time() - c0
+                for s in STAGES:
+                    stages[k][s].append(res.timings[s])
+    return {k: Timing(float(np.median(wall[k])), float(np.median(wall[k].min(axis=0))), float(np.median(cpu[k])),
+                      {s: statistics.median(v) for s, v in stages[k].items()}) for k in cases}
 
 
 def main() -> None:
@@ -92,38 +107,39 @@ def main() -> None:
           "then loaded from the cache)", flush=True)
     literal = Vision(cal, VisionParams(filter="literal"))
     label = Vision(cal, VisionParams(filter="label"))
-    t_fast, st_fast, cpu_fast = time_stage(fast, images, args.repeats)
-    t_label, st_label, cpu_label = time_stage(label, images, args.repeats)
-    t_lit, st_lit, _ = time_stage(literal, images, 1)
     mcal = realistic_vision_calibration(cal)
     masked = Vision(mcal, realistic_vision_params())
     masked_label = Vision(mcal, realistic_vision_params(VisionParams(filter="label")))
     real = realistic_frames(args.frames)
-    t_mask, st_mask, cpu_mask = time_stage(masked, real, args.repeats)
-    t_mask_label, _, cpu_mask_label = time_stage(masked_label, real, args.repeats)
-    t_fast2, _, _ = time_stage(fast, images, args.repeats)  # again, after: the machine's load drifts
-    print(f"{len(images)} frames {cal.image_width}x{cal.image_height}, cv2 threads {cv2.getNumThreads()}")
-    print("per-stage medians (ms), fast filter:   " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_fast.items()))
-    print("per-stage medians (ms), whole-ROI labelling: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_label.items()))
-    print("per-stage medians (ms), literal filter: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_lit.items()))
-    print("per-stage medians (ms), self-mask, realistic frames: "
-          + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in st_mask.items()))
+    t = time_stages({"fast": (fast, images), "label": (label, images), "mask": (masked, real),
+                     "mask_label": (masked_label, real)}, args.repeats)
+    lit = time_stages({"literal": (literal, images)}, 1)["literal"]
+    fast_t, label_t, mask_t, mask_label_t = t["fast"], t["label"], t["mask"], t["mask_label"]
+    print(f"{len(images)} frames {cal.image_width}x{cal.image_height}, cv2 threads {cv2.getNumThreads()}, "
+          f"{args.repeats} passes")
+    for name, tm in (("fast filter", fast_t), ("whole-ROI labelling", label_t), ("literal filter", lit),
+                     ("self-mask, realistic frames", mask_t)):
+        print(f"per-stage medians (ms), {name}: " + ", ".join(f"{s} {v * 1e3:.3f}" for s, v in tm.stages.items()))
     print(f"self-mask: {masked.geometry.usable_count}/{masked.geometry.lines.n} lines usable; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
-    print(f"vision_ms_median: {t_fast * 1e3:.3f} ms")
-    print(f"vision_ms_median_clean_after: {t_fast2 * 1e3:.3f} ms (the clean frames again, after the self-mask's)")
-    print(f"vision_ms_median_self_mask: {t_mask * 1e3:.3f} ms")
-    print(f"vision_cpu_ms_median_self_mask: {cpu_mask * 1e3:.3f} ms (CPU time, process_time)")
-    print(f"vision_self_mask_over_clean: {t_mask / (0.5 * (t_fast + t_fast2)):.2f} x")
-    print(f"vision_cpu_ms_median: {cpu_fast * 1e3:.3f} ms (CPU time, process_time)")
-    print(f"vision_label_ms_median: {t_label * 1e3:.3f} ms (CPU {cpu_label * 1e3:.3f} ms; the whole ROI labelled, clean frames)")
-    print(f"vision_label_ms_median_self_mask: {t_mask_label * 1e3:.3f} ms (CPU {cpu_mask_label * 1e3:.3f} ms)")
-    print(f"vision_speedup_vs_label: {t_label / t_fast:.2f} x (CPU {cpu_label / cpu_fast:.2f} x)")
-    print(f"vision_speedup_vs_label_self_mask: {t_mask_label / t_mask:.2f} x (CPU {cpu_mask_label / cpu_mask:.2f} x)")
-    print(f"vision_literal_bfs_ms_median: {t_lit * 1e3:.1f} ms")
-    print(f"vision_speedup_vs_literal: {t_lit / t_fast:.0f} x")
+    print("(median: over every frame of every pass; best: the median over the frames of each frame's "
+          "fastest pass; cpu: process time)")
+    print(f"vision_ms_median: {fast_t.median * 1e3:.3f} ms")
+    print(f"vision_ms_best: {fast_t.best * 1e3:.3f} ms")
+    print(f"vision_cpu_ms_median: {fast_t.cpu * 1e3:.3f} ms")
+    print(f"vision_ms_median_self_mask: {mask_t.median * 1e3:.3f} ms")
+    print(f"vision_ms_best_self_mask: {mask_t.best * 1e3:.3f} ms")
+    print(f"vision_cpu_ms_median_self_mask: {mask_t.cpu * 1e3:.3f} ms")
+    print(f"vision_self_mask_over_clean: {mask_t.median / fast_t.median:.2f} x")
+    print(f"vision_label_ms_median: {label_t.median * 1e3:.3f} ms (CPU {label_t.cpu * 1e3:.3f} ms; the whole ROI "
+          "labelled, clean frames)")
+    print(f"vision_label_ms_median_self_mask: {mask_label_t.median * 1e3:.3f} ms (CPU {mask_label_t.cpu * 1e3:.3f} ms)")
+    print(f"vision_speedup_vs_label: {label_t.median / fast_t.median:.2f} x (CPU {label_t.cpu / fast_t.cpu:.2f} x)")
+    print(f"vision_speedup_vs_label_self_mask: {mask_label_t.median / mask_t.median:.2f} x "
+          f"(CPU {mask_label_t.cpu / mask_t.cpu:.2f} x)")
+    print(f"vision_literal_bfs_ms_median: {lit.median * 1e3:.1f} ms")
+    print(f"vision_speedup_vs_literal: {lit.median / fast_t.median:.0f} x")
     print(f"load_average_1min: {os.getloadavg()[0]:.2f} (on {os.cpu_count()} cores)")
-
 
 if __name__ == "__main__":
     main()
