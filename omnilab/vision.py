@@ -91,6 +91,7 @@ from omnilab.vision_kernels import (
     RULE_VALUE_SAT,
     edge_pass,
     line_pass,
+    mount_pass,
     obstacle_pass,
 )
 
@@ -1081,36 +1082,11 @@ def mount_estimates(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], g
     The estimate is kept within [lo, hi]. Lines with no such neighbour keep ``lo``.
 
     Returns (ranges (N,) m, behind (N,) the hit is past a hidden stretch, estimated (N,) the
-    range was estimated)."""
-    n = ranges.shape[0]
-    rows = np.arange(n)
-    first = np.maximum(hit_index, 0)
-    found = (hit_index >= 0) & np.isfinite(ranges)
-    seen_d = geom.lines.distance[rows, first]
-    lo = geom.hidden_distance[rows, first]
-    behind = found & (hit_index != geom.line_start) & (lo < seen_d)
-    if not behind.any():
-        return ranges, behind, np.zeros(n, dtype=bool)
-    direct = found & ~behind & (hit_index != geom.line_start)
-    r_dir = np.where(direct, ranges, np.nan)
-    lo_t, hi_t = lo * (1.0 - tolerance), seen_d * (1.0 + tolerance)
-    sides = []
-    for sign in (1, -1):  # the nearest acceptable direct line counter-clockwise, then clockwise
-        val = np.full(n, np.nan)
-        dist = np.full(n, np.inf)
-        for j in range(k, 0, -1):  # nearer lines overwrite farther ones
-            r = np.roll(r_dir, -sign * j)  # r[i] = r_dir[i + sign j]
-            ok = np.isfinite(r) & (r >= lo_t) & (r <= hi_t)
-            val = np.where(ok, r, val)
-            dist = np.where(ok, j, dist)
-        sides.append((val, dist))
-    (va, da), (vb, db) = sides
-    both = np.isfinite(va) & np.isfinite(vb)
-    est = np.where(both, (va * db + vb * da) / np.where(both, da + db, 1.0), np.where(np.isfinite(va), va, vb))
-    estimated = behind & np.isfinite(est)
-    est = np.clip(est, lo, seen_d)
-    out = np.where(estimated & (est <= max_range), est, ranges)
-    return out, behind, estimated
+    range was estimated). Runs compiled (:func:`omnilab.vision_kernels.mount_pass`); the tests
+    compare it with this rule written in numpy."""
+    return mount_pass(np.asarray(ranges, dtype=np.float64), np.asarray(hit_index, dtype=np.int64), geom.lines.distance,
+                      geom.hidden_distance, np.asarray(geom.line_start, dtype=np.int64), float(max_range), int(k),
+                      float(tolerance))
 
 
 def _goal(colour: str, mask: NDArray[np.uint8], geom: VisionGeometry) -> GoalSighting:

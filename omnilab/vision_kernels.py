@@ -319,3 +319,59 @@ def edge_pass(px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[
             out[i] = pos
             refined[i] = True
     return out, refined
+
+
+@njit(cache=True)
+def mount_pass(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], distance: NDArray[np.float64],
+               hidden_distance: NDArray[np.float64], line_start: NDArray[np.int64], max_range: float, k: int,
+               tolerance: float) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """:func:`omnilab.vision.mount_estimates` (its docstring gives the rule), line by line: for each
+    hit just past a hidden stretch, the nearest directly seen hit within ``k`` lines on each side
+    (the lines wrap round) whose range lies in [lo (1 - tolerance), hi (1 + tolerance)], then the
+    interpolation by line index, clipped to [lo, hi]. Returns (ranges, behind, estimated)."""
+    n = ranges.shape[0]
+    behind = np.zeros(n, dtype=np.bool_)
+    direct = np.zeros(n, dtype=np.bool_)
+    lo = np.empty(n, dtype=np.float64)
+    seen = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        h = hit_index[i]
+        f = max(h, 0)
+        seen[i] = distance[i, f]
+        lo[i] = hidden_distance[i, f]
+        found = h >= 0 and np.isfinite(ranges[i])
+        behind[i] = found and h != line_start[i] and lo[i] < seen[i]
+        direct[i] = found and not behind[i] and h != line_start[i]
+    estimated = np.zeros(n, dtype=np.bool_)
+    out = ranges.copy()
+    for i in range(n):
+        if not behind[i]:
+            continue
+        lo_t, hi_t = lo[i] * (1.0 - tolerance), seen[i] * (1.0 + tolerance)
+        va = vb = np.nan
+        da = db = np.inf
+        for j in range(1, k + 1):  # counter-clockwise: the nearest acceptable direct line
+            q = (i + j) % n
+            r = ranges[q]
+            if direct[q] and np.isfinite(r) and r >= lo_t and r <= hi_t:
+                va, da = r, float(j)
+                break
+        for j in range(1, k + 1):  # clockwise
+            q = (i - j) % n
+            r = ranges[q]
+            if direct[q] and np.isfinite(r) and r >= lo_t and r <= hi_t:
+                vb, db = r, float(j)
+                break
+        if np.isfinite(va) and np.isfinite(vb):
+            est = (va * db + vb * da) / (da + db)
+        elif np.isfinite(va):
+            est = va
+        else:
+            est = vb
+        if not np.isfinite(est):
+            continue
+        estimated[i] = True
+        est = min(max(est, lo[i]), seen[i])
+        if est <= max_range:
+            out[i] = est
+    return out, behind, estimated

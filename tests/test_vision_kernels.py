@@ -251,3 +251,53 @@ def test_the_line_search_gives_the_literal_bfs_scans(frames) -> None:
             _same(fast, lit)
             np.testing.assert_array_equal(fast.kept_mask, lit.kept_mask)
             np.testing.assert_array_equal(with_bridges(lit.obstacle_roi, lit.geometry), fast.blob_mask)
+
+
+def mount_estimates_numpy(ranges, hit_index, distance, hidden_distance, line_start, max_range, k, tolerance):
+    """``omnilab.vision.mount_estimates``'s rule written with whole-array numpy steps (np.roll for
+    the neighbouring lines), the reference for the compiled ``mount_pass``."""
+    n = ranges.shape[0]
+    rows = np.arange(n)
+    first = np.maximum(hit_index, 0)
+    found = (hit_index >= 0) & np.isfinite(ranges)
+    seen_d = distance[rows, first]
+    lo = hidden_distance[rows, first]
+    behind = found & (hit_index != line_start) & (lo < seen_d)
+    direct = found & ~behind & (hit_index != line_start)
+    r_dir = np.where(direct, ranges, np.nan)
+    lo_t, hi_t = lo * (1.0 - tolerance), seen_d * (1.0 + tolerance)
+    sides = []
+    for sign in (1, -1):
+        val, dist = np.full(n, np.nan), np.full(n, np.inf)
+        for j in range(k, 0, -1):  # nearer lines overwrite farther ones
+            r = np.roll(r_dir, -sign * j)  # r[i] = r_dir[i + sign j]
+            ok = np.isfinite(r) & (r >= lo_t) & (r <= hi_t)
+            val, dist = np.where(ok, r, val), np.where(ok, j, dist)
+        sides.append((val, dist))
+    (va, da), (vb, db) = sides
+    both = np.isfinite(va) & np.isfinite(vb)
+    with np.errstate(invalid="ignore"):
+        est = np.where(both, (va * db + vb * da) / np.where(both, da + db, 1.0), np.where(np.isfinite(va), va, vb))
+    estimated = behind & np.isfinite(est)
+    est = np.clip(est, lo, seen_d)
+    return np.where(estimated & (est <= max_range), est, ranges), behind, estimated
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(3, 40), s=st.integers(2, 12), seed=st.integers(0, 2**31 - 1), k=st.integers(1, 4),
+       tolerance=st.sampled_from([0.0, 0.1, 0.3]), max_range=st.sampled_from([0.5, 1.0, np.inf]))
+def test_mount_pass_equals_the_numpy_rule(n, s, seed, k, tolerance, max_range) -> None:
+    """Random lines: pixel entry distances increasing along each line, a hidden stretch before some
+    pixels (``hidden_distance`` below the pixel's own distance), hits anywhere or none, some ranges
+    infinite; the compiled pass and the numpy rule agree bit for bit."""
+    rng = np.random.default_rng(seed)
+    distance = np.cumsum(rng.uniform(0.01, 0.2, (n, s)), axis=1)
+    hidden = np.where(rng.random((n, s)) < 0.4, distance - rng.uniform(0.0, 0.3, (n, s)), distance)
+    hit = rng.integers(-1, s, n).astype(np.int64)
+    start = rng.integers(0, 2, n).astype(np.int64)
+    ranges = np.where(hit >= 0, hidden[np.arange(n), np.maximum(hit, 0)], np.inf)
+    ranges = np.where(rng.random(n) < 0.1, np.inf, ranges)
+    want = mount_estimates_numpy(ranges, hit, distance, hidden, start, max_range, k, tolerance)
+    got = vk.mount_pass(ranges, hit, distance, hidden, start, max_range, k, tolerance)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
