@@ -311,7 +311,7 @@ def cmd_table2(args: argparse.Namespace) -> int:
     seeds = range(args.first_seed, args.first_seed + args.trials)
     t0 = time.perf_counter()
     table = table2(cfg, args.methods, seeds, args.out, **_batch_kwargs(args))
-    paths = write_table2(table, args.out)
+    paths = write_table2(table, args.out, source=args.config)
     if not table.interrupted:
         paths.update(table2_figures(table, args.out))
     print(table.to_markdown())
@@ -337,7 +337,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     tables = sweep(cfg, grid(listed), args.methods, seeds, args.out, **_batch_kwargs(args))
     for i, (label_, table) in enumerate(tables):
-        write_table2(table, args.out, stem=f"sweep_{i:02d}")
+        write_table2(table, args.out, stem=f"sweep_{i:02d}", source=args.config)
         rates = ", ".join(f"{r.method} {100 * r.success_rate:.1f} % [{100 * r.success_lo:.0f}, "
                           f"{100 * r.success_hi:.0f}] ({_fmt_time(r.time_mean)})" for r in table.rows)
         print(f"{label_}: {rates}")

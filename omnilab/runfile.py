@@ -294,11 +294,24 @@ def config_hash(cfg: RunConfig | Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
+PROVENANCE_KEYS = frozenset({"omnilab_version", "config_hash", "config_file", "config", "sweep"})
+
+
 def provenance(cfg: RunConfig, source: str | Path | None = None) -> dict[str, Any]:
     """What every output records beside its results: the configuration, its hash, the file it
-    came from and the software version."""
+    came from and the software version. :func:`load_run_config` reads such a document back as
+    the run it describes."""
     return {"omnilab_version": __version__, "config_hash": config_hash(cfg),
             "config_file": None if source is None else str(source), "config": cfg.to_dict()}
+
+
+def run_mapping(data: Mapping[str, Any]) -> tuple[dict[str, Any], str | None]:
+    """A run file's mapping as it is, or, for a :func:`provenance` document (a table's
+    ``<stem>_<perception>_config.yaml``), the configuration it holds; and the hash recorded
+    with it (None for a plain run file)."""
+    if isinstance(data.get("config"), Mapping) and "config_hash" in data and set(data) <= PROVENANCE_KEYS:
+        return dict(data["config"]), str(data["config_hash"])
+    return dict(data), None
 
 
 # -- overrides -----------------------------------------------------------------------------------
@@ -405,10 +418,11 @@ def load_run_config(path: str | Path | None = None, sets: Iterable[str | tuple[s
     """The run of file ``path`` (None: all defaults) with ``sets`` applied (``"k=v"`` strings or
     (key, value) pairs; a string with commas is a list, refused here: sweeps take lists)."""
     data: dict[str, Any] = upgrade_fields(base or {})
-    base_dir = None
+    base_dir = recorded_hash = None
     if path is not None:
         path = Path(path)
-        data = _deep_merge(data, upgrade_fields(load_mapping(path), str(path)))
+        loaded, recorded_hash = run_mapping(load_mapping(path))
+        data = _deep_merge(data, upgrade_fields(loaded, str(path)))
         base_dir = path.parent
     pairs: list[tuple[str, Any]] = []
     for s in sets:
@@ -421,11 +435,16 @@ def load_run_config(path: str | Path | None = None, sets: Iterable[str | tuple[s
             pairs.append((s[0], s[1]))
     data = apply_sets(data, pairs)
     try:
-        return RunConfig.from_dict(data, base_dir=base_dir)
+        cfg = RunConfig.from_dict(data, base_dir=base_dir)
     except ParamsError as exc:
         if path is not None and str(path) not in str(exc):
             raise ParamsError(f"{path}: {exc}") from None
         raise
+    if recorded_hash is not None and not pairs and base is None and config_hash(cfg) != recorded_hash:
+        warnings.warn(f"{path}: the configuration hashes to {config_hash(cfg)}, not to the recorded "
+                      f"config_hash {recorded_hash} (edited by hand, or written by another omnilab version)",
+                      stacklevel=2)
+    return cfg
 
 
 def grid(sets: Iterable[str]) -> list[tuple[str, list[tuple[str, Any]]]]:

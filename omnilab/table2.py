@@ -353,7 +353,8 @@ def write_trials_csv(rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
     return path
 
 
-def write_table2(table: Table2, out_dir: str | Path, stem: str = "table2") -> dict[str, Path]:
+def write_table2(table: Table2, out_dir: str | Path, stem: str = "table2",
+                 source: str | Path | None = None) -> dict[str, Path]:
     """CSV, markdown, per-trial CSV and the effective configuration (YAML, with the version and
     hash) into ``out_dir``."""
     import yaml
@@ -368,6 +369,6 @@ def write_table2(table: Table2, out_dir: str | Path, stem: str = "table2") -> di
     md.write_text(table2_markdown(table))
     paths["markdown"] = md
     cfg = out / f"{stem}_{table.perception}_config.yaml"
-    cfg.write_text(yaml.safe_dump(provenance(table.config), sort_keys=False))
+    cfg.write_text(yaml.safe_dump(provenance(table.config, source), sort_keys=False))
     paths["config"] = cfg
     return paths

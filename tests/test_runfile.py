@@ -95,3 +95,35 @@ def test_a_field_an_earlier_version_wrote_moves_to_its_new_key(tmp_path):
     path.write_text("vision:\n  max_black_fractoin: 0.7\n")  # a typo is still refused
     with pytest.raises(ParamsError, match="max_black_fractoin"):
         load_run_config(path)
+
+
+def test_what_a_table_wrote_loads_back_as_its_run(tmp_path):
+    """A table's <stem>_<perception>_config.yaml (the configuration, its hash, the file and the
+    version) is itself a run file: it loads to the configuration that made the table, and a
+    hand edit of it is loaded but named."""
+    import warnings
+
+    import yaml
+
+    from omnilab.table2 import table2, write_table2
+
+    run = tmp_path / "run.yaml"
+    run.write_text("method: spa\nspeed: 0.5\nlayout: {seed: 7}\nplanner: {idwa: {far_distance: 3.0}}\n")
+    cfg = load_run_config(run)
+    table = table2(cfg, ("straight",), seeds=[3], progress=False)
+    written = write_table2(table, tmp_path / "t2", source=run)["config"]
+    doc = yaml.safe_load(written.read_text())
+    assert doc["config_file"] == str(run) and doc["config_hash"] == config_hash(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = load_run_config(written)
+    assert again == cfg and config_hash(again) == config_hash(cfg)
+    doc["config"]["speed"] = 0.25
+    edited = tmp_path / "edited.yaml"
+    edited.write_text(yaml.safe_dump(doc))
+    with pytest.warns(UserWarning, match="not to the recorded config_hash"):
+        assert load_run_config(edited).speed == 0.25
+    doc["something"] = 1  # not a provenance document any more: its top-level keys are refused
+    edited.write_text(yaml.safe_dump(doc))
+    with pytest.raises(ParamsError, match="something"):
+        load_run_config(edited)
