@@ -9,6 +9,9 @@
   frame, writes DIR/<frame>_check.png (mask, scan lines, hits: :mod:`omnilab.camera_check`) and
   prints per frame how many lines are usable and how many blocked. Exit status 1 if a frame is
   unhealthy.
+- ``omnilab camera frames --out DIR [--preset realistic] [--n 12]``: setup frames of the
+  synthetic camera (PNG, lossless) and the bundled calibration ``DIR/cal.json`` to start from,
+  so that the two commands above can be tried without a robot.
 """
 
 from __future__ import annotations
@@ -44,6 +47,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--out-dir", type=Path, default=Path("camera_check"), metavar="DIR",
                    help="where the PNGs go (default %(default)s)")
     c.set_defaults(func=cmd_check)
+    f = sub.add_parser("frames", help="setup frames of the synthetic camera, to try setup and check on",
+                       description="Render N setup frames of the synthetic camera (a drive to different places "
+                                   "and headings) into DIR as PNG, with the bundled calibration as DIR/cal.json: "
+                                   "`omnilab camera setup DIR/frame_*.png --calibration DIR/cal.json --out new.json`.")
+    f.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the frames (made if missing)")
+    f.add_argument("--preset", choices=("clean", "realistic"), default="realistic",
+                   help="camera preset (default %(default)s: body, mount, overflowing rim, lighting)")
+    f.add_argument("--n", type=int, default=12, help="number of frames (default %(default)s)")
+    f.add_argument("--seed", type=int, default=0, help="seed of the drive and the rendering (default %(default)s)")
+    f.set_defaults(func=cmd_frames)
 
 
 def read_frames(paths: list[Path]) -> list[np.ndarray]:
@@ -109,3 +122,21 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(f"{path}: {counts.line()} -> {out}")
         bad += not counts.ok
     return 1 if bad else 0
+
+
+def cmd_frames(args: argparse.Namespace) -> int:
+    from omnilab.calibration import load_calibration
+    from omnilab.sim.camera_presets import preset, setup_frames
+
+    if args.n < 1:
+        raise SystemExit(f"omnilab camera frames: --n must be at least 1, got {args.n}")
+    if args.seed < 0:
+        raise SystemExit(f"omnilab camera frames: --seed must be >= 0, got {args.seed}")
+    true_cal, options = preset(args.preset, seed=args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for i, img in enumerate(setup_frames(true_cal, options, args.n, seed=args.seed)):
+        cv2.imwrite(str(args.out / f"frame_{i:02d}.png"), img)
+    cal_path = load_calibration().save(args.out / "cal.json")
+    print(f"wrote {args.n} {args.preset} frames {args.out}/frame_00.png ... and {cal_path} (the bundled calibration: "
+          "the centre and radii that `omnilab camera setup` corrects)")
+    return 0

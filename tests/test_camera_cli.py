@@ -52,3 +52,26 @@ def test_check_refuses_a_wrong_size_frame_and_a_missing_file(tmp_path, capsys) -
         main(["camera", "check", str(cal_path), str(tmp_path / "nope.png")])
     with pytest.raises(SystemExit, match="at least 3 frames"):
         main(["camera", "setup", str(small), "--calibration", str(cal_path), "--out", str(tmp_path / "n.json")])
+
+
+def test_frames_writes_what_setup_needs_and_setup_recovers_the_true_camera(tmp_path, capsys) -> None:
+    """`omnilab camera frames` (the README's way to try setup without a robot): the PNGs are the
+    realistic camera's own frames, pixel for pixel (lossless), and `setup` on them finds the
+    true camera's centre and body (IoU against the renderer's own labels)."""
+    out = tmp_path / "frames"
+    assert main(["camera", "frames", "--out", str(out), "--n", "10", "--seed", "3"]) == 0
+    assert "wrote 10 realistic frames" in capsys.readouterr().out
+    paths = sorted(out.glob("frame_*.png"))
+    assert len(paths) == 10
+    truth = realistic_calibration()
+    first = setup_frames(truth, realistic_options(seed=3), n_frames=1, seed=3)[0]
+    np.testing.assert_array_equal(cv2.imread(str(paths[0])), first)
+    new_path = tmp_path / "new.json"
+    assert main(["camera", "setup", *map(str, paths), "--calibration", str(out / "cal.json"),
+                 "--out", str(new_path)]) == 0
+    new = Calibration.load(new_path)
+    assert abs(new.cx - truth.cx) < 1.0 and abs(new.cy - truth.cy) < 1.0
+    robot = OmniCamera(truth, generate_layout(10_000), realistic_options(seed=3)).robot_mask()
+    assert iou(new.self_mask.array(), robot) >= 0.93
+    with pytest.raises(SystemExit, match="--n must be at least 1"):
+        main(["camera", "frames", "--out", str(out), "--n", "0"])

@@ -70,8 +70,8 @@ class DecisionDiff:
         else:
             f = self.first
             lines.append(f"first_difference: tick {f.tick} (frame {f.frame}; {', '.join(f.fields)})")
-            lines.append(f"first_command_{a}: " + " ".join(f"{v:+.4f}" for v in f.command_a) + " m/s m/s rad/s")
-            lines.append(f"first_command_{b}: " + " ".join(f"{v:+.4f}" for v in f.command_b) + " m/s m/s rad/s")
+            for name, (vx, vy, omega) in ((a, f.command_a), (b, f.command_b)):
+                lines.append(f"first_command_{name}: vx {vx:+.4f} m/s, vy {vy:+.4f} m/s, omega {omega:+.4f} rad/s")
             h, t = self.max_heading_change
             lines.append(f"max_heading_change: {math.degrees(h):.2f} deg (tick {t})")
         return "\n".join(lines)
