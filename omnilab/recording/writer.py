@@ -123,7 +123,7 @@ class Recorder(Hook):
             raise RecorderError(f"{self.path}: this recorder was already started")
         if self.path.exists() and not self.overwrite:
             raise RecorderError(f"{self.path} exists: refusing to overwrite a recording "
-                                "(choose another file or pass overwrite=True)")
+                                "(choose another file, or allow it: overwrite=True, `omnilab import --overwrite`)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 (closed in end())
