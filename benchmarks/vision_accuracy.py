@@ -1,6 +1,6 @@
 """Accuracy of the vision stage against the synthetic camera's ray-cast truth.
 
-Many random layouts (``generate_layout`` with seeds 0..N-1) and random poses inside the corridor
+Many random layouts (``generate_layout`` with seeds 0..N-1, or F..F+N-1 with ``--first-layout F``) and random poses inside the corridor
 (any heading; the robot's footprint clear of every box). For every scan line with an obstacle in
 view (true range finite, within max_range) and seen by vision, the range error; per distance band
 the mean absolute error and the 95th percentile. Lines that report an obstacle where the truth
@@ -24,9 +24,11 @@ part (the body or the mount in the renderer's labels) is counted as "on the robo
 (names in ``REALISTIC_ITEMS``; the vision stage and its self-mask unchanged): the diagnosis in
 docs/field-and-camera.md ("Range accuracy of the realistic camera") is made of such runs.
 
-Run: .venv/bin/python benchmarks/vision_accuracy.py  [--layouts N] [--poses K] [--min-hit-run 2]
+Run: .venv/bin/python benchmarks/vision_accuracy.py  [--layouts N] [--poses K] [--first-layout N] [--min-hit-run 2]
      [--method adaptive_grey] [--presets clean,degraded,realistic] [--exposure floor]
-     [--realistic-off ITEM,...] [--edge-level 0.5] [--mask-margin 2] [--fringe-check off]
+     [--realistic-off ITEM,...] [--edge-level 0.4] [--edge-window 3] [--mask-margin 2] [--fringe-check off]
+
+Choose settings on other layouts than the headline's (``--first-layout 300``), not on 0..N-1.
 """
 
 from __future__ import annotations
@@ -100,7 +102,8 @@ def near_edge(layout, pose: Pose2, angles: np.ndarray, max_range: float, tol: fl
     return out
 
 
-def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int, n_poses: int, seed: int = 0) -> dict:
+def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int, n_poses: int, seed: int = 0,
+             first_layout: int = 0) -> dict:
     cal = load_calibration()
     true_cal = cal
     if options == "realistic":
@@ -118,7 +121,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
     false_all = false_clean = false_open = miss_all = miss_clean = lines = 0
     false_robot = unusable = unhealthy = 0
     b_err = []
-    for k in range(n_layouts):
+    for k in range(first_layout, first_layout + n_layouts):
         layout = generate_layout(k)
         if options == "realistic":
             opts = dataclasses.replace(realistic_options(seed=1000 + k), **REALISTIC_OFF)
@@ -250,6 +253,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--layouts", type=int, default=60)
     ap.add_argument("--poses", type=int, default=4)
+    ap.add_argument("--first-layout", type=int, default=0,
+                    help="layouts N..N+L-1 (default 0: the headline frames; choose settings on others, e.g. 300)")
     ap.add_argument("--min-hit-run", type=int, default=1, help="VisionParams.min_hit_run (1: first pixel)")
     ap.add_argument("--method", default="hsv", choices=("hsv", "adaptive_grey"), help="obstacle_method")
     ap.add_argument("--exposure", default="fixed", choices=("fixed", "floor", "radial"), help="VisionParams.exposure")
@@ -262,7 +267,9 @@ def main() -> None:
     ap.add_argument("--realistic-off", default="", help=f"comma-separated items of the realistic camera to switch off: "
                     f"{', '.join(REALISTIC_ITEMS)}")
     ap.add_argument("--edge-level", type=float, default=None,
-                    help="VisionParams.edge_level, 0 = off (default: off, the realistic preset's own 0.5)")
+                    help="VisionParams.edge_level, 0 = off (default: off, the realistic preset's own 0.4)")
+    ap.add_argument("--edge-window", type=int, default=None,
+                    help="VisionParams.edge_window_px (default: 3, the realistic preset's own)")
     ap.add_argument("--fringe-check", choices=("on", "off"), default=None,
                     help="VisionParams.fringe_check (default: off, the realistic preset's own on)")
     ap.add_argument("--realistic-fixed", action="store_true",
@@ -278,7 +285,8 @@ def main() -> None:
     params = VisionParams(min_hit_run=args.min_hit_run, obstacle_method=args.method, exposure=args.exposure,
                           v_max=args.v_max, floor_reference=args.floor_reference)
     fringe = None if args.fringe_check is None else args.fringe_check == "on"
-    for name, value in (("edge_level", args.edge_level), ("mask_margin_px", args.mask_margin), ("fringe_check", fringe)):
+    for name, value in (("edge_level", args.edge_level), ("mask_margin_px", args.mask_margin), ("fringe_check", fringe),
+                        ("edge_window_px", args.edge_window)):
         if value is not None:
             OVERRIDES[name] = value
     params = params.replace(**OVERRIDES)
@@ -292,7 +300,7 @@ def main() -> None:
     presets = [p.strip() for p in args.presets.split(",") if p.strip()]
     for name in presets:
         opts = {"clean": RenderOptions(), "degraded": DEGRADED, "realistic": "realistic"}[name]
-        heads += table(name, evaluate(opts, params, args.layouts, args.poses))
+        heads += table(name, evaluate(opts, params, args.layouts, args.poses, first_layout=args.first_layout))
     if "clean" in presets and "realistic" in presets:
         c = {n: v for n, v, _ in heads}
         for lo, hi in ((0.0, 1.0), (1.0, 2.0), (2.0, 2.5), (2.0, 3.0)):

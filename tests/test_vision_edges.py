@@ -56,6 +56,19 @@ def test_a_sharp_step_at_half_gives_back_the_entry(floor: int, black: int, h: in
     assert ok[0] and r[0] == pytest.approx(d[0, h], rel=1e-9, abs=1e-12)
 
 
+@given(st.integers(60, 255), st.integers(0, 200), st.integers(6, 20), st.floats(0.002, 0.05),
+       st.floats(0.1, 2.0), st.floats(0.1, 0.9))
+def test_a_sharp_step_lands_half_minus_the_level_of_a_pixel_past_the_entry(
+        floor: int, black: int, h: int, step: float, start: float, level: float) -> None:
+    # pixels of equal width w: the crossing lies between the centres of the last floor pixel
+    # (entry - w / 2) and the first box pixel (entry + w / 2), at (F - L) / (F - B) = 1 - level of
+    # the way: entry + (0.5 - level) w (level 0.4, the realistic preset's: a tenth of a pixel far).
+    black = min(black, floor - 10)
+    v, d, free = _line([floor] * h + [black] * 5, step, start)
+    r, ok = refine(v, d, free, np.array([h]), np.array([d[0, h]]), level)
+    assert ok[0] and r[0] == pytest.approx(d[0, h] + (0.5 - level) * step, rel=1e-9, abs=1e-12)
+
+
 def test_lines_it_leaves_alone() -> None:
     v, d, free = _line([150] * 8 + [120, 80] + [30] * 6)
     h, r0 = np.array([10]), np.array([0.10])
@@ -79,8 +92,9 @@ def _pixel_size_at(d: float) -> float:
     return float(CAL.floor_distance(r + 0.5) - CAL.floor_distance(r - 0.5))
 
 
+@pytest.mark.parametrize("level", [0.5, 0.4])
 @pytest.mark.parametrize("dist", [0.5, 0.7, 0.9])
-def test_a_blurred_glossy_box_is_ranged_within_half_a_pixel(dist: float) -> None:
+def test_a_blurred_glossy_box_is_ranged_within_half_a_pixel(dist: float, level: float) -> None:
     # One box, its near face square to the robot's x axis at `dist` m: a line at azimuth a that
     # meets the face has the range dist / cos(a) (closed form). One pixel of lens blur and a
     # glossy face (its lit shade brighter, nearer the black level) move where a fixed level is
@@ -92,9 +106,11 @@ def test_a_blurred_glossy_box_is_ranged_within_half_a_pixel(dist: float) -> None
     truth = dist / np.cos(a[face])
     px = _pixel_size_at(dist)
     plain = np.abs(Vision(CAL).process(frame.image).scan.ranges[face] - truth)
-    sharp = np.abs(Vision(CAL, VisionParams(edge_level=0.5)).process(frame.image).scan.ranges[face] - truth)
+    sharp = np.abs(Vision(CAL, VisionParams(edge_level=level)).process(frame.image).scan.ranges[face] - truth)
     assert sharp.mean() < 0.5 * px and sharp.max() < px, (sharp, px)
-    assert sharp.mean() < 0.5 * plain.mean(), (sharp.mean(), plain.mean())
+    # halfway is where a symmetric blur puts the edge: there the error at least halves; 0.4 (the
+    # realistic preset's, against its shadows) lies a little past it on this shadowless box
+    assert sharp.mean() < (0.5 if level == 0.5 else 0.75) * plain.mean(), (sharp.mean(), plain.mean())
 
 
 def test_off_by_default_and_validated() -> None:
@@ -108,7 +124,7 @@ def test_the_realistic_preset_sets_it_and_a_base_keeps_its_own() -> None:
     from omnilab.sim.camera_presets import realistic_vision_params
 
     p = realistic_vision_params()
-    assert (p.edge_level, p.mask_margin_px, p.fringe_check) == (0.5, 1, True)
+    assert (p.edge_level, p.mask_margin_px, p.fringe_check) == (0.4, 1, True)
     q = realistic_vision_params(VisionParams(edge_level=0.3, mask_margin_px=3))
     assert (q.edge_level, q.mask_margin_px) == (0.3, 3)
 

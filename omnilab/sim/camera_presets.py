@@ -108,18 +108,20 @@ def realistic_vision_params(base=None):
     ``blind_memory`` keeps it, 0 takes the preset's).
 
     Near edges (docs/field-and-camera.md, "Range accuracy of the realistic camera"): sub-pixel
-    edges halfway between the local black level and the local floor level along each line
-    (``edge_level`` 0.5, :func:`omnilab.vision.refine_edges`: lens and motion blur, JPEG and lit
-    box faces move where a fixed black level is crossed), the self-mask grown by 1 px instead of 2
+    edges 0.4 of the way from the local black level up to the local floor level along each line
+    (``edge_level`` 0.4, :func:`omnilab.vision.refine_edges`: lens and motion blur, JPEG and lit
+    box faces move where a fixed black level is crossed; 0.4 rather than halfway because this
+    camera's soft shadows darken the floor just before a box, which pulls a halfway crossing
+    short: on layouts 300-359 its mean signed error is about 0 below 1 m, -0.4 cm at 1-2 m), the self-mask grown by 1 px instead of 2
     (``mask_margin_px``: this camera's blur is half a pixel, and the wider margin hides box edges
     just past the struts), and with it the mount's fringe checked (``fringe_check``,
     :func:`omnilab.vision.drop_mount_fringe`: the blurred pixels beside a strut, no longer masked,
-    are not taken for a box). Chosen on layouts 100-119, not the benchmark's own. A ``base`` with
+    are not taken for a box). Chosen on layouts 100-119 and 300-359, not the benchmark's own. A ``base`` with
     its own ``edge_level`` (above 0) or ``mask_margin_px`` (other than the default 2) keeps it."""
     from omnilab.vision import VisionParams
 
     p = base or VisionParams()
     margin = 1 if p.mask_margin_px == VisionParams().mask_margin_px else p.mask_margin_px
     return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True,
-                     blind_memory=p.blind_memory or 1.5, edge_level=p.edge_level or 0.5, mask_margin_px=margin,
+                     blind_memory=p.blind_memory or 1.5, edge_level=p.edge_level or 0.4, mask_margin_px=margin,
                      fringe_check=True)
