@@ -124,12 +124,6 @@ def _add_batch_options(p: argparse.ArgumentParser, trials: int) -> None:
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def viewer_hint(path: Path) -> str:
-    """How to open a recording with the viewer that is installed beside this Python."""
-    rerun = Path(sys.executable).with_name("rerun")
-    return f"{rerun if rerun.exists() else 'rerun'} {path}"
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="omnilab",
@@ -234,7 +228,7 @@ def cmd_challenge(args: argparse.Namespace) -> int:
     if rec is not None:
         logger.log_result(result)
         viz.close(rec)
-        print(f"rerun recording: {args.rrd} (open with: {viewer_hint(args.rrd)})")
+        print(f"rerun recording: {args.rrd} (open with: {viz.viewer_hint(args.rrd)})")
     if args.png is not None:
         from omnilab.viz.challenge import plot_trajectories
 
@@ -292,7 +286,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     viz.close(rec)
     png = plot_trajectories([result], out / "demo_trajectory.png",
                             title=f"demo: {result.method}, camera perception, seed {result.seed}: {result.outcome}")
-    print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: {viewer_hint(rrd)})")
+    print(f"rerun recording: {rrd} ({rrd.stat().st_size / 1e6:.1f} MB; open with: {viz.viewer_hint(rrd)})")
     print(f"trajectory: {png}")
     print(f"demo_wall_time: {time.perf_counter() - t0:.1f} s")
     return 0

@@ -139,7 +139,7 @@ def _open_loop(rec: Any, args: argparse.Namespace, cal: Any) -> int:
         d = diff if diff is not None else DecisionDiff(len(res.decisions), (), ticks=tuple(sorted(res.decisions)))
         scans = {t: r.scan for t, r in res.results.items() if r is not None}
         write_diff_rrd(args.rrd, rec, a, res.decisions, d, scans)
-        from omnilab.cli import viewer_hint
+        from omnilab.viz import viewer_hint
 
         print(f"rerun recording: {args.rrd} (open with: {viewer_hint(args.rrd)})")
     return 0

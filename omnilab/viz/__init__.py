@@ -73,6 +73,12 @@ def _in_kernel() -> bool:
     return shell is not None and shell.__class__.__name__ == "ZMQInteractiveShell"
 
 
+def viewer_hint(path: str | Path) -> str:
+    """How to open a recording with the viewer that is installed beside this Python."""
+    rerun = Path(sys.executable).with_name("rerun")
+    return f"{rerun if rerun.exists() else 'rerun'} {path}"
+
+
 def notebook_recording(name: str, out_dir: str | Path = "out", blueprint: rrb.Blueprint | None = None,
                        height: int = 680, width: int = 1040) -> rr.RecordingStream:
     """The recording a notebook logs to.
