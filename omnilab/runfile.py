@@ -294,7 +294,7 @@ def config_hash(cfg: RunConfig | Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-PROVENANCE_KEYS = frozenset({"omnilab_version", "config_hash", "config_file", "config", "sweep"})
+PROVENANCE_KEYS = frozenset({"omnilab_version", "config_hash", "config_file", "config"})  # provenance()'s keys
 
 
 def provenance(cfg: RunConfig, source: str | Path | None = None) -> dict[str, Any]:
@@ -440,10 +440,9 @@ def load_run_config(path: str | Path | None = None, sets: Iterable[str | tuple[s
         if path is not None and str(path) not in str(exc):
             raise ParamsError(f"{path}: {exc}") from None
         raise
-    if recorded_hash is not None and not pairs and base is None and config_hash(cfg) != recorded_hash:
-        warnings.warn(f"{path}: the configuration hashes to {config_hash(cfg)}, not to the recorded "
-                      f"config_hash {recorded_hash} (edited by hand, or written by another omnilab version)",
-                      stacklevel=2)
+    if recorded_hash is not None and not pairs and base is None and (h := config_hash(cfg)) != recorded_hash:
+        warnings.warn(f"{path}: the configuration hashes to {h}, not to the recorded config_hash "
+                      f"{recorded_hash} (edited by hand, or written by another omnilab version)", stacklevel=2)
     return cfg
 
 

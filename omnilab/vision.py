@@ -32,7 +32,7 @@ is where the true floor edge lies on average (a pixel shows obstacle when its ce
 The distances are computed once per (calibration, line count) from the mirror model; per frame,
 each line's precomputed pixel indices are walked to its first hit.
 
-Sub-pixel edges (``edge_level`` > 0, off by default; 0.5 for the realistic camera preset). A
+Sub-pixel edges (``edge_level`` > 0, off by default; 0.4 for the realistic camera preset). A
 fixed black level is met where a blurred edge has fallen most of the way from the floor to the
 box, and where exactly depends on the local brightness (a lit box face near the black level, a
 dim corner) and on the blur (lens, motion, JPEG). :func:`refine_edges` moves each directly seen
