@@ -4,7 +4,11 @@ Many random layouts (``generate_layout`` with seeds 0..N-1, or F..F+N-1 with ``-
 (any heading; the robot's footprint clear of every box). For every scan line with an obstacle in
 view (true range finite, within max_range) and seen by vision, the range error; per distance band
 the mean absolute error and the 95th percentile. Lines that report an obstacle where the truth
-has none are false obstacles; the reverse are misses.
+has none are false obstacles; the reverse are misses. The truth is taken from where the image
+shows the world from (``Frame.seen_pose``): a motion-blurred frame's exposure ends at the frame's
+time, so its content is centred half the exposure earlier; ``--truth end`` takes it from the
+frame's own pose instead (the figures before that was noticed; docs/field-and-camera.md, "Third
+round").
 
 "Grazing" lines: the true range changes within half a pixel's width to either side of the line
 (the line passes a box corner within half a pixel, at the nearer of the true and the measured
@@ -17,8 +21,10 @@ vignetting, tint, auto exposure, motion blur, glossy boxes, shadows, clutter, JP
 stage is given what ``omnilab camera setup`` makes from 12 setup frames (rim, centre and
 self-mask, found, not copied from the renderer), with ``stop_at_boundary`` on (the clutter
 beyond the carpet lies past the red lines). Lines the self-mask leaves unusable are counted
-apart (they report nothing by design); a false obstacle whose hit pixel lies on a robot-fixed
-part (the body or the mount in the renderer's labels) is counted as "on the robot".
+apart (they report nothing by design); a false obstacle whose hit pixel lies on or within 2 px
+of a robot-fixed part (the body or the mount in the renderer's labels) is counted as "on the
+robot", and apart again when no obstacle lies within 1 deg of its line ("on open floor": no box
+edge can have made it).
 
 ``--realistic-off shadow,specular`` renders the realistic camera with those items switched off
 (names in ``REALISTIC_ITEMS``; the vision stage and its self-mask unchanged): the diagnosis in
@@ -27,6 +33,7 @@ docs/field-and-camera.md ("Range accuracy of the realistic camera") is made of s
 Run: .venv/bin/python benchmarks/vision_accuracy.py  [--layouts N] [--poses K] [--first-layout N] [--min-hit-run 2]
      [--method adaptive_grey] [--presets clean,degraded,realistic] [--exposure floor]
      [--realistic-off ITEM,...] [--edge-level 0.4] [--edge-window 3] [--mask-margin 2] [--fringe-check off]
+     [--truth end]
 
 Choose settings on other layouts than the headline's (``--first-layout 300``), not on 0..N-1.
 """
@@ -63,6 +70,7 @@ REALISTIC_ITEMS = {  # --realistic-off: the RenderOptions fields that switch eac
     "carpet": dict(carpet_texture=0.0), "surroundings": dict(surroundings=False), "jpeg": dict(jpeg_quality=0),
 }
 REALISTIC_OFF: dict = {}  # set by --realistic-off
+TRUTH_AT = "exposure"  # --truth: the world at the middle of the exposure (what the image shows), or at its end
 OVERRIDES: dict = {}  # --edge-level / --mask-margin when given: applied after the realistic preset's own choice
 
 
@@ -119,7 +127,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
     geom = vision.geometry
     lines_ = geom.lines
     false_all = false_clean = false_open = miss_all = miss_clean = lines = 0
-    false_robot = unusable = unhealthy = 0
+    false_robot = false_robot_open = unusable = unhealthy = 0
     b_err = []
     for k in range(first_layout, first_layout + n_layouts):
         layout = generate_layout(k)
@@ -144,16 +152,22 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             scan = res.scan
             usable = scan.usable
             unusable += int((~usable).sum())
-            t, m = np.where(usable, frame.true_ranges, np.inf), scan.ranges  # unusable: nothing, by design
+            at = frame.seen_pose if TRUTH_AT == "exposure" else pose  # where the truth is taken from
+            true_r, true_b = (frame.true_ranges, frame.true_boundary) if at is pose else \
+                exact_ranges(layout, at, frame.angles, cam.max_range)
+            t, m = np.where(usable, true_r, np.inf), scan.ranges  # unusable: nothing, by design
+            g = grazing(layout, at, frame.angles, t, m, true_cal, params.max_range)
+            seen, real = np.isfinite(m), np.isfinite(t)
+            box_near = near_edge(layout, at, frame.angles, params.max_range)
             if robot_px is not None:
-                px = scan.hit_px[np.isfinite(m) & ~np.isfinite(t)]
+                false = np.flatnonzero(seen & ~real)
+                px = scan.hit_px[false]
                 if len(px):
                     u = np.clip(np.rint(px[:, 0]).astype(int), 0, true_cal.image_width - 1)
                     v = np.clip(np.rint(px[:, 1]).astype(int), 0, true_cal.image_height - 1)
-                    near = cv2.dilate(robot_px.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-                    false_robot += int(near[v, u].sum())
-            g = grazing(layout, pose, frame.angles, t, m, true_cal, params.max_range)
-            seen, real = np.isfinite(m), np.isfinite(t)
+                    on = cv2.dilate(robot_px.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)[v, u]
+                    false_robot += int(on.sum())
+                    false_robot_open += int((on & ~box_near[false]).sum())
             both = seen & real
             err.append(m[both] - t[both])
             # lines whose way to the hit crosses the mount (a hit just past it is reported where
@@ -171,17 +185,17 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             graze_hit.append(g[both])
             false_all += int((seen & ~real).sum())
             false_clean += int((seen & ~real & ~g).sum())
-            false_open += int((seen & ~real & ~near_edge(layout, pose, frame.angles, params.max_range)).sum())
+            false_open += int((seen & ~real & ~box_near).sum())
             miss_all += int((~seen & real).sum())
             miss_clean += int((~seen & real & ~g).sum())
             lines += int(usable.sum())
-            bb = np.isfinite(scan.boundary) & np.isfinite(frame.true_boundary)
-            b_err.append(scan.boundary[bb] - frame.true_boundary[bb])
+            bb = np.isfinite(scan.boundary) & np.isfinite(true_b)
+            b_err.append(scan.boundary[bb] - true_b[bb])
     e, t, g = np.concatenate(err), np.concatenate(true), np.concatenate(graze_hit)
     return dict(e=e, t=t, g=g, crossed=np.concatenate(crossed), past=np.concatenate(past),
                 estimated=np.concatenate(estimated), edge=np.concatenate(edge), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
                 miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err),
-                false_robot=false_robot, unusable=unusable, unhealthy=unhealthy)
+                false_robot=false_robot, false_robot_open=false_robot_open, unusable=unusable, unhealthy=unhealthy)
 
 
 def table(name: str, r: dict) -> list[tuple[str, float, str]]:
@@ -207,7 +221,8 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
     print(f"false obstacle lines: {r['false_all']} ({r['false_clean']} not grazing a box corner; "
           f"{r['false_open']} farther than 1 deg from every obstacle, i.e. on open floor); "
           f"missed lines: {r['miss_all']} ({r['miss_clean']} not grazing); "
-          f"false obstacles on the robot's body or mount: {r['false_robot']}")
+          f"false obstacles on the robot's body or mount: {r['false_robot']} ({r['false_robot_open']} on open floor, "
+          "the rest within 1 deg of a box's edge)")
     cr, pa, es = r["crossed"], r["past"], r["estimated"]
     if cr.any():
         print(f"lines whose way to the hit crosses the mount: {int(cr.sum())} of {cr.size}, of which {int(pa.sum())} "
@@ -243,6 +258,7 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
             (f"missed_obstacle_lines{sfx}", r["miss_all"], "lines"),
             (f"missed_obstacle_lines_not_grazing{sfx}", r["miss_clean"], "lines"),
             (f"false_obstacle_lines_on_robot{sfx}", r["false_robot"], "lines"),
+            (f"false_obstacle_lines_on_robot_open_floor{sfx}", r["false_robot_open"], "lines"),
             (f"unusable_lines{sfx}", r["unusable"], "lines"),
             (f"unhealthy_frames{sfx}", r["unhealthy"], "frames"),
             (f"boundary_err_mean_cm{sfx}", b.mean(), "cm")]
@@ -272,11 +288,15 @@ def main() -> None:
                     help="VisionParams.edge_window_px (default: 3, the realistic preset's own)")
     ap.add_argument("--fringe-check", choices=("on", "off"), default=None,
                     help="VisionParams.fringe_check (default: off, the realistic preset's own on)")
+    ap.add_argument("--truth", choices=("exposure", "end"), default="exposure",
+                    help="the true ranges from the pose at the middle of the exposure (default: what a motion-blurred "
+                         "frame shows) or at its end (the frame's time)")
     ap.add_argument("--realistic-fixed", action="store_true",
                     help="realistic preset with the fixed black level instead of its floor exposure")
     args = ap.parse_args()
-    global FIXED_REALISTIC
+    global FIXED_REALISTIC, TRUTH_AT
     FIXED_REALISTIC = args.realistic_fixed
+    TRUTH_AT = args.truth
     for item in filter(None, (x.strip() for x in args.realistic_off.split(","))):
         if item not in REALISTIC_ITEMS:
             ap.error(f"unknown --realistic-off item {item!r}: use {', '.join(REALISTIC_ITEMS)}")

@@ -10,8 +10,9 @@ from omnilab.calibration import load_calibration
 from omnilab.geometry import Pose2
 from omnilab.params import ParamsError
 from omnilab.sim.camera_presets import preset, realistic_calibration, realistic_options
-from omnilab.sim.field import generate_layout
+from omnilab.sim.field import Layout, exact_ranges, generate_layout
 from omnilab.sim.render import Label, OmniCamera, RenderOptions
+from omnilab.vision import Vision, VisionParams
 
 LAYOUT = generate_layout(2)
 POSE = Pose2(-1.6, 0.1, 0.4)
@@ -90,3 +91,28 @@ def test_shadows_darken_the_floor_next_to_boxes_and_walls_and_clutter_show() -> 
         Pose2(0.0, 1.2, 1.57)).labels == Label.CLUTTER).sum() > 0
     clean = OmniCamera(load_calibration(), LAYOUT, RenderOptions()).render(POSE)
     assert (clean.labels == Label.CLUTTER).sum() == 0 and (clean.labels == Label.MOUNT).sum() == 0
+
+
+def test_a_motion_blurred_frame_shows_the_world_from_the_middle_of_its_exposure() -> None:
+    """The exposure ends at the frame's time; its content is centred half the exposure earlier.
+    Worked by hand: from (0, 0.1, 0.2) to (0.02, 0.11, 0.17) in 1/15 s is 0.3, 0.15 m/s in the
+    world and -0.45 rad/s; 0.01 s earlier (a 0.02 s exposure) is (0.017, 0.1085, 0.1745)."""
+    cam = OmniCamera(realistic_calibration(), LAYOUT, realistic_options(seed=1))
+    assert cam.render(Pose2(0.0, 0.1, 0.2), time=0.0).exposure_pose is None  # no motion yet: sharp
+    f = cam.render(Pose2(0.02, 0.11, 0.17), time=1 / 15)
+    np.testing.assert_allclose([f.seen_pose.x, f.seen_pose.y, f.seen_pose.theta], [0.017, 0.1085, 0.1745], atol=1e-12)
+    assert f.pose == Pose2(0.02, 0.11, 0.17)
+    # what the vision stage measures on a blurred frame is the world from that pose: driving at
+    # 1 m/s for a 0.04 s exposure straight at a box face 0.575 m ahead (the pose 2 cm back at mid-exposure)
+    lay = Layout(np.array([[0.8, 0.0]]), np.array([0.0]))
+    cal = load_calibration()
+    blurred = OmniCamera(cal, lay, RenderOptions(motion_blur=0.04, motion_samples=16, seed=0)).render(
+        Pose2(), velocity_robot=np.array([1.0, 0.0, 0.0]))
+    assert blurred.seen_pose == Pose2(-0.02, 0.0, 0.0)
+    ranges = Vision(cal, VisionParams(edge_level=0.5)).process(blurred.image).scan.ranges
+    ahead = np.abs(blurred.angles) < np.deg2rad(12)
+    seen = exact_ranges(lay, blurred.seen_pose, blurred.angles, 4.0)[0]
+    cos = np.cos(blurred.angles[ahead])  # the face is 2 cm farther along x
+    np.testing.assert_allclose(seen[ahead] * cos, blurred.true_ranges[ahead] * cos + 0.02, atol=1e-9)
+    assert abs(np.mean(ranges[ahead] - seen[ahead])) < 0.006  # within a pixel's width (0.9 cm here)
+    assert np.mean(ranges[ahead] - blurred.true_ranges[ahead]) > 0.01  # the end pose's truth is 2 cm off

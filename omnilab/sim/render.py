@@ -44,8 +44,10 @@ floor, looked up with the floor's own map), dark clutter on the floor beyond the
 sides (``CLUTTER``), textured walls above the horizon (panels and a dark skirting band by world
 azimuth). On the lens: vignetting, a colour tint, an exposure that follows the scene's mean
 brightness, motion blur from the robot's own motion (the world rendered at ``motion_samples``
-poses along the exposure and averaged; the robot's own parts stay sharp; the velocity is the
-one given to :meth:`OmniCamera.render`, else the difference of the last two rendered poses),
+poses along the exposure, which ends at the frame's time, and averaged; the robot's own parts
+stay sharp; the velocity is the one given to :meth:`OmniCamera.render`, else the difference of
+the last two rendered poses; ``Frame.exposure_pose`` is the pose at the exposure's middle, where
+the image's content is centred),
 specular highlights on the black boxes' lit faces and tops, and JPEG compression last.
 """
 
@@ -169,7 +171,15 @@ class Frame:
     true_ranges: NDArray[np.float64]  # (N,) m, floor distance to the nearest obstacle; inf = none
     true_boundary: NDArray[np.float64]  # (N,) m, distance to the nearest red boundary line
     angles: NDArray[np.float64]  # (N,) rad, robot frame, = scan.line_angles(N)
-    time: float = 0.0  # s
+    time: float = 0.0  # s, the end of the exposure
+    exposure_pose: Pose2 | None = None  # world pose at the middle of a motion-blurred exposure, where the image's content is centred; None: sharp (= pose)
+
+    @property
+    def seen_pose(self) -> Pose2:
+        """The pose the image shows the world from: a motion-blurred frame averages the world over
+        its exposure, which ends at ``time``, so its content is centred half the exposure earlier
+        (``exposure_pose``); a sharp frame's is ``pose``. ``true_ranges`` are from ``pose``."""
+        return self.pose if self.exposure_pose is None else self.exposure_pose
 
 
 # -- static per-calibration geometry -----------------------------------------------------------
@@ -865,32 +875,41 @@ class OmniCamera:
         m/s, omega rad/s) drives the motion blur (default: from the last two rendered poses)."""
         self.check_pose(pose)
         rng = self._rng if rng is None else rng
+        mid = None
         if not self._realistic:
             codes = self.material_codes(pose)
             image = cv2.applyColorMap(codes, self._colour_lut)
             labels = cv2.LUT(codes, self._label_lut)
             image = degrade(image, self.options, self._gain, rng)
         else:
-            image, labels = self._render_realistic(pose, time, rng, velocity_robot)
+            image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
         self._last_pose = (pose, float(time))
         ranges, boundary = exact_ranges(self.layout, pose, self.angles, self.max_range)
-        return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time))
+        return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time), mid)
+
+    def _exposure_pose(self, pose: Pose2, v: NDArray[np.float64], t: float) -> Pose2:
+        """The pose ``t`` s from ``pose`` (t < 0: earlier in the exposure) at the robot-frame
+        velocity ``v`` (vx, vy, omega): straight in the world along the heading of ``pose``, the
+        heading turning at omega."""
+        c, s_ = np.cos(pose.theta), np.sin(pose.theta)
+        dx, dy = v[0] * t, v[1] * t
+        return Pose2(pose.x + c * dx - s_ * dy, pose.y + s_ * dx + c * dy, pose.theta + v[2] * t)
 
     def _render_realistic(self, pose: Pose2, time: float, rng: np.random.Generator,
-                          velocity_robot: NDArray[np.float64] | None) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+                          velocity_robot: NDArray[np.float64] | None
+                          ) -> tuple[NDArray[np.uint8], NDArray[np.uint8], Pose2 | None]:
+        """(image, labels, the pose at the middle of the exposure, None when the frame is sharp)."""
         o = self.options
         image, codes = self._world_colours(pose)
         labels = cv2.LUT(codes, self._label_lut)
+        mid = None
         if o.motion_blur > 0 and o.motion_samples > 1:
             v = self._previous_velocity(pose, time) if velocity_robot is None else np.asarray(velocity_robot, float)
             if np.any(v != 0):
-                c, s_ = np.cos(pose.theta), np.sin(pose.theta)
-                for k in range(1, o.motion_samples):
-                    t = -o.motion_blur * k / (o.motion_samples - 1)  # earlier in the exposure
-                    th = pose.theta + v[2] * t
-                    dx, dy = v[0] * t, v[1] * t
-                    sub = Pose2(pose.x + c * dx - s_ * dy, pose.y + s_ * dx + c * dy, th)
+                for k in range(1, o.motion_samples):  # the running mean of samples evenly spread over the exposure
+                    sub = self._exposure_pose(pose, v, -o.motion_blur * k / (o.motion_samples - 1))
                     image = cv2.addWeighted(image, k / (k + 1), self._world_colours(sub)[0], 1 / (k + 1), 0.0)
+                mid = self._exposure_pose(pose, v, -o.motion_blur / 2)  # their mean pose
                 if self.robot is not None:  # the robot's own parts move with the camera: sharp
                     sharp = self.robot.mask
                     image[sharp] = cv2.applyColorMap(self.robot.codes, self._colour_lut)[sharp]
@@ -904,7 +923,7 @@ class OmniCamera:
         if o.jpeg_quality > 0:
             ok, buf = cv2.imencode(".jpg", img8, [cv2.IMWRITE_JPEG_QUALITY, int(o.jpeg_quality)])
             img8 = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        return img8, labels
+        return img8, labels, mid
 
 
 def render_frame(layout: Layout, pose: Pose2, cal: Calibration | None = None,
