@@ -129,6 +129,7 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
     false_all = false_clean = false_open = miss_all = miss_clean = lines = 0
     false_robot = false_robot_open = unusable = unhealthy = 0
     b_err = []
+    b_missed = b_false = 0
     for k in range(first_layout, first_layout + n_layouts):
         layout = generate_layout(k)
         if options == "realistic":
@@ -191,10 +192,13 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             lines += int(usable.sum())
             bb = np.isfinite(scan.boundary) & np.isfinite(true_b)
             b_err.append(scan.boundary[bb] - true_b[bb])
+            tb = np.where(usable, true_b, np.inf)
+            b_missed += int((np.isfinite(tb) & ~np.isfinite(scan.boundary)).sum())
+            b_false += int((np.isfinite(scan.boundary) & ~(scan.boundary > tb - 0.1)).sum())  # none there, or 10 cm short
     e, t, g = np.concatenate(err), np.concatenate(true), np.concatenate(graze_hit)
     return dict(e=e, t=t, g=g, crossed=np.concatenate(crossed), past=np.concatenate(past),
                 estimated=np.concatenate(estimated), edge=np.concatenate(edge), false_all=false_all, false_clean=false_clean, false_open=false_open, miss_all=miss_all,
-                miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err),
+                miss_clean=miss_clean, lines=lines, frames=n_layouts * n_poses, b=np.concatenate(b_err), b_missed=b_missed, b_false=b_false,
                 false_robot=false_robot, false_robot_open=false_robot_open, unusable=unusable, unhealthy=unhealthy)
 
 
@@ -251,7 +255,8 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
         out.append((f"mount_lines_estimated{sfx}", int(es.sum()), "lines"))
         out.append((f"mount_lines_no_estimate{sfx}", int((pa & ~es).sum()), "lines"))
     b = np.abs(r["b"]) * 100
-    print(f"boundary lines: {b.size}, mean |e| {b.mean():.2f} cm, p95 {np.percentile(b, 95):.2f} cm")
+    print(f"boundary lines: {b.size}, mean |e| {b.mean():.2f} cm, p95 {np.percentile(b, 95):.2f} cm; "
+          f"missed {r['b_missed']}, false (none there, or more than 10 cm short) {r['b_false']}")
     out += [(f"false_obstacle_lines{sfx}", r["false_all"], "lines"),
             (f"false_obstacle_lines_not_grazing{sfx}", r["false_clean"], "lines"),
             (f"false_obstacle_lines_open_floor{sfx}", r["false_open"], "lines"),
@@ -261,7 +266,9 @@ def table(name: str, r: dict) -> list[tuple[str, float, str]]:
             (f"false_obstacle_lines_on_robot_open_floor{sfx}", r["false_robot_open"], "lines"),
             (f"unusable_lines{sfx}", r["unusable"], "lines"),
             (f"unhealthy_frames{sfx}", r["unhealthy"], "frames"),
-            (f"boundary_err_mean_cm{sfx}", b.mean(), "cm")]
+            (f"boundary_err_mean_cm{sfx}", b.mean(), "cm"),
+            (f"boundary_lines_missed{sfx}", r["b_missed"], "lines"),
+            (f"boundary_lines_false{sfx}", r["b_false"], "lines")]
     return out
 
 

@@ -116,12 +116,19 @@ def realistic_vision_params(base=None):
     (``mask_margin_px``: this camera's blur is half a pixel, and the wider margin hides box edges
     just past the struts), and with it the mount's fringe checked (``fringe_check``,
     :func:`omnilab.vision.drop_mount_fringe`: the blurred pixels beside a strut, no longer masked,
-    are not taken for a box). Chosen on layouts 100-119 and 300-359, not the benchmark's own. A ``base`` with
-    its own ``edge_level`` (above 0) or ``mask_margin_px`` (other than the default 2) keeps it."""
+    are not taken for a box). Chosen on layouts 100-119 and 300-359, not the benchmark's own. The red
+    boundary's hue band reaches 30 deg instead of 20 (``red_hue_hi``): 2-3 m away the red line is a
+    pixel or two wide, and blurred into the green carpet, tinted and JPEG-compressed (half the
+    colour resolution) its pixels turn orange, 21-35 deg; unseen, it lets the clutter beyond the
+    carpet through as obstacles (on layouts 300-359: 39 such lines at 20 deg, 16 at 30, 13 at 34;
+    the yellow goal's band begins at 35). A ``base`` with its own ``edge_level`` (above 0),
+    ``mask_margin_px`` (other than the default 2) or ``red_hue_hi`` (other than 20) keeps it."""
     from omnilab.vision import VisionParams
 
     p = base or VisionParams()
-    margin = 1 if p.mask_margin_px == VisionParams().mask_margin_px else p.mask_margin_px
+    default = VisionParams()
+    margin = 1 if p.mask_margin_px == default.mask_margin_px else p.mask_margin_px
+    red_hi = 30.0 if p.red_hue_hi == default.red_hue_hi else p.red_hue_hi
     return p.replace(exposure="floor", floor_reference=150.0, exposure_scale_max=2.0, stop_at_boundary=True,
                      blind_memory=p.blind_memory or 1.5, edge_level=p.edge_level or 0.4, mask_margin_px=margin,
-                     fringe_check=True)
+                     fringe_check=True, red_hue_hi=red_hi)
