@@ -125,8 +125,39 @@ def test_the_realistic_preset_sets_it_and_a_base_keeps_its_own() -> None:
 
     p = realistic_vision_params()
     assert (p.edge_level, p.mask_margin_px, p.fringe_check) == (0.4, 1, True)
-    q = realistic_vision_params(VisionParams(edge_level=0.3, mask_margin_px=3))
-    assert (q.edge_level, q.mask_margin_px) == (0.3, 3)
+    q = realistic_vision_params(VisionParams(edge_level=0.3, mask_margin_px=3, red_hue_hi=25.0))
+    assert (q.edge_level, q.mask_margin_px, q.red_hue_hi) == (0.3, 3, 25.0)
+
+
+def test_the_realistic_preset_sees_the_thin_far_red_line() -> None:
+    """2-3.5 m away the red boundary is a pixel or two wide; blurred into the carpet, tinted and
+    JPEG-compressed it turns orange. On an empty field (nothing hides it), three frames: the
+    preset's band (to 30 deg) finds it within 10 cm of the ray-cast truth on most such lines, the
+    clean camera's band (to 20 deg) on under half of them."""
+    from omnilab.sim.camera_presets import (
+        realistic_calibration,
+        realistic_options,
+        realistic_vision_calibration,
+        realistic_vision_params,
+    )
+
+    empty = Layout(np.zeros((0, 2)), np.zeros(0))
+    cal = realistic_vision_calibration()
+    p = realistic_vision_params()
+    counts = {p.red_hue_hi: 0, 20.0: 0}
+    lines = 0
+    for seed in (1, 2, 3):
+        frame = OmniCamera(realistic_calibration(), empty, realistic_options(seed=seed)).render(
+            Pose2(0.0, 0.2 * (seed - 2), 0.3 * seed))
+        truth = frame.true_boundary
+        for hi in counts:
+            scan = Vision(cal, p.replace(red_hue_hi=hi)).process(frame.image).scan
+            far = scan.usable & (truth > 2.0) & (truth < 3.5)
+            counts[hi] += int((far & (np.abs(np.where(far, scan.boundary, 0.0) - truth) < 0.1)).sum())
+            assert not np.isfinite(scan.ranges).any()  # and nothing beyond the carpet is taken for an obstacle
+        lines += int(far.sum())
+    assert lines > 60
+    assert counts[p.red_hue_hi] >= 0.7 * lines and counts[20.0] < 0.5 * lines, (counts, lines)
 
 
 class _OneLine:
