@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from omnilab.health import FrameWatch, HealthParams, frame_digest
 from omnilab.planning.base import STOP, Command, Planner, PlanResult
-from omnilab.scan import BlindMemory, Scan
+from omnilab.scan import BlindMemory, Scan, line_angles
 
 
 class PipelineError(ValueError):
@@ -103,6 +103,23 @@ class Pipeline:
         self.watch.reset()
         if self.memory is not None:
             self.memory.reset()
+
+    def warm_up(self) -> float:
+        """Run the vision stage once on a grey frame of its calibration's size and the planner on
+        the scan it gives, then forget both (:meth:`reset`). Their compiled kernels (numba) are
+        compiled on the first run after an install or a change, 10-20 s, and loaded from the cache
+        after that: a robot should spend that before its first control period, not in it. Returns
+        the seconds taken."""
+        t0 = _time.perf_counter()
+        cal = getattr(self.vision, "cal", None)
+        if cal is not None:
+            scan = self.vision.process(np.full((cal.image_height, cal.image_width, 3), 100, np.uint8)).scan
+        else:
+            angles = line_angles()
+            scan = Scan(angles=angles, ranges=np.full(angles.shape, np.inf), boundary=np.full(angles.shape, np.inf))
+        self.planner.step(scan, np.array([1.0, 0.0]), np.zeros(3), 0.05)
+        self.reset()
+        return _time.perf_counter() - t0
 
     def perceive(self, source: Scan | NDArray[np.uint8], time: float = 0.0) -> tuple[Any, Scan, float]:
         """The scan behind ``source``: (vision result or None, scan, wall s spent)."""

@@ -110,3 +110,41 @@ def test_an_unusable_frame_stops_the_robot_without_asking_the_planner():
     res = Pipeline(planner, Broken()).step(np.zeros((4, 4, 3), np.uint8), np.ones(2), np.zeros(3), 0.1)
     assert res.command == Command() and planner.calls == []
     assert "lens cap on" in res.plan.debug
+
+
+def test_warm_up_compiles_every_kernel_a_run_uses_and_leaves_the_pipeline_as_new(tmp_path):
+    """In a fresh process (nothing compiled or loaded yet), warm_up on the realistic camera's
+    pipeline (self-mask, sub-pixel edges, mount estimates) gives every vision and planner kernel a
+    compiled signature; and the planner is reset after its step."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from omnilab import vision_kernels
+from omnilab.planning import kernels
+from omnilab.pipeline import Pipeline
+from omnilab.runfile import RunConfig
+from omnilab.sim.camera_presets import realistic_vision_calibration, realistic_vision_params
+from omnilab.vision import Vision
+cfg = RunConfig(method="spa", perception="camera").updated(("idwa.backend", "numba"))
+p = Pipeline(cfg.build_planner(), Vision(realistic_vision_calibration(), realistic_vision_params()))
+names = ("line_pass", "obstacle_pass", "edge_pass", "mount_pass")
+assert not any(getattr(vision_kernels, n).signatures for n in names)
+p.warm_up()
+print([n for n in names if not getattr(vision_kernels, n).signatures])
+print(sum(bool(f.signatures) for f in vars(kernels).values() if hasattr(f, "signatures")))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    missing, planner_kernels = out.stdout.split("\n")[:2]
+    assert missing == "[]" and int(planner_kernels) > 0
+
+    # and the planner is asked once, then reset: the next run starts as new
+    planner = Recorder()
+    order = []
+    planner.reset = lambda: order.append("reset")
+    step = planner.step
+    planner.step = lambda *a: (order.append("step"), step(*a))[1]
+    Pipeline(planner).warm_up()
+    assert order == ["step", "reset"] and np.isinf(planner.calls[0][0].ranges).all()

@@ -217,12 +217,15 @@ def run_robot(driver: BaseDriver, camera: CameraSource, goal_start: Sequence[flo
     vision, calibration, control rate, time limit, goal tolerance; default: all defaults).
     ``goal_start``: the goal (2,) m in the start pose's robot frame; ``truth``: a callable giving
     the true pose (an emulated robot), for hooks only; ``pipeline`` replaces the one of ``cfg``.
-    The base is told to stop on every way out (the driver stays open: close it, or use it in a
-    ``with`` block)."""
+    The pipeline's compiled kernels are readied first (:meth:`Pipeline.warm_up`: 10-20 s on the
+    first run after an install, well under a second later), before the camera starts and the
+    first control period. The base is told to stop on every way out (the driver stays open:
+    close it, or use it in a ``with`` block)."""
     from omnilab.runfile import RunConfig, config_hash
 
     cfg = cfg or RunConfig(perception="camera")
     pipeline = pipeline or robot_pipeline(cfg)
+    pipeline.warm_up()  # compiled now, not in the first control period
     source = RobotSource(camera, driver, goal_start, RobotRunParams.from_config(cfg), truth)
     sink = BaseSink(driver)
     track = _Track()
