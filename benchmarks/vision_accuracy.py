@@ -70,7 +70,6 @@ REALISTIC_ITEMS = {  # --realistic-off: the RenderOptions fields that switch eac
     "carpet": dict(carpet_texture=0.0), "surroundings": dict(surroundings=False), "jpeg": dict(jpeg_quality=0),
 }
 REALISTIC_OFF: dict = {}  # set by --realistic-off
-TRUTH_AT = "exposure"  # --truth: the world at the middle of the exposure (what the image shows), or at its end
 OVERRIDES: dict = {}  # --edge-level / --mask-margin when given: applied after the realistic preset's own choice
 
 
@@ -111,7 +110,9 @@ def near_edge(layout, pose: Pose2, angles: np.ndarray, max_range: float, tol: fl
 
 
 def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int, n_poses: int, seed: int = 0,
-             first_layout: int = 0) -> dict:
+             first_layout: int = 0, truth: str = "exposure") -> dict:
+    """``truth``: "exposure", the true ranges from the pose the image shows the world from (the
+    middle of a motion-blurred exposure), or "end", from the frame's own pose."""
     cal = load_calibration()
     true_cal = cal
     if options == "realistic":
@@ -138,7 +139,8 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             opts = RenderOptions(noise_std=options.noise_std, blur_sigma=options.blur_sigma,
                                  lighting=options.lighting, seed=1000 + k)
         cam = OmniCamera(true_cal, layout, opts)
-        robot_px = cam.robot_mask() if options == "realistic" else None
+        near_robot = (cv2.dilate(cam.robot_mask().astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+                      if options == "realistic" else None)  # on or within 2 px of the body or mount
         for j in range(n_poses):
             pose = free_pose(layout, rng)
             if options == "realistic":
@@ -153,20 +155,20 @@ def evaluate(options: RenderOptions | str, params: VisionParams, n_layouts: int,
             scan = res.scan
             usable = scan.usable
             unusable += int((~usable).sum())
-            at = frame.seen_pose if TRUTH_AT == "exposure" else pose  # where the truth is taken from
+            at = frame.seen_pose if truth == "exposure" else pose  # where the truth is taken from
             true_r, true_b = (frame.true_ranges, frame.true_boundary) if at is pose else \
                 exact_ranges(layout, at, frame.angles, cam.max_range)
             t, m = np.where(usable, true_r, np.inf), scan.ranges  # unusable: nothing, by design
             g = grazing(layout, at, frame.angles, t, m, true_cal, params.max_range)
             seen, real = np.isfinite(m), np.isfinite(t)
             box_near = near_edge(layout, at, frame.angles, params.max_range)
-            if robot_px is not None:
+            if near_robot is not None:
                 false = np.flatnonzero(seen & ~real)
                 px = scan.hit_px[false]
                 if len(px):
                     u = np.clip(np.rint(px[:, 0]).astype(int), 0, true_cal.image_width - 1)
                     v = np.clip(np.rint(px[:, 1]).astype(int), 0, true_cal.image_height - 1)
-                    on = cv2.dilate(robot_px.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)[v, u]
+                    on = near_robot[v, u]
                     false_robot += int(on.sum())
                     false_robot_open += int((on & ~box_near[false]).sum())
             both = seen & real
@@ -301,9 +303,8 @@ def main() -> None:
     ap.add_argument("--realistic-fixed", action="store_true",
                     help="realistic preset with the fixed black level instead of its floor exposure")
     args = ap.parse_args()
-    global FIXED_REALISTIC, TRUTH_AT
+    global FIXED_REALISTIC
     FIXED_REALISTIC = args.realistic_fixed
-    TRUTH_AT = args.truth
     for item in filter(None, (x.strip() for x in args.realistic_off.split(","))):
         if item not in REALISTIC_ITEMS:
             ap.error(f"unknown --realistic-off item {item!r}: use {', '.join(REALISTIC_ITEMS)}")
@@ -327,7 +328,8 @@ def main() -> None:
     presets = [p.strip() for p in args.presets.split(",") if p.strip()]
     for name in presets:
         opts = {"clean": RenderOptions(), "degraded": DEGRADED, "realistic": "realistic"}[name]
-        heads += table(name, evaluate(opts, params, args.layouts, args.poses, first_layout=args.first_layout))
+        heads += table(name, evaluate(opts, params, args.layouts, args.poses, first_layout=args.first_layout,
+                                     truth=args.truth))
     if "clean" in presets and "realistic" in presets:
         c = {n: v for n, v, _ in heads}
         for lo, hi in ((0.0, 1.0), (1.0, 2.0), (2.0, 2.5), (2.0, 3.0)):

@@ -887,10 +887,12 @@ class OmniCamera:
         ranges, boundary = exact_ranges(self.layout, pose, self.angles, self.max_range)
         return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time), mid)
 
-    def _exposure_pose(self, pose: Pose2, v: NDArray[np.float64], t: float) -> Pose2:
+    @staticmethod
+    def _exposure_pose(pose: Pose2, v: NDArray[np.float64], t: float) -> Pose2:
         """The pose ``t`` s from ``pose`` (t < 0: earlier in the exposure) at the robot-frame
         velocity ``v`` (vx, vy, omega): straight in the world along the heading of ``pose``, the
-        heading turning at omega."""
+        heading turning at omega. (Written out, not ``Pose2.vector_to_world``: its matrix product
+        rounds differently in the last bit, and the rendered frames stay as they were.)"""
         c, s_ = np.cos(pose.theta), np.sin(pose.theta)
         dx, dy = v[0] * t, v[1] * t
         return Pose2(pose.x + c * dx - s_ * dy, pose.y + s_ * dx + c * dy, pose.theta + v[2] * t)
