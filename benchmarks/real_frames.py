@@ -19,7 +19,9 @@ Figures (``name: value unit``):
   calibration's robot pixels: the self-mask, or without one the inner disc) and the share of the
   hand-drawn floor region it covers (%: wrongly masked); the same for the mask grown by the vision
   stage's ``mask_margin_px`` (the pixels the stage leaves out);
-- the same masks from the 4 v4.6b frames and from the 4 v5.5b frames: their IoU (stability);
+- the same masks from the 4 v4.6b frames and from the 4 v5.5b frames: their IoU (stability), and
+  each one's coverage and floor share: the cues were tuned on frames 5-8 (v4.6b), so frames 9-12
+  (v5.5b) are the held-out figure;
 - on the 8 frames with the new calibration: frames usable, scan lines ending within 0.40 m of
   the centre (% of all lines), lines stopping on the labelled ball (and lines that cross it),
   lines stopping on white pixels (S < 60, V > 170 at the hit pixel: field lines, by colour);
@@ -205,7 +207,12 @@ def main() -> None:
         _, _, cal_b = run_setup([ROBOT / n for n in sess_b], start, tmp / "b.json", *force)
         if cal_a is not None and cal_b is not None:
             fig["selfmask_iou_v4.6b_vs_v5.5b"] = f"{iou(cal_a.robot_pixels(), cal_b.robot_pixels()):.2f}"
-            fig["selfmask_body_coverage_v4.6b_only"] = f"{mask_figures(cal_a, body, floor)[0]:.1f} %"
+        # the cues were tuned on frames 5-8 (v4.6b); frames 9-12 (v5.5b) are held out
+        for tag, c in (("tuning_frames_5-8", cal_a), ("held_out_frames_9-12", cal_b)):
+            if c is not None:
+                cv_, fl_ = mask_figures(c, body, floor)
+                fig[f"selfmask_body_coverage_{tag}"] = f"{cv_:.1f} %"
+                fig[f"selfmask_floor_masked_{tag}"] = f"{fl_:.2f} %"
 
         # -- the vision stage on the 8 frames
         vision = Vision(new)

@@ -4,10 +4,10 @@ What holds today is tested plainly: the files are the ones their provenance name
 are what they say, setup runs and finds the rim that was judged by hand, vision runs, bad input
 is refused with a clear message, the team's distance polynomial reads as they wrote it.
 
-The targets of issue 21 are tested as they are stated: the lighting changes and the mixed
-sessions hold; the self-mask's coverage does not yet, and is ``xfail(strict=True)`` with today's
-figure in its reason (an XPASS fails, so the mark comes off when it is met;
-benchmarks/real_frames.py prints the same figures).
+The targets of issue 21 are tested as they are stated: the self-mask's coverage (on all 8 frames,
+and on each session alone: the cues were tuned on v4.6b, v5.5b is held out and not met yet, an
+``xfail(strict=True)`` with today's figure: an XPASS fails, so the mark comes off when it is met),
+the lighting changes and the mixed sessions (benchmarks/real_frames.py prints the same figures).
 """
 
 from __future__ import annotations
@@ -176,18 +176,33 @@ def test_setup_refuses_the_hand_held_photos_saying_why_and_with_the_rim_by_hand_
     assert (cal.robot_pixels() & body).sum() >= 0.9 * body.sum()
 
 
-# -- the issue's targets, not met on main yet ----------------------------------------------------
+# -- the issue's targets ---------------------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="issue 21 target (95 % of the body, 2 % of the floor); today 92.7 % of "
-                                       "the body, 0.0 % of the floor (before the cues: 24.4 % / 4.5 %; before "
-                                       "the blurred edge: 89.2 %). What is missed shows the carpet in most views "
-                                       "(the clear plate left of the ring, the tab's left side)")
 def test_target_self_mask_covers_the_body_and_spares_the_floor(robot_setup) -> None:
+    """95 % of the hand-drawn body, at most 2 % of the floor (before the cues: 24.4 % / 4.5 %; before
+    the body hull, which spans the clear plate left of the ring and the tab's side: 92.7 % / 0.0 %)."""
     cal, _ = robot_setup
     robot = cal.robot_pixels()
     body, floor = _mask(ROBOT / "body_mask.png"), _mask(ROBOT / "floor_mask.png")
     assert (robot & body).sum() >= 0.95 * body.sum()
     assert (robot & floor).sum() <= 0.02 * floor.sum()
+
+
+@pytest.mark.parametrize("session", ["v4.6b", pytest.param("v5.5b", marks=pytest.mark.xfail(
+    strict=True, reason="issue 21 target on the held-out frames 9-12: 94.8 % of the body (92.4 % before the body "
+                        "hull; 95.7 % without its stillness check, which the synthetic irregular bodies need); what "
+                        "is missed is the clear plate left of the ring, outside the hull of what the cues find"))])
+def test_target_self_mask_of_each_session_alone(session: str) -> None:
+    """Setup on the 4 frames of one session. The cues were tuned on v4.6b (frames 5-8); v5.5b
+    (frames 9-12) is held out: the honest figure."""
+    from omnilab.camera.selfmask import setup_camera
+
+    frames = [cv2.imread(str(ROBOT / n)) for n in _labels(ROBOT)["sessions"][session]]
+    setup = setup_camera(frames, Calibration.load(ROBOT / "calibration_team_model.json"))
+    body, floor = _mask(ROBOT / "body_mask.png"), _mask(ROBOT / "floor_mask.png")
+    assert (setup.mask & body).sum() >= 0.95 * body.sum()
+    assert (setup.mask & floor).sum() <= 0.02 * floor.sum()
+    assert setup.ok and (setup.cues.hull & body).sum() > 0.02 * body.sum()
 
 
 def test_target_ranges_hold_under_lighting_changes(robot_setup) -> None:

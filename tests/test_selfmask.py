@@ -9,12 +9,15 @@ import pytest
 
 from omnilab.camera.model import Calibration, SelfMask, load_calibration
 from omnilab.camera.selfmask import (
+    MaskOptions,
     body_end_radius,
+    body_hull,
     check_mask,
     distinct_views,
     edit_mask,
     iou,
     learn_floor,
+    mask_cues,
     mask_from_frames,
     mask_from_polygons,
     ray_body,
@@ -596,6 +599,111 @@ def test_the_rays_cue_goes_on_through_a_blurred_edge_to_where_the_carpets_satura
     # rays sample whole pixels (up to 0.7 px off the ray's radius) in 0.5 px steps
     assert abs(np.median(ends) - 42.6) <= 0.5 and np.all(np.abs(ends - 42.6) <= 1.2), (ends.min(), ends.max())
     assert abs(np.median(loose) - 38.2) <= 0.5 and np.all(np.abs(loose - 38.2) <= 1.2), (loose.min(), loose.max())
+
+
+def _hull_of(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the pixel centres inside the convex hull of ``points`` ((K, 2) u, v), by
+    scipy's Qhull and a Delaunay point location (not OpenCV's hull of pixels)."""
+    from scipy.spatial import ConvexHull, Delaunay
+
+    hull = points[ConvexHull(points).vertices]
+    v, u = np.mgrid[0 : shape[0], 0 : shape[1]]
+    return (Delaunay(hull).find_simplex(np.column_stack([u.ravel(), v.ravel()])) >= 0).reshape(shape)
+
+
+def _plate_body(cal: Calibration):
+    """A camera ring (dark disc of 40 px) on a clear plate: two dark tabs 20 px wide reaching to
+    52 px from the centre at image angles 90 and 180 deg (below and left), the plate the convex hull
+    of ring and tabs. Returns (dark parts, plate = the whole body): the plate between the tabs shows
+    the carpet. The hull's outline in closed form: the ring's circle and the lines from the tabs'
+    corners tangent to it; by hand the dent between the tabs is at most 52 cos 45 deg + 10 sin 45 deg
+    - 40 = 3.8 px deep along the 135 deg ray, within ``hull_px`` 10."""
+    cx, cy = cal.cx, cal.cy
+    a = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    ring_pts = np.column_stack([cx + 40 * np.cos(a), cy + 40 * np.sin(a)])
+    tabs = [np.array([[cx - 10, cy], [cx + 10, cy], [cx + 10, cy + 52], [cx - 10, cy + 52]]),
+            np.array([[cx, cy - 10], [cx, cy + 10], [cx - 52, cy + 10], [cx - 52, cy - 10]])]
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    dark = (np.hypot(u - cx, v - cy) <= 40) | mask_from_polygons(cal.shape, tabs)
+    plate = _hull_of(np.concatenate([ring_pts, *tabs]), cal.shape) | dark
+    return dark, plate
+
+
+def test_the_body_hull_spans_a_clear_plates_dent_and_not_a_rods_triangle() -> None:
+    """``body_hull`` against Qhull's hull of the drawn outline: ring and tabs give the plate (all
+    but the pixels the two rasterisations round differently); a rod 5 px wide from the ring to the
+    rim is dropped by the opening (no triangle between rod and ring, only its stub); a dent deeper than
+    ``reach_px`` is spanned only to that distance from the body."""
+    from scipy.ndimage import distance_transform_edt
+
+    cal = CAL
+    dark, plate = _plate_body(cal)
+    hull = body_hull(dark, (cal.cx, cal.cy), 8, 10.0)
+    assert (hull & plate).sum() >= 0.99 * plate.sum() and (hull & ~plate).sum() <= 0.01 * plate.sum()
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    ring = np.hypot(u - cal.cx, v - cal.cy) <= 40
+    rod = (np.abs(v - cal.cy) <= 2) & (u > cal.cx) & (u < cal.cx + 200)
+    with_rod = body_hull(ring | rod, (cal.cx, cal.cy), 8, 10.0)
+    # the opening drops the rod; the corners it rounds come back within 8 // 2 + 1 = 5 px of the
+    # opened body, so the rod keeps a stub to r = 45 px: by hand its hull with the ring adds the two
+    # slivers between the tangents from (45, +-2) px and the circle, about 2 (40 sqrt(45^2 - 40^2)
+    # - 40^2 acos(40 / 45)) / 2 + 4 * 5 = 82 px; the hull of ring and whole rod (Qhull) adds thousands
+    r = np.hypot(u - cal.cx, v - cal.cy)
+    added = with_rod & ~ring
+    whole = _hull_of(np.column_stack([u[ring | rod], v[ring | rod]]).astype(float), cal.shape) & ~ring
+    assert r[added].max() <= 46.0 and added.sum() <= 2.5 * 82 and whole.sum() > 20 * added.sum()
+    # a wide arm (16 px) to 120 px: the hull's triangles beside it are taken only within 10 px of the body
+    arm = (np.abs(v - cal.cy) <= 8) & (u > cal.cx) & (u < cal.cx + 120)
+    body = ring | arm
+    added = body_hull(body, (cal.cx, cal.cy), 8, 10.0) & ~body
+    d = distance_transform_edt(~body)
+    assert added.any() and d[added].max() <= 10.0 + 1e-9
+    full = _hull_of(np.column_stack([u[body], v[body]]).astype(float), cal.shape)
+    edge = cv2.dilate(full.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)  # OpenCV fills the edge pixels
+    assert not (added & ~edge).any() and (full & ~body & (d <= 9.0) & ~added).sum() <= 0.02 * added.sum()
+    assert not body_hull(np.zeros(cal.shape, bool), (cal.cx, cal.cy)).any()
+
+
+def test_mask_cues_cover_a_body_on_a_clear_plate_through_which_the_carpet_shows() -> None:
+    """Three views of a carpet whose texture moves (brightness x U(0.5, 1.5) in blobs of 8 px, new in
+    each view: a temporal spread of up to 0.29 x 125 = 36 grey levels), the ring-and-tabs body of ``_plate_body``
+    drawn dark, and the plate between the tabs showing the robot's own patch of carpet, which stays
+    put (x U(0.98, 1.02): 1.5 grey levels). The rays cue stops at the ring there; the body hull spans
+    the plate (against Qhull's), nothing else. With the world moving through the dent as well (the
+    same texture there), the dent is no plate and stays out."""
+    cal = CAL
+    dark, plate = _plate_body(cal)
+    dent = plate & ~dark
+    near = cv2.dilate(plate.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+
+    def views(dent_moves: bool):
+        rng = np.random.default_rng(8)
+        out = []
+        for _ in range(3):  # the texture in 8 px blobs (per-pixel noise is blurred away as sensor noise)
+            coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
+            gain = cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height,
+                                                                                       : cal.image_width, None]
+            if not dent_moves:
+                gain[dent] = rng.uniform(0.98, 1.02, (int(dent.sum()), 1))
+            img = np.clip(_carpet(cal).astype(float) * gain, 0, 255).astype(np.uint8)
+            img[dark] = BLACK_BGR
+            out.append(img)
+        return out
+
+    cues = mask_cues(views(False), cal)
+    cover = (cues.mask & plate).sum() / plate.sum()
+    # beyond 2 px of the plate: only a few of the hull's edge pixels (OpenCV fills them, rounding out)
+    assert cover >= 0.99 and (cues.mask & ~near).sum() <= 0.005 * plate.sum(), cover
+    assert (cues.mask & dent).sum() >= 0.99 * dent.sum() and cues.hull.any() and "body hull" in cues.report()[-2]
+    assert (cues.rays & dent).sum() <= 0.2 * dent.sum()  # the rays cue alone leaves the dent out
+    # the dent is at most 3.8 px deep: the rays cue's blurred-edge step and the closing reach into it
+    # by a pixel or two; beyond 2 px of the dark parts it is the hull's alone
+    deep = dent & ~cv2.dilate(dark.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    moving = mask_cues(views(True), cal)
+    assert (moving.mask & deep).sum() <= 0.1 * deep.sum() and (moving.mask & dark).sum() >= 0.99 * dark.sum()
+    without = mask_cues(views(False), cal, dataclasses.replace(MaskOptions(), hull_px=0.0))
+    assert (without.mask & deep).sum() <= 0.1 * deep.sum() and not without.hull.any()
+    assert (cues.mask & deep).sum() == deep.sum() > 100
 
 
 REAL = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "real" / "omicron_robot"

@@ -25,7 +25,15 @@ robot moves and turns, by several cues, each of which fails somewhere the others
   morphological black-hat finds dark bands narrower than ``thin_max_px`` that are darker than the
   floor, in most views, and long (``thin_min_length_px``): radial rods and tangential struts alike.
 
-The mask is the ray body, the thin structures and the still pixels that touch them; then the
+- **body hull** (:func:`body_hull`): a camera ring and the plate it sits on are convex, but where
+  the plate is clear the carpet shows through it and the rays cue stops at the ring. The dents of
+  the body's convex hull (rods, struts and cables left out) are taken up to ``hull_px`` from the
+  body, each one only if it stays put (median temporal spread at most ``hull_still``): the carpet
+  seen through a plate over the robot's own patch of floor does, a concave notch of an irregular
+  body that the world moves through does not. Needs 3 distinct views.
+
+The mask is the ray body, the thin structures, the still pixels that touch them and the hull's
+still dents; then the
 checks (:class:`CameraSetup`): setup **refuses** a mask that is empty, covers more than
 ``max_share`` of the image or leaves the centre region uncovered, and frames whose rim fits all
 disagree (the rim is not found, or the camera moves against the mirror: ``keep_rim`` takes a rim
@@ -233,6 +241,9 @@ class MaskOptions(Params):
     join_px: int = 4  # px, still pixels join the mask this far from the rays' and thin cues' pixels (and along the struts' lines)
     close_px: int = 1  # px, holes up to about twice this wide in the mask are closed
     hole_px: int = 400  # px, enclosed holes in the mask up to this area are filled
+    hull_open_px: int = 8  # px, body hull: the mask opened by this (rods, struts, cables dropped) gives the body ...
+    hull_px: float = 10.0  # px, ... whose convex hull joins the mask up to this far from it (0: no hull) ...
+    hull_still: float = 12.0  # grey levels, ... each dent it spans whose median temporal spread is at most this
     max_share: float = 0.25  # 0-1, setup refuses a mask covering more of the image
     centre_radius_px: float = 8.0  # px, setup refuses a mask that leaves this disc around the centre uncovered
     min_inner_share: float = 0.4  # 0-1, setup warns when the inner radius falls below this share of the median body radius
@@ -256,6 +267,9 @@ class MaskOptions(Params):
         check_count("join_px", self.join_px, 0)
         check_count("close_px", self.close_px, 0)
         check_count("hole_px", self.hole_px, 0)
+        check_count("hull_open_px", self.hull_open_px, 0)
+        check_range("hull_px", self.hull_px, 0.0, 1e6)
+        check_positive("hull_still", self.hull_still)
         check_range("max_share", self.max_share, 0.0, 1.0)
         check_positive("centre_radius_px", self.centre_radius_px)
         check_range("min_inner_share", self.min_inner_share, 0.0, 1.0)
@@ -529,6 +543,46 @@ def thin_structures(views: NDArray[np.uint8], region: NDArray[np.bool_], centre:
     return thin & near.astype(bool), bands.astype(bool) & region
 
 
+def body_hull(mask: NDArray[np.bool_], centre: tuple[float, float], open_px: int = 8, reach_px: float = 10.0,
+              spread: NDArray[np.float32] | None = None, still_level: float = np.inf) -> NDArray[np.bool_]:
+    """(H, W) bool: the body and the dents of its convex hull, up to ``reach_px`` from it, that stay put.
+
+    The body is the component of ``mask`` opened by a (2 ``open_px`` + 1) px disc (rods, struts and
+    cables thinner than that dropped) that holds ``centre`` (cx, cy) (else the largest), with the
+    mask's pixels within ``open_px // 2 + 1`` px of it back (the corners the opening rounds off: up
+    to 0.42 ``open_px`` from a right angle's tip); empty when the opened mask is. A camera ring and
+    the plate it sits on are convex, but where the plate is clear the carpet shows through it and the
+    rays cue stops at the ring: the hull spans that dent. Only its pixels within ``reach_px`` of the
+    body are taken (not the triangle between a wide body and a mount far out), and, with ``spread``
+    ((H, W) the temporal spread, :func:`temporal_spread`), only the dents (4-connected pieces) whose
+    median spread is at most ``still_level``: the carpet seen through a plate over the robot's own
+    patch of floor stays put, a dent of the world that obstacles and lines move through does not."""
+    from scipy import ndimage
+
+    m = np.asarray(mask, bool).astype(np.uint8)
+    out = np.zeros(m.shape, bool)
+    if open_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * open_px + 1,) * 2))
+    n, labels = cv2.connectedComponents(m, connectivity=8)
+    if n < 2 or reach_px <= 0:
+        return out
+    h, w = m.shape
+    k = int(labels[int(np.clip(round(centre[1]), 0, h - 1)), int(np.clip(round(centre[0]), 0, w - 1))])
+    if k == 0:  # the centre is off the opened mask: the largest component
+        k = 1 + int(np.argmax(np.bincount(labels.reshape(-1), minlength=n)[1:]))
+    body = (labels == k).astype(np.uint8)
+    g = open_px // 2 + 1
+    body = cv2.dilate(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * g + 1,) * 2)) & np.asarray(mask, np.uint8)
+    hull = np.zeros(m.shape, np.uint8)
+    cv2.fillPoly(hull, [cv2.convexHull(cv2.findNonZero(body))], 1)
+    dent = (hull > 0) & (body == 0) & (cv2.distanceTransform(1 - body, cv2.DIST_L2, 5) <= reach_px)
+    if spread is not None and dent.any():
+        n, labels = cv2.connectedComponents(dent.astype(np.uint8), connectivity=4)
+        med = np.concatenate([[np.inf], ndimage.median(spread, labels, np.arange(1, n))])
+        dent &= med[labels] <= still_level
+    return (body > 0) | dent
+
+
 def _fill_holes(mask: NDArray[np.bool_], max_area: int) -> NDArray[np.bool_]:
     if max_area <= 0:
         return mask
@@ -551,6 +605,7 @@ class MaskCues:
     thin: NDArray[np.bool_]  # rods and struts
     still: NDArray[np.bool_] | None  # stillness (None: fewer than 3 distinct views)
     still_kept: NDArray[np.bool_]  # the still pixels joined in (touching the others, not floor-coloured)
+    hull: NDArray[np.bool_]  # what the body's convex hull added (body_hull: a clear plate's dents)
     mask: NDArray[np.bool_]  # the union, closed and with small holes filled, inside the disc
 
     @property
@@ -575,6 +630,7 @@ class MaskCues:
         else:
             lines.append(f"stillness: {int(self.still.sum())} px still, {int(self.still_kept.sum())} px joined "
                          "(beside the body or along the mount)")
+        lines.append(f"body hull (dents of a clear plate spanned): {int(self.hull.sum())} px added")
         lines.append(f"mask: {int(self.mask.sum())} px, {self.mask.mean():.1%} of the image")
         return lines
 
@@ -599,10 +655,11 @@ def mask_cues(frames: Sequence[NDArray[np.uint8]], cal: Calibration, options: Ma
         floor_v = float(np.median(views.max(axis=3)[:, disc]))
         floor_any = np.zeros(cal.shape, bool)
     thin, bands = thin_structures(views, disc, (cal.cx, cal.cy), floor_v, o.thin_max_px, o.thin_min_length_px, o.vote)
-    still = None
-    still_kept = np.zeros(cal.shape, bool)
+    still = spread = None
+    still_kept = hull = np.zeros(cal.shape, bool)
     if len(views) >= 3:  # what clearly moves is no rod or strut (a dark band of the world beside one)
-        thin &= temporal_spread(views, disc) <= 2.0 * o.edge_std
+        spread = temporal_spread(views, disc)
+        thin &= spread <= 2.0 * o.edge_std
     found = rays | thin
     if len(views) >= 3:
         still = mask_from_frames(views, cal, core_std=o.core_std, edge_std=o.edge_std)
@@ -623,8 +680,10 @@ def mask_cues(frames: Sequence[NDArray[np.uint8]], cal: Calibration, options: Ma
     if o.close_px > 0:
         kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * o.close_px + 1, 2 * o.close_px + 1))
         mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
-    mask = _fill_holes(mask, o.hole_px) & disc
-    return MaskCues(of, floor, rays, thin, still, still_kept, mask)
+    if spread is not None:  # the body's hull, its dents that stay put (a clear plate): needs the stillness
+        hull = body_hull(mask, (cal.cx, cal.cy), o.hull_open_px, o.hull_px, spread, o.hull_still) & ~mask
+    mask = _fill_holes(mask | hull, o.hole_px) & disc
+    return MaskCues(of, floor, rays, thin, still, still_kept, hull, mask)
 
 
 # -- setup ----------------------------------------------------------------------------------------
