@@ -199,10 +199,13 @@ def main() -> None:
         fig["selfmask_image_share"] = f"{100 * new.robot_pixels().mean():.2f} %"
         margin = VisionParams().mask_margin_px  # what the vision stage leaves out: the mask grown by its margin
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
-        grown = cv2.dilate(new.robot_pixels().astype(np.uint8), k).astype(bool)
-        fig["selfmask_body_coverage_grown_by_vision_margin"] = (
-            f"{100 * (grown & body).sum() / body.sum():.1f} % (floor {100 * (grown & floor).sum() / floor.sum():.2f} %, "
-            f"mask_margin_px {margin})")
+
+        def grown_figure(c: Calibration) -> str:
+            grown = cv2.dilate(c.robot_pixels().astype(np.uint8), k).astype(bool)
+            return (f"{100 * (grown & body).sum() / body.sum():.1f} % (floor "
+                    f"{100 * (grown & floor).sum() / floor.sum():.2f} %, mask_margin_px {margin})")
+
+        fig["selfmask_body_coverage_grown_by_vision_margin"] = grown_figure(new)
         _, _, cal_a = run_setup([ROBOT / n for n in sess_a], start, tmp / "a.json", *force)
         _, _, cal_b = run_setup([ROBOT / n for n in sess_b], start, tmp / "b.json", *force)
         if cal_a is not None and cal_b is not None:
@@ -213,6 +216,7 @@ def main() -> None:
                 cv_, fl_ = mask_figures(c, body, floor)
                 fig[f"selfmask_body_coverage_{tag}"] = f"{cv_:.1f} %"
                 fig[f"selfmask_floor_masked_{tag}"] = f"{fl_:.2f} %"
+                fig[f"selfmask_body_coverage_grown_by_vision_margin_{tag}"] = grown_figure(c)
 
         # -- the vision stage on the 8 frames
         vision = Vision(new)
