@@ -592,6 +592,10 @@ ADDED_FIELDS: tuple[tuple[str, int, Any], ...] = (
     ("vision.ball_s_min", 1, 120),  # likewise
     ("vision.health.carry_verdict", 1, False),  # a tick re-planning on a frame did not carry its verdict
     ("trial.destination", 1, "given"),  # the destination was the given point
+    ("planner.idwa.path_speed.rule", 1, "zones"),  # the ahead cone's slow zone, as before the free run
+    ("planner.idwa.path_speed.margin", 1, 0.05),  # used by the "free_run" rule only
+    ("planner.idwa.path_speed.stop_gap", 1, 0.1),  # likewise
+    ("planner.idwa.path_speed.along", 1, "heading"),  # likewise
 )
 
 # What omnilab before schema 1 applied at run time behind the file (omnilab.sim.trial): the

@@ -481,6 +481,132 @@ def test_goal_slowdown_stops_at_the_destination_in_the_simulator() -> None:
             assert speed_there > 0.8
 
 
+# ------------------------------------------------------------------ ours: path speed (the free run)
+
+
+def _swept_free_run(px: float, py: float, heading: float, big: float, r: float, step: float = 1e-4) -> float:
+    """The free run by brute force: slide the square (half-side ``big``) along ``heading`` in small
+    steps until the point lies within it (the rule for a point already within it: counted at 0
+    only when it lies ahead of the body's front extent ``r (|cos| + |sin|)``)."""
+    ux, uy = math.cos(heading), math.sin(heading)
+    inside = abs(px) <= big and abs(py) <= big
+    if inside:
+        return 0.0 if px * ux + py * uy >= r * (abs(ux) + abs(uy)) else math.inf
+    for k in range(int(4.0 / step)):
+        t = k * step
+        if abs(px - t * ux) <= big and abs(py - t * uy) <= big:
+            return t
+    return math.inf
+
+
+def test_free_run_worked_by_hand() -> None:
+    from omnilab.planning.idwa.stages import free_run
+
+    r, m = 0.225, 0.05
+    # A point 1 m straight ahead: the grown front face (0.275 m) meets it after 0.725 m.
+    d, a = _points([(1.0, 0.0)])
+    assert free_run(d, a, 0.0, r, m) == pytest.approx(0.725)
+    # 0.5 m to the left of the path, 1 m ahead: beyond the band (0.275 m): never met.
+    d, a = _points([(1.0, 0.5)])
+    assert free_run(d, a, 0.0, r, m) == math.inf
+    # ... but moving at 30 deg towards it: the slabs x: [(1 - .275)/cos30, (1 + .275)/cos30] =
+    # [0.837, 1.472] and y: [(0.5 - .275)/sin30, (0.5 + .275)/sin30] = [0.45, 1.55]: it enters at 0.837.
+    assert free_run(d, a, math.radians(30), r, m) == pytest.approx(0.725 / math.cos(math.radians(30)))
+    # Diagonally (45 deg), a point at (1, 1): the grown corner meets it after (1 - 0.275) sqrt 2.
+    d, a = _points([(1.0, 1.0)])
+    assert free_run(d, a, math.pi / 4, r, m) == pytest.approx((1 - 0.275) * math.sqrt(2))
+    # A box face 3 cm beside the body (within the margin) is passed, one 2 cm ahead of it is hit at 0.
+    d, a = _points([(x, 0.255) for x in np.linspace(-0.2, 0.2, 9)])
+    assert free_run(d, a, 0.0, r, m) == math.inf
+    d, a = _points([(0.245, y) for y in np.linspace(-0.2, 0.2, 9)])
+    assert free_run(d, a, 0.0, r, m) == 0.0
+    # the nearest of several, and unmeasured lines do not count
+    d, a = _points([(1.0, 0.0), (0.6, -0.1), (2.0, 0.1)])
+    assert free_run(np.append(d, np.inf), np.append(a, 0.3), 0.0, r, m) == pytest.approx(0.6 - 0.275)
+    assert free_run(np.full(4, np.inf), np.zeros(4), 0.0, r, m) == math.inf
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-math.pi, math.pi))
+def test_free_run_is_the_swept_square(px, py, heading) -> None:
+    from omnilab.planning.idwa.stages import free_run
+
+    d, a = _points([(px, py)])
+    if d[0] < 1e-6:
+        return
+    got, want = free_run(d, a, heading, 0.225, 0.05), _swept_free_run(px, py, heading, 0.275, 0.225)
+    if math.isinf(want) and not math.isinf(got):
+        # the stepped slide missed it: only a graze, where the square at free_run's time touches the point
+        ux, uy = math.cos(heading), math.sin(heading)
+        assert max(abs(px - got * ux), abs(py - got * uy)) == pytest.approx(0.275, abs=1e-6)
+    else:
+        assert got == pytest.approx(want, abs=2e-4)
+
+
+def test_path_speed_brakes_for_what_is_on_the_path_only() -> None:
+    from omnilab.planning.idwa.params import PathSpeed
+
+    # Two boxes beside the way at +-27 deg, 0.9 m (0.41 m beside the path: beyond the 0.275 m band),
+    # and the goal 3 m straight ahead at 1 m/s. The slow zone (braking rule) slows for them; the
+    # free run sees an open path and keeps 1 m/s.
+    scan = scan_with({24.0: 0.9, 27.0: 0.9, -24.0: 0.9, -27.0: 0.9})
+    goal, v_now = np.array([3.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    zones = IDWAParams(speed=1.0, braking=Braking("braking", latency=0.05))
+    free = zones.replace(path_speed=PathSpeed("free_run", margin=0.05, stop_gap=0.1))
+    assert IDWA(zones, FAST).plan(scan, goal, v_now, 0.05).speed < 0.7
+    d = IDWA(free, FAST).plan(scan, goal, v_now, 0.05)
+    assert d.free_run == math.inf and d.speed == pytest.approx(1.0)
+    # A wall across the path at x = 1.2 m, the goal 0.3 m before it (so the windows, which stop at the
+    # goal distance plus r, leave the heading straight): the free run is 1.2 - 0.275 = 0.925 m, the
+    # speed the braking speed of 0.925 - 0.3 m (stop_gap 0.3) at 1 m/s^2 with t_r = 0.1 s:
+    # sqrt(0.01 + 1.25) - 0.1 = 1.022, capped at 1. At 0.95 m: the run 0.675 m, 0.375 m to stop:
+    # sqrt(0.01 + 0.75) - 0.1 = 0.772 m/s.
+    # (The braking rule is off here: its window II, stretched by b(|v_now|), would see the wall; the
+    # box behind bounds the free area, which would otherwise be the whole circle.)
+    free = IDWAParams(speed=1.0, braking=Braking(latency=0.05), path_speed=PathSpeed("free_run", 0.05, 0.3))
+    for dist, want in ((1.2, 1.0), (0.95, math.sqrt(0.01 + 0.75) - 0.1)):
+        wall = scan_with({**{float(a): dist / math.cos(a * DEG) for a in range(-12, 15, 3)},
+                          **{float(a): 0.4 for a in range(168, 195, 3)}})
+        d = IDWA(free, FAST).plan(wall, np.array([dist - 0.3, 0.0]), v_now, 0.05)
+        assert d.theta_Vnew == pytest.approx(0.0)
+        assert d.free_run == pytest.approx(dist - 0.275)
+        assert d.speed == pytest.approx(want)
+
+
+def test_path_speed_along_both_counts_where_the_body_goes_now() -> None:
+    from omnilab.planning.idwa.params import PathSpeed
+
+    # Moving at 1 m/s to the left (+y) towards a box 0.6 m away there, the goal straight ahead with
+    # nothing in between: along the heading the run is free; along the velocity it is
+    # 0.6 - 0.225 = 0.375 m (margin 0), and "both" takes that: braking speed of 0.375 - 0.1 m.
+    scan = scan_with({84.0: 0.6 / math.cos(6 * DEG), 87.0: 0.6 / math.cos(3 * DEG), 90.0: 0.6,
+                      93.0: 0.6 / math.cos(3 * DEG), 96.0: 0.6 / math.cos(6 * DEG)})
+    goal, v_now = np.array([3.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    p = IDWAParams(speed=1.0, braking=Braking(latency=0.05), path_speed=PathSpeed("free_run", 0.0, 0.1))
+    heading = IDWA(p, FAST).plan(scan, goal, v_now, 0.05)
+    both = IDWA(p.replace(path_speed=PathSpeed("free_run", 0.0, 0.1, "both")), FAST).plan(scan, goal, v_now, 0.05)
+    assert heading.theta_Vnew == pytest.approx(0.0) and both.theta_Vnew == pytest.approx(0.0)
+    assert heading.free_run == math.inf and heading.speed == pytest.approx(1.0)
+    assert both.free_run == pytest.approx(0.375)
+    assert both.speed == pytest.approx(math.sqrt(0.01 + 2 * 0.275) - 0.1)
+
+
+def test_path_speed_off_is_the_slow_zone() -> None:
+    from omnilab.planning.idwa.params import PathSpeed
+
+    # "zones" (the default) is the rule it replaces: bit for bit the same decision, no free run.
+    scan = scan_with({24.0: 0.9, 27.0: 0.9, -24.0: 0.9, -27.0: 0.9, 3.0: 1.6})
+    p = IDWAParams(speed=1.0, braking=Braking("braking", latency=0.05))
+    a = IDWA(p, FAST).plan(scan, np.array([3.0, 0.2]), np.array([0.8, 0.1, 0.0]), 0.05)
+    b = IDWA(p.replace(path_speed=PathSpeed("zones", margin=0.2, stop_gap=0.3)), FAST).plan(
+        scan, np.array([3.0, 0.2]), np.array([0.8, 0.1, 0.0]), 0.05)
+    assert a.speed == b.speed and np.array_equal(a.v_desired, b.v_desired) and math.isnan(b.free_run)
+    with pytest.raises(ParamsError, match="rule must be one of"):
+        PathSpeed("corridor")
+    with pytest.raises(ParamsError, match="stop_gap"):
+        PathSpeed("free_run", stop_gap=-0.1)
+
+
 def _seed129_scans() -> tuple[Scan, Scan, np.ndarray]:
     """Seed 129 (exact sensor) where SPA at 0.25 m/s loops: at A window I sees a narrow area
     (about 15 deg) beside the box ahead; 0.1 m further, at B, it has gone."""

@@ -37,6 +37,27 @@ class Braking(Params):
         check_range("brake_fraction", self.brake_fraction, 0.05, 1.0)
 
 
+PATH_SPEED_RULES = ("zones", "free_run")
+
+
+@dataclass(frozen=True)
+class PathSpeed(Params):
+    """Ours, for speed: the speed from the body's free run along the heading (stages.free_run)."""
+
+    rule: Literal["zones", "free_run"] = "zones"  # the ahead cone's slow zone (off) | the free run's braking speed
+    margin: float = 0.05  # m, the swept band's half-width beyond the body's (< 0: narrower, grazes do not count)
+    stop_gap: float = 0.10  # m, the gap to what lies on the path at which the speed is down to min_speed
+    along: Literal["heading", "both"] = "heading"  # the run along the heading | the shorter of it and the velocity's
+
+    def __post_init__(self) -> None:
+        if self.rule not in PATH_SPEED_RULES:
+            raise ParamsError(f"rule must be one of {PATH_SPEED_RULES}, got {self.rule!r}")
+        check_range("margin", self.margin, -0.2, 0.5)
+        check_nonnegative("stop_gap", self.stop_gap)
+        if self.along not in ("heading", "both"):
+            raise ParamsError(f"along must be 'heading' or 'both', got {self.along!r}")
+
+
 @dataclass(frozen=True)
 class SpeedDrops(Params):
     """Ours, for speed: slow before a sharp turn and for the destination (stages.speed_drops)."""
@@ -123,6 +144,7 @@ class IDWAParams(Params):
     # Ours, each its own stage (stages.py), off by default:
     crossed: Crossed = field(default_factory=Crossed)  # both edges of an area bind
     braking: Braking = field(default_factory=Braking)  # d_s and window II follow the braking distance
+    path_speed: PathSpeed = field(default_factory=PathSpeed)  # the speed from the free run along the heading
     speed_drops: SpeedDrops = field(default_factory=SpeedDrops)  # slow before turns and for the goal
     widening: Widening = field(default_factory=Widening)  # window I's widening hysteresis
     face_guard: FaceGuard = field(default_factory=FaceGuard)  # slide along a box face

@@ -18,7 +18,7 @@ velocity only a (vx, vy) reachable within ``max_accel * dt`` (the paper's V_d), 
 through it; SPA sends the APF-protected one (:mod:`omnilab.planning.spa`), so the IDWA's record
 never holds a command that was not sent.
 
-Our stages after the paper's step (braking, speed drops, widening hysteresis, face guard,
+Our stages after the paper's step (braking, path speed, speed drops, widening hysteresis, face guard,
 alignment) are in :mod:`omnilab.planning.idwa.stages`, each with its parameter set, all off by
 default: :func:`idwa_plan` with the defaults is the paper's form.
 """
@@ -114,10 +114,18 @@ def idwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p
         theta_min, d_r = w_ref.areas[w_ref.chosen].bind_angle, w_ref.areas[w_ref.chosen].bind_distance
     theta_r = abs(wrap(w_ref.target - theta_min)) if math.isfinite(theta_min) else math.nan
     # Speed: the configured speed, slowed when something is close ahead.
-    frac = min(max((ahead - p.stop_distance) / (slow_distance - p.stop_distance), 0.0), 1.0)
-    speed = p.min_speed + (p.speed - p.min_speed) * frac
-    if p.braking.rule == "braking":  # stage: braking, stop before stop_distance from what is ahead
-        speed = min(speed, max(p.min_speed, stages.braking_speed(ahead - p.stop_distance, decel, reaction)))
+    free = math.nan
+    if p.path_speed.rule == "free_run":  # stage: path speed, brake only for what lies on the path
+        free = stages.free_run(d, scan.angles, heading, p.robot_half_width, p.path_speed.margin)
+        if p.path_speed.along == "both" and math.hypot(vx_now, vy_now) > p.min_speed:  # where it is going now
+            free = min(free, stages.free_run(d, scan.angles, math.atan2(vy_now, vx_now), p.robot_half_width,
+                                             p.path_speed.margin))
+        speed = max(p.min_speed, min(p.speed, stages.braking_speed(free - p.path_speed.stop_gap, decel, reaction)))
+    else:
+        frac = min(max((ahead - p.stop_distance) / (slow_distance - p.stop_distance), 0.0), 1.0)
+        speed = p.min_speed + (p.speed - p.min_speed) * frac
+        if p.braking.rule == "braking":  # stage: braking, stop before stop_distance from what is ahead
+            speed = min(speed, max(p.min_speed, stages.braking_speed(ahead - p.stop_distance, decel, reaction)))
     drops = p.speed_drops
     if drops.turn_time > 0.0 and math.hypot(vx_now, vy_now) > 1e-6:  # stage: slow before a sharp turn
         delta = wrap(heading - math.atan2(vy_now, vx_now))
@@ -140,7 +148,7 @@ def idwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p
     return make_record(
         IDWADebug, goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
         theta_V=theta_v, theta_Vnew=heading, theta_min=theta_min, theta_R=theta_r, D_R=d_r,
-        deflected=deflected, fallback=fallback, ahead_distance=ahead, speed=speed, v_desired=v_des,
+        deflected=deflected, fallback=fallback, ahead_distance=ahead, free_run=free, speed=speed, v_desired=v_des,
         omega=omega, areas_scored=scored,
     ), narrow_found
 

@@ -70,6 +70,7 @@ class IDWADebug:
     deflected: bool  # Eq. 14's first case applied in window II's (or else window I's) area
     fallback: str  # "" | "no area in window II" | "blocked ahead" | "at goal"
     ahead_distance: float  # m, nearest thing within the ahead cone of the heading
+    free_run: float  # m, the body's free run along the heading (path_speed "free_run"; NaN: not computed)
     speed: float  # m/s, |v| decided
     v_desired: Array  # (2,) m/s, Eq. 9 of (theta_Vnew, speed): the decided velocity (then the face guard's)
     omega: float = 0.0  # rad/s, the rotation decided (omega + the alignment, within the angular window)

@@ -14,6 +14,24 @@ the slowing distance d_s becomes ``slow_distance + b(v_cruise)``, window II reac
 stops the robot before ``stop_distance`` from what is ahead (:func:`braking_speed` of
 ``ahead - stop_distance``).
 
+**Path speed** (:class:`~.params.PathSpeed`, ``rule: free_run``; ``zones`` is the slow zone
+above, off). The slow zone counts whatever lies within +-``ahead_half_angle`` of the heading,
+also the box the heading was deflected to pass beside, and slows over fixed distances. The free
+run instead is how far the square body (half-side r, faces along the robot frame's axes) moves
+along the heading before a scan point enters it, grown by ``margin`` (:func:`free_run`), and the
+speed is the braking speed of that run less ``stop_gap``, at least ``min_speed``::
+
+    v = max(min_speed, min(v_cruise, a (sqrt(t_r^2 + 2 (f - stop_gap) / a) - t_r)))
+
+so the robot drives at speed past what is beside its path and brakes only for what is on it
+(the braking stage's cone cap and its longer d_s are then not used; window II's reach is). With
+``along: both`` the run is the shorter of those along the heading and along the current
+velocity (the way the body goes while the velocity turns). A negative ``margin`` narrows the
+band: grazes at the body's edge, which the windows' clearance and the face guard see to, do not
+brake. The deceleration counted on is the braking stage's ``brake_fraction * max_accel``: the
+simulated base trails its commands (the velocity window starts from the measured velocity), so
+it brakes at about 1.4 m/s^2 of its 2.5, and about one half is what this rule may count on.
+
 **Speed drops** (:class:`~.params.SpeedDrops`). With ``turn_time`` > 0 the speed drops before a
 sharp heading change: turning the velocity by ``delta`` takes a velocity change of
 ``2 v sin(delta / 2)``, reached at ``a`` within ``turn_time`` only for
@@ -72,6 +90,38 @@ def braking_speed(distance: float, decel: float, reaction: float) -> float:
     if distance <= 0.0:
         return 0.0
     return decel * (math.sqrt(reaction * reaction + 2.0 * distance / decel) - reaction)
+
+
+def free_run(d: Array, angles: Array, heading: float, r: float, margin: float) -> float:
+    """m, how far the square body (half-side ``r`` m, faces along the robot frame's axes) moves
+    along ``heading`` (rad) before a scan point (distances ``d`` (M,) m at ``angles`` (M,) rad)
+    enters the body grown by ``margin`` m (inf: none does).
+
+    Per axis c of the grown square (half-side R = r + margin), the point p meets it at the times
+    t with ``|p_c - t u_c| <= R`` (u the heading's unit vector): the slab
+    ``[(p_c - R) / u_c, (p_c + R) / u_c]``, all t when u_c = 0 and |p_c| <= R, none when
+    |p_c| > R. The point enters at the later of the two slabs' starts, if that is before the
+    earlier end. A point already within the grown square counts (at 0) only when it lies ahead
+    of the body's front extent ``p . u >= r (|u_x| + |u_y|)``; one beside the body, within the
+    margin, is passed, not hit."""
+    d = np.asarray(d, dtype=float)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return math.inf
+    p = polar_to_cartesian(d[ok], np.asarray(angles, dtype=float)[ok])
+    u = np.array([math.cos(heading), math.sin(heading)])
+    big = r + margin
+    lo, hi = np.full(len(p), -np.inf), np.full(len(p), np.inf)
+    for c in (0, 1):
+        if abs(u[c]) > 1e-12:
+            a, b = (p[:, c] - big) / u[c], (p[:, c] + big) / u[c]
+            lo, hi = np.maximum(lo, np.minimum(a, b)), np.minimum(hi, np.maximum(a, b))
+        else:
+            out = np.abs(p[:, c]) > big
+            lo, hi = np.where(out, np.inf, lo), np.where(out, -np.inf, hi)
+    ahead = p @ u >= r * (abs(u[0]) + abs(u[1]))
+    hit = (lo <= hi) & (hi >= 0.0) & ((lo >= 0.0) | ahead)
+    return float(np.max([np.min(lo[hit]), 0.0])) if hit.any() else math.inf
 
 
 def turn_speed(delta: float, decel: float, turn_time: float) -> float:
