@@ -31,7 +31,7 @@ from omnilab.runfile import RunConfig, load_run_config
 from omnilab.sim.trial import run_trial
 from omnilab.tune.sim import straight_run_time
 
-RULES = ("free_run", "slow_zone", "braking", "turn", "goal", "blocked", "at_goal", "cruise")
+RULES = ("cruise", "free_run", "slow_zone", "braking", "turn", "goal", "blocked", "at_goal")  # ties: the first
 AFTER = ("guard", "apf", "window", "lag")
 
 

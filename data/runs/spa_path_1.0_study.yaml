@@ -3,6 +3,11 @@
 # Run it with
 #   omnilab tune data/runs/spa_path_1.0_study.yaml --workers 2
 # (again to continue it; --trials/--timeout on the command line replace the budget here).
+# Run once for 35 min (44 candidates, 3 pruned; 2 workers at nice 10, load 12-18 from other work):
+# the front's best in success_lo, candidate 25, validated on seeds 3000-3199 at 95.5 % [91.7, 97.6]
+# and 1.098 x at 1.0 m/s, 92.5 % [88.0, 95.4] at 1.25 m/s: faster than its base but less safe (its
+# base, spa_path_1.0.yaml: 99.5 %, 1.131 x; 97.5 %). Most important for the time ratio (fANOVA):
+# path_speed.margin 0.33, path_speed.stop_gap 0.17, face_guard.time 0.13.
 # Paths are relative to this file.
 name: spa_path_1.0
 config: spa_path_1.0.yaml
