@@ -3,10 +3,11 @@
 A speed-up of the simulator or of a planner must not change what a trial does. This runs the
 4 methods x N exact Table 2 (Table 2's limits) and the speed curve (the 4 methods at 0.25, 0.5,
 0.75, 1 and 1.25 m/s with ``limits.max_accel`` 2.5 m/s^2, as docs/results.md's curve), seeds 0 to
-N-1 (default 200), and writes each trial's outcome and metrics, one JSON object per trial key, to
+N-1 (default 200; ``--first F`` starts them at F), and writes each trial's outcome and metrics, one JSON object per trial key, to
 ``--write FILE``; with ``--against FILE`` (a file the same script wrote with an earlier version of
 the code, e.g. main's) it compares trial by trial and lists every trial whose outcome differs.
-``--only table2`` or ``--only curve`` runs one of the two.
+``--only table2`` or ``--only curve`` runs one of the two; ``--perception camera`` runs them with
+the camera (rendering + vision) instead of the exact ray cast (slower: use fewer trials).
 
 Prints, one per line:
 
@@ -39,13 +40,14 @@ def load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + f" on {os.cpu_count()} cores"
 
 
-def jobs(n: int, only: str | None) -> list:
-    seeds = list(range(n))
+def jobs(n: int, only: str | None, first: int = 0, perception: str = "exact") -> list:
+    seeds = list(range(first, first + n))
+    cfg = RunConfig() if perception == "exact" else RunConfig().updated(perception=perception)
     out = []
     if only in (None, "table2"):
-        out += trial_jobs(RunConfig(), METHODS, seeds, tag="table2")
+        out += trial_jobs(cfg, METHODS, seeds, tag="table2")
     if only in (None, "curve"):
-        base = RunConfig().updated(("limits.max_accel", CURVE_ACCEL))
+        base = cfg.updated(("limits.max_accel", CURVE_ACCEL))
         for v in CURVE_SPEEDS:
             out += trial_jobs(base.updated(speed=v), METHODS, seeds, tag=f"curve_{v:g}")
     return out
@@ -53,7 +55,9 @@ def jobs(n: int, only: str | None) -> list:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=200, help="layouts (seeds 0..N-1)")
+    ap.add_argument("--trials", type=int, default=200, help="layouts (seeds FIRST..FIRST+N-1)")
+    ap.add_argument("--first", type=int, default=0, help="the first seed")
+    ap.add_argument("--perception", choices=("exact", "camera"), default="exact")
     ap.add_argument("--only", choices=("table2", "curve"), default=None)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--write", default=None, help="write every trial's outcome and metrics here")
@@ -61,7 +65,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"# start: {load()}")
     t0 = time.perf_counter()
-    batch = run_batch(jobs(args.trials, args.only), run_jobs_rows, workers=args.workers,
+    batch = run_batch(jobs(args.trials, args.only, args.first, args.perception), run_jobs_rows, workers=args.workers,
                       initializer=warm_trial_kernels, progress=False)
     wall = time.perf_counter() - t0
     errors = [r for r in batch.rows if r["status"] != "ok"]

@@ -56,10 +56,12 @@ from __future__ import annotations
 import enum
 import functools
 import numbers
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from omnilab.camera.model import Calibration, load_calibration
@@ -163,16 +165,33 @@ class RenderOptions(Params):
 
 @dataclass(frozen=True, eq=False)
 class Frame:
-    """One rendered camera frame and its ground truth."""
+    """One rendered camera frame and its ground truth.
+
+    ``truth`` gives the true ranges: the pair (``true_ranges``, ``true_boundary``) itself, or a
+    function of no arguments that computes it, called the first time either is read (a closed
+    loop reads only the image: the exact ray cast behind the truth is skipped)."""
 
     image: NDArray[np.uint8]  # (H, W, 3) BGR
     labels: NDArray[np.uint8]  # (H, W) Label values (before noise: the truth)
     pose: Pose2  # world pose of the robot (mirror axis = robot centre)
-    true_ranges: NDArray[np.float64]  # (N,) m, floor distance to the nearest obstacle; inf = none
-    true_boundary: NDArray[np.float64]  # (N,) m, distance to the nearest red boundary line
+    truth: tuple[NDArray[np.float64], NDArray[np.float64]] | Callable[[], tuple[NDArray[np.float64], NDArray[np.float64]]] = field(repr=False)  # (true_ranges, true_boundary) or a function giving them
     angles: NDArray[np.float64]  # (N,) rad, robot frame, = scan.line_angles(N)
     time: float = 0.0  # s, the end of the exposure
     exposure_pose: Pose2 | None = None  # world pose at the middle of a motion-blurred exposure, where the image's content is centred; None: sharp (= pose)
+
+    @functools.cached_property
+    def _truth(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.truth() if callable(self.truth) else self.truth
+
+    @property
+    def true_ranges(self) -> NDArray[np.float64]:
+        """(N,) m, floor distance to the nearest obstacle along each scan line; inf = none."""
+        return self._truth[0]
+
+    @property
+    def true_boundary(self) -> NDArray[np.float64]:
+        """(N,) m, distance to the nearest red boundary line along each scan line; inf = none."""
+        return self._truth[1]
 
     @property
     def seen_pose(self) -> Pose2:
@@ -188,7 +207,9 @@ class CameraGeometry:
     """Viewing rays of one calibration, precomputed once (all arrays read-only).
 
     ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order and
-    ``flat_index`` their flat indices into the (H, W) image in that same order.
+    ``flat_index`` their flat indices into the (H, W) image in that same order; ``raster_keys``
+    and ``raster_index`` the same pixels in the image's own order, which a frame walks (its writes
+    then go forward through the image).
     """
 
     n_bins: int
@@ -196,8 +217,10 @@ class CameraGeometry:
     flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
-    sorted_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the sorted pixels, zero-padded
-    sorted_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
+    raster_index: NDArray[np.intp]  # (P,) the annulus pixels' flat indices, ascending (raster order)
+    raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
+    packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster order, zero-padded
+    packed_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
     base_codes: NDArray[np.uint8]  # (H, W) rim / body codes, annulus to be filled per frame
     radius: NDArray[np.float32]  # (H, W) px from the image centre
 
@@ -234,13 +257,13 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
 
     def packed(a: NDArray[np.float32]) -> NDArray[np.float32]:
         out = np.zeros(rows * 512, dtype=np.float32)
-        out[: flat_index.shape[0]] = a.reshape(-1)[flat_index]
+        out[: idx.shape[0]] = a.reshape(-1)[idx]
         return out.reshape(rows, 512)
 
-    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, packed(floor_x),
+    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx, keys, packed(floor_x),
                          packed(floor_y), base, radius.astype(np.float32))
-    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.sorted_floor_x,
-              geo.sorted_floor_y, geo.base_codes, geo.radius):
+    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys,
+              geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
     return geo
 
@@ -532,9 +555,11 @@ class BinHits:
     face: NDArray[np.intp]  # (B, K) entry face 0..3
 
 
-def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int) -> BinHits:
+def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int,
+             corners: NDArray[np.float64] | None = None) -> BinHits:
     """Boxes met along the ``n_bins`` robot-frame azimuths ``b * 2 pi / n_bins`` from ``origin``
-    (2,) world m with heading ``theta`` rad, nearest first.
+    (2,) world m with heading ``theta`` rad, nearest first (``corners``: ``boxes.corners()``,
+    when the caller keeps them).
 
     Only the bins each box subtends (from its corners, one bin of margin) are tested, so the
     cost grows with the boxes' angular size, not bins x boxes.
@@ -543,7 +568,7 @@ def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: i
     step = 2 * np.pi / n_bins
     if m == 0:
         return _empty_hits(n_bins)
-    corners = boxes.corners() - origin  # (M, 4, 2)
+    corners = (boxes.corners() if corners is None else corners) - origin  # (M, 4, 2)
     centre = boxes.centers - origin
     a_c = np.arctan2(centre[:, 1], centre[:, 0])
     rel = (np.arctan2(corners[..., 1], corners[..., 0]) - a_c[:, None] + np.pi) % (2 * np.pi) - np.pi
@@ -623,6 +648,29 @@ def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_
     bp_all[rows] = bp
     mats_all[rows] = mats
     return bp_all, mats_all
+
+
+@njit(cache=True)
+def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[np.float64],
+               mats: NDArray[np.uint8], floor: NDArray[np.uint8], codes: NDArray[np.uint8]) -> None:
+    """Step 3 of the module docstring: the runs of :func:`bin_materials` (break points ``bp``
+    (B, J), materials ``mats`` (B, J + 1)) onto the pixels, merged with the floor's texture codes.
+
+    The runs of bin b start at the keys ``4 b`` (material ``mats[b, 0]``) and ``4 b + 2 +
+    bp[b, j]`` (``mats[b, j + 1]``), ascending. A pixel's key ``keys[p]`` (``4 b + 1`` to ``4 b +
+    3``: its bin is the key's quarter) takes the run of the last start at or below it, as a
+    ``searchsorted`` of the starts into the sorted keys would give, and ``codes[index[p]]`` (the
+    flat image) the smaller of that material and ``floor[p]`` (floor codes lie below ``M_FLOOR``)."""
+    j_max = bp.shape[1]
+    for p in range(keys.shape[0]):
+        k = keys[p]
+        b = int(k * 0.25)
+        start = 4.0 * b + 2.0
+        r = 0
+        while r < j_max and start + bp[b, r] <= k:
+            r += 1
+        m, f = mats[b, r], floor[p]
+        codes[index[p]] = m if m < f else f
 
 
 def lighting_gain(shape: tuple[int, int], amplitude: float, rng: np.random.Generator,
@@ -724,6 +772,7 @@ class OmniCamera:
         self.geometry = camera_geometry(cal, int(n_bins))
         self.boxes = scene_boxes(layout)
         self._shades = face_shades(self.boxes)
+        self._corners = self.boxes.corners()
         self._footprints = layout.corners()
         light_seq, noise_seq, robot_seq, world_seq = np.random.SeedSequence(options.seed).spawn(4)
         world_rng = np.random.default_rng(world_seq)
@@ -794,28 +843,19 @@ class OmniCamera:
         return self._codes(pose)[0]
 
     def _codes(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
-        """Material codes and the floor's texture maps (sorted pixel order) seen from ``pose``."""
+        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``."""
         geo = self.geometry
-        hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins)
+        hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
-        starts = 4.0 * np.arange(geo.n_bins, dtype=float)[:, None]
-        breaks = np.concatenate([starts, starts + 2.0 + bp], axis=1).ravel()
-        mats = mats.ravel()
-        keep = np.concatenate([[True], mats[1:] != mats[:-1]])  # merge runs of one material
-        pos = np.searchsorted(geo.keys, breaks[keep])
-        runs = np.diff(np.append(pos, geo.keys.shape[0]))
-        sorted_codes = np.repeat(mats[keep], runs)
         # Floor: robot-frame floor point -> world -> texture coordinates, one remap.
         tex = self.texture
         c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
-        map_x = cv2.addWeighted(geo.sorted_floor_x, c / r, geo.sorted_floor_y, -s / r, (pose.x - tex.x0) / r)
-        map_y = cv2.addWeighted(geo.sorted_floor_x, s / r, geo.sorted_floor_y, c / r, (pose.y - tex.y0) / r)
+        map_x = cv2.addWeighted(geo.packed_floor_x, c / r, geo.packed_floor_y, -s / r, (pose.x - tex.x0) / r)
+        map_y = cv2.addWeighted(geo.packed_floor_x, s / r, geo.packed_floor_y, c / r, (pose.y - tex.y0) / r)
         floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
-        p = sorted_codes.shape[0]
-        sorted_codes = cv2.min(sorted_codes, floor.reshape(-1)[:p]).reshape(-1)  # floor codes < M_FLOOR
         codes = geo.base_codes.copy()
-        codes.reshape(-1)[geo.flat_index] = sorted_codes
+        fill_codes(geo.raster_keys, geo.raster_index, bp, mats, floor.reshape(-1), codes.reshape(-1))
         return codes, map_x, map_y
 
     def robot_mask(self) -> NDArray[np.bool_]:
@@ -835,11 +875,11 @@ class OmniCamera:
         gain = None
         if self._floor_gain is not None:
             geo = self.geometry
-            p = geo.flat_index.shape[0]
+            p = geo.raster_index.shape[0]
             g = cv2.remap(self._floor_gain, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=1.0).reshape(-1)[:p]
             gain = np.ones(codes.size, dtype=np.float32)
-            gain[geo.flat_index] = g
+            gain[geo.raster_index] = g
         if self._wall_px is not None:
             flat, az_bin, skirting = self._wall_px
             shift = int(np.floor(pose.theta * (WALL_BINS / (2 * np.pi))))
@@ -884,8 +924,8 @@ class OmniCamera:
         else:
             image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
         self._last_pose = (pose, float(time))
-        ranges, boundary = exact_ranges(self.layout, pose, self.angles, self.max_range)
-        return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time), mid)
+        truth = functools.partial(exact_ranges, self.layout, pose, self.angles, self.max_range)
+        return Frame(image, labels, pose, truth, self.angles.copy(), float(time), mid)
 
     @staticmethod
     def _exposure_pose(pose: Pose2, v: NDArray[np.float64], t: float) -> Pose2:
@@ -1000,4 +1040,4 @@ def render_marker_scene(cal: Calibration, markers_robot: NDArray[np.float64], ma
     image = degrade(image, options, gain, np.random.default_rng(seq_noise))
     angles = line_angles()
     inf = np.full(angles.shape, np.inf)
-    return Frame(image, labels, Pose2(), inf, inf.copy(), angles, 0.0)
+    return Frame(image, labels, Pose2(), (inf, inf.copy()), angles, 0.0)
