@@ -27,6 +27,8 @@ from omnilab.vision.health import check_pixels
 from omnilab.vision.stage import (
     VisionParams,
     _ring_tables,
+    body_black,
+    body_samples,
     colour_mask,
     geometry_for,
     hue_codes,
@@ -76,9 +78,10 @@ def test_line_pass_equals_the_scan_line_pixels_converted_by_opencv(seed, masked,
     roi[rng.random(roi.shape[:2]) < 0.3] //= 4  # dark pixels too
     start, width = hue_codes(*band)
     hp = p.health
-    red_first, hist, n_free, n_dark, n_bright = vk.line_pass(
+    body = body_samples(geom)
+    red_first, hist, n_free, n_dark, n_bright, body_hist = vk.line_pass(
         roi.reshape(-1, 3), geom.lines.index, geom.lines.count, geom.line_free, tables.ring_line, rings,
-        start, width, red_s, red_v, hp.dark_level, hp.bright_level, hp.bright_s_max)
+        start, width, red_s, red_v, hp.dark_level, hp.bright_level, hp.bright_s_max, body)
     # independently: OpenCV's HSV of the line pixels and numpy
     h, s, v = to_hsv(geom.on_lines(roi))
     free = geom.line_free
@@ -90,6 +93,14 @@ def test_line_pass_equals_the_scan_line_pixels_converted_by_opencv(seed, masked,
     ref = check_pixels(v[free], s[free], 10.0, hp)
     assert n_free == free.sum()
     assert n_dark / n_free == ref.dark_fraction and n_bright / n_free == ref.bright_fraction
+    # the body's samples: their V histogram (OpenCV's V), and its percentile as np.partition gives it
+    body_v = to_hsv(roi)[2].reshape(-1)[body]
+    assert body.size > 0 if masked else body.size == 0
+    np.testing.assert_array_equal(body_hist, np.bincount(body_v, minlength=256))
+    if masked:
+        for q in (0.0, 10.0, 37.5, 100.0):
+            i = int(q / 100.0 * (body_v.size - 1))
+            assert body_black(body_hist, q) == float(np.partition(body_v, i)[i])
 
 
 def _first_of_runs(hits: np.ndarray, m: int) -> np.ndarray:

@@ -9,7 +9,8 @@ here gives the same pixels with a fraction of the work:
 
 - :func:`line_pass` walks each line's pixels once: their HSV (OpenCV's integer formula, bit for
   bit: :func:`hsv_of`), the frame-health counts and the floor's V histogram (per ring of radius)
-  on the free pixels, and each line's first red boundary pixel.
+  on the free pixels, and each line's first red boundary pixel; then the body's samples' V
+  histogram, whose percentile is the frame's black level with a self-mask ("levels" exposure).
 - :func:`obstacle_pass` walks each line again, judging each pixel black or not where it is read
   (:func:`is_black`, the one per-pixel obstacle predicate; a pixel of the robot's mount counts as
   black where both its sides are, :func:`omnilab.vision.stage.mount_bridges`), and for a black pixel that may
@@ -111,15 +112,18 @@ def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, ru
 def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64],
               free: NDArray[np.bool_], ring_line: NDArray[np.uint8], rings: int,
               red_start: int, red_width: int, red_s_min: int, red_v_min: int,
-              dark_level: int, bright_level: int, bright_s_max: int
-              ) -> tuple[NDArray[np.int64], NDArray[np.int64], int, int, int]:
+              dark_level: int, bright_level: int, bright_s_max: int, body: NDArray[np.intp]
+              ) -> tuple[NDArray[np.int64], NDArray[np.int64], int, int, int, NDArray[np.int64]]:
     """One walk along every scan line's pixels (``index`` (N, S) flat ROI indices, ``count`` (N,)
-    real pixels each, ``free`` (N, S) the pixels a hit may be found on).
+    real pixels each, ``free`` (N, S) the pixels a hit may be found on), then along the body's
+    samples ``body`` (M,) flat ROI indices (:func:`omnilab.vision.stage.body_samples`; empty when
+    the frame's black level needs none).
 
     Returns (red_first (N,) index along each line of its first free red pixel, -1 none; hist
     (rings, 256) V histogram of the free pixels per ring ``ring_line`` (N, S); n_free; n_dark
-    (V <= dark_level); n_bright (V >= bright_level and S <= bright_s_max)). Red: hue code c with
-    (c - red_start) mod 256 <= red_width (none when red_width < 0), S >= red_s_min, V >= red_v_min."""
+    (V <= dark_level); n_bright (V >= bright_level and S <= bright_s_max); body_hist (256,) V
+    histogram of the body's samples). Red: hue code c with (c - red_start) mod 256 <= red_width
+    (none when red_width < 0), S >= red_s_min, V >= red_v_min."""
     n = index.shape[0]
     red_first = np.full(n, -1, dtype=np.int64)
     hist = np.zeros((rings, 256), dtype=np.int64)
@@ -140,7 +144,11 @@ def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.
             if (red_first[i] < 0 and red_width >= 0 and v >= red_v_min and saturation_of(v, vmin) >= red_s_min
                     and ((hue_of(b, g, r, v, vmin) - red_start) & 255) <= red_width):
                 red_first[i] = s
-    return red_first, hist, n_free, n_dark, n_bright
+    body_hist = np.zeros(256, dtype=np.int64)
+    for j in range(body.shape[0]):
+        p = body[j]
+        body_hist[max(px[p, 0], px[p, 1], px[p, 2])] += 1
+    return red_first, hist, n_free, n_dark, n_bright, body_hist
 
 
 @njit(cache=True)

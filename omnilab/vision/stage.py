@@ -108,6 +108,8 @@ from omnilab.vision.kernels import (
 # the ranges; the whole-image masks are lazy
 STAGES = ("hsv", "masks", "blobs", "scan", "boundary")
 NO_FRINGE = np.full((2, 1, 1), -1, dtype=np.int64)  # the line search's fringe table when the check is off
+NO_BODY = np.zeros(0, dtype=np.intp)  # the line pass's body samples when the black level needs none
+NO_BODY.setflags(write=False)
 NO_FRINGE.setflags(write=False)
 
 
@@ -696,19 +698,36 @@ def _ring_tables(geom: VisionGeometry, rings: int, sectors: int = 1) -> RingTabl
 
 @functools.lru_cache(maxsize=16)
 def body_samples(geom: VisionGeometry) -> NDArray[np.intp]:
-    """(3, M) flat indices into the ROI's bytes (B, G, R) of the pixels whose V gives each frame's
-    black level ("levels" exposure): the calibration's self-mask shrunk by 3 px (away from its
-    blurred edge), every k-th so that at most 2048 remain; (3, 0) without a self-mask."""
+    """(M,) flat ROI pixel indices of the pixels whose V gives each frame's black level ("levels"
+    exposure): the calibration's self-mask shrunk by 3 px (away from its blurred edge), every k-th
+    so that at most 2048 remain; (0,) without a self-mask."""
     if geom.cal.self_mask is None:
-        return np.zeros((3, 0), dtype=np.intp)
+        return np.zeros(0, dtype=np.intp)
     r0, r1, c0, c1 = geom.roi
     m = geom.cal.self_mask.array()[r0:r1, c0:c1].astype(np.uint8)
     m = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
     idx = np.flatnonzero(m)
     idx = idx[:: -(-idx.size // 2048) or 1].astype(np.intp)
-    out = 3 * idx[None, :] + np.arange(3, dtype=np.intp)[:, None]
-    out.setflags(write=False)
-    return out
+    idx.setflags(write=False)
+    return idx
+
+
+def body_histogram(roi: NDArray[np.uint8], geom: VisionGeometry) -> NDArray[np.int64]:
+    """(256,) the V histogram of the :func:`body_samples` of ``roi`` (the compiled line pass
+    counts it in the same walk, :func:`omnilab.vision.kernels.line_pass`)."""
+    px = roi.reshape(-1, 3)[body_samples(geom)]
+    return np.bincount(px.max(axis=1), minlength=256).astype(np.int64)
+
+
+def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
+    """The body's black level: the ``percentile`` of V on its samples, from their V histogram
+    ``body_hist`` (256,): the value of rank ``int(percentile / 100 (n - 1))`` of the n samples
+    (what ``np.partition`` of the samples' V puts there); nan without samples."""
+    c = np.cumsum(body_hist)
+    n = int(c[-1])
+    if n == 0:
+        return math.nan
+    return float(np.searchsorted(c, int(percentile / 100.0 * (n - 1)), side="right"))
 
 
 class SearchTables(NamedTuple):
@@ -808,12 +827,8 @@ def _tone(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, hist: N
     curve through both; otherwise gamma 1 and the floor's median V against the setup's
     (``FieldColours.floor_v``), a gain only."""
     c, sm = geom.cal.colours, geom.cal.self_mask
-    samples = body_samples(geom)
-    if sm is not None and sm.floor_level > sm.black_level > 0 and samples.shape[1]:
-        flat = roi.reshape(-1)
-        val = np.maximum(np.maximum(flat.take(samples[0]), flat.take(samples[1])), flat.take(samples[2]))
-        i = int(p.black_percentile / 100.0 * (val.size - 1))
-        black = float(np.partition(val, i)[i])
+    if sm is not None and sm.floor_level > sm.black_level > 0 and body_samples(geom).size:
+        black = body_black(body_histogram(roi, geom), p.black_percentile)
         floor = floor_level(hist.sum(axis=0), p.floor_percentile)
         if floor > black > 0:
             gamma = math.log(floor / black) / math.log(sm.floor_level / sm.black_level)
@@ -836,10 +851,18 @@ def zones_of(p: VisionParams, geom: VisionGeometry) -> tuple[int, int]:
     return 1, 1
 
 
-def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, hist: NDArray[np.int64]
-                ) -> BlackLevel:
+def uses_body(p: VisionParams, geom: VisionGeometry) -> bool:
+    """Whether :func:`black_level` reads the body's black level ("levels" exposure, a self-mask)."""
+    return (p.exposure == "levels" and geom.has_mask and p.obstacle_method == "hsv"
+            and p.obstacle_class != "not_floor")
+
+
+def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, hist: NDArray[np.int64],
+                body_hist: NDArray[np.int64] | None = None) -> BlackLevel:
     """The frame's obstacle rule from the parameters and ``hist`` (R, 256), the V histogram of the
-    free scan-line pixels per ring (R = ``exposure_rings`` for "radial" exposure, else 1).
+    free scan-line pixels per ring (R = ``exposure_rings`` for "radial" exposure, else 1), and
+    ``body_hist`` (256,), the V histogram of the body's samples (:func:`body_histogram`, computed
+    from ``roi`` when not given).
 
     "radial" exposure: per ring of radius, the floor's brightness (``floor_percentile`` of V on the
     ring's free scan-line pixels) scales ``v_max`` (within the exposure_scale limits); rings with too
@@ -876,16 +899,12 @@ def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, h
         lut = np.full(256, thr[-1], dtype=np.uint8)
         lut[:k] = thr
         return BlackLevel(RULE_VALUE, lut, k, 255, float(int(thr[k // 2])))
-    if p.exposure == "levels" and geom.has_mask and p.obstacle_method == "hsv":
+    if uses_body(p, geom):
         k = hist.shape[0]
-        samples = body_samples(geom)
         whole = floor_level(hist.sum(axis=0), p.floor_percentile)
         floors = np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist])
-        if samples.shape[1]:
-            flat = roi.reshape(-1)
-            val = np.maximum(np.maximum(flat.take(samples[0]), flat.take(samples[1])), flat.take(samples[2]))  # V
-            black = float(np.partition(val, int(p.black_percentile / 100.0 * (val.size - 1)))[
-                int(p.black_percentile / 100.0 * (val.size - 1))])
+        if body_samples(geom).size:
+            black = body_black(body_histogram(roi, geom) if body_hist is None else body_hist, p.black_percentile)
             sm = geom.cal.self_mask
             mid = float(np.sort(floors)[k // 2])
             if sm.floor_level > sm.black_level > 0 and mid > black > 0:  # the setup's own levels: its light -> this frame's
@@ -1280,9 +1299,10 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     hp = p.health
     # The scan-line pixels' HSV (all the boundary scan and the frame's health need: HSV is per
     # pixel), the health counts and the floor's brightness on the free pixels, the first red pixels.
-    red_first, hist, n_free, n_dark, n_bright = line_pass(
+    body = body_samples(geom) if uses_body(p, geom) else NO_BODY
+    red_first, hist, n_free, n_dark, n_bright, body_hist = line_pass(
         px, lines.index, lines.count, geom.line_free, rings.ring_line, n_rings,
-        red_start, red_width, p.red_s_min, p.red_v_min, hp.dark_level, hp.bright_level, hp.bright_s_max)
+        red_start, red_width, p.red_s_min, p.red_v_min, hp.dark_level, hp.bright_level, hp.bright_s_max, body)
     if p.boundary_max_width > 0:  # the red boundary only where it looks like a line on the floor
         red_first = boundary_pass(px, lines.index, lines.count, geom.line_free, lines.distance, red_start, red_width,
                                   p.red_s_min, p.red_v_min, p.boundary_max_width, p.v_max)
@@ -1290,7 +1310,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     timings["hsv"] = t1 - t0
 
     health = check_counts(n_free, n_dark, n_bright, contrast_of(image, hp.contrast_step), hp)
-    level = black_level(roi, geom, p, hist)  # the frame's obstacle rule (exposure, method)
+    level = black_level(roi, geom, p, hist, body_hist)  # the frame's obstacle rule (exposure, method)
     t2 = time.perf_counter()
     timings["masks"] = t2 - t1
 
