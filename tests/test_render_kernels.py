@@ -14,11 +14,69 @@ from omnilab.camera.model import load_calibration
 from omnilab.geometry import Pose2, points_in_polygons
 from omnilab.sim.camera_presets import realistic_calibration
 from omnilab.sim.field import exact_ranges, generate_layout
-from omnilab.sim.render import M_OFF_CARPET, OmniCamera, RenderOptions, bin_hits, bin_materials
+from omnilab.sim.render import (
+    BOX_CLASS_BASE,
+    M_BACKGROUND,
+    M_FLOOR,
+    M_OFF_CARPET,
+    N_SHADES,
+    OmniCamera,
+    RenderOptions,
+    bin_hits,
+    bin_materials,
+)
 
 CAL = load_calibration()
 CALS = {"default": CAL, "tilted": dataclasses.replace(CAL, tilt_x=0.02, tilt_y=-0.015),
         "realistic": realistic_calibration(CAL)}
+
+
+def plain_slope_key(slope):
+    return slope / (1.0 + np.abs(slope))
+
+
+def bin_materials_reference(boxes, hits, shades, focus_height):
+    """omnilab.sim.render.bin_materials in numpy, all bins at once: break points (B, J) (:func:`slope_key` of ray slopes, ascending) and the materials
+    (B, J + 1) of the runs below, between and above them, along each azimuth bin.
+
+    Seen from the mirror focus at height H, a box of height h entered at ``t_in`` covers the
+    slopes ``-H / t_in`` (its foot) to ``(h - H) / t_in`` (its top edge), and, when h < H, up to
+    ``(h - H) / t_out`` (its top face). The nearest box covering a slope is seen; where none
+    does, the floor below the horizon (slope < 0) and the background above it.
+    """
+    n_bins, k = hits.t_in.shape
+    dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
+    # Bins that meet no box: floor up to the horizon, background above it.
+    bp_all = np.full((n_bins, 3 * k + 1), dummy)
+    bp_all[:, 0] = 0.0
+    mats_all = np.full((n_bins, 3 * k + 2), M_BACKGROUND, dtype=np.uint8)
+    mats_all[:, 0] = M_FLOOR
+    rows = np.flatnonzero(hits.box[:, 0] >= 0) if k else np.zeros(0, dtype=np.intp)
+    if rows.size == 0:
+        return bp_all, mats_all
+    t_in, t_out = hits.t_in[rows], hits.t_out[rows]
+    hit = hits.box[rows] >= 0
+    box = np.where(hit, hits.box[rows], 0)
+    n = rows.size
+    hmh = boxes.height[box] - focus_height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.where(hit, plain_slope_key(-focus_height / t_in), dummy)
+        face_hi = np.where(hit, plain_slope_key(hmh / t_in), dummy)
+        hi = np.where(hit, np.where(hmh < 0, plain_slope_key(hmh / t_out), face_hi), dummy)
+    bp = np.sort(np.concatenate([lo, face_hi, hi, np.zeros((n, 1))], axis=1), axis=1)
+    mid = 0.5 * (np.concatenate([np.full((n, 1), -1.0), bp], axis=1)
+                 + np.concatenate([bp, np.full((n, 1), 1.0)], axis=1))  # (n, J + 1)
+    mats = np.where(mid < 0, M_FLOOR, M_BACKGROUND).astype(np.intp)
+    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind[box]]
+    side = base + shades[box, hits.face[rows]]
+    top = base + N_SHADES
+    for j in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+        inside = (mid >= lo[:, j, None]) & (mid <= hi[:, j, None])
+        code = np.where(mid > face_hi[:, j, None], top[:, j, None], side[:, j, None])
+        mats = np.where(inside, code, mats)
+    bp_all[rows] = bp
+    mats_all[rows] = mats
+    return bp_all, mats_all
 
 
 def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
@@ -28,7 +86,7 @@ def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
     the image."""
     geo = cam.geometry
     hits = bin_hits(cam.boxes, pose.xy, pose.theta, geo.n_bins)
-    bp, mats = bin_materials(cam.boxes, hits, cam._shades, cam.cal.focus_height)
+    bp, mats = bin_materials_reference(cam.boxes, hits, cam._shades, cam.cal.focus_height)
     starts = 4.0 * np.arange(geo.n_bins, dtype=float)[:, None]
     breaks = np.concatenate([starts, starts + 2.0 + bp], axis=1).ravel()
     mats = mats.ravel()
@@ -53,6 +111,24 @@ def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
     codes = geo.base_codes.copy()
     codes.reshape(-1)[geo.flat_index] = np.minimum(sorted_codes, floor)
     return codes
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi),
+       n_bins=st.sampled_from([360, 720, 2048]), focus=st.sampled_from([0.1, 0.2, 0.4, 1.0]))
+def test_bin_materials_equal_the_plain_numpy_form(seed, x, y, theta, n_bins, focus):
+    """Break points and run materials, every bin, bit for bit (the focus height below, at and
+    above the boxes' tops: top faces seen or not)."""
+    layout = generate_layout(seed)
+    pose = clear_pose(layout, x, y, theta)
+    if pose is None:
+        return
+    cam = OmniCamera(CAL, layout, n_bins=n_bins)
+    hits = bin_hits(cam.boxes, pose.xy, pose.theta, n_bins)
+    got = bin_materials(cam.boxes, hits, cam._shades, focus)
+    want = bin_materials_reference(cam.boxes, hits, cam._shades, focus)
+    assert got[0].shape == want[0].shape and got[1].shape == want[1].shape
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
 def clear_pose(layout, x, y, theta):

@@ -491,9 +491,11 @@ def material_tables(palette: Palette = PALETTE, specular: float = 0.0) -> tuple[
 
 
 # -- per-frame work -----------------------------------------------------------------------------
+@njit(cache=True)
 def slope_key(slope: NDArray[np.float64]) -> NDArray[np.float64]:
     """Monotone map of a ray's slope (vertical over horizontal, -inf..inf) into (-1, 1): the
-    within-bin sort key of pixels and break points (cheaper than the elevation's arctan)."""
+    within-bin sort key of pixels and break points (cheaper than the elevation's arctan; compiled,
+    for a number or an array)."""
     return slope / (1.0 + np.abs(slope))
 
 
@@ -614,45 +616,68 @@ def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_
     slopes ``-H / t_in`` (its foot) to ``(h - H) / t_in`` (its top edge), and, when h < H, up to
     ``(h - H) / t_out`` (its top face). The nearest box covering a slope is seen; where none
     does, the floor below the horizon (slope < 0) and the background above it.
+
+    Each bin's row: its K slots' three slopes (an unused slot's at the key 1.5, beyond every
+    pixel's) and the horizon 0, sorted; each run's material is the one seen at the run's middle
+    (the boxes painted far to near). Compiled (:func:`_bin_materials`); the tests hold it to
+    the same rule written in numpy over all bins at once.
     """
-    n_bins, k = hits.t_in.shape
+    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind]
+    return _bin_materials(hits.t_in, hits.t_out, hits.box, hits.face, boxes.height, base, shades,
+                          float(focus_height))
+
+
+@njit(cache=True)
+def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: NDArray[np.intp],
+                   face: NDArray[np.intp], height: NDArray[np.float64], base: NDArray[np.intp],
+                   shades: NDArray[np.intp], focus_height: float) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
+    """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base)."""
+    n_bins, k = t_in.shape
     dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
-    # Bins that meet no box: floor up to the horizon, background above it.
-    bp_all = np.full((n_bins, 3 * k + 1), dummy)
+    n_bp = 3 * k + 1
+    bp_all = np.full((n_bins, n_bp), dummy)
     bp_all[:, 0] = 0.0
-    mats_all = np.full((n_bins, 3 * k + 2), M_BACKGROUND, dtype=np.uint8)
+    mats_all = np.full((n_bins, n_bp + 1), M_BACKGROUND, dtype=np.uint8)
     mats_all[:, 0] = M_FLOOR
-    rows = np.flatnonzero(hits.box[:, 0] >= 0) if k else np.zeros(0, dtype=np.intp)
-    if rows.size == 0:
-        return bp_all, mats_all
-    t_in, t_out = hits.t_in[rows], hits.t_out[rows]
-    hit = hits.box[rows] >= 0
-    box = np.where(hit, hits.box[rows], 0)
-    n = rows.size
-    hmh = boxes.height[box] - focus_height
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lo = np.where(hit, slope_key(-focus_height / t_in), dummy)
-        face_hi = np.where(hit, slope_key(hmh / t_in), dummy)
-        hi = np.where(hit, np.where(hmh < 0, slope_key(hmh / t_out), face_hi), dummy)
-    bp = np.sort(np.concatenate([lo, face_hi, hi, np.zeros((n, 1))], axis=1), axis=1)
-    mid = 0.5 * (np.concatenate([np.full((n, 1), -1.0), bp], axis=1)
-                 + np.concatenate([bp, np.full((n, 1), 1.0)], axis=1))  # (n, J + 1)
-    mats = np.where(mid < 0, M_FLOOR, M_BACKGROUND).astype(np.intp)
-    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind[box]]
-    side = base + shades[box, hits.face[rows]]
-    top = base + N_SHADES
-    for j in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
-        inside = (mid >= lo[:, j, None]) & (mid <= hi[:, j, None])
-        code = np.where(mid > face_hi[:, j, None], top[:, j, None], side[:, j, None])
-        mats = np.where(inside, code, mats)
-    bp_all[rows] = bp
-    mats_all[rows] = mats
+    lo, face_hi, hi = np.empty(k), np.empty(k), np.empty(k)
+    side, top = np.empty(k, dtype=np.intp), np.empty(k, dtype=np.intp)
+    row = np.empty(n_bp)
+    for b in range(n_bins):
+        if k == 0 or box[b, 0] < 0:  # no box: floor up to the horizon, background above it
+            continue
+        for q in range(k):
+            hit = box[b, q] >= 0
+            bx = box[b, q] if hit else 0
+            hmh = height[bx] - focus_height
+            if hit:
+                lo[q] = slope_key(-focus_height / t_in[b, q])
+                face_hi[q] = slope_key(hmh / t_in[b, q])
+                hi[q] = slope_key(hmh / t_out[b, q]) if hmh < 0 else face_hi[q]
+            else:
+                lo[q] = face_hi[q] = hi[q] = dummy
+            side[q] = base[bx] + shades[bx, face[b, q]]
+            top[q] = base[bx] + N_SHADES
+        row[:k] = lo
+        row[k:2 * k] = face_hi
+        row[2 * k:3 * k] = hi
+        row[3 * k] = 0.0
+        row.sort()
+        for i in range(n_bp + 1):
+            mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + (1.0 if i == n_bp else row[i]))
+            m = M_FLOOR if mid < 0 else M_BACKGROUND
+            for q in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+                if mid >= lo[q] and mid <= hi[q]:
+                    m = top[q] if mid > face_hi[q] else side[q]
+            mats_all[b, i] = m
+        bp_all[b] = row
     return bp_all, mats_all
 
 
 @njit(cache=True)
 def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[np.float64],
-               mats: NDArray[np.uint8], floor: NDArray[np.uint8], codes: NDArray[np.uint8]) -> None:
+               mats: NDArray[np.uint8], floor: NDArray[np.uint8], codes: NDArray[np.uint8],
+               colour_lut: NDArray[np.uint8], label_lut: NDArray[np.uint8], image: NDArray[np.uint8],
+               labels: NDArray[np.uint8]) -> None:
     """Step 3 of the module docstring: the runs of :func:`bin_materials` (break points ``bp``
     (B, J), materials ``mats`` (B, J + 1)) onto the pixels, merged with the floor's texture codes.
 
@@ -660,8 +685,12 @@ def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[n
     bp[b, j]`` (``mats[b, j + 1]``), ascending. A pixel's key ``keys[p]`` (``4 b + 1`` to ``4 b +
     3``: its bin is the key's quarter) takes the run of the last start at or below it, as a
     ``searchsorted`` of the starts into the sorted keys would give, and ``codes[index[p]]`` (the
-    flat image) the smaller of that material and ``floor[p]`` (floor codes lie below ``M_FLOOR``)."""
+    flat image) the smaller of that material and ``floor[p]`` (floor codes lie below ``M_FLOOR``).
+    Unless ``image`` is empty, the pixel's colour and label go into the flat BGR ``image`` and
+    ``labels`` too (``colour_lut`` (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and
+    ``cv2.LUT`` of the codes, on the annulus only)."""
     j_max = bp.shape[1]
+    coloured = image.shape[0] > 0
     for p in range(keys.shape[0]):
         k = keys[p]
         b = int(k * 0.25)
@@ -670,7 +699,14 @@ def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[n
         while r < j_max and start + bp[b, r] <= k:
             r += 1
         m, f = mats[b, r], floor[p]
-        codes[index[p]] = m if m < f else f
+        c = m if m < f else f
+        q = index[p]
+        codes[q] = c
+        if coloured:
+            image[3 * q] = colour_lut[c, 0]
+            image[3 * q + 1] = colour_lut[c, 1]
+            image[3 * q + 2] = colour_lut[c, 2]
+            labels[q] = label_lut[c]
 
 
 def lighting_gain(shape: tuple[int, int], amplitude: float, rng: np.random.Generator,
@@ -781,6 +817,9 @@ class OmniCamera:
         self.texture = floor_texture(layout.field, margin=5.0 if o.surroundings else 1.5,
                                      clutter=world_rng if o.surroundings else None)
         self._colour_lut, self._label_lut = material_tables(specular=o.specular)
+        # the rim and the body in their colours: a frame fills the annulus in
+        self._base_image = cv2.applyColorMap(self.geometry.base_codes, self._colour_lut)
+        self._base_labels = cv2.LUT(self.geometry.base_codes, self._label_lut)
         self._gain = None
         if options.lighting > 0:
             g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
@@ -842,8 +881,11 @@ class OmniCamera:
         """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
         return self._codes(pose)[0]
 
-    def _codes(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
-        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``."""
+    def _codes(self, pose: Pose2, coloured: bool = False
+               ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8] | None,
+                          NDArray[np.uint8] | None]:
+        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``;
+        when ``coloured``, their BGR image and labels too (else None, None)."""
         geo = self.geometry
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
@@ -855,8 +897,13 @@ class OmniCamera:
         floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
         codes = geo.base_codes.copy()
-        fill_codes(geo.raster_keys, geo.raster_index, bp, mats, floor.reshape(-1), codes.reshape(-1))
-        return codes, map_x, map_y
+        image = self._base_image.copy() if coloured else None
+        labels = self._base_labels.copy() if coloured else None
+        none = np.zeros(0, dtype=np.uint8)
+        fill_codes(geo.raster_keys, geo.raster_index, bp, mats, floor.reshape(-1), codes.reshape(-1),
+                   self._colour_lut.reshape(256, 3), self._label_lut, none if image is None else image.reshape(-1),
+                   none if labels is None else labels.reshape(-1))
+        return codes, map_x, map_y, image, labels
 
     def robot_mask(self) -> NDArray[np.bool_]:
         """(H, W) bool: the robot's own pixels in this camera's images (the body inside the
@@ -869,7 +916,7 @@ class OmniCamera:
 
     def _world_colours(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
         """BGR of the world seen from ``pose`` (floor gain and walls applied) and its codes."""
-        codes, map_x, map_y = self._codes(pose)
+        codes, map_x, map_y, _, _ = self._codes(pose)
         if self.robot is not None:
             codes = np.where(self.robot.codes > 0, self.robot.codes, codes)
         gain = None
@@ -917,9 +964,7 @@ class OmniCamera:
         rng = self._rng if rng is None else rng
         mid = None
         if not self._realistic:
-            codes = self.material_codes(pose)
-            image = cv2.applyColorMap(codes, self._colour_lut)
-            labels = cv2.LUT(codes, self._label_lut)
+            _, _, _, image, labels = self._codes(pose, coloured=True)
             image = degrade(image, self.options, self._gain, rng)
         else:
             image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
