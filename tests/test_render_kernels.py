@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from omnilab.camera.model import load_calibration
 from omnilab.geometry import Pose2, points_in_polygons
+from omnilab.sim import render
 from omnilab.sim.camera_presets import realistic_calibration
 from omnilab.sim.field import exact_ranges, generate_layout
 from omnilab.sim.render import (
@@ -22,6 +23,7 @@ from omnilab.sim.render import (
     N_SHADES,
     OmniCamera,
     RenderOptions,
+    bin_candidates,
     bin_hits,
     bin_materials,
 )
@@ -29,6 +31,31 @@ from omnilab.sim.render import (
 CAL = load_calibration()
 CALS = {"default": CAL, "tilted": dataclasses.replace(CAL, tilt_x=0.02, tilt_y=-0.015),
         "realistic": realistic_calibration(CAL)}
+
+
+def bin_hits_reference(boxes, origin, theta, n_bins):
+    """omnilab.sim.render.bin_hits with numpy's lexsort putting the hits into their slots
+    (each bin's nearest first)."""
+    b, box, t_in, t_out, face = bin_candidates(boxes, origin, theta, n_bins)
+    ok = np.isfinite(t_in)
+    b, box, t_in, t_out, face = b[ok], box[ok], t_in[ok], t_out[ok], face[ok]
+    if b.shape[0] == 0:
+        return render._empty_hits(n_bins)
+    order = np.lexsort((t_in, b))
+    b, box, t_in, t_out, face = b[order], box[order], t_in[order], t_out[order], face[order]
+    new_bin = np.concatenate([[True], b[1:] != b[:-1]])
+    first = np.maximum.accumulate(np.where(new_bin, np.arange(b.shape[0]), 0))
+    rank = np.arange(b.shape[0]) - first
+    k = int(rank.max()) + 1
+    out_in = np.full((n_bins, k), np.inf)
+    out_out = np.full((n_bins, k), np.inf)
+    out_box = np.full((n_bins, k), -1, dtype=np.intp)
+    out_face = np.zeros((n_bins, k), dtype=np.intp)
+    out_in[b, rank] = t_in
+    out_out[b, rank] = t_out
+    out_box[b, rank] = box
+    out_face[b, rank] = face
+    return render.BinHits(out_in, out_out, out_box, out_face)
 
 
 def plain_slope_key(slope):
@@ -116,8 +143,8 @@ def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi),
        n_bins=st.sampled_from([360, 720, 2048]), focus=st.sampled_from([0.1, 0.2, 0.4, 1.0]))
-def test_bin_materials_equal_the_plain_numpy_form(seed, x, y, theta, n_bins, focus):
-    """Break points and run materials, every bin, bit for bit (the focus height below, at and
+def test_bin_hits_and_materials_equal_the_plain_numpy_forms(seed, x, y, theta, n_bins, focus):
+    """Each bin's boxes met (nearest first), break points and run materials, bit for bit (the focus height below, at and
     above the boxes' tops: top faces seen or not)."""
     layout = generate_layout(seed)
     pose = clear_pose(layout, x, y, theta)
@@ -125,6 +152,10 @@ def test_bin_materials_equal_the_plain_numpy_form(seed, x, y, theta, n_bins, foc
         return
     cam = OmniCamera(CAL, layout, n_bins=n_bins)
     hits = bin_hits(cam.boxes, pose.xy, pose.theta, n_bins)
+    ref = bin_hits_reference(cam.boxes, pose.xy, pose.theta, n_bins)
+    for name in ("t_in", "t_out", "box", "face"):
+        a, b = getattr(hits, name), getattr(ref, name)
+        assert a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b), name
     got = bin_materials(cam.boxes, hits, cam._shades, focus)
     want = bin_materials_reference(cam.boxes, hits, cam._shades, focus)
     assert got[0].shape == want[0].shape and got[1].shape == want[1].shape

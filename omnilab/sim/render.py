@@ -11,7 +11,8 @@ Beside each image it returns the ground truth: a per-pixel :class:`Label` image 
 floor distances to the nearest obstacle and boundary line along each scan line
 (:func:`omnilab.sim.field.exact_ranges` at the mirror axis = robot centre).
 
-How it is fast (one core, well under the camera's 11.1 ms per frame). The viewing ray of every
+How it is fast (one core, well under the camera's 11.1 ms per frame; the per-bin and per-pixel
+steps are compiled with numba, held bit for bit to their numpy forms by tests/test_render_kernels.py). The viewing ray of every
 pixel is fixed in the robot frame for a calibration (``cal.pixel_to_ray``, tilt included), so it
 is computed once: each annulus pixel gets its robot-frame azimuth bin and its slope (vertical
 over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per frame:
@@ -23,8 +24,9 @@ over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per
    its top face up to ``(h - H) / t_out``; the nearest box covering a slope is seen, elsewhere
    the floor (slope < 0) or the background (above the horizon). This gives per bin a few slope
    break points and the material of the runs between them;
-3. one ``searchsorted`` of the break points into the pre-sorted pixel keys turns the runs into
-   per-pixel material codes (no per-pixel loop, no per-pixel work per box);
+3. one compiled pass over the pixels (:func:`fill_codes`, numba) finds each pixel's run among
+   its bin's few break points (what a ``searchsorted`` of the break points into the sorted pixel
+   keys gives; no per-pixel work per box);
 4. floor pixels look their world floor point up in a top-down field texture (1 cm/texel, drawn
    once from ``FieldSpec.markings()`` in ``PALETTE``'s colours) with one ``cv2.remap``;
 5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) and
@@ -564,12 +566,22 @@ def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: i
     when the caller keeps them).
 
     Only the bins each box subtends (from its corners, one bin of margin) are tested, so the
-    cost grows with the boxes' angular size, not bins x boxes.
+    cost grows with the boxes' angular size, not bins x boxes (:func:`bin_candidates`); the hits
+    then go into each bin's slots, nearest first (:func:`_bin_slots`, compiled).
     """
+    if boxes.centers.shape[0] == 0:
+        return _empty_hits(n_bins)
+    return BinHits(*_bin_slots(*bin_candidates(boxes, origin, theta, n_bins, corners), n_bins))
+
+
+def bin_candidates(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int,
+                   corners: NDArray[np.float64] | None = None
+                   ) -> tuple[NDArray[np.int64], NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
+                              NDArray[np.intp]]:
+    """The slab test of each (at least one) box against the bins it subtends: (bin, box,
+    ``t_in``, ``t_out``, face) of every pair tested, ``t_in`` inf where the ray misses."""
     m = boxes.centers.shape[0]
     step = 2 * np.pi / n_bins
-    if m == 0:
-        return _empty_hits(n_bins)
     corners = (boxes.corners() if corners is None else corners) - origin  # (M, 4, 2)
     centre = boxes.centers - origin
     a_c = np.arctan2(centre[:, 1], centre[:, 0])
@@ -581,25 +593,44 @@ def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: i
     offsets = np.cumsum(counts) - counts
     b = (np.repeat(b_lo - offsets, counts) + np.arange(box.shape[0])) % n_bins
     t_in, t_out, face = _slab(boxes, origin, b * step + theta, box)
-    ok = np.isfinite(t_in)
-    b, box, t_in, t_out, face = b[ok], box[ok], t_in[ok], t_out[ok], face[ok]
-    if b.shape[0] == 0:
-        return _empty_hits(n_bins)
-    order = np.lexsort((t_in, b))
-    b, box, t_in, t_out, face = b[order], box[order], t_in[order], t_out[order], face[order]
-    new_bin = np.concatenate([[True], b[1:] != b[:-1]])
-    first = np.maximum.accumulate(np.where(new_bin, np.arange(b.shape[0]), 0))
-    rank = np.arange(b.shape[0]) - first
-    k = int(rank.max()) + 1
+    return b, box, t_in, t_out, face
+
+
+@njit(cache=True)
+def _bin_slots(b: NDArray[np.int64], box: NDArray[np.intp], t_in: NDArray[np.float64], t_out: NDArray[np.float64],
+               face: NDArray[np.intp], n_bins: int
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp], NDArray[np.intp]]:
+    """The slab test's hits (bin ``b``, ``box``, ``t_in``, ``t_out``, ``face``; misses with
+    ``t_in`` inf) into (B, K) slots, each bin's nearest first, a tie of ``t_in`` in the hits'
+    order (as a stable sort by bin, then ``t_in``, gives them); K the most hits of a bin."""
+    count = np.zeros(n_bins, dtype=np.int64)
+    for i in range(b.shape[0]):
+        if np.isfinite(t_in[i]):
+            count[b[i]] += 1
+    k = count.max() if n_bins else 0
     out_in = np.full((n_bins, k), np.inf)
     out_out = np.full((n_bins, k), np.inf)
     out_box = np.full((n_bins, k), -1, dtype=np.intp)
     out_face = np.zeros((n_bins, k), dtype=np.intp)
-    out_in[b, rank] = t_in
-    out_out[b, rank] = t_out
-    out_box[b, rank] = box
-    out_face[b, rank] = face
-    return BinHits(out_in, out_out, out_box, out_face)
+    count[:] = 0
+    for i in range(b.shape[0]):
+        t = t_in[i]
+        if not np.isfinite(t):
+            continue
+        row = b[i]
+        j = count[row]
+        count[row] = j + 1
+        while j > 0 and out_in[row, j - 1] > t:  # insertion: the nearer ones first, ties kept in order
+            out_in[row, j] = out_in[row, j - 1]
+            out_out[row, j] = out_out[row, j - 1]
+            out_box[row, j] = out_box[row, j - 1]
+            out_face[row, j] = out_face[row, j - 1]
+            j -= 1
+        out_in[row, j] = t
+        out_out[row, j] = t_out[i]
+        out_box[row, j] = box[i]
+        out_face[row, j] = face[i]
+    return out_in, out_out, out_box, out_face
 
 
 def _empty_hits(n_bins: int) -> BinHits:
