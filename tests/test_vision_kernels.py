@@ -146,9 +146,11 @@ def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, ru
     line_map = np.stack([index % w, index // w], axis=-1)
     # the fringe check: some line pixels need another pixel of their line to be a hit too
     fringe = np.where(rng.random((2, n, s_len)) < 0.3, rng.integers(0, s_len, (2, n, s_len)), -1)
+    line_bridge = bridge_of[index] if at.size else np.full((1, 1), -1, np.int32)  # as the stage's tables
     first = vk.obstacle_pass(px, h, w, _ro(index, np.intp), _ro(line_map, np.int16), _ro(count, np.int64),
                              _ro(free), use_free, _ro(distance, np.float64), reach, region, ring, levels, rule,
-                             s_max, mask, _ro(bridge_of), side_a, side_b, seeds, use_seeds, min_blob, min_run,
+                             s_max, mask, _ro(bridge_of), _ro(line_bridge), side_a, side_b, seeds, use_seeds,
+                             min_blob, min_run,
                              _ro(fringe, np.int64), use_fringe)
     # independently: the obstacle rule in numpy / OpenCV, the bridges, the paper's queue search
     value = px.max(axis=1)

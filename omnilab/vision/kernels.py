@@ -157,7 +157,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                   distance: NDArray[np.float64], reach: NDArray[np.float64],
                   region: NDArray[np.uint8], ring: NDArray[np.uint8], levels: NDArray[np.uint8],
                   rule: int, s_max: int, mask: NDArray[np.uint8],
-                  bridge_of: NDArray[np.int32], side_a: NDArray[np.intp], side_b: NDArray[np.intp],
+                  bridge_of: NDArray[np.int32], line_bridge: NDArray[np.int32], side_a: NDArray[np.intp],
+                  side_b: NDArray[np.intp],
                   seeds: NDArray[np.uint8], use_seeds: bool, min_blob_px: int, min_run: int,
                   fringe: NDArray[np.int64], use_fringe: bool) -> NDArray[np.int64]:
     """Index along each scan line of its first hit, -1 none: the first of ``min_run`` line pixels
@@ -170,7 +171,9 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
     A pixel q of the noise filter's mask is black (:func:`is_black` on ``px[q]`` (B, G, R),
     ``region[q]``, ``levels[ring[q]]``, ``mask[q]``), or a mount bridge pixel (``bridge_of[q]`` = k
     >= 0; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and
-    ``side_b[k]`` are both black.
+    ``side_b[k]`` are both black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
+    (``bridge_of[index]``, read along the line by the first look at each line pixel; a
+    placeholder too without bridges).
 
     With ``use_fringe``, a hit at line pixel s counts only if the pixels ``fringe[0, i, s]`` and
     ``fringe[1, i, s]`` of the same line (-1: none) are hits too
@@ -189,13 +192,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
             hit = False
             if (not use_free or free[i, s]) and distance[i, s] <= reach[i]:
                 judge[0], n_judge = s, 1
-                if use_fringe:
-                    for f in range(2):
-                        t = fringe[f, i, s]
-                        if t >= 0:
-                            judge[n_judge] = t
-                            n_judge += 1
-                for c in range(n_judge):
+                c = 0
+                while c < n_judge:  # s, then (once s is a hit) its fringe partners
                     t = judge[c]
                     hit = False
                     if c > 0 and not (t < count[i] and (not use_free or free[i, t]) and distance[i, t] <= reach[i]):
@@ -205,7 +203,7 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                         hit = True
                     elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
                                                      levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
-                                            or (has_bridges and bridge_of[p] >= 0)):  # a quick look first: most are floor
+                                            or (has_bridges and line_bridge[i, t] >= 0)):  # a quick look first: most are floor
                         # Breadth-first search of p's blob, stopped once it is known to be kept. The
                         # first round examines p itself, then its neighbours; every later one the 8
                         # neighbours of the next queued pixel: one place where a pixel is judged.
@@ -258,6 +256,13 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                         hit = kept
                     if not hit:  # s, or a partner it needs, is no hit
                         break
+                    if c == 0 and use_fringe:  # s is a hit: the partners it needs are judged next
+                        for f in range(2):
+                            t = fringe[f, i, s]
+                            if t >= 0:
+                                judge[n_judge] = t
+                                n_judge += 1
+                    c += 1
             if hit:
                 run += 1
                 if run >= min_run:

@@ -736,6 +736,7 @@ class SearchTables(NamedTuple):
 
     region: NDArray[np.uint8]  # (P,) 1 in the searched region
     bridge_of: NDArray[np.int32]  # (P,) index into side_a/side_b of a mount bridge pixel, else -1 ((1,) without bridges)
+    line_bridge: NDArray[np.int32]  # (N, S) bridge_of at each scan-line pixel ((1, 1) without bridges)
     side_a: NDArray[np.intp]  # (K,) the bridges' sides (mount_bridges)
     side_b: NDArray[np.intp]
     seeds: NDArray[np.uint8]  # (P,) 1 in the seed region ((1,) without one: every blob is seeded)
@@ -750,11 +751,13 @@ def _search_tables(geom: VisionGeometry) -> SearchTables:
     at, side_a, side_b = geom.bridges if geom.bridges is not None else (empty, empty, empty)
     bridge_of = np.full(size if at.size else 1, -1, dtype=np.int32)
     bridge_of[at] = np.arange(at.size, dtype=np.int32)
+    line_bridge = bridge_of[geom.lines.index] if at.size else np.full((1, 1), -1, dtype=np.int32)
     seeds = (geom.seed_mask.ravel().astype(np.uint8) if geom.seed_mask is not None else np.zeros(1, np.uint8))
     side_a, side_b = np.array(side_a, dtype=np.intp), np.array(side_b, dtype=np.intp)
-    for a in (bridge_of, side_a, side_b, seeds):
+    for a in (bridge_of, line_bridge, side_a, side_b, seeds):
         a.setflags(write=False)
-    return SearchTables(geom.annulus.ravel(), bridge_of, side_a, side_b, seeds, geom.seed_mask is not None)
+    return SearchTables(geom.annulus.ravel(), bridge_of, line_bridge, side_a, side_b, seeds,
+                        geom.seed_mask is not None)
 
 
 def geometry_for(cal: Calibration, params: VisionParams) -> VisionGeometry:
@@ -1333,7 +1336,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
         h, w = roi.shape[:2]
         first = obstacle_pass(px, h, w, lines.index, geom.line_map, lines.count, geom.line_free, geom.has_mask, lines.distance,
                               reach, t.region, rings.ring_roi.reshape(-1), level.levels, level.rule, level.s_max,
-                              mask, t.bridge_of, t.side_a, t.side_b, t.seeds, t.use_seeds, p.min_blob_px,
+                              mask, t.bridge_of, t.line_bridge, t.side_a, t.side_b, t.seeds, t.use_seeds, p.min_blob_px,
                               p.min_hit_run, fringe, use_fringe)
     else:  # the readable form: the whole ROI thresholded and labelled
         mask_b = with_bridges(obstacle_roi_mask(roi, geom, level), geom)
