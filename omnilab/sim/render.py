@@ -210,8 +210,10 @@ class CameraGeometry:
 
     ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order and
     ``flat_index`` their flat indices into the (H, W) image in that same order; ``raster_keys``
-    and ``raster_index`` the same pixels in the image's own order, which a frame walks (its writes
-    then go forward through the image).
+    and ``raster_index`` the same pixels in the order a frame walks them: the ``n_floor`` pixels
+    below the horizon (key below ``4 * bin + 2``) first, then the others, each part in the image's
+    own order (its writes then go forward through the image). Only the first ``floor_rows`` rows
+    of the packed floor maps can show the floor.
     """
 
     n_bins: int
@@ -219,9 +221,11 @@ class CameraGeometry:
     flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
-    raster_index: NDArray[np.intp]  # (P,) the annulus pixels' flat indices, ascending (raster order)
+    raster_index: NDArray[np.intp]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
     raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
-    packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster order, zero-padded
+    n_floor: int  # the pixels below the horizon (first in raster_index)
+    floor_rows: int  # rows of the packed maps that hold them
+    packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster_index's order, zero-padded
     packed_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
     base_codes: NDArray[np.uint8]  # (H, W) rim / body codes, annulus to be filled per frame
     radius: NDArray[np.float32]  # (H, W) px from the image centre
@@ -256,14 +260,17 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
     base[radius < cal.inner_radius_px] = M_BODY
     flat_index = idx[order]
     rows = -(-flat_index.shape[0] // 512)
+    below = keys < 4.0 * bins + 2.0  # the floor can be seen (the pixel pass's horizon break)
+    walk = np.concatenate([np.flatnonzero(below), np.flatnonzero(~below)])
+    n_floor = int(below.sum())
 
     def packed(a: NDArray[np.float32]) -> NDArray[np.float32]:
         out = np.zeros(rows * 512, dtype=np.float32)
-        out[: idx.shape[0]] = a.reshape(-1)[idx]
+        out[: idx.shape[0]] = a.reshape(-1)[idx[walk]]
         return out.reshape(rows, 512)
 
-    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx, keys, packed(floor_x),
-                         packed(floor_y), base, radius.astype(np.float32))
+    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk], keys[walk], n_floor,
+                         -(-n_floor // 512), packed(floor_x), packed(floor_y), base, radius.astype(np.float32))
     for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys,
               geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
@@ -717,11 +724,13 @@ def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[n
     3``: its bin is the key's quarter) takes the run of the last start at or below it, as a
     ``searchsorted`` of the starts into the sorted keys would give, and ``codes[index[p]]`` (the
     flat image) the smaller of that material and ``floor[p]`` (floor codes lie below ``M_FLOOR``).
-    Unless ``image`` is empty, the pixel's colour and label go into the flat BGR ``image`` and
+    Pixels from ``floor.shape[0]`` on (above the horizon: they take a box or the background, never
+    the floor) need no floor code. Unless ``image`` is empty, the pixel's colour and label go into the flat BGR ``image`` and
     ``labels`` too (``colour_lut`` (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and
     ``cv2.LUT`` of the codes, on the annulus only)."""
     j_max = bp.shape[1]
     coloured = image.shape[0] > 0
+    n_floor = floor.shape[0]
     for p in range(keys.shape[0]):
         k = keys[p]
         b = int(k * 0.25)
@@ -729,8 +738,8 @@ def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[n
         r = 0
         while r < j_max and start + bp[b, r] <= k:
             r += 1
-        m, f = mats[b, r], floor[p]
-        c = m if m < f else f
+        m = mats[b, r]
+        c = m if p >= n_floor or m < floor[p] else floor[p]
         q = index[p]
         codes[q] = c
         if coloured:
@@ -921,10 +930,13 @@ class OmniCamera:
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
         # Floor: robot-frame floor point -> world -> texture coordinates, one remap.
+        # (coloured: the clean camera, which needs the maps no further: only the floor's rows)
         tex = self.texture
         c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
-        map_x = cv2.addWeighted(geo.packed_floor_x, c / r, geo.packed_floor_y, -s / r, (pose.x - tex.x0) / r)
-        map_y = cv2.addWeighted(geo.packed_floor_x, s / r, geo.packed_floor_y, c / r, (pose.y - tex.y0) / r)
+        rows = geo.floor_rows if coloured else geo.packed_floor_x.shape[0]
+        fx, fy = geo.packed_floor_x[:rows], geo.packed_floor_y[:rows]
+        map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
+        map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
         floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
         codes = geo.base_codes.copy()
