@@ -13,6 +13,9 @@ reference renderers kept here:
 Times are medians over frames of the best of 3 runs per frame, wall clock and the thread's CPU
 time (the machine is shared: the CPU time is the one-core cost, the wall time what a caller
 waited). Run: ``.venv/bin/python benchmarks/render.py`` (``--quick`` for fewer frames).
+``--against REV`` also renders the same frames with the renderer of git revision REV (its
+``omnilab/sim/render.py``, loaded beside this one), the two taking turns frame by frame, and
+prints the ratio of their CPU times and whether every image and label is the same.
 Headline figures are printed last, one a line.
 """
 
@@ -159,10 +162,53 @@ def median_ms(fn, poses, repeat=3):
     return 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
 
 
+def renderer_of(rev: str):
+    """The module omnilab/sim/render.py of git revision ``rev``, loaded under its own name."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    src = subprocess.run(["git", "show", f"{rev}:omnilab/sim/render.py"], capture_output=True, text=True,
+                         check=True, cwd=os.path.dirname(os.path.abspath(__file__))).stdout
+    path = os.path.join(tempfile.mkdtemp(prefix="render_rev_"), "render_rev.py")
+    with open(path, "w") as f:
+        f.write(src)
+    spec = importlib.util.spec_from_file_location("render_rev", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["render_rev"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def against(rev: str, cal, layouts, poses) -> tuple[float, float, float, bool]:
+    """(this renderer's median CPU ms a frame, REV's, their ratio REV / this, every frame the same)."""
+    old = renderer_of(rev)
+    pairs = [(OmniCamera(cal, lay), old.OmniCamera(cal, lay)) for lay in layouts]
+    same, new_t, old_t = True, [], []
+    for (cam, ref), ps in zip(pairs, poses):
+        cam.render(ps[0]), ref.render(ps[0])
+        for i, p in enumerate(ps):
+            t = {}
+            for name, c in (("new", cam), ("old", ref)) if i % 2 else (("old", ref), ("new", cam)):
+                best = np.inf
+                for _ in range(3):
+                    t0 = time.thread_time()
+                    f = c.render(p)
+                    best = min(best, time.thread_time() - t0)
+                t[name] = (best, f)
+            new_t.append(t["new"][0])
+            old_t.append(t["old"][0])
+            same &= bool(np.array_equal(t["new"][1].image, t["old"][1].image)
+                         and np.array_equal(t["new"][1].labels, t["old"][1].labels))
+    n, o = float(np.median(new_t)), float(np.median(old_t))
+    return 1e3 * n, 1e3 * o, o / n, same
+
+
 def main() -> None:
     cv2.setNumThreads(1)
     load = os.getloadavg()
     quick = "--quick" in sys.argv
+    rev = sys.argv[sys.argv.index("--against") + 1] if "--against" in sys.argv else None
     n_frames = 40 if quick else 200
     cal = load_calibration()
     rng = np.random.default_rng(0)
@@ -208,6 +254,7 @@ def main() -> None:
     python_loop_pixel(rays, boxes, poses[0][0], cal.focus_height)
     loop_ms = 1e3 * (time.perf_counter() - t) * n_pix / len(sub_idx)
 
+    vs = against(rev, cal, layouts, poses) if rev else None
     print(f"load average at start: {load[0]:.2f} (2 cores shared with other jobs)")
     print(f"frames timed: {sum(len(p) for p in poses)} over {len(layouts)} layouts of "
           f"{layouts[0].n} obstacles (+6 goal walls), {n_pix} annulus pixels, one core")
@@ -225,6 +272,12 @@ def main() -> None:
     print(f"speedup_vs_vectorised_reference: {ref_ms_med / fast_ms:.1f} x")
     print(f"reference_python_loop_ms_estimate: {loop_ms:.0f} ms")
     print(f"speedup_vs_python_loop_reference: {loop_ms / fast_ms:.0f} x")
+    if vs is not None:
+        print(f"# against {rev}, frame by frame in turn: every image and label the same: {vs[3]}; load average "
+              f"now {os.getloadavg()[0]:.2f}")
+        print(f"render_cpu_ms_median_{rev}: {vs[1]:.2f} ms")
+        print(f"render_cpu_ms_median_this: {vs[0]:.2f} ms")
+        print(f"render_speedup_vs_{rev}: {vs[2]:.2f} x")
 
 
 if __name__ == "__main__":
