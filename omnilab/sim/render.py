@@ -11,7 +11,8 @@ Beside each image it returns the ground truth: a per-pixel :class:`Label` image 
 floor distances to the nearest obstacle and boundary line along each scan line
 (:func:`omnilab.sim.field.exact_ranges` at the mirror axis = robot centre).
 
-How it is fast (one core, well under the camera's 11.1 ms per frame). The viewing ray of every
+How it is fast (one core, well under the camera's 11.1 ms per frame; the per-bin and per-pixel
+steps are compiled with numba, held bit for bit to their numpy forms by tests/test_render_kernels.py). The viewing ray of every
 pixel is fixed in the robot frame for a calibration (``cal.pixel_to_ray``, tilt included), so it
 is computed once: each annulus pixel gets its robot-frame azimuth bin and its slope (vertical
 over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per frame:
@@ -23,8 +24,9 @@ over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per
    its top face up to ``(h - H) / t_out``; the nearest box covering a slope is seen, elsewhere
    the floor (slope < 0) or the background (above the horizon). This gives per bin a few slope
    break points and the material of the runs between them;
-3. one ``searchsorted`` of the break points into the pre-sorted pixel keys turns the runs into
-   per-pixel material codes (no per-pixel loop, no per-pixel work per box);
+3. one compiled pass over the pixels (:func:`fill_codes`, numba) finds each pixel's run among
+   its bin's few break points (what a ``searchsorted`` of the break points into the sorted pixel
+   keys gives; no per-pixel work per box);
 4. floor pixels look their world floor point up in a top-down field texture (1 cm/texel, drawn
    once from ``FieldSpec.markings()`` in ``PALETTE``'s colours) with one ``cv2.remap``;
 5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) and
@@ -56,10 +58,12 @@ from __future__ import annotations
 import enum
 import functools
 import numbers
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from omnilab.camera.model import Calibration, load_calibration
@@ -163,16 +167,33 @@ class RenderOptions(Params):
 
 @dataclass(frozen=True, eq=False)
 class Frame:
-    """One rendered camera frame and its ground truth."""
+    """One rendered camera frame and its ground truth.
+
+    ``truth`` gives the true ranges: the pair (``true_ranges``, ``true_boundary``) itself, or a
+    function of no arguments that computes it, called the first time either is read (a closed
+    loop reads only the image: the exact ray cast behind the truth is skipped)."""
 
     image: NDArray[np.uint8]  # (H, W, 3) BGR
     labels: NDArray[np.uint8]  # (H, W) Label values (before noise: the truth)
     pose: Pose2  # world pose of the robot (mirror axis = robot centre)
-    true_ranges: NDArray[np.float64]  # (N,) m, floor distance to the nearest obstacle; inf = none
-    true_boundary: NDArray[np.float64]  # (N,) m, distance to the nearest red boundary line
+    truth: tuple[NDArray[np.float64], NDArray[np.float64]] | Callable[[], tuple[NDArray[np.float64], NDArray[np.float64]]] = field(repr=False)  # (true_ranges, true_boundary) or a function giving them
     angles: NDArray[np.float64]  # (N,) rad, robot frame, = scan.line_angles(N)
     time: float = 0.0  # s, the end of the exposure
     exposure_pose: Pose2 | None = None  # world pose at the middle of a motion-blurred exposure, where the image's content is centred; None: sharp (= pose)
+
+    @functools.cached_property
+    def _truth(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.truth() if callable(self.truth) else self.truth
+
+    @property
+    def true_ranges(self) -> NDArray[np.float64]:
+        """(N,) m, floor distance to the nearest obstacle along each scan line; inf = none."""
+        return self._truth[0]
+
+    @property
+    def true_boundary(self) -> NDArray[np.float64]:
+        """(N,) m, distance to the nearest red boundary line along each scan line; inf = none."""
+        return self._truth[1]
 
     @property
     def seen_pose(self) -> Pose2:
@@ -188,7 +209,11 @@ class CameraGeometry:
     """Viewing rays of one calibration, precomputed once (all arrays read-only).
 
     ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order and
-    ``flat_index`` their flat indices into the (H, W) image in that same order.
+    ``flat_index`` their flat indices into the (H, W) image in that same order; ``raster_keys``
+    and ``raster_index`` the same pixels in the order a frame walks them: the ``n_floor`` pixels
+    below the horizon (key below ``4 * bin + 2``) first, then the others, each part in the image's
+    own order (its writes then go forward through the image). Only the first ``floor_rows`` rows
+    of the packed floor maps can show the floor.
     """
 
     n_bins: int
@@ -196,8 +221,12 @@ class CameraGeometry:
     flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
-    sorted_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the sorted pixels, zero-padded
-    sorted_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
+    raster_index: NDArray[np.intp]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
+    raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
+    n_floor: int  # the pixels below the horizon (first in raster_index)
+    floor_rows: int  # rows of the packed maps that hold them
+    packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster_index's order, zero-padded
+    packed_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
     base_codes: NDArray[np.uint8]  # (H, W) rim / body codes, annulus to be filled per frame
     radius: NDArray[np.float32]  # (H, W) px from the image centre
 
@@ -231,16 +260,19 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
     base[radius < cal.inner_radius_px] = M_BODY
     flat_index = idx[order]
     rows = -(-flat_index.shape[0] // 512)
+    below = keys < 4.0 * bins + 2.0  # the floor can be seen (the pixel pass's horizon break)
+    walk = np.concatenate([np.flatnonzero(below), np.flatnonzero(~below)])
+    n_floor = int(below.sum())
 
     def packed(a: NDArray[np.float32]) -> NDArray[np.float32]:
         out = np.zeros(rows * 512, dtype=np.float32)
-        out[: flat_index.shape[0]] = a.reshape(-1)[flat_index]
+        out[: idx.shape[0]] = a.reshape(-1)[idx[walk]]
         return out.reshape(rows, 512)
 
-    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, packed(floor_x),
-                         packed(floor_y), base, radius.astype(np.float32))
-    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.sorted_floor_x,
-              geo.sorted_floor_y, geo.base_codes, geo.radius):
+    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk], keys[walk], n_floor,
+                         -(-n_floor // 512), packed(floor_x), packed(floor_y), base, radius.astype(np.float32))
+    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys,
+              geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
     return geo
 
@@ -468,9 +500,11 @@ def material_tables(palette: Palette = PALETTE, specular: float = 0.0) -> tuple[
 
 
 # -- per-frame work -----------------------------------------------------------------------------
+@njit(cache=True)
 def slope_key(slope: NDArray[np.float64]) -> NDArray[np.float64]:
     """Monotone map of a ray's slope (vertical over horizontal, -inf..inf) into (-1, 1): the
-    within-bin sort key of pixels and break points (cheaper than the elevation's arctan)."""
+    within-bin sort key of pixels and break points (cheaper than the elevation's arctan; compiled,
+    for a number or an array)."""
     return slope / (1.0 + np.abs(slope))
 
 
@@ -532,18 +566,30 @@ class BinHits:
     face: NDArray[np.intp]  # (B, K) entry face 0..3
 
 
-def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int) -> BinHits:
+def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int,
+             corners: NDArray[np.float64] | None = None) -> BinHits:
     """Boxes met along the ``n_bins`` robot-frame azimuths ``b * 2 pi / n_bins`` from ``origin``
-    (2,) world m with heading ``theta`` rad, nearest first.
+    (2,) world m with heading ``theta`` rad, nearest first (``corners``: ``boxes.corners()``,
+    when the caller keeps them).
 
     Only the bins each box subtends (from its corners, one bin of margin) are tested, so the
-    cost grows with the boxes' angular size, not bins x boxes.
+    cost grows with the boxes' angular size, not bins x boxes (:func:`bin_candidates`); the hits
+    then go into each bin's slots, nearest first (:func:`_bin_slots`, compiled).
     """
+    if boxes.centers.shape[0] == 0:
+        return _empty_hits(n_bins)
+    return BinHits(*_bin_slots(*bin_candidates(boxes, origin, theta, n_bins, corners), n_bins))
+
+
+def bin_candidates(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: int,
+                   corners: NDArray[np.float64] | None = None
+                   ) -> tuple[NDArray[np.int64], NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
+                              NDArray[np.intp]]:
+    """The slab test of each (at least one) box against the bins it subtends: (bin, box,
+    ``t_in``, ``t_out``, face) of every pair tested, ``t_in`` inf where the ray misses."""
     m = boxes.centers.shape[0]
     step = 2 * np.pi / n_bins
-    if m == 0:
-        return _empty_hits(n_bins)
-    corners = boxes.corners() - origin  # (M, 4, 2)
+    corners = (boxes.corners() if corners is None else corners) - origin  # (M, 4, 2)
     centre = boxes.centers - origin
     a_c = np.arctan2(centre[:, 1], centre[:, 0])
     rel = (np.arctan2(corners[..., 1], corners[..., 0]) - a_c[:, None] + np.pi) % (2 * np.pi) - np.pi
@@ -554,25 +600,44 @@ def bin_hits(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_bins: i
     offsets = np.cumsum(counts) - counts
     b = (np.repeat(b_lo - offsets, counts) + np.arange(box.shape[0])) % n_bins
     t_in, t_out, face = _slab(boxes, origin, b * step + theta, box)
-    ok = np.isfinite(t_in)
-    b, box, t_in, t_out, face = b[ok], box[ok], t_in[ok], t_out[ok], face[ok]
-    if b.shape[0] == 0:
-        return _empty_hits(n_bins)
-    order = np.lexsort((t_in, b))
-    b, box, t_in, t_out, face = b[order], box[order], t_in[order], t_out[order], face[order]
-    new_bin = np.concatenate([[True], b[1:] != b[:-1]])
-    first = np.maximum.accumulate(np.where(new_bin, np.arange(b.shape[0]), 0))
-    rank = np.arange(b.shape[0]) - first
-    k = int(rank.max()) + 1
+    return b, box, t_in, t_out, face
+
+
+@njit(cache=True)
+def _bin_slots(b: NDArray[np.int64], box: NDArray[np.intp], t_in: NDArray[np.float64], t_out: NDArray[np.float64],
+               face: NDArray[np.intp], n_bins: int
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp], NDArray[np.intp]]:
+    """The slab test's hits (bin ``b``, ``box``, ``t_in``, ``t_out``, ``face``; misses with
+    ``t_in`` inf) into (B, K) slots, each bin's nearest first, a tie of ``t_in`` in the hits'
+    order (as a stable sort by bin, then ``t_in``, gives them); K the most hits of a bin."""
+    count = np.zeros(n_bins, dtype=np.int64)
+    for i in range(b.shape[0]):
+        if np.isfinite(t_in[i]):
+            count[b[i]] += 1
+    k = count.max() if n_bins else 0
     out_in = np.full((n_bins, k), np.inf)
     out_out = np.full((n_bins, k), np.inf)
     out_box = np.full((n_bins, k), -1, dtype=np.intp)
     out_face = np.zeros((n_bins, k), dtype=np.intp)
-    out_in[b, rank] = t_in
-    out_out[b, rank] = t_out
-    out_box[b, rank] = box
-    out_face[b, rank] = face
-    return BinHits(out_in, out_out, out_box, out_face)
+    count[:] = 0
+    for i in range(b.shape[0]):
+        t = t_in[i]
+        if not np.isfinite(t):
+            continue
+        row = b[i]
+        j = count[row]
+        count[row] = j + 1
+        while j > 0 and out_in[row, j - 1] > t:  # insertion: the nearer ones first, ties kept in order
+            out_in[row, j] = out_in[row, j - 1]
+            out_out[row, j] = out_out[row, j - 1]
+            out_box[row, j] = out_box[row, j - 1]
+            out_face[row, j] = out_face[row, j - 1]
+            j -= 1
+        out_in[row, j] = t
+        out_out[row, j] = t_out[i]
+        out_box[row, j] = box[i]
+        out_face[row, j] = face[i]
+    return out_in, out_out, out_box, out_face
 
 
 def _empty_hits(n_bins: int) -> BinHits:
@@ -589,40 +654,99 @@ def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_
     slopes ``-H / t_in`` (its foot) to ``(h - H) / t_in`` (its top edge), and, when h < H, up to
     ``(h - H) / t_out`` (its top face). The nearest box covering a slope is seen; where none
     does, the floor below the horizon (slope < 0) and the background above it.
+
+    Each bin's row: its K slots' three slopes (an unused slot's at the key 1.5, beyond every
+    pixel's) and the horizon 0, sorted; each run's material is the one seen at the run's middle
+    (the boxes painted far to near). Compiled (:func:`_bin_materials`); the tests hold it to
+    the same rule written in numpy over all bins at once.
     """
-    n_bins, k = hits.t_in.shape
+    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind]
+    return _bin_materials(hits.t_in, hits.t_out, hits.box, hits.face, boxes.height, base, shades,
+                          float(focus_height))
+
+
+@njit(cache=True)
+def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: NDArray[np.intp],
+                   face: NDArray[np.intp], height: NDArray[np.float64], base: NDArray[np.intp],
+                   shades: NDArray[np.intp], focus_height: float) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
+    """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base)."""
+    n_bins, k = t_in.shape
     dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
-    # Bins that meet no box: floor up to the horizon, background above it.
-    bp_all = np.full((n_bins, 3 * k + 1), dummy)
+    n_bp = 3 * k + 1
+    bp_all = np.full((n_bins, n_bp), dummy)
     bp_all[:, 0] = 0.0
-    mats_all = np.full((n_bins, 3 * k + 2), M_BACKGROUND, dtype=np.uint8)
+    mats_all = np.full((n_bins, n_bp + 1), M_BACKGROUND, dtype=np.uint8)
     mats_all[:, 0] = M_FLOOR
-    rows = np.flatnonzero(hits.box[:, 0] >= 0) if k else np.zeros(0, dtype=np.intp)
-    if rows.size == 0:
-        return bp_all, mats_all
-    t_in, t_out = hits.t_in[rows], hits.t_out[rows]
-    hit = hits.box[rows] >= 0
-    box = np.where(hit, hits.box[rows], 0)
-    n = rows.size
-    hmh = boxes.height[box] - focus_height
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lo = np.where(hit, slope_key(-focus_height / t_in), dummy)
-        face_hi = np.where(hit, slope_key(hmh / t_in), dummy)
-        hi = np.where(hit, np.where(hmh < 0, slope_key(hmh / t_out), face_hi), dummy)
-    bp = np.sort(np.concatenate([lo, face_hi, hi, np.zeros((n, 1))], axis=1), axis=1)
-    mid = 0.5 * (np.concatenate([np.full((n, 1), -1.0), bp], axis=1)
-                 + np.concatenate([bp, np.full((n, 1), 1.0)], axis=1))  # (n, J + 1)
-    mats = np.where(mid < 0, M_FLOOR, M_BACKGROUND).astype(np.intp)
-    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind[box]]
-    side = base + shades[box, hits.face[rows]]
-    top = base + N_SHADES
-    for j in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
-        inside = (mid >= lo[:, j, None]) & (mid <= hi[:, j, None])
-        code = np.where(mid > face_hi[:, j, None], top[:, j, None], side[:, j, None])
-        mats = np.where(inside, code, mats)
-    bp_all[rows] = bp
-    mats_all[rows] = mats
+    lo, face_hi, hi = np.empty(k), np.empty(k), np.empty(k)
+    side, top = np.empty(k, dtype=np.intp), np.empty(k, dtype=np.intp)
+    row = np.empty(n_bp)
+    for b in range(n_bins):
+        if k == 0 or box[b, 0] < 0:  # no box: floor up to the horizon, background above it
+            continue
+        for q in range(k):
+            hit = box[b, q] >= 0
+            bx = box[b, q] if hit else 0
+            hmh = height[bx] - focus_height
+            if hit:
+                lo[q] = slope_key(-focus_height / t_in[b, q])
+                face_hi[q] = slope_key(hmh / t_in[b, q])
+                hi[q] = slope_key(hmh / t_out[b, q]) if hmh < 0 else face_hi[q]
+            else:
+                lo[q] = face_hi[q] = hi[q] = dummy
+            side[q] = base[bx] + shades[bx, face[b, q]]
+            top[q] = base[bx] + N_SHADES
+        row[:k] = lo
+        row[k:2 * k] = face_hi
+        row[2 * k:3 * k] = hi
+        row[3 * k] = 0.0
+        row.sort()
+        for i in range(n_bp + 1):
+            mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + (1.0 if i == n_bp else row[i]))
+            m = M_FLOOR if mid < 0 else M_BACKGROUND
+            for q in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+                if mid >= lo[q] and mid <= hi[q]:
+                    m = top[q] if mid > face_hi[q] else side[q]
+            mats_all[b, i] = m
+        bp_all[b] = row
     return bp_all, mats_all
+
+
+@njit(cache=True)
+def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[np.float64],
+               mats: NDArray[np.uint8], floor: NDArray[np.uint8], codes: NDArray[np.uint8],
+               colour_lut: NDArray[np.uint8], label_lut: NDArray[np.uint8], image: NDArray[np.uint8],
+               labels: NDArray[np.uint8]) -> None:
+    """Step 3 of the module docstring: the runs of :func:`bin_materials` (break points ``bp``
+    (B, J), materials ``mats`` (B, J + 1)) onto the pixels, merged with the floor's texture codes.
+
+    The runs of bin b start at the keys ``4 b`` (material ``mats[b, 0]``) and ``4 b + 2 +
+    bp[b, j]`` (``mats[b, j + 1]``), ascending. A pixel's key ``keys[p]`` (``4 b + 1`` to ``4 b +
+    3``: its bin is the key's quarter) takes the run of the last start at or below it, as a
+    ``searchsorted`` of the starts into the sorted keys would give, and ``codes[index[p]]`` (the
+    flat image) the smaller of that material and ``floor[p]`` (floor codes lie below ``M_FLOOR``).
+    Pixels from ``floor.shape[0]`` on (above the horizon: they take a box or the background, never
+    the floor) need no floor code. Unless ``image`` is empty, the pixel's colour and label go into the flat BGR ``image`` and
+    ``labels`` too (``colour_lut`` (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and
+    ``cv2.LUT`` of the codes, on the annulus only)."""
+    j_max = bp.shape[1]
+    coloured = image.shape[0] > 0
+    n_floor = floor.shape[0]
+    for p in range(keys.shape[0]):
+        k = keys[p]
+        b = int(k * 0.25)
+        start = 4.0 * b + 2.0
+        r = 0
+        while r < j_max and start + bp[b, r] <= k:
+            r += 1
+        m = mats[b, r]
+        c = m if p >= n_floor or m < floor[p] else floor[p]
+        q = index[p]
+        codes[q] = c
+        if coloured:
+            image[3 * q] = colour_lut[c, 0]
+            image[3 * q + 1] = colour_lut[c, 1]
+            image[3 * q + 2] = colour_lut[c, 2]
+            labels[q] = label_lut[c]
 
 
 def lighting_gain(shape: tuple[int, int], amplitude: float, rng: np.random.Generator,
@@ -724,6 +848,7 @@ class OmniCamera:
         self.geometry = camera_geometry(cal, int(n_bins))
         self.boxes = scene_boxes(layout)
         self._shades = face_shades(self.boxes)
+        self._corners = self.boxes.corners()
         self._footprints = layout.corners()
         light_seq, noise_seq, robot_seq, world_seq = np.random.SeedSequence(options.seed).spawn(4)
         world_rng = np.random.default_rng(world_seq)
@@ -732,6 +857,9 @@ class OmniCamera:
         self.texture = floor_texture(layout.field, margin=5.0 if o.surroundings else 1.5,
                                      clutter=world_rng if o.surroundings else None)
         self._colour_lut, self._label_lut = material_tables(specular=o.specular)
+        # the rim and the body in their colours: a frame fills the annulus in
+        self._base_image = cv2.applyColorMap(self.geometry.base_codes, self._colour_lut)
+        self._base_labels = cv2.LUT(self.geometry.base_codes, self._label_lut)
         self._gain = None
         if options.lighting > 0:
             g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
@@ -793,30 +921,32 @@ class OmniCamera:
         """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
         return self._codes(pose)[0]
 
-    def _codes(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
-        """Material codes and the floor's texture maps (sorted pixel order) seen from ``pose``."""
+    def _codes(self, pose: Pose2, coloured: bool = False
+               ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8] | None,
+                          NDArray[np.uint8] | None]:
+        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``;
+        when ``coloured``, their BGR image and labels too (else None, None)."""
         geo = self.geometry
-        hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins)
+        hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
-        starts = 4.0 * np.arange(geo.n_bins, dtype=float)[:, None]
-        breaks = np.concatenate([starts, starts + 2.0 + bp], axis=1).ravel()
-        mats = mats.ravel()
-        keep = np.concatenate([[True], mats[1:] != mats[:-1]])  # merge runs of one material
-        pos = np.searchsorted(geo.keys, breaks[keep])
-        runs = np.diff(np.append(pos, geo.keys.shape[0]))
-        sorted_codes = np.repeat(mats[keep], runs)
         # Floor: robot-frame floor point -> world -> texture coordinates, one remap.
+        # (coloured: the clean camera, which needs the maps no further: only the floor's rows)
         tex = self.texture
         c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
-        map_x = cv2.addWeighted(geo.sorted_floor_x, c / r, geo.sorted_floor_y, -s / r, (pose.x - tex.x0) / r)
-        map_y = cv2.addWeighted(geo.sorted_floor_x, s / r, geo.sorted_floor_y, c / r, (pose.y - tex.y0) / r)
+        rows = geo.floor_rows if coloured else geo.packed_floor_x.shape[0]
+        fx, fy = geo.packed_floor_x[:rows], geo.packed_floor_y[:rows]
+        map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
+        map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
         floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
-        p = sorted_codes.shape[0]
-        sorted_codes = cv2.min(sorted_codes, floor.reshape(-1)[:p]).reshape(-1)  # floor codes < M_FLOOR
         codes = geo.base_codes.copy()
-        codes.reshape(-1)[geo.flat_index] = sorted_codes
-        return codes, map_x, map_y
+        image = self._base_image.copy() if coloured else None
+        labels = self._base_labels.copy() if coloured else None
+        none = np.zeros(0, dtype=np.uint8)
+        fill_codes(geo.raster_keys, geo.raster_index, bp, mats, floor.reshape(-1), codes.reshape(-1),
+                   self._colour_lut.reshape(256, 3), self._label_lut, none if image is None else image.reshape(-1),
+                   none if labels is None else labels.reshape(-1))
+        return codes, map_x, map_y, image, labels
 
     def robot_mask(self) -> NDArray[np.bool_]:
         """(H, W) bool: the robot's own pixels in this camera's images (the body inside the
@@ -829,17 +959,17 @@ class OmniCamera:
 
     def _world_colours(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
         """BGR of the world seen from ``pose`` (floor gain and walls applied) and its codes."""
-        codes, map_x, map_y = self._codes(pose)
+        codes, map_x, map_y, _, _ = self._codes(pose)
         if self.robot is not None:
             codes = np.where(self.robot.codes > 0, self.robot.codes, codes)
         gain = None
         if self._floor_gain is not None:
             geo = self.geometry
-            p = geo.flat_index.shape[0]
+            p = geo.raster_index.shape[0]
             g = cv2.remap(self._floor_gain, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=1.0).reshape(-1)[:p]
             gain = np.ones(codes.size, dtype=np.float32)
-            gain[geo.flat_index] = g
+            gain[geo.raster_index] = g
         if self._wall_px is not None:
             flat, az_bin, skirting = self._wall_px
             shift = int(np.floor(pose.theta * (WALL_BINS / (2 * np.pi))))
@@ -877,15 +1007,13 @@ class OmniCamera:
         rng = self._rng if rng is None else rng
         mid = None
         if not self._realistic:
-            codes = self.material_codes(pose)
-            image = cv2.applyColorMap(codes, self._colour_lut)
-            labels = cv2.LUT(codes, self._label_lut)
+            _, _, _, image, labels = self._codes(pose, coloured=True)
             image = degrade(image, self.options, self._gain, rng)
         else:
             image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
         self._last_pose = (pose, float(time))
-        ranges, boundary = exact_ranges(self.layout, pose, self.angles, self.max_range)
-        return Frame(image, labels, pose, ranges, boundary, self.angles.copy(), float(time), mid)
+        truth = functools.partial(exact_ranges, self.layout, pose, self.angles, self.max_range)
+        return Frame(image, labels, pose, truth, self.angles.copy(), float(time), mid)
 
     @staticmethod
     def _exposure_pose(pose: Pose2, v: NDArray[np.float64], t: float) -> Pose2:
@@ -1000,4 +1128,4 @@ def render_marker_scene(cal: Calibration, markers_robot: NDArray[np.float64], ma
     image = degrade(image, options, gain, np.random.default_rng(seq_noise))
     angles = line_angles()
     inf = np.full(angles.shape, np.inf)
-    return Frame(image, labels, Pose2(), inf, inf.copy(), angles, 0.0)
+    return Frame(image, labels, Pose2(), (inf, inf.copy()), angles, 0.0)

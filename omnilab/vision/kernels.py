@@ -9,7 +9,8 @@ here gives the same pixels with a fraction of the work:
 
 - :func:`line_pass` walks each line's pixels once: their HSV (OpenCV's integer formula, bit for
   bit: :func:`hsv_of`), the frame-health counts and the floor's V histogram (per ring of radius)
-  on the free pixels, and each line's first red boundary pixel.
+  on the free pixels, and each line's first red boundary pixel; then the body's samples' V
+  histogram, whose percentile is the frame's black level with a self-mask ("levels" exposure).
 - :func:`obstacle_pass` walks each line again, judging each pixel black or not where it is read
   (:func:`is_black`, the one per-pixel obstacle predicate; a pixel of the robot's mount counts as
   black where both its sides are, :func:`omnilab.vision.stage.mount_bridges`), and for a black pixel that may
@@ -111,15 +112,18 @@ def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, ru
 def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64],
               free: NDArray[np.bool_], ring_line: NDArray[np.uint8], rings: int,
               red_start: int, red_width: int, red_s_min: int, red_v_min: int,
-              dark_level: int, bright_level: int, bright_s_max: int
-              ) -> tuple[NDArray[np.int64], NDArray[np.int64], int, int, int]:
+              dark_level: int, bright_level: int, bright_s_max: int, body: NDArray[np.intp]
+              ) -> tuple[NDArray[np.int64], NDArray[np.int64], int, int, int, NDArray[np.int64]]:
     """One walk along every scan line's pixels (``index`` (N, S) flat ROI indices, ``count`` (N,)
-    real pixels each, ``free`` (N, S) the pixels a hit may be found on).
+    real pixels each, ``free`` (N, S) the pixels a hit may be found on), then along the body's
+    samples ``body`` (M,) flat ROI indices (:func:`omnilab.vision.stage.body_samples`; empty when
+    the frame's black level needs none).
 
     Returns (red_first (N,) index along each line of its first free red pixel, -1 none; hist
     (rings, 256) V histogram of the free pixels per ring ``ring_line`` (N, S); n_free; n_dark
-    (V <= dark_level); n_bright (V >= bright_level and S <= bright_s_max)). Red: hue code c with
-    (c - red_start) mod 256 <= red_width (none when red_width < 0), S >= red_s_min, V >= red_v_min."""
+    (V <= dark_level); n_bright (V >= bright_level and S <= bright_s_max); body_hist (256,) V
+    histogram of the body's samples). Red: hue code c with (c - red_start) mod 256 <= red_width
+    (none when red_width < 0), S >= red_s_min, V >= red_v_min."""
     n = index.shape[0]
     red_first = np.full(n, -1, dtype=np.int64)
     hist = np.zeros((rings, 256), dtype=np.int64)
@@ -140,7 +144,11 @@ def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.
             if (red_first[i] < 0 and red_width >= 0 and v >= red_v_min and saturation_of(v, vmin) >= red_s_min
                     and ((hue_of(b, g, r, v, vmin) - red_start) & 255) <= red_width):
                 red_first[i] = s
-    return red_first, hist, n_free, n_dark, n_bright
+    body_hist = np.zeros(256, dtype=np.int64)
+    for j in range(body.shape[0]):
+        p = body[j]
+        body_hist[max(px[p, 0], px[p, 1], px[p, 2])] += 1
+    return red_first, hist, n_free, n_dark, n_bright, body_hist
 
 
 @njit(cache=True)
@@ -149,7 +157,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                   distance: NDArray[np.float64], reach: NDArray[np.float64],
                   region: NDArray[np.uint8], ring: NDArray[np.uint8], levels: NDArray[np.uint8],
                   rule: int, s_max: int, mask: NDArray[np.uint8],
-                  bridge_of: NDArray[np.int32], side_a: NDArray[np.intp], side_b: NDArray[np.intp],
+                  bridge_of: NDArray[np.int32], line_bridge: NDArray[np.int32], side_a: NDArray[np.intp],
+                  side_b: NDArray[np.intp],
                   seeds: NDArray[np.uint8], use_seeds: bool, min_blob_px: int, min_run: int,
                   fringe: NDArray[np.int64], use_fringe: bool) -> NDArray[np.int64]:
     """Index along each scan line of its first hit, -1 none: the first of ``min_run`` line pixels
@@ -162,7 +171,9 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
     A pixel q of the noise filter's mask is black (:func:`is_black` on ``px[q]`` (B, G, R),
     ``region[q]``, ``levels[ring[q]]``, ``mask[q]``), or a mount bridge pixel (``bridge_of[q]`` = k
     >= 0; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and
-    ``side_b[k]`` are both black.
+    ``side_b[k]`` are both black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
+    (``bridge_of[index]``, read along the line by the first look at each line pixel; a
+    placeholder too without bridges).
 
     With ``use_fringe``, a hit at line pixel s counts only if the pixels ``fringe[0, i, s]`` and
     ``fringe[1, i, s]`` of the same line (-1: none) are hits too
@@ -181,13 +192,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
             hit = False
             if (not use_free or free[i, s]) and distance[i, s] <= reach[i]:
                 judge[0], n_judge = s, 1
-                if use_fringe:
-                    for f in range(2):
-                        t = fringe[f, i, s]
-                        if t >= 0:
-                            judge[n_judge] = t
-                            n_judge += 1
-                for c in range(n_judge):
+                c = 0
+                while c < n_judge:  # s, then (once s is a hit) its fringe partners
                     t = judge[c]
                     hit = False
                     if c > 0 and not (t < count[i] and (not use_free or free[i, t]) and distance[i, t] <= reach[i]):
@@ -197,7 +203,7 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                         hit = True
                     elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
                                                      levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
-                                            or (has_bridges and bridge_of[p] >= 0)):  # a quick look first: most are floor
+                                            or (has_bridges and line_bridge[i, t] >= 0)):  # a quick look first: most are floor
                         # Breadth-first search of p's blob, stopped once it is known to be kept. The
                         # first round examines p itself, then its neighbours; every later one the 8
                         # neighbours of the next queued pixel: one place where a pixel is judged.
@@ -250,6 +256,13 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                         hit = kept
                     if not hit:  # s, or a partner it needs, is no hit
                         break
+                    if c == 0 and use_fringe:  # s is a hit: the partners it needs are judged next
+                        for f in range(2):
+                            t = fringe[f, i, s]
+                            if t >= 0:
+                                judge[n_judge] = t
+                                n_judge += 1
+                    c += 1
             if hit:
                 run += 1
                 if run >= min_run:

@@ -1,0 +1,207 @@
+"""The renderer's compiled steps against their plain numpy forms (kept here as the reference):
+every pixel's material code the same, bit for bit, on random poses of random layouts, for the
+default, a tilted and the realistic camera's calibration and two bin counts; and the frame's
+lazily computed truth equal to the exact ray cast from its pose."""
+
+import dataclasses
+
+import cv2
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from omnilab.camera.model import load_calibration
+from omnilab.geometry import Pose2, points_in_polygons
+from omnilab.sim import render
+from omnilab.sim.camera_presets import realistic_calibration
+from omnilab.sim.field import exact_ranges, generate_layout
+from omnilab.sim.render import (
+    BOX_CLASS_BASE,
+    M_BACKGROUND,
+    M_FLOOR,
+    M_OFF_CARPET,
+    N_SHADES,
+    OmniCamera,
+    RenderOptions,
+    bin_candidates,
+    bin_hits,
+    bin_materials,
+)
+
+CAL = load_calibration()
+CALS = {"default": CAL, "tilted": dataclasses.replace(CAL, tilt_x=0.02, tilt_y=-0.015),
+        "realistic": realistic_calibration(CAL)}
+
+
+def bin_hits_reference(boxes, origin, theta, n_bins):
+    """omnilab.sim.render.bin_hits with numpy's lexsort putting the hits into their slots
+    (each bin's nearest first)."""
+    b, box, t_in, t_out, face = bin_candidates(boxes, origin, theta, n_bins)
+    ok = np.isfinite(t_in)
+    b, box, t_in, t_out, face = b[ok], box[ok], t_in[ok], t_out[ok], face[ok]
+    if b.shape[0] == 0:
+        return render._empty_hits(n_bins)
+    order = np.lexsort((t_in, b))
+    b, box, t_in, t_out, face = b[order], box[order], t_in[order], t_out[order], face[order]
+    new_bin = np.concatenate([[True], b[1:] != b[:-1]])
+    first = np.maximum.accumulate(np.where(new_bin, np.arange(b.shape[0]), 0))
+    rank = np.arange(b.shape[0]) - first
+    k = int(rank.max()) + 1
+    out_in = np.full((n_bins, k), np.inf)
+    out_out = np.full((n_bins, k), np.inf)
+    out_box = np.full((n_bins, k), -1, dtype=np.intp)
+    out_face = np.zeros((n_bins, k), dtype=np.intp)
+    out_in[b, rank] = t_in
+    out_out[b, rank] = t_out
+    out_box[b, rank] = box
+    out_face[b, rank] = face
+    return render.BinHits(out_in, out_out, out_box, out_face)
+
+
+def plain_slope_key(slope):
+    return slope / (1.0 + np.abs(slope))
+
+
+def bin_materials_reference(boxes, hits, shades, focus_height):
+    """omnilab.sim.render.bin_materials in numpy, all bins at once: break points (B, J) (:func:`slope_key` of ray slopes, ascending) and the materials
+    (B, J + 1) of the runs below, between and above them, along each azimuth bin.
+
+    Seen from the mirror focus at height H, a box of height h entered at ``t_in`` covers the
+    slopes ``-H / t_in`` (its foot) to ``(h - H) / t_in`` (its top edge), and, when h < H, up to
+    ``(h - H) / t_out`` (its top face). The nearest box covering a slope is seen; where none
+    does, the floor below the horizon (slope < 0) and the background above it.
+    """
+    n_bins, k = hits.t_in.shape
+    dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
+    # Bins that meet no box: floor up to the horizon, background above it.
+    bp_all = np.full((n_bins, 3 * k + 1), dummy)
+    bp_all[:, 0] = 0.0
+    mats_all = np.full((n_bins, 3 * k + 2), M_BACKGROUND, dtype=np.uint8)
+    mats_all[:, 0] = M_FLOOR
+    rows = np.flatnonzero(hits.box[:, 0] >= 0) if k else np.zeros(0, dtype=np.intp)
+    if rows.size == 0:
+        return bp_all, mats_all
+    t_in, t_out = hits.t_in[rows], hits.t_out[rows]
+    hit = hits.box[rows] >= 0
+    box = np.where(hit, hits.box[rows], 0)
+    n = rows.size
+    hmh = boxes.height[box] - focus_height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.where(hit, plain_slope_key(-focus_height / t_in), dummy)
+        face_hi = np.where(hit, plain_slope_key(hmh / t_in), dummy)
+        hi = np.where(hit, np.where(hmh < 0, plain_slope_key(hmh / t_out), face_hi), dummy)
+    bp = np.sort(np.concatenate([lo, face_hi, hi, np.zeros((n, 1))], axis=1), axis=1)
+    mid = 0.5 * (np.concatenate([np.full((n, 1), -1.0), bp], axis=1)
+                 + np.concatenate([bp, np.full((n, 1), 1.0)], axis=1))  # (n, J + 1)
+    mats = np.where(mid < 0, M_FLOOR, M_BACKGROUND).astype(np.intp)
+    base = np.asarray(BOX_CLASS_BASE, dtype=np.intp)[boxes.kind[box]]
+    side = base + shades[box, hits.face[rows]]
+    top = base + N_SHADES
+    for j in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+        inside = (mid >= lo[:, j, None]) & (mid <= hi[:, j, None])
+        code = np.where(mid > face_hi[:, j, None], top[:, j, None], side[:, j, None])
+        mats = np.where(inside, code, mats)
+    bp_all[rows] = bp
+    mats_all[rows] = mats
+    return bp_all, mats_all
+
+
+def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
+    """Steps 1-4 of omnilab.sim.render's docstring in plain numpy: the break points of every bin
+    searched into the sorted pixel keys (``searchsorted``), the runs repeated onto the sorted
+    pixels, the floor's texture codes merged by a minimum, and the sorted pixels scattered into
+    the image."""
+    geo = cam.geometry
+    hits = bin_hits(cam.boxes, pose.xy, pose.theta, geo.n_bins)
+    bp, mats = bin_materials_reference(cam.boxes, hits, cam._shades, cam.cal.focus_height)
+    starts = 4.0 * np.arange(geo.n_bins, dtype=float)[:, None]
+    breaks = np.concatenate([starts, starts + 2.0 + bp], axis=1).ravel()
+    mats = mats.ravel()
+    keep = np.concatenate([[True], mats[1:] != mats[:-1]])  # merge runs of one material
+    pos = np.searchsorted(geo.keys, breaks[keep])
+    runs = np.diff(np.append(pos, geo.keys.shape[0]))
+    sorted_codes = np.repeat(mats[keep], runs)
+    tex = cam.texture
+    c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
+    n = geo.flat_index.shape[0]
+
+    def packed(a):  # the sorted pixels' floor points as a (rows, 512) map (cv2.remap's size limit)
+        out = np.zeros(-(-n // 512) * 512, dtype=np.float32)
+        out[:n] = a.reshape(-1)[geo.flat_index]
+        return out.reshape(-1, 512)
+
+    fx, fy = packed(geo.floor_x), packed(geo.floor_y)
+    map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
+    map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
+    floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=M_OFF_CARPET).reshape(-1)[:n]
+    codes = geo.base_codes.copy()
+    codes.reshape(-1)[geo.flat_index] = np.minimum(sorted_codes, floor)
+    return codes
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi),
+       n_bins=st.sampled_from([360, 720, 2048]), focus=st.sampled_from([0.1, 0.2, 0.4, 1.0]))
+def test_bin_hits_and_materials_equal_the_plain_numpy_forms(seed, x, y, theta, n_bins, focus):
+    """Each bin's boxes met (nearest first), break points and run materials, bit for bit (the focus height below, at and
+    above the boxes' tops: top faces seen or not)."""
+    layout = generate_layout(seed)
+    pose = clear_pose(layout, x, y, theta)
+    if pose is None:
+        return
+    cam = OmniCamera(CAL, layout, n_bins=n_bins)
+    hits = bin_hits(cam.boxes, pose.xy, pose.theta, n_bins)
+    ref = bin_hits_reference(cam.boxes, pose.xy, pose.theta, n_bins)
+    for name in ("t_in", "t_out", "box", "face"):
+        a, b = getattr(hits, name), getattr(ref, name)
+        assert a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b), name
+    got = bin_materials(cam.boxes, hits, cam._shades, focus)
+    want = bin_materials_reference(cam.boxes, hits, cam._shades, focus)
+    assert got[0].shape == want[0].shape and got[1].shape == want[1].shape
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def clear_pose(layout, x, y, theta):
+    pose = Pose2(x, y, theta)
+    return None if points_in_polygons(pose.xy[None], layout.corners())[0].any() else pose
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), cal=st.sampled_from(sorted(CALS)), n_bins=st.sampled_from([720, 2048]),
+       x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi))
+def test_material_codes_equal_the_plain_numpy_form(seed, cal, n_bins, x, y, theta):
+    layout = generate_layout(seed)
+    pose = clear_pose(layout, x, y, theta)
+    if pose is None:
+        return
+    cam = OmniCamera(CALS[cal], layout, n_bins=n_bins)
+    got = cam.material_codes(pose)
+    want = reference_codes(cam, pose)
+    assert np.array_equal(got, want), f"{int((got != want).sum())} pixels differ"
+
+
+def test_material_codes_equal_the_plain_numpy_form_on_a_drive():
+    """Frame after frame along a straight drive past the boxes (poses close to boxes included)."""
+    layout = generate_layout(5)
+    cam = OmniCamera(CAL, layout)
+    n = 0
+    for x in np.linspace(-2.8, 2.8, 40):
+        pose = clear_pose(layout, x, 0.1 * np.sin(3 * x), 0.4 * x)
+        if pose is not None:
+            n += 1
+            assert np.array_equal(cam.material_codes(pose), reference_codes(cam, pose))
+    assert n >= 30
+
+
+def test_the_truth_is_the_exact_ray_cast_from_the_frames_pose():
+    layout = generate_layout(2)
+    cam = OmniCamera(CAL, layout, RenderOptions(seed=1), n_lines=90, max_range=3.5)
+    pose = Pose2(-1.9, 0.2, 0.3)
+    frame = cam.render(pose, 0.0)
+    cam.render(Pose2(1.0, -0.5, 2.0), 0.1)  # a later frame does not change this one's truth
+    ranges, boundary = exact_ranges(layout, pose, cam.angles, 3.5)
+    assert np.array_equal(frame.true_ranges, ranges)
+    assert np.array_equal(frame.true_boundary, boundary)
+    assert frame.true_ranges is frame.true_ranges  # computed once
+    assert np.isfinite(ranges).any() and np.isfinite(boundary).any()
