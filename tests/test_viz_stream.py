@@ -2,6 +2,7 @@
 costs the loop one ``put_nowait`` per tick; what does not fit is dropped and counted. Real Rerun
 gRPC sinks on 127.0.0.1; no viewer is spawned."""
 
+import multiprocessing as mp
 import socket
 import time
 
@@ -11,7 +12,7 @@ import pytest
 from omnilab.loop import Frame, Step, Tick
 from omnilab.planning.base import Command
 from omnilab.scan import Scan
-from omnilab.viz.stream import LiveStream, connect_url
+from omnilab.viz.stream import LiveStream, _Slots, connect_url
 
 
 def _free_port() -> int:
@@ -40,7 +41,7 @@ def test_a_viewer_that_never_reads_does_not_delay_the_loop_nor_its_end() -> None
         server.bind(("127.0.0.1", 0))
         server.listen(1)
         port = server.getsockname()[1]
-        stream = LiveStream(connect=f"127.0.0.1:{port}", queue_size=4)
+        stream = LiveStream(connect=f"127.0.0.1:{port}", slots=4)
         image = np.random.default_rng(0).integers(0, 255, (493, 659, 3), dtype=np.uint8)
         costs = []
         for k in range(300):
@@ -113,12 +114,95 @@ def test_the_streams_process_draws_the_obstacle_mask_from_the_frame_it_is_sent()
     cfg = RunConfig(perception="camera").updated(("trial.time_limit", 1.0))
     run_trial(cfg, hooks=[Keep()])
     vision = cfg.build_vision()
-    stream = LiveStream.__new__(LiveStream)  # its _light only: what the loop's side queues
-    stream.image_every, stream._frames = 1, 0
-    light = [stream._light(s) for s in steps]
+    stream = LiveStream.__new__(LiveStream)  # its _light only: what the loop's side sends
+    stream.image_period, stream._image_due = 1e-9, None
+    slots = _Slots(mp.get_context("spawn"), 2)  # both sides of the ring in this process
     geometry = geometry_for(vision.cal, vision.params)
     r0, r1, c0, c1 = geometry.roi
-    for full, item in zip(steps, light):
-        assert not hasattr(item.result.mask, "shape")  # a level, not an image
-        mask = obstacle_roi_mask(item.tick.frame.data[r0:r1, c0:c1], geometry, item.result.mask)
-        assert np.array_equal(mask, full.result.vision.obstacle_roi)
+    try:
+        for full in steps:
+            light, image = stream._light(full)
+            assert light.tick.frame.data is None and image is full.tick.frame.data  # the frame goes raw, not pickled
+            item = slots.take(slots.put(light, image))  # what the stream's process gets
+            assert not hasattr(item.result.mask, "shape")  # a level, not an image
+            assert np.array_equal(item.tick.frame.data, full.tick.frame.data)
+            mask = obstacle_roi_mask(item.tick.frame.data[r0:r1, c0:c1], geometry, item.result.mask)
+            assert np.array_equal(mask, full.result.vision.obstacle_roi)
+    finally:
+        slots.release()
+
+
+
+def _image_step(image: np.ndarray | None, k: int, new_frame: bool = True) -> Step:
+    return Step(Tick(k, 0.05 * k, Frame(image, k, 0.05 * k, 0.05 * k), np.array([2.0, 0.0]), np.zeros(3), 0.05,
+                     extras={"base_status": f"tick {k}"}), None, Command(0.1, 0.0, 0.0), new_frame)
+
+
+def test_the_ring_of_slots_is_full_at_its_size_and_keeps_its_order() -> None:
+    # both sides in this process: two slots, a third tick finds none free until one is taken
+    slots = _Slots(mp.get_context("spawn"), 2)
+    image = np.arange(480 * 480 * 3, dtype=np.uint32).astype(np.uint8).reshape(480, 480, 3)
+    try:
+        a, b = slots.put(_step(0)), slots.put(_step(1))
+        assert (a, b) == (0, 1) and slots.put(_step(2)) is None
+        assert slots.take(a).tick.index == 0
+        c = slots.put(_image_step(None, 3), image)  # the freed slot, given a block big enough for the frame
+        assert c == 0 and slots.blocks[0].size >= image.nbytes
+        assert slots.take(b).tick.index == 1
+        got = slots.take(c)
+        assert got.tick.index == 3 and got.tick.frame.data.dtype == np.uint8
+        assert np.array_equal(got.tick.frame.data, image)  # the frame as it was, out of the slot
+        assert slots.put(_step(4)) == 1  # the ring goes on where it was
+    finally:
+        slots.release()
+
+
+def test_frames_go_at_most_image_rate_a_second() -> None:
+    # 20 Hz ticks, a 15 fps camera: 4 s of run at 5 frames a second is 20 frames (+-1 at the ends)
+    stream = LiveStream.__new__(LiveStream)
+    stream.image_period, stream._image_due = 1 / 5.0, None
+    image = np.zeros((4, 4, 3), np.uint8)
+    sent, times, last = 0, [], -1
+    for k in range(80):
+        t = 0.05 * k
+        frame_no = int(t * 15 + 1e-9)
+        light, out = stream._light(_image_step(image, k, new_frame=frame_no != last))
+        last = frame_no
+        if out is not None:
+            sent += 1
+            times.append(t)
+        assert light.new_frame == (out is not None) and light.tick.frame.data is None
+    assert 19 <= sent <= 21, sent
+    assert min(np.diff(times)) >= 0.5 / 5.0 - 1e-9  # never two frames closer than half a period
+
+
+def test_a_stream_process_that_never_reads_drops_all_but_its_slots_and_never_waits() -> None:
+    """The slowest viewer there is: the stream's process stopped (SIGSTOP) once it is ready. Of 40
+    ticks with a full-size frame, exactly ``slots`` wait in the ring and the other 36 are dropped,
+    each tick costing the loop a copy, never a wait; woken up, the process logs the 4."""
+    import os
+    import signal
+
+    port = _free_port()
+    stream = LiveStream(serve=port, bind="127.0.0.1", slots=4, image_rate=1000.0)
+    try:
+        deadline = time.monotonic() + 30  # a spawned interpreter at nice 10 imports rerun: slow on a loaded machine
+        while not stream.ready and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert stream.ready
+        os.kill(stream._proc.pid, signal.SIGSTOP)
+        image = np.random.default_rng(1).integers(0, 255, (493, 659, 3), dtype=np.uint8)
+        for k in range(40):
+            stream.step(_image_step(image, k))
+        assert stream.dropped == 36 and stream.frames == 4
+        walls = np.array([w for _, w in stream.costs])
+        assert len(walls) == 40 and np.median(walls) < 0.005 and walls.max() < 0.1  # a copy, never a wait
+        os.kill(stream._proc.pid, signal.SIGCONT)
+        deadline = time.monotonic() + 30
+        while stream.sent < 4 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert stream.sent == 4
+    finally:
+        os.kill(stream._proc.pid, signal.SIGCONT)
+        line = stream.close(timeout=1.0)
+    assert "36 dropped" in line and "4 frames" in line, line

@@ -1,17 +1,23 @@
 """The robot watched live: a run's ticks streamed to a Rerun viewer on a laptop, never in the
 control loop's way.
 
-:class:`LiveStream` is a hook of the run. Its :meth:`~LiveStream.step` only puts a light copy of
-the tick (the frame when it is due, the scan, the command, the status, the planner's record) into
-a bounded queue (``put_nowait``; when the queue is full the tick is dropped and counted). A
-**separate process** takes the ticks out and logs them with notebook 08's layout
-(:func:`omnilab.viz.blueprints.hil_08`, :class:`omnilab.viz.hil.RobotRunLogger`): the camera frame
-(JPEG) with the vision stage's obstacle mask over it, the scan, SPA's dynamic windows, the
-command, the wheel speeds and the status with the stop reasons. A process, not a thread: the
-logging's Python work never holds the control loop's interpreter lock, it runs at a lower
-priority (nice 10) so the control loop gets the processor first, and a viewer that stops
-reading (Rerun's gRPC client then waits for ever to flush) blocks only that process, which
-:meth:`~LiveStream.close` ends after its timeout.
+:class:`LiveStream` is a hook of the run. Its :meth:`~LiveStream.step` writes a light copy of the
+tick (the scan, the command, the status, the planner's record, and the camera frame when one is
+due: at most ``image_rate`` frames a second) into a free slot of a small ring of **shared-memory
+slots**, and writes the slot's number (one byte) into a non-blocking pipe. That is all the loop
+does: a pickle of a few kB and one copy of the frame, on the loop's own thread, measured
+(:attr:`~LiveStream.costs`); no queue thread pickles a megabyte behind the loop's back. When no slot
+is free (the stream's process is behind: a slow viewer, a busy machine) the tick is dropped and
+counted (:attr:`~LiveStream.dropped`); nothing ever waits.
+
+A **separate process** reads the slot numbers, copies the tick out of its slot, frees it, and logs
+it with notebook 08's layout (:func:`omnilab.viz.blueprints.hil_08`,
+:class:`omnilab.viz.hil.RobotRunLogger`): the camera frame (JPEG) with the vision stage's obstacle
+mask over it, the scan, SPA's dynamic windows, the command, the wheel speeds and the status with
+the stop reasons. A process, not a thread: the logging's Python work never holds the control
+loop's interpreter lock, it runs at a lower priority (nice 10) so the control loop gets the
+processor first, and a viewer that stops reading (Rerun's gRPC client then waits for ever to
+flush) blocks only that process, which :meth:`~LiveStream.close` ends after its timeout.
 
 Two ways to reach the viewer:
 
@@ -26,11 +32,23 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
+import pickle
 import queue
+import struct
+import time
+from collections import deque
+from multiprocessing import shared_memory
 from types import SimpleNamespace
 from typing import Any
 
+import numpy as np
+
 from omnilab.loop import Frame, Hook, RunInfo, RunSummary, Step
+
+_HEADER = struct.Struct("qq")  # a slot begins with: the pickled tick's length, the frame's offset (-1: none)
+_NAME = 40  # bytes of a slot's shared-memory block name in the names table
+_END = 255  # the pipe's byte that ends the stream (slot numbers are below it)
+_MIN_BLOCK = 64 * 1024  # bytes: a slot's first block (a tick without a frame is a few kB)
 
 
 def connect_url(host_port: str) -> str:
@@ -41,63 +59,187 @@ def connect_url(host_port: str) -> str:
     return f"rerun+http://{host}:{int(port)}/proxy"
 
 
+class _Slots:
+    """A ring of shared-memory slots, one tick each, between the loop and the stream's process.
+
+    The loop's side :meth:`put` writes a tick (pickled) and its frame (raw) into a free slot; the
+    process's side :meth:`take` copies them out and frees the slot. A slot's block grows (a new
+    block, found by its name in a shared table) only while it is free."""
+
+    def __init__(self, ctx: Any, n: int) -> None:
+        self.busy = ctx.RawArray("b", n)  # 1 from when the loop takes a slot until the process has copied it out
+        self.names = ctx.RawArray("c", n * _NAME)  # each slot's current shared-memory block
+        self.blocks: list[shared_memory.SharedMemory | None] = [None] * n  # the loop's side: its own blocks
+        self.attached: dict[int, shared_memory.SharedMemory] = {}  # the process's side
+        self.next = 0  # the slot to try first (the ring's order is the pipe's)
+
+    def __getstate__(self) -> dict[str, Any]:  # to the spawned process: the shared tables only
+        return {"busy": self.busy, "names": self.names}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.busy, self.names = state["busy"], state["names"]
+        self.blocks, self.attached, self.next = [], {}, 0
+
+    # --- the loop's side ------------------------------------------------------------------------
+    def put(self, item: Any, image: np.ndarray | None = None) -> int | None:
+        """Write ``item`` (and ``image``) into a free slot; its number, or None when none is free."""
+        n = len(self.blocks)
+        slot = next((s % n for s in range(self.next, self.next + n) if not self.busy[s % n]), None)
+        if slot is None:
+            return None
+        self.busy[slot] = 1
+        meta = None if image is None else (image.shape, image.dtype.str)
+        data = pickle.dumps((item, meta), protocol=pickle.HIGHEST_PROTOCOL)
+        offset = -(-(_HEADER.size + len(data)) // 64) * 64  # the frame 64-byte aligned after the pickle
+        block = self._block(slot, offset + (0 if image is None else image.nbytes))
+        _HEADER.pack_into(block.buf, 0, len(data), -1 if image is None else offset)
+        block.buf[_HEADER.size:_HEADER.size + len(data)] = data
+        if image is not None:
+            np.copyto(np.ndarray(image.shape, image.dtype, buffer=block.buf, offset=offset), image)
+        self.next = slot + 1
+        return slot
+
+    def _block(self, slot: int, size: int) -> shared_memory.SharedMemory:
+        block = self.blocks[slot]
+        if block is not None and block.size >= size:
+            return block
+        largest = max((b.size for b in self.blocks if b is not None), default=0)
+        new = shared_memory.SharedMemory(create=True, size=max(size, largest, _MIN_BLOCK))
+        self.names[slot * _NAME:(slot + 1) * _NAME] = new.name.encode().ljust(_NAME, b"\0")
+        self.blocks[slot] = new
+        if block is not None:
+            block.close()
+            block.unlink()
+        return new
+
+    def release(self) -> None:
+        """The loop's side, at the end: its blocks closed and removed."""
+        for block in self.blocks:
+            if block is not None:
+                block.close()
+                block.unlink()
+        self.blocks = [None] * len(self.blocks)
+
+    # --- the process's side ---------------------------------------------------------------------
+    def take(self, slot: int) -> Any:
+        """The tick in ``slot``, copied out (its frame back in it); the slot is free after this."""
+        try:
+            name = bytes(self.names[slot * _NAME:(slot + 1) * _NAME]).rstrip(b"\0").decode()
+            block = self.attached.get(slot)
+            if block is None or block.name != name:  # the loop gave the slot a bigger block
+                if block is not None:
+                    block.close()
+                self.attached[slot] = block = shared_memory.SharedMemory(name=name)
+            length, offset = _HEADER.unpack_from(block.buf, 0)
+            item, meta = pickle.loads(block.buf[_HEADER.size:_HEADER.size + length])
+            if meta is not None:
+                shape, dtype = meta
+                image = np.ndarray(shape, np.dtype(dtype), buffer=block.buf, offset=offset).copy()
+                frame = dataclasses.replace(item.tick.frame, data=image)
+                item = dataclasses.replace(item, tick=dataclasses.replace(item.tick, frame=frame))
+            return item
+        finally:
+            self.busy[slot] = 0
+
+
 class LiveStream(Hook):
     """Streams a run to a Rerun viewer from a separate process (see the module docstring).
 
     Exactly one of ``connect`` (``HOST:PORT``) and ``serve`` (a port) is given; ``bind`` is the
     address the served port listens on. ``vision`` (the pipeline's vision stage) lets the stream
-    draw the obstacle mask. At most ``queue_size`` ticks wait; ``dropped`` counts those that did
-    not fit, :attr:`sent` those logged; the frame goes every ``image_every``-th new frame."""
+    draw the obstacle mask. At most ``slots`` ticks wait for the stream's process; :attr:`dropped`
+    counts those that found no free slot, :attr:`sent` those logged; a new camera frame goes with
+    its tick at most ``image_rate`` times a second of the run's clock (the others are not sent)."""
 
     def __init__(self, *, connect: str | None = None, serve: int | None = None, bind: str = "0.0.0.0",  # noqa: S104
-                 layout: Any = None, vision: Any = None, queue_size: int = 8, image_every: int = 3) -> None:
+                 layout: Any = None, vision: Any = None, slots: int = 8, image_rate: float = 5.0) -> None:
         if (connect is None) == (serve is None):
             raise ValueError("give one of connect (HOST:PORT) and serve (a port)")
+        if not 1 <= int(slots) < _END:
+            raise ValueError(f"slots must be 1 to {_END - 1}, got {slots}")
+        if not (np.isfinite(image_rate) and image_rate > 0):
+            raise ValueError(f"image_rate must be a positive number of frames a second, got {image_rate}")
         self.uri = connect_url(connect) if connect is not None else f"rerun+http://{bind}:{int(serve)}/proxy"
         ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of this one's threads is copied
-        self.queue = ctx.Queue(maxsize=max(1, int(queue_size)))
+        n = int(slots)
+        self._slots = _Slots(ctx, n)
         self._sent = ctx.Value("l", 0)
+        self._ready = ctx.Value("b", 0)  # the process has its sink and the layout: it logs from now on
+        self._cpu = ctx.Value("d", 0.0)  # s, the stream's process's CPU time so far
         self._errors = ctx.Queue()
+        read, self._pipe = ctx.Pipe(duplex=False)
+        os.set_blocking(self._pipe.fileno(), False)  # n bytes at most are ever in it: a write never waits
         spec = {"connect": self.uri if connect is not None else None, "serve": serve, "bind": bind,
                 "layout": layout, "flush": 2.0, "cal": getattr(vision, "cal", None), "vision": getattr(vision, "params", None)}
-        self._proc = ctx.Process(target=_serve_stream, args=(self.queue, self._sent, self._errors, spec),
+        self._proc = ctx.Process(target=_serve_stream,
+                                 args=(read, self._slots, self._sent, self._ready, self._cpu, self._errors, spec),
                                  name="omnilab-live-stream", daemon=True)
         self._proc.start()
-        self.image_every = max(1, int(image_every))
-        self.dropped = 0  # ticks the queue had no room for
+        read.close()
+        self.image_period = 1.0 / float(image_rate)
+        self._image_due: float | None = None  # run time s from which the next new frame is sent
+        self.dropped = 0  # ticks that found no free slot
+        self.frames = 0  # camera frames handed to the stream's process
         self.error: str | None = None
-        self._frames = 0
+        # (thread CPU s, wall s) of each step() on the loop's thread, the newest 10 000 ticks
+        self.costs: deque[tuple[float, float]] = deque(maxlen=10_000)
 
     @property
     def sent(self) -> int:
         """Ticks the stream's process has logged."""
         return int(self._sent.value)
 
+    @property
+    def ready(self) -> bool:
+        """The stream's process has its sink and the layout (it has imported Rerun: seconds)."""
+        return bool(self._ready.value)
+
+    @property
+    def process_cpu(self) -> float:
+        """s of CPU time the stream's process has used so far."""
+        return float(self._cpu.value)
+
     # --- the loop's side: never blocks --------------------------------------------------------------
     def start(self, info: RunInfo) -> None:
         self._offer(("start", None))
 
     def step(self, step: Step) -> None:
-        self._offer(self._light(step))
+        c0, w0 = time.thread_time(), time.perf_counter()
+        light, image = self._light(step)
+        self._offer(light, image)
+        self.costs.append((time.thread_time() - c0, time.perf_counter() - w0))
 
     def end(self, summary: RunSummary) -> None:
         self._offer(("end", summary))
 
-    def _offer(self, item: Any) -> None:
-        try:
-            self.queue.put_nowait(item)
-        except queue.Full:
+    def _offer(self, item: Any, image: np.ndarray | None = None) -> bool:
+        """Write ``item`` (and ``image``) into a free slot and its number into the pipe; a tick
+        that finds no free slot is dropped (counted). Never waits."""
+        slot = None if self._pipe.closed else self._slots.put(item, image)
+        if slot is None:
             self.dropped += 1
+            return False
+        try:
+            os.write(self._pipe.fileno(), bytes([slot]))
+        except OSError as exc:  # the stream's process has ended (a broken pipe): the run goes on without it
+            self._slots.busy[slot] = 0
+            self.dropped += 1
+            self.error = self.error or f"the stream's process is gone ({exc.strerror or exc})"
+            return False
+        self.frames += image is not None
+        return True
 
-    def _light(self, step: Step) -> Step:
-        """What the stream needs of a tick, cheap to copy: the frame only when it is due."""
+    def _light(self, step: Step) -> tuple[Step, np.ndarray | None]:
+        """What the stream needs of a tick, cheap to copy, and the frame when it is due."""
         t, r = step.tick, step.result
         image = None
         if step.new_frame and t.frame is not None and not hasattr(t.frame.data, "ranges"):
-            if self._frames % self.image_every == 0:
+            if self._image_due is None or t.time >= self._image_due:
                 image = t.frame.data
-            self._frames += 1
-        frame = None if t.frame is None else Frame(image, t.frame.index, t.frame.capture_time, t.frame.usable_time)
+                # on time: every image_period; late (no new frame when due): at least half a period on
+                self._image_due = (t.time + self.image_period if self._image_due is None
+                                   else max(self._image_due + self.image_period, t.time + 0.5 * self.image_period))
+        frame = None if t.frame is None else Frame(None, t.frame.index, t.frame.capture_time, t.frame.usable_time)
         extras = {k: t.extras[k] for k in ("wheel_speeds", "base_status") if k in t.extras}
         tick = dataclasses.replace(t, frame=frame, extras=extras, truth=t.truth if hasattr(t.truth, "x") else None)
         light = None
@@ -108,16 +250,18 @@ class LiveStream(Hook):
             mask = getattr(v, "level", None) if v is not None and hasattr(v, "image_roi") else None
             light = SimpleNamespace(scan=r.scan, stop=r.stop, problem=r.problem, mask=mask,
                                     plan=SimpleNamespace(debug=r.plan.debug if hasattr(r.plan.debug, "v_protected") else None))
-        return Step(tick, light, step.command, image is not None)
+        return Step(tick, light, step.command, image is not None), image
 
     def close(self, timeout: float = 2.0) -> str:
-        """Let the stream's process log what is queued and flush (up to ``timeout`` s), then end it,
-        also when a viewer that stopped reading holds it. Returns a line for the end of the run."""
-        try:
-            self.queue.put(None, timeout=timeout)
-        except queue.Full:
-            pass
-        self._proc.join(2 * timeout + 1.0)  # its queue, then its flush (at most ``timeout`` s)
+        """Let the stream's process log what is in its slots and flush (up to ``timeout`` s), then
+        end it, also when a viewer that stopped reading holds it. Returns a line for the end of the run."""
+        if not self._pipe.closed:
+            try:
+                os.write(self._pipe.fileno(), bytes([_END]))
+            except OSError:
+                pass
+            self._pipe.close()
+        self._proc.join(2 * timeout + 1.0)  # its slots, then its flush (at most ``timeout`` s)
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join(1.0)
@@ -127,21 +271,24 @@ class LiveStream(Hook):
             self.error = self.error or self._errors.get_nowait()
         except queue.Empty:
             pass
-        self.queue.cancel_join_thread()  # what is left queued is dropped, never waited for
-        return (f"live stream: {self.sent} ticks sent to {self.uri}, {self.dropped} dropped (queue full)"
+        self._slots.release()
+        cost = np.mean([c for c, _ in self.costs]) * 1e3 if self.costs else 0.0
+        return (f"live stream: {self.sent} ticks sent to {self.uri} ({self.frames} frames), {self.dropped} dropped "
+                f"(no free slot); the loop's cost {cost:.2f} ms CPU a tick"
                 + (f"; {self.error}" if self.error else ""))
 
 
-def _serve_stream(q: Any, sent: Any, errors: Any, spec: dict[str, Any]) -> None:
-    """The stream's process: a recording with its gRPC sink, notebook 08's logger, until None.
-    It runs at a lower priority (nice 10): on a busy robot computer the control loop gets the
-    processor first and the stream what is left (it drops ticks rather than delaying the loop).
-    Not the idle class (SCHED_IDLE): on a machine loaded by other work too it got nothing at all."""
+def _serve_stream(pipe: Any, slots: _Slots, sent: Any, ready: Any, cpu: Any, errors: Any,
+                  spec: dict[str, Any]) -> None:
+    """The stream's process: a recording with its gRPC sink, notebook 08's logger, until the end
+    byte (or the run's side of the pipe closes). It runs at a lower priority (nice 10): on a busy
+    robot computer the control loop gets the processor first and the stream what is left (the
+    loop drops ticks rather than wait). Not the idle class (SCHED_IDLE): on a machine loaded by
+    other work too it got nothing at all."""
     try:
         os.nice(10)
     except OSError:
         pass
-    import numpy as np
     import rerun as rr
 
     from omnilab.viz import CAMERA, ROBOT, blueprints
@@ -161,27 +308,37 @@ def _serve_stream(q: Any, sent: Any, errors: Any, spec: dict[str, Any]) -> None:
             from omnilab.vision.stage import geometry_for, obstacle_roi_mask
 
             geometry = geometry_for(spec["cal"], spec["vision"])
-        while (item := q.get()) is not None:
-            if isinstance(item, tuple):
-                kind, what = item
-                (logger.start(None) if kind == "start" else logger.end(what))
-                continue
-            logger.step(item)
-            r = item.result
-            image = item.tick.frame.data if item.tick.frame is not None else None
-            if r is not None and r.mask is not None and geometry is not None and image is not None:
-                r0, r1, c0, c1 = geometry.roi
-                roi = obstacle_roi_mask(image[r0:r1, c0:c1], geometry, r.mask)
-                rec.log(f"{CAMERA}/obstacles", rr.SegmentationImage(np.asarray(geometry.full(roi), dtype=np.uint8)))
-            if r is not None and r.plan.debug is not None:
-                from omnilab.viz.idwa import log_spa
+        ready.value = 1
+        fd = pipe.fileno()
+        ended = False
+        while not ended and (chunk := os.read(fd, 256)):
+            for slot in chunk:
+                if slot == _END:
+                    ended = True
+                    break
+                item = slots.take(slot)
+                if isinstance(item, tuple):
+                    kind, what = item
+                    (logger.start(None) if kind == "start" else logger.end(what))
+                    continue
+                logger.step(item)
+                r = item.result
+                image = item.tick.frame.data if item.tick.frame is not None else None
+                if r is not None and r.mask is not None and geometry is not None and image is not None:
+                    r0, r1, c0, c1 = geometry.roi
+                    roi = obstacle_roi_mask(image[r0:r1, c0:c1], geometry, r.mask)
+                    rec.log(f"{CAMERA}/obstacles", rr.SegmentationImage(np.asarray(geometry.full(roi), dtype=np.uint8)))
+                if r is not None and r.plan.debug is not None:
+                    from omnilab.viz.idwa import log_spa
 
-                log_spa(rec, r.plan.debug, root=ROBOT)
-            with sent.get_lock():
-                sent.value += 1
+                    log_spa(rec, r.plan.debug, root=ROBOT)
+                with sent.get_lock():
+                    sent.value += 1
+                cpu.value = time.process_time()
         rec.flush(timeout_sec=spec["flush"])
     except Exception as exc:  # reported to the run, never raised into it
         errors.put(f"stream stopped: {type(exc).__name__}: {exc}")
         errors.close()
         errors.join_thread()  # written before the exit below (it skips the queue's own flush)
+    cpu.value = time.process_time()
     os._exit(0)  # not Rerun's exit flush: a viewer that stopped reading would hold it for ever
