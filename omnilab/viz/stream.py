@@ -308,6 +308,7 @@ def _serve_stream(pipe: Any, slots: _Slots, sent: Any, ready: Any, cpu: Any, err
             from omnilab.vision.stage import geometry_for, obstacle_roi_mask
 
             geometry = geometry_for(spec["cal"], spec["vision"])
+        cpu.value = time.process_time()  # its start-up (imports, sink, layout) apart from its logging
         ready.value = 1
         fd = pipe.fileno()
         ended = False
