@@ -150,9 +150,12 @@ def test_robot_run_streams_live_to_a_served_port(capsys) -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     code = main(["robot", "run", "--port", "emulate", "--camera", "sim", "--seed", "2", "--seconds", "2.0",
-                 "--dry-run", "--no-record", "--rerun-serve", str(port), "--rerun-bind", "127.0.0.1"])
+                 "--dry-run", "--no-record", "--rerun-serve", str(port), "--rerun-bind", "127.0.0.1",
+                 "--rerun-image-rate", "2"])
     out = capsys.readouterr().out
     assert code == 0 and f"live stream: rerun+http://127.0.0.1:{port}/proxy" in out
     line = next(ln for ln in out.splitlines() if ln.startswith("live stream:") and "ticks sent" in ln)
     sent = int(line.split("live stream: ")[1].split()[0])
     assert sent > 0, line
+    frames = int(line.split(" frames)")[0].rsplit("(", 1)[1])
+    assert frames <= 2.0 * 2 + 1, line  # 2 s of run, at most 2 frames a second

@@ -12,7 +12,7 @@ import pytest
 from omnilab.loop import Frame, Step, Tick
 from omnilab.planning.base import Command
 from omnilab.scan import Scan
-from omnilab.viz.stream import LiveStream, _Slots, connect_url
+from omnilab.viz.stream import LiveStream, _Rate, _Slots, connect_url
 
 
 def _free_port() -> int:
@@ -41,7 +41,7 @@ def test_a_viewer_that_never_reads_does_not_delay_the_loop_nor_its_end() -> None
         server.bind(("127.0.0.1", 0))
         server.listen(1)
         port = server.getsockname()[1]
-        stream = LiveStream(connect=f"127.0.0.1:{port}", slots=4)
+        stream = LiveStream(connect=f"127.0.0.1:{port}", slots=4, rate=1000.0)  # every tick offered
         image = np.random.default_rng(0).integers(0, 255, (493, 659, 3), dtype=np.uint8)
         costs = []
         for k in range(300):
@@ -64,7 +64,7 @@ def test_a_viewer_that_never_reads_does_not_delay_the_loop_nor_its_end() -> None
 
 def test_serve_listens_on_the_address_given() -> None:
     port = _free_port()
-    stream = LiveStream(serve=port, bind="127.0.0.1")
+    stream = LiveStream(serve=port, bind="127.0.0.1", rate=1000.0)  # every tick
     try:
         for k in range(5):
             stream.step(_step(k))
@@ -115,13 +115,12 @@ def test_the_streams_process_draws_the_obstacle_mask_from_the_frame_it_is_sent()
     run_trial(cfg, hooks=[Keep()])
     vision = cfg.build_vision()
     stream = LiveStream.__new__(LiveStream)  # its _light only: what the loop's side sends
-    stream.image_period, stream._image_due = 1e-9, None
     slots = _Slots(mp.get_context("spawn"), 2)  # both sides of the ring in this process
     geometry = geometry_for(vision.cal, vision.params)
     r0, r1, c0, c1 = geometry.roi
     try:
         for full in steps:
-            light, image = stream._light(full)
+            light, image = stream._light(full, True)
             assert light.tick.frame.data is None and image is full.tick.frame.data  # the frame goes raw, not pickled
             item = slots.take(slots.put(light, image))  # what the stream's process gets
             assert not hasattr(item.result.mask, "shape")  # a level, not an image
@@ -157,23 +156,49 @@ def test_the_ring_of_slots_is_full_at_its_size_and_keeps_its_order() -> None:
         slots.release()
 
 
-def test_frames_go_at_most_image_rate_a_second() -> None:
-    # 20 Hz ticks, a 15 fps camera: 4 s of run at 5 frames a second is 20 frames (+-1 at the ends)
-    stream = LiveStream.__new__(LiveStream)
-    stream.image_period, stream._image_due = 1 / 5.0, None
-    image = np.zeros((4, 4, 3), np.uint8)
-    sent, times, last = 0, [], -1
+class _Offered:
+    """A LiveStream's loop side with its slots replaced by a list: what step() would send."""
+
+    def __init__(self, **kw) -> None:
+        self.stream = LiveStream.__new__(LiveStream)
+        self.stream._ticks, self.stream._images = _Rate(kw.get("rate", 10.0)), _Rate(kw.get("image_rate", 5.0))
+        self.stream._stop, self.stream.skipped, self.stream.costs = None, 0, []
+        self.sent: list[tuple[Step, np.ndarray | None]] = []
+        self.stream._offer = lambda light, image=None: self.sent.append((light, image)) or True
+
+
+def _planned_step(k: int, stop: str, new_frame: bool) -> Step:
+    from types import SimpleNamespace
+
+    step = _image_step(np.zeros((4, 4, 3), np.uint8), k, new_frame)
+    result = SimpleNamespace(stop=stop, problem="", scan=None, vision=None, plan=SimpleNamespace(debug=None))
+    return Step(step.tick, result, step.command, new_frame)
+
+
+def test_ticks_go_at_most_rate_and_frames_at_most_image_rate_a_second() -> None:
+    # 20 Hz ticks for 4 s, a 15 fps camera: at 10 ticks and 5 frames a second, 40 ticks and 20
+    # frames (+-1 at the ends), never two frames closer than half a period
+    o = _Offered(rate=10.0, image_rate=5.0)
+    last = -1
     for k in range(80):
-        t = 0.05 * k
-        frame_no = int(t * 15 + 1e-9)
-        light, out = stream._light(_image_step(image, k, new_frame=frame_no != last))
+        frame_no = int(0.05 * k * 15 + 1e-9)
+        o.stream.step(_planned_step(k, "", new_frame=frame_no != last))
         last = frame_no
-        if out is not None:
-            sent += 1
-            times.append(t)
-        assert light.new_frame == (out is not None) and light.tick.frame.data is None
-    assert 19 <= sent <= 21, sent
-    assert min(np.diff(times)) >= 0.5 / 5.0 - 1e-9  # never two frames closer than half a period
+    frames = [light.tick.time for light, image in o.sent if image is not None]
+    assert all(light.new_frame == (image is not None) and light.tick.frame.data is None for light, image in o.sent)
+    assert 39 <= len(o.sent) <= 41 and o.stream.skipped == 80 - len(o.sent), len(o.sent)
+    assert 19 <= len(frames) <= 21 and min(np.diff(frames)) >= 0.5 / 5.0 - 1e-9, frames
+    assert len(o.stream.costs) == 80  # the loop's cost of every tick, sent or not
+
+
+def test_a_tick_whose_stop_changes_always_goes() -> None:
+    # at 1 tick a second, 20 Hz ticks: a one-tick stop and its end both reach the viewer
+    o = _Offered(rate=1.0, image_rate=1.0)
+    stops = [""] * 5 + ["frozen"] + [""] * 5 + ["stale"] * 3 + [""] * 6
+    for k, stop in enumerate(stops):
+        o.stream.step(_planned_step(k, stop, new_frame=False))
+    got = [(light.tick.index, light.result.stop) for light, _ in o.sent]
+    assert got == [(0, ""), (5, "frozen"), (6, ""), (11, "stale"), (14, "")], got
 
 
 def test_a_stream_process_that_never_reads_drops_all_but_its_slots_and_never_waits() -> None:
@@ -184,7 +209,7 @@ def test_a_stream_process_that_never_reads_drops_all_but_its_slots_and_never_wai
     import signal
 
     port = _free_port()
-    stream = LiveStream(serve=port, bind="127.0.0.1", slots=4, image_rate=1000.0)
+    stream = LiveStream(serve=port, bind="127.0.0.1", slots=4, rate=1000.0, image_rate=1000.0)
     try:
         deadline = time.monotonic() + 30  # a spawned interpreter at nice 10 imports rerun: slow on a loaded machine
         while not stream.ready and time.monotonic() < deadline:

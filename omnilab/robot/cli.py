@@ -106,6 +106,11 @@ def add_commands(subparsers: Any) -> None:
                         "rerun+http://ROBOT:PORT/proxy)")
     p.add_argument("--rerun-bind", default="0.0.0.0", metavar="IP",
                    help="with --rerun-serve: the address to listen on (default %(default)s; 127.0.0.1: this machine only)")
+    p.add_argument("--rerun-rate", type=float, default=10.0, metavar="HZ",
+                   help="the live stream's ticks at most HZ a second (default %(default)g; a tick whose stop "
+                        "changes always goes)")
+    p.add_argument("--rerun-image-rate", type=float, default=5.0, metavar="HZ",
+                   help="the live stream's camera frames at most HZ a second (default %(default)g; the others are not sent)")
     p.set_defaults(func=cmd_robot_run)
 
 
@@ -326,6 +331,7 @@ def _robot_run_guarded(args: argparse.Namespace, sig: _Signals) -> int:
             from omnilab.viz.stream import LiveStream
 
             stream = LiveStream(connect=args.rerun_connect, serve=args.rerun_serve, bind=args.rerun_bind,
+                                rate=args.rerun_rate, image_rate=args.rerun_image_rate,
                                 layout=robot.layout if robot is not None else None, vision=pipeline.vision)
             print(f"live stream: {stream.uri}", flush=True)
             hooks.append(stream)

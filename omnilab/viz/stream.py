@@ -142,23 +142,42 @@ class _Slots:
             self.busy[slot] = 0
 
 
+class _Rate:
+    """At most ``rate`` events a second of the run's clock: on time, one every period; late (nothing
+    to send when due), the next at least half a period after the last."""
+
+    def __init__(self, rate: float) -> None:
+        if not (np.isfinite(rate) and rate > 0):
+            raise ValueError(f"a live stream's rate must be a positive number a second, got {rate}")
+        self.period = 1.0 / float(rate)
+        self.due: float | None = None  # run time s from which the next event goes
+
+    def ready(self, t: float) -> bool:
+        return self.due is None or t >= self.due
+
+    def take(self, t: float) -> None:
+        self.due = t + self.period if self.due is None else max(self.due + self.period, t + 0.5 * self.period)
+
+
 class LiveStream(Hook):
     """Streams a run to a Rerun viewer from a separate process (see the module docstring).
 
     Exactly one of ``connect`` (``HOST:PORT``) and ``serve`` (a port) is given; ``bind`` is the
     address the served port listens on. ``vision`` (the pipeline's vision stage) lets the stream
-    draw the obstacle mask. At most ``slots`` ticks wait for the stream's process; :attr:`dropped`
-    counts those that found no free slot, :attr:`sent` those logged; a new camera frame goes with
-    its tick at most ``image_rate`` times a second of the run's clock (the others are not sent)."""
+    draw the obstacle mask. Ticks go at most ``rate`` a second of the run's clock (the others are
+    :attr:`skipped`), but a tick whose stop differs from the last one sent always goes (a stop or
+    its end is never missed); a new camera frame goes with its tick at most ``image_rate`` times
+    a second. At most ``slots`` ticks wait for the stream's process; :attr:`dropped` counts those
+    that found no free slot, :attr:`sent` those logged."""
 
     def __init__(self, *, connect: str | None = None, serve: int | None = None, bind: str = "0.0.0.0",  # noqa: S104
-                 layout: Any = None, vision: Any = None, slots: int = 8, image_rate: float = 5.0) -> None:
+                 layout: Any = None, vision: Any = None, slots: int = 8, rate: float = 10.0,
+                 image_rate: float = 5.0) -> None:
         if (connect is None) == (serve is None):
             raise ValueError("give one of connect (HOST:PORT) and serve (a port)")
         if not 1 <= int(slots) < _END:
             raise ValueError(f"slots must be 1 to {_END - 1}, got {slots}")
-        if not (np.isfinite(image_rate) and image_rate > 0):
-            raise ValueError(f"image_rate must be a positive number of frames a second, got {image_rate}")
+        self._ticks, self._images = _Rate(rate), _Rate(image_rate)
         self.uri = connect_url(connect) if connect is not None else f"rerun+http://{bind}:{int(serve)}/proxy"
         ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of this one's threads is copied
         n = int(slots)
@@ -176,8 +195,8 @@ class LiveStream(Hook):
                                  name="omnilab-live-stream", daemon=True)
         self._proc.start()
         read.close()
-        self.image_period = 1.0 / float(image_rate)
-        self._image_due: float | None = None  # run time s from which the next new frame is sent
+        self._stop: str | None = None  # the stop of the last tick sent (None: none sent yet)
+        self.skipped = 0  # ticks not due (the rate)
         self.dropped = 0  # ticks that found no free slot
         self.frames = 0  # camera frames handed to the stream's process
         self.error: str | None = None
@@ -205,8 +224,18 @@ class LiveStream(Hook):
 
     def step(self, step: Step) -> None:
         c0, w0 = time.thread_time(), time.perf_counter()
-        light, image = self._light(step)
-        self._offer(light, image)
+        t = step.tick.time
+        stop = "no frame yet" if step.result is None else step.result.stop
+        image = (step.new_frame and step.tick.frame is not None and not hasattr(step.tick.frame.data, "ranges")
+                 and self._images.ready(t))
+        if image or stop != self._stop or self._ticks.ready(t):
+            self._ticks.take(t)
+            if image:
+                self._images.take(t)
+            if self._offer(*self._light(step, image)):
+                self._stop = stop
+        else:
+            self.skipped += 1
         self.costs.append((time.thread_time() - c0, time.perf_counter() - w0))
 
     def end(self, summary: RunSummary) -> None:
@@ -229,16 +258,10 @@ class LiveStream(Hook):
         self.frames += image is not None
         return True
 
-    def _light(self, step: Step) -> tuple[Step, np.ndarray | None]:
-        """What the stream needs of a tick, cheap to copy, and the frame when it is due."""
+    def _light(self, step: Step, with_image: bool) -> tuple[Step, np.ndarray | None]:
+        """What the stream needs of a tick, cheap to copy, and its frame ``with_image``."""
         t, r = step.tick, step.result
-        image = None
-        if step.new_frame and t.frame is not None and not hasattr(t.frame.data, "ranges"):
-            if self._image_due is None or t.time >= self._image_due:
-                image = t.frame.data
-                # on time: every image_period; late (no new frame when due): at least half a period on
-                self._image_due = (t.time + self.image_period if self._image_due is None
-                                   else max(self._image_due + self.image_period, t.time + 0.5 * self.image_period))
+        image = t.frame.data if with_image else None
         frame = None if t.frame is None else Frame(None, t.frame.index, t.frame.capture_time, t.frame.usable_time)
         extras = {k: t.extras[k] for k in ("wheel_speeds", "base_status") if k in t.extras}
         tick = dataclasses.replace(t, frame=frame, extras=extras, truth=t.truth if hasattr(t.truth, "x") else None)
@@ -274,7 +297,8 @@ class LiveStream(Hook):
         self._slots.release()
         cost = np.mean([c for c, _ in self.costs]) * 1e3 if self.costs else 0.0
         return (f"live stream: {self.sent} ticks sent to {self.uri} ({self.frames} frames), {self.dropped} dropped "
-                f"(no free slot); the loop's cost {cost:.2f} ms CPU a tick"
+                f"(no free slot), {self.skipped} not due (at most {1 / self._ticks.period:g} a second); "
+                f"the loop's cost {cost:.2f} ms CPU a tick"
                 + (f"; {self.error}" if self.error else ""))
 
 
