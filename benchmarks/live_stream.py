@@ -13,10 +13,10 @@ in a rotated order (after a warm-up run that is not counted), each run long enou
 rest on hundreds of frames. Per condition: the median over rounds of the run's p99; against
 "none": the median of the per-round differences (the same round, the same load) and their
 interquartile range. Load-independent: the stream's own CPU per tick on the control loop's
-thread (what step() costs the loop), its wall time per tick (p99: it never waits), the stream
+thread (what step() costs the loop, averaged over every tick, sent or not due), its wall time per tick (p99: it never waits), the stream
 process's CPU per tick it logged, and the whole robot process's CPU per tick.
 
-    python benchmarks/live_stream.py [seconds per run, default 8] [rounds, default 5]
+    python benchmarks/live_stream.py [seconds per run, default 10] [rounds, default 5]
 """
 
 from __future__ import annotations
@@ -78,7 +78,8 @@ def one_run(mode: str, seconds: float) -> dict[str, float]:
             costs = np.array(stream.costs)
             out = {"loop_cpu": float(costs[:, 0].mean() * 1e3), "loop_wall_p99": float(np.percentile(costs[:, 1], 99) * 1e3),
                    "loop_wall_max": float(costs[:, 1].max() * 1e3), "stream_cpu": (stream.process_cpu - cpu0) / max(stream.sent, 1) * 1e3,
-                   "sent": float(stream.sent), "dropped": float(stream.dropped), "frames": float(stream.frames)}
+                   "sent": float(stream.sent), "dropped": float(stream.dropped), "not_due": float(stream.skipped),
+                   "frames": float(stream.frames)}
             stream.close(timeout=1.0)
     if sink is not None:
         sink.close()
@@ -88,7 +89,7 @@ def one_run(mode: str, seconds: float) -> dict[str, float]:
 
 
 def main() -> None:
-    seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 8.0
+    seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 10.0
     rounds = int(sys.argv[2]) if len(sys.argv) > 2 else 5
     print(f"load: {os.getloadavg()}")
     one_run("none", min(seconds, 3.0))  # warm-up: the first run in a process pays for compiling and caches
@@ -122,6 +123,7 @@ def main() -> None:
         print(f"stream_process_cpu_per_tick_logged_{m}: {med(m, 'stream_cpu'):.2f} ms")
         print(f"stream_ticks_sent_{m}: {sum(x['sent'] for x in runs[m]):.0f}")
         print(f"stream_ticks_dropped_{m}: {sum(x['dropped'] for x in runs[m]):.0f}")
+        print(f"stream_ticks_not_due_{m}: {sum(x['not_due'] for x in runs[m]):.0f}")
         print(f"stream_frames_sent_{m}: {sum(x['frames'] for x in runs[m]):.0f}")
 
 

@@ -1,10 +1,11 @@
 """The robot watched live: a run's ticks streamed to a Rerun viewer on a laptop, never in the
 control loop's way.
 
-:class:`LiveStream` is a hook of the run. Its :meth:`~LiveStream.step` writes a light copy of the
-tick (the scan, the command, the status, the planner's record, and the camera frame when one is
-due: at most ``image_rate`` frames a second) into a free slot of a small ring of **shared-memory
-slots**, and writes the slot's number (one byte) into a non-blocking pipe. That is all the loop
+:class:`LiveStream` is a hook of the run. At most ``rate`` ticks a second (10; a tick whose stop
+changes always goes), its :meth:`~LiveStream.step` writes a light copy of the tick (the scan, the
+command, the status, the planner's record, and the camera frame when one is due: at most
+``image_rate`` frames a second, 5) into a free slot of a small ring of **shared-memory slots**,
+and writes the slot's number (one byte) into a non-blocking pipe. That is all the loop
 does: a pickle of a few kB and one copy of the frame, on the loop's own thread, measured
 (:attr:`~LiveStream.costs`); no queue thread pickles a megabyte behind the loop's back. When no slot
 is free (the stream's process is behind: a slow viewer, a busy machine) the tick is dropped and
