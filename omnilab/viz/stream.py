@@ -5,13 +5,14 @@ control loop's way.
 changes always goes), its :meth:`~LiveStream.step` writes a light copy of the tick (the scan, the
 command, the status, the planner's record, and the camera frame when one is due: at most
 ``image_rate`` frames a second, 5) into a free slot of a small ring of **shared-memory slots**,
-and writes the slot's number (one byte) into a non-blocking pipe. That is all the loop
-does: a pickle of a few kB and one copy of the frame, on the loop's own thread, measured
-(:attr:`~LiveStream.costs`); no queue thread pickles a megabyte behind the loop's back. When no slot
-is free (the stream's process is behind: a slow viewer, a busy machine) the tick is dropped and
-counted (:attr:`~LiveStream.dropped`); nothing ever waits.
+and posts a semaphore. That is all the loop does: a pickle of a few kB and one copy of the frame,
+on the loop's own thread, measured (:attr:`~LiveStream.costs`), without ever letting go of the
+interpreter lock (no system call that releases it: another thread would take the lock and the
+loop, or the driver's sender, wait for it); no queue thread pickles a megabyte behind the loop's
+back. When no slot is free (the stream's process is behind: a slow viewer, a busy machine) the
+tick is dropped and counted (:attr:`~LiveStream.dropped`); nothing ever waits.
 
-A **separate process** reads the slot numbers, copies the tick out of its slot, frees it, and logs
+A **separate process** takes the slots in their order, copies the tick out of each, frees it, and logs
 it with notebook 08's layout (:func:`omnilab.viz.blueprints.hil_08`,
 :class:`omnilab.viz.hil.RobotRunLogger`): the camera frame (JPEG) with the vision stage's obstacle
 mask over it, the scan, SPA's dynamic windows, the command, the wheel speeds and the status with
@@ -48,7 +49,7 @@ from omnilab.loop import Frame, Hook, RunInfo, RunSummary, Step
 
 _HEADER = struct.Struct("qq")  # a slot begins with: the pickled tick's length, the frame's offset (-1: none)
 _NAME = 40  # bytes of a slot's shared-memory block name in the names table
-_END = 255  # the pipe's byte that ends the stream (slot numbers are below it)
+_MAX_SLOTS = 64
 _MIN_BLOCK = 64 * 1024  # bytes: a slot's first block (a tick without a frame is a few kB)
 
 
@@ -72,7 +73,7 @@ class _Slots:
         self.names = ctx.RawArray("c", n * _NAME)  # each slot's current shared-memory block
         self.blocks: list[shared_memory.SharedMemory | None] = [None] * n  # the loop's side: its own blocks
         self.attached: dict[int, shared_memory.SharedMemory] = {}  # the process's side
-        self.next = 0  # the slot to try first (the ring's order is the pipe's)
+        self.next = 0  # the next slot to fill (the loop's side) or to take (the process's side)
 
     def __getstate__(self) -> dict[str, Any]:  # to the spawned process: the shared tables only
         return {"busy": self.busy, "names": self.names}
@@ -84,9 +85,8 @@ class _Slots:
     # --- the loop's side ------------------------------------------------------------------------
     def put(self, item: Any, image: np.ndarray | None = None) -> int | None:
         """Write ``item`` (and ``image``) into a free slot; its number, or None when none is free."""
-        n = len(self.blocks)
-        slot = next((s % n for s in range(self.next, self.next + n) if not self.busy[s % n]), None)
-        if slot is None:
+        slot = self.next  # the slots are filled and taken in their order: when this one is busy, all are
+        if self.busy[slot]:
             return None
         self.busy[slot] = 1
         meta = None if image is None else (image.shape, image.dtype.str)
@@ -96,8 +96,11 @@ class _Slots:
         _HEADER.pack_into(block.buf, 0, len(data), -1 if image is None else offset)
         block.buf[_HEADER.size:_HEADER.size + len(data)] = data
         if image is not None:
-            np.copyto(np.ndarray(image.shape, image.dtype, buffer=block.buf, offset=offset), image)
-        self.next = slot + 1
+            if image.flags.c_contiguous:  # a memcpy that keeps the interpreter lock (numpy's copy lets go of it)
+                block.buf[offset:offset + image.nbytes] = memoryview(image).cast("B")
+            else:
+                np.copyto(np.ndarray(image.shape, image.dtype, buffer=block.buf, offset=offset), image)
+        self.next = (slot + 1) % len(self.blocks)
         return slot
 
     def _block(self, slot: int, size: int) -> shared_memory.SharedMemory:
@@ -123,7 +126,8 @@ class _Slots:
 
     # --- the process's side ---------------------------------------------------------------------
     def take(self, slot: int) -> Any:
-        """The tick in ``slot``, copied out (its frame back in it); the slot is free after this."""
+        """The tick in ``slot``, copied out (its frame back in it); the slot is free after this.
+        The process takes ``self.next`` when it is busy."""
         try:
             name = bytes(self.names[slot * _NAME:(slot + 1) * _NAME]).rstrip(b"\0").decode()
             block = self.attached.get(slot)
@@ -176,8 +180,8 @@ class LiveStream(Hook):
                  image_rate: float = 5.0) -> None:
         if (connect is None) == (serve is None):
             raise ValueError("give one of connect (HOST:PORT) and serve (a port)")
-        if not 1 <= int(slots) < _END:
-            raise ValueError(f"slots must be 1 to {_END - 1}, got {slots}")
+        if not 1 <= int(slots) <= _MAX_SLOTS:
+            raise ValueError(f"slots must be 1 to {_MAX_SLOTS}, got {slots}")
         self._ticks, self._images = _Rate(rate), _Rate(image_rate)
         self.uri = connect_url(connect) if connect is not None else f"rerun+http://{bind}:{int(serve)}/proxy"
         ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of this one's threads is copied
@@ -187,15 +191,15 @@ class LiveStream(Hook):
         self._ready = ctx.Value("b", 0)  # the process has its sink and the layout: it logs from now on
         self._cpu = ctx.Value("d", 0.0)  # s, the stream's process's CPU time so far
         self._errors = ctx.Queue()
-        read, self._pipe = ctx.Pipe(duplex=False)
-        os.set_blocking(self._pipe.fileno(), False)  # n bytes at most are ever in it: a write never waits
+        self._posted = ctx.Semaphore(0)  # one post a slot filled (sem_post: it keeps the interpreter lock)
+        self._end = ctx.RawValue("b", 0)  # close(): the process logs what is in its slots and ends
+        self._closed = False
         spec = {"connect": self.uri if connect is not None else None, "serve": serve, "bind": bind,
                 "layout": layout, "flush": 2.0, "cal": getattr(vision, "cal", None), "vision": getattr(vision, "params", None)}
         self._proc = ctx.Process(target=_serve_stream,
-                                 args=(read, self._slots, self._sent, self._ready, self._cpu, self._errors, spec),
+                                 args=(self._slots, self._posted, self._end, self._sent, self._ready, self._cpu, self._errors, spec),
                                  name="omnilab-live-stream", daemon=True)
         self._proc.start()
-        read.close()
         self._stop: str | None = None  # the stop of the last tick sent (None: none sent yet)
         self.skipped = 0  # ticks not due (the rate)
         self.dropped = 0  # ticks that found no free slot
@@ -243,19 +247,13 @@ class LiveStream(Hook):
         self._offer(("end", summary))
 
     def _offer(self, item: Any, image: np.ndarray | None = None) -> bool:
-        """Write ``item`` (and ``image``) into a free slot and its number into the pipe; a tick
-        that finds no free slot is dropped (counted). Never waits."""
-        slot = None if self._pipe.closed else self._slots.put(item, image)
+        """Write ``item`` (and ``image``) into the next slot and post it; a tick that finds it busy
+        (the ring is full) is dropped (counted). Never waits."""
+        slot = None if self._closed else self._slots.put(item, image)
         if slot is None:
             self.dropped += 1
             return False
-        try:
-            os.write(self._pipe.fileno(), bytes([slot]))
-        except OSError as exc:  # the stream's process has ended (a broken pipe): the run goes on without it
-            self._slots.busy[slot] = 0
-            self.dropped += 1
-            self.error = self.error or f"the stream's process is gone ({exc.strerror or exc})"
-            return False
+        self._posted.release()
         self.frames += image is not None
         return True
 
@@ -279,12 +277,10 @@ class LiveStream(Hook):
     def close(self, timeout: float = 2.0) -> str:
         """Let the stream's process log what is in its slots and flush (up to ``timeout`` s), then
         end it, also when a viewer that stopped reading holds it. Returns a line for the end of the run."""
-        if not self._pipe.closed:
-            try:
-                os.write(self._pipe.fileno(), bytes([_END]))
-            except OSError:
-                pass
-            self._pipe.close()
+        if not self._closed:
+            self._closed = True
+            self._end.value = 1
+            self._posted.release()
         self._proc.join(2 * timeout + 1.0)  # its slots, then its flush (at most ``timeout`` s)
         if self._proc.is_alive():
             self._proc.kill()
@@ -303,10 +299,10 @@ class LiveStream(Hook):
                 + (f"; {self.error}" if self.error else ""))
 
 
-def _serve_stream(pipe: Any, slots: _Slots, sent: Any, ready: Any, cpu: Any, errors: Any,
+def _serve_stream(slots: _Slots, posted: Any, end: Any, sent: Any, ready: Any, cpu: Any, errors: Any,
                   spec: dict[str, Any]) -> None:
-    """The stream's process: a recording with its gRPC sink, notebook 08's logger, until the end
-    byte (or the run's side of the pipe closes). It runs at a lower priority (nice 10): on a busy
+    """The stream's process: a recording with its gRPC sink, notebook 08's logger, until
+    :meth:`LiveStream.close` (or the run's process is gone). It runs at a lower priority (nice 10): on a busy
     robot computer the control loop gets the processor first and the stream what is left (the
     loop drops ticks rather than wait). Not the idle class (SCHED_IDLE): on a machine loaded by
     other work too it got nothing at all."""
@@ -335,32 +331,37 @@ def _serve_stream(pipe: Any, slots: _Slots, sent: Any, ready: Any, cpu: Any, err
             geometry = geometry_for(spec["cal"], spec["vision"])
         cpu.value = time.process_time()  # its start-up (imports, sink, layout) apart from its logging
         ready.value = 1
-        fd = pipe.fileno()
-        ended = False
-        while not ended and (chunk := os.read(fd, 256)):
-            for slot in chunk:
-                if slot == _END:
-                    ended = True
+        parent = os.getppid()
+        while True:
+            if not posted.acquire(timeout=1.0):
+                if os.getppid() != parent:  # the run's process is gone (killed): nothing more comes
                     break
-                item = slots.take(slot)
-                if isinstance(item, tuple):
-                    kind, what = item
-                    (logger.start(None) if kind == "start" else logger.end(what))
-                    continue
-                logger.step(item)
-                r = item.result
-                image = item.tick.frame.data if item.tick.frame is not None else None
-                if r is not None and r.mask is not None and geometry is not None and image is not None:
-                    r0, r1, c0, c1 = geometry.roi
-                    roi = obstacle_roi_mask(image[r0:r1, c0:c1], geometry, r.mask)
-                    rec.log(f"{CAMERA}/obstacles", rr.SegmentationImage(np.asarray(geometry.full(roi), dtype=np.uint8)))
-                if r is not None and r.plan.debug is not None:
-                    from omnilab.viz.idwa import log_spa
+                continue
+            slot = slots.next
+            if not slots.busy[slot]:  # the post of close(), all slots taken
+                if end.value:
+                    break
+                continue
+            slots.next = (slot + 1) % len(slots.busy)
+            item = slots.take(slot)
+            if isinstance(item, tuple):
+                kind, what = item
+                (logger.start(None) if kind == "start" else logger.end(what))
+                continue
+            logger.step(item)
+            r = item.result
+            image = item.tick.frame.data if item.tick.frame is not None else None
+            if r is not None and r.mask is not None and geometry is not None and image is not None:
+                r0, r1, c0, c1 = geometry.roi
+                roi = obstacle_roi_mask(image[r0:r1, c0:c1], geometry, r.mask)
+                rec.log(f"{CAMERA}/obstacles", rr.SegmentationImage(np.asarray(geometry.full(roi), dtype=np.uint8)))
+            if r is not None and r.plan.debug is not None:
+                from omnilab.viz.idwa import log_spa
 
-                    log_spa(rec, r.plan.debug, root=ROBOT)
-                with sent.get_lock():
-                    sent.value += 1
-                cpu.value = time.process_time()
+                log_spa(rec, r.plan.debug, root=ROBOT)
+            with sent.get_lock():
+                sent.value += 1
+            cpu.value = time.process_time()
         rec.flush(timeout_sec=spec["flush"])
     except Exception as exc:  # reported to the run, never raised into it
         errors.put(f"stream stopped: {type(exc).__name__}: {exc}")
