@@ -106,7 +106,7 @@ def add_commands(subparsers: Any) -> None:
                         "rerun+http://ROBOT:PORT/proxy)")
     p.add_argument("--rerun-bind", default="0.0.0.0", metavar="IP",
                    help="with --rerun-serve: the address to listen on (default %(default)s; 127.0.0.1: this machine only)")
-    p.add_argument("--rerun-rate", type=float, default=10.0, metavar="HZ",
+    p.add_argument("--rerun-rate", type=float, default=5.0, metavar="HZ",
                    help="the live stream's ticks at most HZ a second (default %(default)g; a tick whose stop "
                         "changes always goes)")
     p.add_argument("--rerun-image-rate", type=float, default=5.0, metavar="HZ",

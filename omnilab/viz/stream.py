@@ -1,7 +1,7 @@
 """The robot watched live: a run's ticks streamed to a Rerun viewer on a laptop, never in the
 control loop's way.
 
-:class:`LiveStream` is a hook of the run. At most ``rate`` ticks a second (10; a tick whose stop
+:class:`LiveStream` is a hook of the run. At most ``rate`` ticks a second (5; a tick whose stop
 changes always goes), its :meth:`~LiveStream.step` writes a light copy of the tick (the scan, the
 command, the status, the planner's record, and the camera frame when one is due: at most
 ``image_rate`` frames a second, 5) into a free slot of a small ring of **shared-memory slots**,
@@ -176,7 +176,7 @@ class LiveStream(Hook):
     that found no free slot, :attr:`sent` those logged."""
 
     def __init__(self, *, connect: str | None = None, serve: int | None = None, bind: str = "0.0.0.0",  # noqa: S104
-                 layout: Any = None, vision: Any = None, slots: int = 8, rate: float = 10.0,
+                 layout: Any = None, vision: Any = None, slots: int = 8, rate: float = 5.0,
                  image_rate: float = 5.0) -> None:
         if (connect is None) == (serve is None):
             raise ValueError("give one of connect (HOST:PORT) and serve (a port)")
@@ -310,6 +310,7 @@ def _serve_stream(slots: _Slots, posted: Any, end: Any, sent: Any, ready: Any, c
         os.nice(10)
     except OSError:
         pass
+    import cv2
     import rerun as rr
 
     from omnilab.viz import CAMERA, ROBOT, blueprints
@@ -348,9 +349,12 @@ def _serve_stream(slots: _Slots, posted: Any, end: Any, sent: Any, ready: Any, c
                 kind, what = item
                 (logger.start(None) if kind == "start" else logger.end(what))
                 continue
-            logger.step(item)
+            image = item.tick.frame.data if item.new_frame else None
+            if image is not None:  # OpenCV's JPEG: a quarter of the CPU of the logger's (PIL, after a BGR to RGB copy)
+                jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 75])[1]
+                rec.log(f"{CAMERA}/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+            logger.step(dataclasses.replace(item, new_frame=False))  # the rest of notebook 08's logging
             r = item.result
-            image = item.tick.frame.data if item.tick.frame is not None else None
             if r is not None and r.mask is not None and geometry is not None and image is not None:
                 r0, r1, c0, c1 = geometry.roi
                 roi = obstacle_roi_mask(image[r0:r1, c0:c1], geometry, r.mask)
