@@ -106,8 +106,24 @@ def test_viz_logs_windows_areas_headings_and_forces(tmp_path) -> None:
     entities = viz.recorded_entities(path)
     for e in ("/robot/idwa/window1", "/robot/idwa/window2", "/robot/idwa/areas_I", "/robot/idwa/areas_II",
               "/robot/idwa/chords_I", "/robot/idwa/theta_V", "/robot/idwa/theta_Vnew", "/robot/idwa/command",
-              "/camera/idwa/window1", "/plots/idwa/theta_Vnew", "/robot/apf/force", "/plots/spa/apf_turn_deg"):
+              "/camera/idwa/window1", "/plots/idwa/theta_Vnew", "/robot/apf/force", "/plots/spa/apf_turn_deg",
+              "/robot/idwa/window_names"):
         assert e in entities, e
+
+
+def test_window_names_sit_on_the_edge_away_from_theta_v() -> None:
+    from types import SimpleNamespace
+
+    from omnilab.viz.idwa import _far_edge
+
+    # A sector of +-60 deg around 0: theta_V at +20 deg is nearer the +60 edge, so the name goes
+    # to -60; at -20 deg to +60; across the +-pi seam (centre 170 deg, theta_V -170 deg = 190 deg,
+    # nearer the 230 deg edge) to 110 deg.
+    w = SimpleNamespace(center=0.0, half_sector=math.radians(60))
+    assert math.degrees(_far_edge(w, math.radians(20))) == pytest.approx(-60)
+    assert math.degrees(_far_edge(w, math.radians(-20))) == pytest.approx(60)
+    seam = SimpleNamespace(center=math.radians(170), half_sector=math.radians(60))
+    assert math.degrees(_far_edge(seam, math.radians(-170))) == pytest.approx(110)
 
 
 def test_repulsion_at_the_decided_speed_by_hand() -> None:

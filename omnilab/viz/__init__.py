@@ -228,12 +228,17 @@ def log_obstacles(rec: rr.RecordingStream, layout: Layout, path: str, static: bo
                                   labels=[f"obstacle {i}" for i in range(len(strips))]), static=static)
 
 
-def log_robot(rec: rr.RecordingStream, pose: Pose2, size: float = 0.45, path: str = f"{FIELD}/robot") -> None:
-    """The robot's square footprint and its front direction at ``pose`` (world frame)."""
+def log_robot(rec: rr.RecordingStream, pose: Pose2, size: float = 0.45, path: str = f"{FIELD}/robot",
+              static: bool = False) -> None:
+    """The robot's square footprint and its front direction at ``pose`` in the frame of ``path``
+    (the world frame on the field); ``static``: at every time of every timeline (the robot at
+    the origin of a robot-frame view)."""
     c = box_corners(pose.xy, np.array([size, size]), np.array([pose.theta]))[0]
     front = pose.xy + 0.35 * np.array([np.cos(pose.theta), np.sin(pose.theta)])
-    rec.log(f"{path}/footprint", rr.LineStrips2D([np.vstack([c, c[:1]])], colors=[rgb("robot")], radii=0.01))
-    rec.log(f"{path}/front", rr.Arrows2D(origins=[pose.xy], vectors=[front - pose.xy], colors=[[255, 255, 255]]))
+    rec.log(f"{path}/footprint", rr.LineStrips2D([np.vstack([c, c[:1]])], colors=[rgb("robot")], radii=0.01),
+            static=static)
+    rec.log(f"{path}/front", rr.Arrows2D(origins=[pose.xy], vectors=[front - pose.xy], colors=[[255, 255, 255]]),
+            static=static)
 
 
 def log_path(rec: rr.RecordingStream, xy_world: NDArray[np.float64], path: str = f"{FIELD}/path",

@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import rerun.blueprint as rrb
+import rerun.blueprint.archetypes as rrba
+import rerun.blueprint.encodings as rrbe
 
 from omnilab.viz import CAMERA, FIELD, PLOTS, ROBOT
 
@@ -129,14 +131,18 @@ def challenge_06(methods: Sequence[str]) -> rrb.Blueprint:
 
 def hil_08() -> rrb.Blueprint:
     """Notebook 08: the robot on the field by odometry and its true path (m) beside the scan with
-    the command (robot frame, m), each half the width (a third of it left the scan a few pixels);
-    below the camera frame (px), the commanded speeds over the wheel speeds the encoders report,
-    and the base's status lines."""
+    the robot and the command (robot frame, m), each half the width (a third of it left the scan
+    a few pixels); below the camera frame (px) and the commanded speeds over the wheel speeds the
+    encoders report; at the bottom the base's status lines across the whole width (a status line
+    is some 150 characters; the entity path, the same on every line, is not shown)."""
+    status = rrb.TextLogView(name="Base status", origin="base", columns=rrba.TextLogColumns(text_log_columns=[
+        rrbe.TextLogColumn("EntityPath", visible=False), rrbe.TextLogColumn("LogLevel"), rrbe.TextLogColumn("Body")]))
     return _blueprint(
         rrb.Horizontal(field("Field: odometry and true path (world frame, m)"),
-                       robot("Scan and command (robot frame, m)"), column_shares=[1, 1]),
+                       robot("Scan, robot and command (robot frame, m)"), column_shares=[1, 1]),
         rrb.Horizontal(camera(),
                        rrb.Vertical(series("Command: speed (m/s), omega (rad/s)", [f"{PLOTS}/speed", f"{PLOTS}/omega"]),
                                     series("Wheel speeds (rad/s)", [f"{PLOTS}/wheel_speeds"])),
-                       rrb.TextLogView(name="Base status", origin="base"), column_shares=[2, 3, 3]),
-        shares=[3, 2])
+                       column_shares=[2, 3]),
+        status,
+        shares=[3, 2, 1])

@@ -244,7 +244,8 @@ def jog_panel(driver: BaseDriver, hold: float = 1.0, max_speed: float = 0.3, max
 class RobotRunLogger(Hook):
     """Logs every tick of a robot run to ``rec``: the robot on the field (odometry placed at
     ``start``; the true pose too when the source has one, an emulated robot), the camera image
-    every ``image_every``-th frame, the scan, the command, the wheel speeds and the base status."""
+    every ``image_every``-th frame, the scan around the robot's footprint and the command (robot
+    frame), the wheel speeds and the base status."""
 
     def __init__(self, rec: rr.RecordingStream, layout: Any = None, start: Pose2 | None = None,
                  image_every: int = 3, robot_size: float = 0.45) -> None:
@@ -260,6 +261,8 @@ class RobotRunLogger(Hook):
     def start(self, info: Any) -> None:
         if self.layout is not None:
             viz.log_field(self.rec, self.layout)
+        # The scan panel (robot frame) shows the robot at its origin, as the field panel does.
+        viz.log_robot(self.rec, Pose2(0.0, 0.0, 0.0), self.robot_size, path=f"{viz.ROBOT}/robot", static=True)
 
     def step(self, step: Step) -> None:
         rec, t = self.rec, step.tick

@@ -2,7 +2,8 @@
 
 Entity paths (``root`` defaults to ``robot``: robot frame, m; ``camera`` image space, px):
 
-- ``robot/idwa/window1``, ``robot/idwa/window2``: the two dynamic windows as sector outlines.
+- ``robot/idwa/window1``, ``robot/idwa/window2``: the two dynamic windows as sector outlines,
+  named near their arcs on the side away from theta_V (``robot/idwa/window_names``).
 - ``robot/idwa/blocked``: the blocked scan lines of window II (from the robot to the obstacle).
 - ``robot/idwa/areas_I``, ``robot/idwa/areas_II``: every free area as an arc at its window's
   distance, coloured by choice (green chosen, yellow wide enough, grey refused), labelled with
@@ -75,6 +76,12 @@ def _unit(angle: float) -> Array:
     return np.array([np.cos(angle), np.sin(angle)])
 
 
+def _far_edge(window: WindowResult, angle: float) -> float:
+    """rad: the edge of ``window``'s sector angularly farther from ``angle``."""
+    edges = (window.center - window.half_sector, window.center + window.half_sector)
+    return max(edges, key=lambda e: abs((e - angle + np.pi) % (2 * np.pi) - np.pi))
+
+
 def _plots_root(root: str) -> str:
     return PLOTS + root[len(ROBOT):] if root.startswith(ROBOT) else f"{root}/plots"
 
@@ -88,10 +95,10 @@ def log_idwa(rec: rr.RecordingStream, debug: IDWADebug, command: Array | None = 
     n = debug.effective_ranges.shape[0]
     res = 2 * np.pi / n
     angles = np.asarray(debug.window2.blocked.nonzero()[0], dtype=float) * res
-    for k, w in enumerate((debug.window1, debug.window2)):
+    windows = (debug.window1, debug.window2)
+    for k, w in enumerate(windows):
         outline = sector_outline(w.center, w.half_sector, w.distance)
-        rec.log(f"{base}/window{k + 1}", rr.LineStrips2D([outline], colors=[WINDOW_COLOURS[k]], radii=0.006,
-                                                         labels=[f"window {w.name}: {w.distance:.2f} m"]))
+        rec.log(f"{base}/window{k + 1}", rr.LineStrips2D([outline], colors=[WINDOW_COLOURS[k]], radii=0.006))
         if cal is not None:
             px = cal.floor_to_pixel(outline)
             rec.log(f"{camera}/idwa/window{k + 1}", rr.LineStrips2D([px], colors=[WINDOW_COLOURS[k]], radii=1.0))
@@ -106,6 +113,11 @@ def log_idwa(rec: rr.RecordingStream, debug: IDWADebug, command: Array | None = 
     ends = blocked_d[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
     rec.log(f"{base}/blocked", rr.LineStrips2D([np.vstack([[0.0, 0.0], e]) for e in ends],
                                                colors=[[200, 50, 50]] * len(ends), radii=0.003))
+    # Each window is named on the side of its sector away from theta_V, near the arc (a strip's
+    # own label sits at the mean of its points: on the sector's centre line, where theta_V ends).
+    rec.log(f"{base}/window_names", rr.Points2D(
+        [0.85 * w.distance * _unit(_far_edge(w, debug.theta_V)) for w in windows], radii=0.02,
+        colors=list(WINDOW_COLOURS), labels=[f"window {w.name}: {w.distance:.2f} m" for w in windows]))
     o = [[0.0, 0.0]]
     # The heading arrows end between window II and window I, theta_V beyond theta_Vnew, and are
     # named at their tips (an arrow's own label sits at its middle, on window II's labels).
