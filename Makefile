@@ -48,7 +48,7 @@ strip: $(STAMP)
 # Every notebook in JupyterLab + Chromium (needs: apt-get install chromium; the browser extra).
 browser-test: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,browser]"
-	$(BIN)/python -m pytest -q -n 2 tests/browser
+	$(BIN)/python -m pytest -q -rA -n 2 tests/browser  # -rA: each notebook's phases and slowest cells
 
 # Every notebook headless at full length (OMNILAB_TESTING unset).
 full-notebooks: $(STAMP)

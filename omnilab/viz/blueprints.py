@@ -145,4 +145,4 @@ def hil_08() -> rrb.Blueprint:
                                     series("Wheel speeds (rad/s)", [f"{PLOTS}/wheel_speeds"])),
                        column_shares=[2, 3]),
         status,
-        shares=[3, 2, 1])
+        shares=[3, 2, 1.4])  # the status row: its header and four lines

@@ -4,10 +4,11 @@ Not part of the plain ``pytest`` run (``tests/conftest.py`` skips ``tests/browse
 named); ``.ci/run`` runs it after the unit tests with ``python -m pytest tests/browser``.
 
 Set-up: the notebooks are copied into a temporary directory; JupyterLab serves that copy on
-127.0.0.1 (random port, random token) with ``RERUN_NOTEBOOK_ASSET=serve-local`` (the viewer's
-scripts from the installed package, offline), ``OMNILAB_TESTING=1`` (loops run short) and
-``OMNILAB_HEADLESS=0`` (sliders are real widgets, the viewer is inline), and with the pre-save
-hook ``make lab`` uses. Debian's ``/usr/bin/chromium`` is driven by Playwright (no browser
+127.0.0.1 (random port, random token) with ``RERUN_NOTEBOOK_ASSET`` pointing at the test's own
+server of the viewer's files from the installed package (offline, as ``serve-local`` is, but one
+address for every kernel: Chromium compiles the viewer once), ``OMNILAB_TESTING=1`` (loops run
+short) and ``OMNILAB_HEADLESS=0`` (sliders are real widgets, the viewer is inline), and with the
+pre-save hook ``make lab`` uses. Debian's ``/usr/bin/chromium`` is driven by Playwright (no browser
 download).
 
 For each notebook: Run All; then no cell has an error output; the inline Rerun viewer is there
@@ -23,12 +24,15 @@ writes exactly the committed, stripped file. The server passes a tenth of Jupyte
 (``IOPUB_MSG_RATE_LIMIT``), so a viewer fed in a burst fails on any machine.
 Screenshots go to ``out/browser/NN_name_viewer.png``, ``NN_name_slider.png`` and, when a notebook
 fails, ``NN_name_failed.png``. ``make browser-test`` runs the notebooks in two processes
-(``-n 2``: a JupyterLab and a Chromium each); select one with ``-k 06_challenge``.
+(``-n 2``: a JupyterLab and a Chromium each), the slowest first; select one with
+``-k 06_challenge``. Every wait is on a condition in the page (no fixed sleep but the 1.5 s that
+show the latched e-stop does not drive); each notebook prints its phases and slowest cells.
 """
 
 from __future__ import annotations
 
 import hashlib
+import http.server
 import io
 import json
 import os
@@ -38,6 +42,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from urllib.parse import urlparse
@@ -45,7 +50,12 @@ from urllib.parse import urlparse
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+# The slowest first (seconds of one, loaded: 06 390, 05 330, 08 280, 02 230, 03 210, 01 190, 04 180,
+# 07 170, 09 150), so that the two processes of ``make browser-test`` end about together.
+SLOWEST_FIRST = ("06_challenge", "05_idwa_spa", "08_hardware_in_the_loop", "02_vision", "03_dwa",
+                 "01_calibration", "04_apf", "07_recorded_runs", "09_tuning")
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"),
+                   key=lambda p: (SLOWEST_FIRST.index(p.stem) if p.stem in SLOWEST_FIRST else len(SLOWEST_FIRST), p.stem))
 SHOTS = ROOT / "out" / "browser"
 CHROMIUM = os.environ.get("OMNILAB_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -68,8 +78,47 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+class _ViewerAssets(http.server.BaseHTTPRequestHandler):
+    """The inline viewer's two files from the installed ``rerun-notebook`` package, as its own
+    ``serve-local`` server sends them, plus a cache lifetime: every notebook's viewer loads them
+    from one address, so Chromium compiles the 67 MB of WebAssembly once and takes it from its
+    cache after (each kernel's ``serve-local`` server had its own port, and gzipped the file)."""
+
+    def do_HEAD(self, body: bool = False) -> None:
+        from rerun_notebook import WASM_PATH, WIDGET_PATH
+
+        files = {"/widget.js": (WIDGET_PATH, "text/javascript"), "/re_viewer_bg.wasm": (WASM_PATH, "application/wasm")}
+        if self.path not in files:
+            self.send_error(404)
+            return
+        path, kind = files[self.path]
+        self.send_response(200)
+        for key, value in (("Content-Type", kind), ("Content-Length", str(path.stat().st_size)),
+                           ("Access-Control-Allow-Origin", "*"), ("Cache-Control", "max-age=86400")):
+            self.send_header(key, value)
+        self.end_headers()
+        if body:
+            self.wfile.write(path.read_bytes())
+
+    def do_GET(self) -> None:
+        self.do_HEAD(body=True)
+
+    def log_message(self, *args) -> None:
+        pass
+
+
 @pytest.fixture(scope="module")
-def lab(tmp_path_factory: pytest.TempPathFactory):
+def viewer_assets():
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _ViewerAssets)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{server.server_address[1]}/widget.js"
+    server.shutdown()
+    server.server_close()
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory, viewer_assets: str):
     work = tmp_path_factory.mktemp("lab")
     nbdir = work / "notebooks"
     shutil.copytree(ROOT / "notebooks", nbdir, ignore=shutil.ignore_patterns("out", ".ipynb_checkpoints"))
@@ -78,8 +127,13 @@ def lab(tmp_path_factory: pytest.TempPathFactory):
     # The "official Jupyter news?" toast would cover the notebook in the screenshots.
     (cfg / "labconfig" / "page_config.json").write_text(
         '{"disabledExtensions": {"@jupyterlab/apputils-extension:announcements": true}}')
+    # Each cell's start and end in its metadata (the pre-save hook strips them): the test prints
+    # the slowest cells of each notebook.
+    (work / "settings" / "@jupyterlab" / "notebook-extension").mkdir(parents=True)
+    (work / "settings" / "@jupyterlab" / "notebook-extension" / "tracker.jupyterlab-settings").write_text(
+        '{"recordTiming": true}')
     port, token = _free_port(), secrets.token_hex(16)
-    env = dict(os.environ, RERUN_NOTEBOOK_ASSET="serve-local", OMNILAB_TESTING="1", OMNILAB_HEADLESS="0",
+    env = dict(os.environ, RERUN_NOTEBOOK_ASSET=viewer_assets, OMNILAB_TESTING="1", OMNILAB_HEADLESS="0",
                OMNILAB_STRIP_DIRS=str(nbdir), JUPYTER_CONFIG_DIR=str(cfg),
                JUPYTERLAB_SETTINGS_DIR=str(work / "settings"), JUPYTERLAB_WORKSPACES_DIR=str(work / "ws"),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
@@ -92,7 +146,12 @@ def lab(tmp_path_factory: pytest.TempPathFactory):
            # A tenth of Jupyter's iopub rate limit (1000 messages/s over 3 s; the server drops what
            # is beyond): a notebook whose viewer gets its data in a burst of payloads fails here
            # on any machine, not only on a slow one where the burst outgrows the real limit.
-           f"--ZMQChannelsWebsocketConnection.iopub_msg_rate_limit={IOPUB_MSG_RATE_LIMIT}"]
+           f"--ZMQChannelsWebsocketConnection.iopub_msg_rate_limit={IOPUB_MSG_RATE_LIMIT}",
+           # Pings, but no closing of a kernel's websocket whose browser is slow to answer: on a
+           # loaded machine Chromium, busy taking in the viewer's data, answered no ping for two
+           # minutes, the server closed the socket, and the messages in flight (notebook 06's
+           # last method) were lost.
+           "--ServerApp.websocket_ping_timeout=0"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -118,9 +177,13 @@ def lab(tmp_path_factory: pytest.TempPathFactory):
 
 @pytest.fixture(scope="module")
 def browser():
+    """One Chromium and one browsing context (one cache: the viewer's files load once) for the
+    notebooks of this process; a page of its own for each notebook."""
     with playwright_sync.sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
+        context = b.new_context(viewport={"width": 1400, "height": 1000})
+        yield context
+        context.close()
         b.close()
 
 
@@ -131,6 +194,13 @@ JS_STATE = f"""() => {{ const nb = {JS_CURRENT}; const m = nb.content.model; let
         if (c.executionState === 'running') running++;
         if (c.executionCount !== null) done++; }}
     return {{idle: nb.sessionContext.kernelDisplayStatus === 'idle', running, done}}; }}"""
+JS_CELL_TIMES = f"""() => {{ const m = {JS_CURRENT}.content.model; const r = [];
+    for (let i = 0; i < m.cells.length; i++) {{ const c = m.cells.get(i); const e = c.getMetadata('execution');
+        if (c.type === 'code' && e && e['iopub.status.busy'] && e['iopub.status.idle'])
+            r.push([i, (Date.parse(e['iopub.status.idle']) - Date.parse(e['iopub.status.busy'])) / 1000,
+                    Date.parse(e['iopub.status.busy']) / 1000, Date.parse(e['iopub.status.idle']) / 1000,
+                    Date.parse(e['iopub.execute_input']) / 1000, Date.parse(e['shell.execute_reply']) / 1000]); }}
+    return r; }}"""
 JS_ERRORS = f"""() => {{ const m = {JS_CURRENT}.content.model; const r = [];
     for (let i = 0; i < m.cells.length; i++) {{ const c = m.cells.get(i);
         if (c.type !== 'code') continue;
@@ -149,12 +219,15 @@ def _distinct_colours(png: bytes) -> tuple[int, float]:
     return len(colours), 1.0 - counts.max() / counts.sum()
 
 
+POLL_S = 0.1  # s between two looks at a condition in the page (every wait is on a condition)
+
+
 def _wait_idle(page, timeout_s: float) -> None:
     page.wait_for_function(f"() => {JS_CURRENT}.sessionContext.kernelDisplayStatus === 'idle'",
-                           timeout=timeout_s * 1000, polling=500)
+                           timeout=timeout_s * 1000, polling=int(POLL_S * 1000))
 
 
-def _settled_html(output, page, quiet_s: float = 3.0, limit_s: float = 60.0) -> str:
+def _settled_html(output, page, quiet_s: float, limit_s: float = 60.0) -> str:
     """The SHA-1 of an output's HTML once it has held still for ``quiet_s`` (a redraw that was
     still arriving after Run All must not count as the slider's)."""
     deadline, last, since = time.monotonic() + limit_s, None, time.monotonic()
@@ -164,7 +237,7 @@ def _settled_html(output, page, quiet_s: float = 3.0, limit_s: float = 60.0) -> 
             last, since = digest, time.monotonic()
         elif time.monotonic() - since >= quiet_s:
             break
-        page.wait_for_timeout(500)
+        page.wait_for_timeout(POLL_S * 1000)
     return last
 
 
@@ -175,16 +248,16 @@ def _log_tail(path: Path) -> str:
 
 
 def _wait_run_all(page, t0: float) -> None:
-    """Until Run All is over: the kernel idle and no cell running or queued, three polls in a row
+    """Until Run All is over: the kernel idle and no cell running or queued, five looks in a row
     (a cell that raises stops the queue: the error check then names it)."""
     quiet = 0
-    while quiet < 3:
+    while quiet < 5:
         if time.monotonic() - t0 > RUN_LIMIT_S:
             page.screenshot(path=str(SHOTS / "run_all_timeout.png"))
             pytest.fail(f"Run All still running after {RUN_LIMIT_S} s: {page.evaluate(JS_STATE)}")
         state = page.evaluate(JS_STATE)
         quiet = quiet + 1 if state["idle"] and state["running"] == 0 and state["done"] > 0 else 0
-        time.sleep(1)
+        time.sleep(0.2)
 
 
 # The viewer widget's script, patched as it loads so the test can ask each viewer what it holds
@@ -201,6 +274,9 @@ JS_VIEWER_ENTITIES = """async () => { const out = [];
 
 
 def _probe_viewer(route) -> None:
+    if route.request.method != "GET":
+        route.continue_()
+        return
     response = route.fetch()
     text = response.text()
     assert VIEWER_NEW in text, "the viewer widget's script changed: update VIEWER_NEW (the test's probe)"
@@ -226,6 +302,27 @@ def _viewer_problems(page, out_dir: Path, prefix: str) -> list[str]:
     return problems
 
 
+JS_VIEWER_TIMES = """() => (globalThis.__omnilab_viewers || []).map(v => { try {
+        const r = v.get_active_recording_id(); const t = v.get_active_timeline(r); const range = v.get_time_range(r, t);
+        return [t, v.get_current_time(r, t), range ? range.max : null]; }
+    catch (e) { return String(e); } })"""
+
+
+def _viewer_at_end(page, quiet_s: float = 1.0, limit_s: float = 20.0) -> None:
+    """Until every viewer's time cursor stands at the end of its active timeline (if it has one)
+    and neither has moved for ``quiet_s`` (the viewer took in all the data and follows its end:
+    the picture is the notebook's last state), at most ``limit_s``."""
+    deadline, last, since = time.monotonic() + limit_s, None, time.monotonic()
+    while time.monotonic() < deadline:
+        times = page.evaluate(JS_VIEWER_TIMES)
+        if times != last:
+            last, since = times, time.monotonic()
+        elif (time.monotonic() - since >= quiet_s and times
+              and all(isinstance(t, list) and (t[2] is None or t[1] == t[2]) for t in times)):
+            return
+        time.sleep(0.2)
+
+
 def _uses_viewer(path: Path) -> bool:
     return "notebook_recording" in path.read_text() or "notebook_show" in path.read_text()
 
@@ -240,7 +337,8 @@ def test_notebooks_found() -> None:
 def test_notebook_in_browser(path: Path, lab, browser) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
     committed = (lab["dir"] / path.name).read_bytes()  # as copied from notebooks/ (stripped)
-    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    page = browser.new_page()
+    page.set_default_timeout(120_000)  # ms, one action on a page whose renderer shares a loaded CPU
     errors: list[str] = []
     failed_remote: list[str] = []
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
@@ -252,17 +350,35 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
 
     page.on("requestfailed", on_failed)
     page.route("**/widget.js", _probe_viewer)
+    phases: dict[str, float] = {}
+    mark = [time.monotonic()]
+
+    def phase(name: str) -> None:
+        now = time.monotonic()
+        phases[name] = phases.get(name, 0.0) + now - mark[0]
+        mark[0] = now
+
     try:
         # A workspace of its own, reset: no tab of an earlier notebook (and its viewer) comes back.
         page.goto(f"{lab['url']}/lab/workspaces/{path.stem}/tree/{path.name}?reset&token={lab['token']}")
-        page.wait_for_function(f"() => window.jupyterapp && {JS_CURRENT} && {JS_CURRENT}.sessionContext"
-                               f" && {JS_CURRENT}.sessionContext.session && {JS_CURRENT}.sessionContext.session.kernel",
-                               timeout=120_000, polling=500)
+        page.wait_for_function(f"() => window.jupyterapp && {JS_CURRENT} && {JS_CURRENT}.sessionContext",
+                               timeout=120_000, polling=int(POLL_S * 1000))
+        phase("lab page")
+        page.wait_for_function(f"() => {JS_CURRENT}.sessionContext.session && {JS_CURRENT}.sessionContext.session.kernel",
+                               timeout=120_000, polling=int(POLL_S * 1000))
         _wait_idle(page, 120)
+        phase("kernel start")
         t0 = time.monotonic()
         page.evaluate("window.jupyterapp.commands.execute('notebook:run-all-cells')")
         _wait_run_all(page, t0)
         run_s = time.monotonic() - t0
+        phase("run all")
+        cells = page.evaluate(JS_CELL_TIMES)
+        slowest = sorted(cells, key=lambda c: -c[1])[:4]
+        if os.environ.get("OMNILAB_BROWSER_DEBUG"):
+            wall0 = time.time() - (time.monotonic() - t0)
+            print(path.name, "cells (index, s, busy, idle, input, reply) from Run All:",
+                  [(c[0], round(c[1], 1), *(round(x - wall0, 1) for x in c[2:])) for c in cells])
         cell_errors = page.evaluate(JS_ERRORS)
         assert cell_errors == [], f"{path.name}: error outputs after Run All: {cell_errors}"
 
@@ -276,12 +392,14 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
                 seen = _distinct_colours(page.screenshot(clip=box)) if box else (0, 0.0)
                 if seen[0] >= 200 and seen[1] >= 0.05:
                     break
-                time.sleep(2)
+                time.sleep(0.5)
             deadline = time.monotonic() + VIEWER_LIMIT_S  # every view of the blueprint gets its data
             while (missing := _viewer_problems(page, lab["dir"] / "out", path.stem[:3])) and time.monotonic() < deadline:
-                time.sleep(2)
-            page.wait_for_timeout(3000)  # let the viewer settle on its blueprint for the picture
+                time.sleep(0.5)
+            phase("viewer data")
+            _viewer_at_end(page)  # the viewer settled on the notebook's last state for the picture
             page.screenshot(path=str(SHOTS / f"{path.stem}_viewer.png"))
+            phase("viewer shot")
             assert seen[0] >= 200 and seen[1] >= 0.05, (
                 f"{path.name}: the Rerun viewer's canvas does not draw ({seen[0]} colours, "
                 f"{100 * seen[1]:.1f} % off the background)")
@@ -291,22 +409,33 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
         assert interacts.count() or "interact(" not in path.read_text(), f"{path.name}: interact() drew no widget"
         for i in range(interacts.count()):
             _drive_interact(page, interacts.nth(i), f"{path.name} interact {i}", lab["log"])
+        phase("sliders")
         if interacts.count():
             interacts.first.scroll_into_view_if_needed()
             page.screenshot(path=str(SHOTS / f"{path.stem}_slider.png"))
+        phase("slider shot")
         if "jog_panel(" in path.read_text():
             _drive_base_panels(page, path)
+        phase("base panels")
         assert not _tracebacks(page), f"{path.name}: an output shows a traceback: {_tracebacks(page)[:1500]}"
 
         # Saving from Lab writes the stored form (the pre-save hook): git would see no change.
-        page.evaluate("window.jupyterapp.commands.execute('docmanager:save')")
-        page.wait_for_timeout(2000)
+        before = (lab["dir"] / path.name).stat().st_mtime_ns
+        page.evaluate("async () => { await window.jupyterapp.commands.execute('docmanager:save'); }")
+        deadline = time.monotonic() + 30
+        while (lab["dir"] / path.name).stat().st_mtime_ns == before and time.monotonic() < deadline:
+            time.sleep(POLL_S)
+        assert (lab["dir"] / path.name).stat().st_mtime_ns != before, f"{path.name}: saving from Lab wrote nothing"
         saved = (lab["dir"] / path.name).read_bytes()
+        phase("save")
         assert saved == committed, f"{path.name}: saving from Lab changed the file (outputs kept?)"
 
         unexpected = [e for e in errors if not _update_check(e, failed_remote)]
         assert unexpected == [], f"{path.name}: console errors: {unexpected[:5]}"
-        print(f"{path.name}: Run All {run_s:.0f} s; remote requests that failed (offline): {failed_remote}")
+        print(f"{path.name}: Run All {run_s:.0f} s (slowest cells: "
+              + ", ".join(f"{c[0]} {c[1]:.0f} s" for c in slowest) + "); phases (s): "
+              + ", ".join(f"{k} {v:.0f}" for k, v in phases.items()) + f"; load {os.getloadavg()}")
+        print(f"{path.name}: remote requests that failed (offline): {failed_remote}")
     except BaseException:
         try:  # what the page showed (best effort: a page that hangs must not hide the failure)
             page.screenshot(path=str(SHOTS / f"{path.stem}_failed.png"), timeout=60_000)
@@ -321,7 +450,7 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
         page.close()
 
 
-SETTLE_S = 1.5  # s an output must hold still to count as redrawn
+SETTLE_S = 0.5  # s an output must hold still, with the kernel idle, to count as redrawn
 REDRAW_LIMIT_S = 120  # s from a slider's move to its redraw (the kernel shares the CPU)
 
 
@@ -345,7 +474,7 @@ def _await_redraw(page, output, what: str, log: Path) -> None:
         if time.monotonic() > deadline:
             pytest.fail(f"{what}: no redraw {REDRAW_LIMIT_S} s after the move; kernel {page.evaluate(JS_STATE)}; "
                         f"output {output.inner_text()[:300]!r}; server log: {_log_tail(log)}")
-        page.wait_for_timeout(300)
+        page.wait_for_timeout(POLL_S * 1000)
     _wait_idle(page, REDRAW_LIMIT_S)
     _settled_html(output, page, quiet_s=SETTLE_S)
     _wait_idle(page, REDRAW_LIMIT_S)
@@ -353,7 +482,9 @@ def _await_redraw(page, output, what: str, log: Path) -> None:
 
 def _drive_interact(page, box, what: str, log: Path) -> None:
     """Every slider of an ``interact`` to its maximum and to its minimum (End, Home on the focused
-    handle): each move redraws the output below and shows no traceback."""
+    handle): each move redraws the output below and shows no traceback. A slider whose handle
+    says (aria-valuenow) it is at that end already gets the key too, and a moment to show it
+    does not move."""
     box.scroll_into_view_if_needed()
     output = box.locator(".widget-output").first
     _settled_html(output, page, quiet_s=SETTLE_S)  # a redraw still arriving after Run All must not count
@@ -364,12 +495,15 @@ def _drive_interact(page, box, what: str, log: Path) -> None:
         label = slider.locator(".widget-label").first.inner_text() or f"slider {k}"
         readout, handle = slider.locator(".widget-readout").first, slider.locator(".noUi-handle").first
         moved = 0
-        for key in ("End", "Home"):
+        for key, end in (("End", "aria-valuemax"), ("Home", "aria-valuemin")):
             value = readout.inner_text()
+            at_end = handle.get_attribute("aria-valuenow") == handle.get_attribute(end)
             output.evaluate(JS_MARK_OLD)
             handle.focus()
             handle.press(key)
-            page.wait_for_timeout(300)
+            deadline = time.monotonic() + (0.3 if at_end else 10.0)
+            while readout.inner_text() == value and time.monotonic() < deadline:
+                page.wait_for_timeout(POLL_S * 1000)
             if readout.inner_text() == value:
                 continue  # it started at this end
             moved += 1
@@ -385,10 +519,10 @@ def _cell_index(path: Path, needle: str) -> int:
 
 
 def _run_cells(page, indices: list[int]) -> None:
+    """Run these cells one after the other (each command returns once its cell has run)."""
     for i in indices:
         page.evaluate(f"async () => {{ const nb = {JS_CURRENT}; nb.content.activeCellIndex = {i};"
                       " await window.jupyterapp.commands.execute('notebook:run-cell'); }")
-    page.wait_for_timeout(1000)
     _wait_idle(page, RUN_LIMIT_S)
 
 
@@ -399,7 +533,7 @@ def _wait_text(page, locator, wanted: str, what: str, limit_s: float = 60) -> No
     while not re.search(wanted, text := " ".join(locator.all_text_contents())):
         if time.monotonic() > deadline:
             pytest.fail(f"{what}: {wanted!r} not shown within {limit_s} s; it says {text[:400]!r}")
-        page.wait_for_timeout(300)
+        page.wait_for_timeout(POLL_S * 1000)
 
 
 def _drive_base_panels(page, path: Path) -> None:
