@@ -6,7 +6,7 @@ named); ``.ci/run`` runs it after the unit tests with ``python -m pytest tests/b
 Set-up: the notebooks are copied into a temporary directory; JupyterLab serves that copy on
 127.0.0.1 (random port, random token) with ``RERUN_NOTEBOOK_ASSET`` pointing at the test's own
 server of the viewer's files from the installed package (offline, as ``serve-local`` is, but one
-address for every kernel: Chromium compiles the viewer once), ``OMNILAB_TESTING=1`` (loops run
+address for every kernel, cached by the browser), ``OMNILAB_TESTING=1`` (loops run
 short) and ``OMNILAB_HEADLESS=0`` (sliders are real widgets, the viewer is inline), and with the
 pre-save hook ``make lab`` uses. Debian's ``/usr/bin/chromium`` is driven by Playwright (no browser
 download).
@@ -81,8 +81,9 @@ def _free_port() -> int:
 class _ViewerAssets(http.server.BaseHTTPRequestHandler):
     """The inline viewer's two files from the installed ``rerun-notebook`` package, as its own
     ``serve-local`` server sends them, plus a cache lifetime: every notebook's viewer loads them
-    from one address, so Chromium compiles the 67 MB of WebAssembly once and takes it from its
-    cache after (each kernel's ``serve-local`` server had its own port, and gzipped the file)."""
+    from one address, so Chromium fetches the 67 MB of WebAssembly once per process and keeps it
+    in its cache (each kernel's ``serve-local`` server had its own port, and gzipped the file
+    first, seconds of CPU in the cell that showed the viewer)."""
 
     def do_HEAD(self, body: bool = False) -> None:
         from rerun_notebook import WASM_PATH, WIDGET_PATH
