@@ -4,9 +4,8 @@ Not part of the plain ``pytest`` run (``tests/conftest.py`` skips ``tests/browse
 named); ``.ci/run`` runs it after the unit tests with ``python -m pytest tests/browser``.
 
 Set-up: the notebooks are copied into a temporary directory; JupyterLab serves that copy on
-127.0.0.1 (random port, random token) with ``RERUN_NOTEBOOK_ASSET`` pointing at the test's own
-server of the viewer's files from the installed package (offline, as ``serve-local`` is, but one
-address for every kernel, cached by the browser), ``OMNILAB_TESTING=1`` (loops run
+127.0.0.1 (random port, random token) with ``RERUN_NOTEBOOK_ASSET=serve-local`` (the viewer's
+scripts from the installed package, offline), ``OMNILAB_TESTING=1`` (loops run
 short) and ``OMNILAB_HEADLESS=0`` (sliders are real widgets, the viewer is inline), and with the
 pre-save hook ``make lab`` uses. Debian's ``/usr/bin/chromium`` is driven by Playwright (no browser
 download).
@@ -32,7 +31,6 @@ show the latched e-stop does not drive); each notebook prints its phases and slo
 from __future__ import annotations
 
 import hashlib
-import http.server
 import io
 import json
 import os
@@ -42,7 +40,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from urllib.parse import urlparse
@@ -78,48 +75,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-class _ViewerAssets(http.server.BaseHTTPRequestHandler):
-    """The inline viewer's two files from the installed ``rerun-notebook`` package, as its own
-    ``serve-local`` server sends them, plus a cache lifetime: every notebook's viewer loads them
-    from one address, so Chromium fetches the 67 MB of WebAssembly once per process and keeps it
-    in its cache (each kernel's ``serve-local`` server had its own port, and gzipped the file
-    first, seconds of CPU in the cell that showed the viewer)."""
-
-    def do_HEAD(self, body: bool = False) -> None:
-        from rerun_notebook import WASM_PATH, WIDGET_PATH
-
-        files = {"/widget.js": (WIDGET_PATH, "text/javascript"), "/re_viewer_bg.wasm": (WASM_PATH, "application/wasm")}
-        if self.path not in files:
-            self.send_error(404)
-            return
-        path, kind = files[self.path]
-        self.send_response(200)
-        for key, value in (("Content-Type", kind), ("Content-Length", str(path.stat().st_size)),
-                           ("Access-Control-Allow-Origin", "*"), ("Cache-Control", "max-age=86400")):
-            self.send_header(key, value)
-        self.end_headers()
-        if body:
-            self.wfile.write(path.read_bytes())
-
-    def do_GET(self) -> None:
-        self.do_HEAD(body=True)
-
-    def log_message(self, *args) -> None:
-        pass
-
-
 @pytest.fixture(scope="module")
-def viewer_assets():
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _ViewerAssets)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{server.server_address[1]}/widget.js"
-    server.shutdown()
-    server.server_close()
-
-
-@pytest.fixture(scope="module")
-def lab(tmp_path_factory: pytest.TempPathFactory, viewer_assets: str):
+def lab(tmp_path_factory: pytest.TempPathFactory):
     work = tmp_path_factory.mktemp("lab")
     nbdir = work / "notebooks"
     shutil.copytree(ROOT / "notebooks", nbdir, ignore=shutil.ignore_patterns("out", ".ipynb_checkpoints"))
@@ -134,7 +91,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory, viewer_assets: str):
     (work / "settings" / "@jupyterlab" / "notebook-extension" / "tracker.jupyterlab-settings").write_text(
         '{"recordTiming": true}')
     port, token = _free_port(), secrets.token_hex(16)
-    env = dict(os.environ, RERUN_NOTEBOOK_ASSET=viewer_assets, OMNILAB_TESTING="1", OMNILAB_HEADLESS="0",
+    env = dict(os.environ, RERUN_NOTEBOOK_ASSET="serve-local", OMNILAB_TESTING="1", OMNILAB_HEADLESS="0",
                OMNILAB_STRIP_DIRS=str(nbdir), JUPYTER_CONFIG_DIR=str(cfg),
                JUPYTERLAB_SETTINGS_DIR=str(work / "settings"), JUPYTERLAB_WORKSPACES_DIR=str(work / "ws"),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
@@ -178,13 +135,9 @@ def lab(tmp_path_factory: pytest.TempPathFactory, viewer_assets: str):
 
 @pytest.fixture(scope="module")
 def browser():
-    """One Chromium and one browsing context (one cache: the viewer's files load once) for the
-    notebooks of this process; a page of its own for each notebook."""
     with playwright_sync.sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        context = b.new_context(viewport={"width": 1400, "height": 1000})
-        yield context
-        context.close()
+        yield b
         b.close()
 
 
@@ -338,7 +291,7 @@ def test_notebooks_found() -> None:
 def test_notebook_in_browser(path: Path, lab, browser) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
     committed = (lab["dir"] / path.name).read_bytes()  # as copied from notebooks/ (stripped)
-    page = browser.new_page()
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
     page.set_default_timeout(120_000)  # ms, one action on a page whose renderer shares a loaded CPU
     errors: list[str] = []
     failed_remote: list[str] = []
