@@ -9,7 +9,9 @@ STAMP  := $(VENV)/.installed
 
 # make lab: address, port and any other JupyterLab options; --allow-root added when run as root
 # (containers, robot computers). Notebooks saved from this Lab are stored without outputs
-# (omnilab.nbstrip's pre-save hook), so autosave never leaves tracked files modified.
+# (omnilab.nbstrip's pre-save hook), so autosave never leaves tracked files modified. A kernel's
+# websocket is never closed for a late ping answer: a browser busy taking in a viewer's data on a
+# loaded laptop answers late, and the messages in flight would be lost.
 HOST     ?= 127.0.0.1
 PORT     ?= 8888
 LAB_ARGS ?=
@@ -39,7 +41,8 @@ lab: $(STAMP)
 	$(BIN)/jupyter labextension disable --level=sys_prefix "@jupyterlab/apputils-extension:announcements" >/dev/null
 	RERUN_NOTEBOOK_ASSET=serve-local $(BIN)/jupyter lab --ServerApp.root_dir=notebooks \
 	  --ServerApp.ip=$(HOST) --ServerApp.port=$(PORT) $(ROOT_ARG) \
-	  --ContentsManager.pre_save_hook=omnilab.nbstrip.pre_save_hook $(LAB_ARGS)
+	  --ContentsManager.pre_save_hook=omnilab.nbstrip.pre_save_hook \
+	  --ServerApp.websocket_ping_timeout=0 $(LAB_ARGS)
 
 # Rewrite notebooks saved some other way (plain jupyter, an editor) in their stored form.
 strip: $(STAMP)
