@@ -157,8 +157,9 @@ def main() -> None:
             run_trial(params.replace(method=m, planner=None).with_seed(0))
         run_trial(params.replace(perception="camera").with_seed(0).updated(time_limit=1.0))
         profile(params)
-    exact_x, exact_cpu_x, exact_runs = realtime_x("spa", "exact", [1, 2, 3, 4, 5], params)
-    camera_x, camera_cpu_x, camera_runs = realtime_x("spa", "camera", [1, 2], params)
+    # medians over more trials than the figure needs: a shared machine's speed drifts for seconds
+    exact_x, exact_cpu_x, exact_runs = realtime_x("spa", "exact", list(range(1, 11)), params)
+    camera_x, camera_cpu_x, camera_runs = realtime_x("spa", "camera", list(range(1, 7)), params)
     print(f"# exact trials (seed:outcome:sim/wall): {' '.join(exact_runs)}")
     print(f"# camera trials: {' '.join(camera_runs)}")
 
