@@ -79,6 +79,23 @@ def test_serve_listens_on_the_address_given() -> None:
         stream.close(timeout=1.0)
 
 
+def test_wait_ready_returns_once_the_process_is_ready_and_at_once_when_interrupted() -> None:
+    stream = LiveStream(serve=_free_port(), bind="127.0.0.1", rate=1000.0)  # every tick
+    try:
+        t0 = time.monotonic()
+        # a freshly spawned interpreter has not imported rerun yet: an interrupted wait ends at once
+        assert stream.wait_ready(30.0, interrupted=lambda: True) is False and time.monotonic() - t0 < 0.5
+        assert stream.wait_ready(60.0) is True and stream.ready and stream.error is None
+        for k in range(3):
+            stream.step(_step(k))
+        deadline = time.monotonic() + 10
+        while stream.sent < 3 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert stream.sent == 3 and stream.dropped == 0  # ready: every tick offered is logged
+    finally:
+        stream.close(timeout=1.0)
+
+
 def test_one_of_connect_and_serve() -> None:
     with pytest.raises(ValueError, match="one of"):
         LiveStream()

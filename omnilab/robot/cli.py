@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+STREAM_READY_TIMEOUT = 20.0  # s: how long robot run waits for its live stream's process to be ready
+
 
 def _base_params(args: argparse.Namespace) -> Any:
     from omnilab.robot.base import BaseParams
@@ -335,6 +337,14 @@ def _robot_run_guarded(args: argparse.Namespace, sig: _Signals) -> int:
                                 layout=robot.layout if robot is not None else None, vision=pipeline.vision)
             print(f"live stream: {stream.uri}", flush=True)
             hooks.append(stream)
+            # the stream's process imports Rerun (seconds on a busy robot computer): the run waits for
+            # it, so that its start reaches the viewer, but not for ever
+            if not stream.wait_ready(STREAM_READY_TIMEOUT, lambda: sig.signum is not None):
+                if sig.signum:
+                    print(stream.close())
+                    return sig.say()
+                print(f"live stream: not ready after {STREAM_READY_TIMEOUT:g} s; the run goes on, its ticks "
+                      "dropped until it is", file=sys.stderr, flush=True)
 
         def say(text: str) -> None:  # the first stop of each kind, when it happens
             print(f"stop: {text}", file=sys.stderr, flush=True)

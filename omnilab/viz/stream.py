@@ -39,6 +39,7 @@ import queue
 import struct
 import time
 from collections import deque
+from collections.abc import Callable
 from multiprocessing import shared_memory
 from types import SimpleNamespace
 from typing import Any
@@ -217,6 +218,14 @@ class LiveStream(Hook):
     def ready(self) -> bool:
         """The stream's process has its sink and the layout (it has imported Rerun: seconds)."""
         return bool(self._ready.value)
+
+    def wait_ready(self, timeout: float, interrupted: Callable[[], bool] = lambda: False) -> bool:
+        """Wait at most ``timeout`` s (less if ``interrupted()`` or the stream's process ends) for the
+        stream's process to be ready; whether it is. Before it is, every tick finds the ring full."""
+        deadline = time.monotonic() + timeout
+        while not self.ready and time.monotonic() < deadline and not interrupted() and self._proc.is_alive():
+            time.sleep(0.05)
+        return self.ready
 
     @property
     def process_cpu(self) -> float:
