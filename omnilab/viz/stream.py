@@ -221,7 +221,7 @@ class LiveStream(Hook):
 
     def wait_ready(self, timeout: float, interrupted: Callable[[], bool] = lambda: False) -> bool:
         """Wait at most ``timeout`` s (less if ``interrupted()`` or the stream's process ends) for the
-        stream's process to be ready; whether it is. Before it is, every tick finds the ring full."""
+        stream's process to be ready; whether it is. Before it is, ticks fill the ring, then are dropped."""
         deadline = time.monotonic() + timeout
         while not self.ready and time.monotonic() < deadline and not interrupted() and self._proc.is_alive():
             time.sleep(0.05)
