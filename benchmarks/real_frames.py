@@ -22,6 +22,14 @@ Figures (``name: value unit``):
 - the same masks from the 4 v4.6b frames and from the 4 v5.5b frames: their IoU (stability), and
   each one's coverage and floor share: the cues were tuned on frames 5-8 (v4.6b), so frames 9-12
   (v5.5b) are the held-out figure;
+- cross-validation, so that the figure does not rest on one split: setup on 4 frames two of each
+  session (5,6,9,10 / 7,8,11,12 / 5,7,9,11 / 6,8,10,12) and on the 8 leave-one-out sets of 7; each
+  split's coverage and floor share (saved mask, and grown by ``mask_margin_px``) one a line, then
+  their least coverage and largest floor share; the body's edge scatter: how far the body's edge
+  found along a ray in one view lies from its median over the views (median over the rays where all
+  views agree within 10 px), the uncertainty ``mask_margin_px`` has to cover (``--no-cross-validation``
+  skips the splits; ``--draw DIR`` writes each split's misses, red, and wrongly masked floor, blue,
+  over the median of its frames);
 - on the 8 frames with the new calibration: frames usable, scan lines ending within 0.40 m of
   the centre (% of all lines), lines stopping on the labelled ball (and lines that cross it),
   lines stopping on white pixels (S < 60, V > 170 at the hit pixel: field lines, by colour);
@@ -42,7 +50,7 @@ If setup refuses the frames (exit status 1 and its reason, both printed) and has
 option, it is run again with it, so that the figures after it still say what the forced mask
 does (marked "forced"). ``--start hyperbola`` starts from the scaled datasheet calibration.
 
-Run: .venv/bin/python benchmarks/real_frames.py [--start team|hyperbola]
+Run: .venv/bin/python benchmarks/real_frames.py [--start team|hyperbola] [--no-cross-validation] [--draw DIR]
 """
 
 from __future__ import annotations
@@ -60,7 +68,7 @@ import cv2
 import numpy as np
 
 from omnilab.camera.model import Calibration
-from omnilab.camera.selfmask import iou
+from omnilab.camera.selfmask import iou, learn_floor, ray_body
 from omnilab.cli import main as omnilab_main
 from omnilab.vision.stage import Vision, VisionParams
 
@@ -126,6 +134,46 @@ def mask_figures(cal: Calibration, body: np.ndarray, floor: np.ndarray) -> tuple
     return 100.0 * (robot & body).sum() / body.sum(), 100.0 * (robot & floor).sum() / floor.sum()
 
 
+def cross_validation_splits(names: list[str]) -> dict[str, list[str]]:
+    """The splits beside the two sessions: 4 frames, two of each session, and leave-one-out (7 of 8)."""
+    def num(n: str) -> str:
+        return n.split("_")[0].removeprefix("frame").removesuffix(".jpg")
+
+    out = {}
+    for idx in ((0, 1, 4, 5), (2, 3, 6, 7), (0, 2, 4, 6), (1, 3, 5, 7)):
+        out["frames_" + ",".join(num(names[i]) for i in idx)] = [names[i] for i in idx]
+    for n in names:
+        out[f"all_but_{num(n)}"] = [m for m in names if m != n]
+    return out
+
+
+def edge_scatter_px(images: list[np.ndarray], cal: Calibration) -> float:
+    """px: median over the rays where all views agree within 10 px of how far the body's edge found in one
+    view (the rays cue's end, :func:`omnilab.camera.selfmask.ray_body`) lies from its median over the views."""
+    v, u = np.mgrid[0 : cal.shape[0], 0 : cal.shape[1]]
+    disc = np.hypot(u - cal.cx, v - cal.cy) <= cal.outer_radius_px
+    views = np.stack(images)
+    floor = learn_floor(views, disc)
+    if floor is None:
+        return float("nan")
+    _, ends = ray_body(views, cal.cx, cal.cy, cal.outer_radius_px, floor)
+    dev = np.abs(ends - np.median(ends, axis=0))
+    agree = (dev <= 10.0).all(axis=0)
+    return float(np.median(dev[:, agree])) if agree.any() else float("nan")
+
+
+def draw_misses(path: Path, images: list[np.ndarray], mask: np.ndarray, body: np.ndarray, floor: np.ndarray) -> None:
+    """The median of ``images`` with the body's pixels the mask misses red, the floor it masks blue, the
+    hand-drawn body's outline yellow and the mask's white."""
+    out = np.median(np.stack(images), axis=0).astype(np.uint8)
+    out[body & ~mask] = (0, 0, 255)
+    out[floor & mask] = (255, 0, 0)
+    for m, colour in ((body, (0, 255, 255)), (mask, (255, 255, 255))):
+        contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(out, contours, -1, colour, 1)
+    cv2.imwrite(str(path), out)
+
+
 def crosses_ball(res, ball: tuple[float, float, float]) -> tuple[int, int]:
     """(lines stopping on the ball, lines whose usable path crosses it)."""
     u, v, r = ball
@@ -153,7 +201,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--start", choices=("team", "hyperbola"), default="team",
                     help="the calibration setup starts from (default %(default)s)")
+    ap.add_argument("--no-cross-validation", action="store_true", help="skip the cross-validation splits")
+    ap.add_argument("--draw", type=Path, metavar="DIR", help="write each split's misses over its frames to DIR")
     args = ap.parse_args()
+    if args.draw is not None:
+        args.draw.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
     lab = labels(ROBOT)
@@ -217,6 +269,29 @@ def main() -> None:
                 fig[f"selfmask_body_coverage_{tag}"] = f"{cv_:.1f} %"
                 fig[f"selfmask_floor_masked_{tag}"] = f"{fl_:.2f} %"
                 fig[f"selfmask_body_coverage_grown_by_vision_margin_{tag}"] = grown_figure(c)
+        if args.draw is not None:
+            for tag, c, sel in (("all", new, names), ("frames_5-8", cal_a, sess_a), ("frames_9-12", cal_b, sess_b)):
+                if c is not None:
+                    draw_misses(args.draw / f"misses_{tag}.png", [cv2.imread(str(ROBOT / n)) for n in sel],
+                                c.robot_pixels(), body, floor)
+        if not args.no_cross_validation:  # the figure on other splits than the sessions
+            covs, flos = [], []
+            for tag, sel in cross_validation_splits(names).items():
+                _, _, c = run_setup([ROBOT / n for n in sel], start, tmp / f"{tag}.json", *force)
+                if c is None:
+                    fig[f"selfmask_split_{tag}"] = "setup failed"
+                    continue
+                cv_, fl_ = mask_figures(c, body, floor)
+                covs.append(cv_)
+                flos.append(fl_)
+                fig[f"selfmask_split_{tag}"] = f"{cv_:.1f} % of the body, {fl_:.2f} % of the floor; grown: {grown_figure(c)}"
+                if args.draw is not None:
+                    draw_misses(args.draw / f"misses_{tag}.png", [cv2.imread(str(ROBOT / n)) for n in sel],
+                                c.robot_pixels(), body, floor)
+            if covs:
+                fig["selfmask_body_coverage_cross_validation_least"] = f"{min(covs):.1f} % ({len(covs)} splits)"
+                fig["selfmask_floor_masked_cross_validation_most"] = f"{max(flos):.2f} % ({len(flos)} splits)"
+        fig["selfmask_edge_scatter"] = f"{edge_scatter_px(images, new):.2f} px (8 frames; mask_margin_px {margin})"
 
         # -- the vision stage on the 8 frames
         vision = Vision(new)

@@ -189,9 +189,11 @@ def test_target_self_mask_covers_the_body_and_spares_the_floor(robot_setup) -> N
 
 
 @pytest.mark.parametrize("session", ["v4.6b", pytest.param("v5.5b", marks=pytest.mark.xfail(
-    strict=True, reason="issue 21 target on the held-out frames 9-12: 94.8 % of the body (92.4 % before the body "
-                        "hull; 95.7 % without its stillness check, which the synthetic irregular bodies need); what "
-                        "is missed is the clear plate left of the ring, outside the hull of what the cues find"))])
+    strict=True, reason="issue 21 target on the held-out frames 9-12: 94.9 % of the body (92.4 % before the body "
+                        "hull; 96.0 % grown by the vision stage's mask_margin_px 2); what is missed is the clear "
+                        "plate left of the ring (86 % of the miss), which shows only the carpet, as still as the "
+                        "carpet around it and with no edge, in frames 9, 11, 12, and the tab's box below the rod, "
+                        "through which field lines show in frames 7 and 10"))])
 def test_target_self_mask_of_each_session_alone(session: str) -> None:
     """Setup on the 4 frames of one session. The cues were tuned on v4.6b (frames 5-8); v5.5b
     (frames 9-12) is held out: the honest figure."""

@@ -601,6 +601,35 @@ def test_the_rays_cue_goes_on_through_a_blurred_edge_to_where_the_carpets_satura
     assert abs(np.median(loose) - 38.2) <= 0.5 and np.all(np.abs(loose - 38.2) <= 1.2), (loose.min(), loose.max())
 
 
+def test_the_rays_cue_goes_past_a_floor_coloured_board_inside_the_camera_ring() -> None:
+    """A dark camera ring (radii 22-50 px) around a board of the carpet's own colour (radius 18 px,
+    at the centre) on the carpet, 4 views with noise, a box beside the ring in one of them. Along
+    every ray the board is a floor-coloured run, but what follows it (the ring) is floor-coloured in
+    no view: the body is the whole disc of 50 px (by construction). With 2 views (too few to say what
+    never changes) the rays stop on the board as before: the body found is the board's edge at most."""
+    cal = CAL
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    r = np.hypot(u - cal.cx, v - cal.cy)
+    ring = (r >= 22) & (r <= 50)
+    rng = np.random.default_rng(7)
+    views = []
+    for k in range(4):
+        img = _carpet(cal).astype(float) * rng.uniform(0.9, 1.1, (cal.image_height, cal.image_width, 1))
+        img = np.clip(img, 0, 255).astype(np.uint8)
+        if k == 1:  # a box right beside the ring in one view
+            _floor_sector(img, cal, 0.25, 0.6, 0.5, 1.0)
+        img[ring] = BLACK_BGR
+        views.append(img)
+    views = np.stack(views)
+    floor = learn_floor(views, r <= cal.outer_radius_px)
+    assert floor is not None and floor.mask(views[0])[r <= 15].all()  # the board passes for the carpet
+    rays, ends = ray_body(views, cal.cx, cal.cy, cal.outer_radius_px, floor)
+    assert iou(rays, r <= 50) >= 0.97
+    assert abs(np.median(ends) - 50.5) <= 1.0  # the first sample past the ring (0.5 px steps)
+    few, few_ends = ray_body(views[[0, 2]], cal.cx, cal.cy, cal.outer_radius_px, floor)
+    assert np.median(few_ends) <= 22 and few.sum() <= (r <= 22).sum()
+
+
 def _hull_of(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: the pixel centres inside the convex hull of ``points`` ((K, 2) u, v), by
     scipy's Qhull and a Delaunay point location (not OpenCV's hull of pixels)."""

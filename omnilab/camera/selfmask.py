@@ -20,7 +20,8 @@ robot moves and turns, by several cues, each of which fails somewhere the others
   next ``floor_run_px``) is the body (dark, unsaturated or of another colour, and connected to the
   centre by construction), and on through the body's blurred edge until the carpet's saturation is
   reached (``edge_saturation``), voted over the views (an obstacle touching the body's image in one
-  view is not the body).
+  view is not the body); a floor-coloured run followed by what no view shows floor-coloured (the
+  robot's own) is a patch inside the body (a green board in the camera ring), not the floor.
 - **thin structures** (:func:`thin_structures`): rods and struts are thin, dark and straight: a
   morphological black-hat finds dark bands narrower than ``thin_max_px`` that are darker than the
   floor, in most views, and long (``thin_min_length_px``): radial rods and tangential struts alike.
@@ -468,7 +469,11 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
     ``edge_saturation`` of the carpet's along that ray (the mean S of the floor-coloured samples from
     ``run_px`` to 3 ``run_px`` past the run's start, beyond the edge). The edge of a dark or grey body blends into the carpet over a few pixels (the
     mirror's blur, JPEG, a clear plate's haze) whose colour already passes for the carpet's loose
-    band but whose saturation is still short of it; 0 ends the body at the run's start. A pixel
+    band but whose saturation is still short of it; 0 ends the body at the run's start. With 3 views
+    or more, a run is no floor when at least half of the 2 ``run_px`` past it (the stretch the edge
+    takes the carpet's saturation from) is floor-coloured in none of the views: the world changes
+    from view to view, so what is never floor-coloured is the robot's own, and a floor-coloured
+    patch in front of it (a green circuit board inside the camera ring) lies inside the body. A pixel
     belongs to the mask when it lies inside the body along its nearest ray in at least ``vote`` of
     the views."""
     shape = views.shape[1:3]
@@ -477,10 +482,18 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
     n = max(int(round(run_px / step)), 1)
     ends = np.empty((len(views), n_rays))
     rows = np.arange(n_rays)[:, None]
+    fls = [floor.mask(view, open_px).reshape(-1)[flat] & inside for view in views]
+    inner = np.zeros((n_rays, r.size - n + 1), bool)  # per ray and start: a floor-coloured patch inside the body
+    if len(views) >= 3:
+        never = np.concatenate([np.zeros((n_rays, 1), np.int32),
+                                np.cumsum(~np.any(fls, axis=0) & inside, axis=1, dtype=np.int32)], axis=1)
+        j = np.arange(r.size - n + 1)
+        inner = (never[:, np.minimum(j + 3 * n, r.size)] - never[:, np.minimum(j + n, r.size)]) >= n
     for k, view in enumerate(views):
-        fl = floor.mask(view, open_px).reshape(-1)[flat] & inside
+        fl = fls[k]
         c = np.concatenate([np.zeros((n_rays, 1), np.int32), np.cumsum(fl, axis=1, dtype=np.int32)], axis=1)
         run = ((c[:, n:] - c[:, :-n]) >= 0.6 * n) & fl[:, : c.shape[1] - n]  # (A, K - n + 1): mostly floor from here
+        run &= ~inner
         found = run.any(axis=1)
         j0 = np.argmax(run, axis=1)
         if edge_saturation > 0:
