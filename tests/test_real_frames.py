@@ -176,6 +176,23 @@ def test_setup_refuses_the_hand_held_photos_saying_why_and_with_the_rim_by_hand_
     assert (cal.robot_pixels() & body).sum() >= 0.9 * body.sum()
 
 
+def test_no_ray_stops_on_the_camera_board_inside_the_ring_on_any_leave_one_out_set() -> None:
+    """The camera's green board inside the ring passes for the carpet in 4 of the 8 frames; with 7 of
+    them (frame 10 left out) the rays stopped there in most views and cut wedges into the ring, the
+    inner radius falling to about 20 px. The hand-drawn body, seen from setup's centre, ends nowhere
+    nearer than its camera ring's outer edge: the mask's nearest end (the inner radius, plus 1 px)
+    must not fall far inside it."""
+    from omnilab.camera.selfmask import body_end_radius, setup_camera
+
+    names = [n for n in _labels(ROBOT)["frames"] if n != "frame10.jpg"]
+    setup = setup_camera([cv2.imread(str(ROBOT / n)) for n in names],
+                         Calibration.load(ROBOT / "calibration_team_model.json"))
+    c = setup.calibration
+    a = np.linspace(-np.pi, np.pi, 720, endpoint=False)
+    drawn = body_end_radius(_mask(ROBOT / "body_mask.png"), c.cx, c.cy, a, c.outer_radius_px)
+    assert c.inner_radius_px + 1.0 >= 0.9 * drawn.min(), (c.inner_radius_px, drawn.min())
+
+
 # -- the issue's targets ---------------------------------------------------------------------------
 
 def test_target_self_mask_covers_the_body_and_spares_the_floor(robot_setup) -> None:
