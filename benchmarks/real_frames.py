@@ -21,7 +21,8 @@ Figures (``name: value unit``):
   stage's ``mask_margin_px`` (the pixels the stage leaves out);
 - the same masks from the 4 v4.6b frames and from the 4 v5.5b frames: their IoU (stability), and
   each one's coverage and floor share: the cues were tuned on frames 5-8 (v4.6b), so frames 9-12
-  (v5.5b) are the held-out figure;
+  (v5.5b) are the held-out figure (but for the rays cue's never-floor rule, which has no number of
+  its own and was found on the leave-one-out sets below, frames 9-12 among them);
 - cross-validation, so that the figure does not rest on one split: setup on 4 frames two of each
   session (5,6,9,10 / 7,8,11,12 / 5,7,9,11 / 6,8,10,12) and on the 8 leave-one-out sets of 7; each
   split's coverage and floor share (saved mask, and grown by ``mask_margin_px``) one a line, then
