@@ -42,6 +42,12 @@ def _carpet(cal: Calibration = CAL) -> np.ndarray:
     return img
 
 
+def _noisy_carpet(cal: Calibration, rng: np.random.Generator) -> np.ndarray:
+    """The carpet with each pixel's brightness scaled by a uniform 0.9-1.1 (its texture)."""
+    img = _carpet(cal).astype(float) * rng.uniform(0.9, 1.1, (cal.image_height, cal.image_width, 1))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
 def _floor_sector(img, cal, d0, d1, a0, a1, colour=BLACK_BGR):
     a = np.linspace(a0, a1, 200)
     pts = np.concatenate([np.column_stack([d0 * np.cos(a), d0 * np.sin(a)]),
@@ -552,8 +558,7 @@ def test_rays_and_thin_cues_on_drawn_frames_with_a_known_body() -> None:
     rng = np.random.default_rng(5)
     views = []
     for k in range(3):
-        img = _carpet(cal).astype(float) * rng.uniform(0.9, 1.1, (cal.image_height, cal.image_width, 1))
-        img = np.clip(img, 0, 255).astype(np.uint8)
+        img = _noisy_carpet(cal, rng)
         img[ring] = BLACK_BGR
         if k == 0:  # a box right beside the body in one view
             _floor_sector(img, cal, 0.25, 0.6, 0.5, 1.0)
@@ -614,8 +619,7 @@ def test_the_rays_cue_goes_past_a_floor_coloured_board_inside_the_camera_ring() 
     rng = np.random.default_rng(7)
     views = []
     for k in range(4):
-        img = _carpet(cal).astype(float) * rng.uniform(0.9, 1.1, (cal.image_height, cal.image_width, 1))
-        img = np.clip(img, 0, 255).astype(np.uint8)
+        img = _noisy_carpet(cal, rng)
         if k == 1:  # a box right beside the ring in one view
             _floor_sector(img, cal, 0.25, 0.6, 0.5, 1.0)
         img[ring] = BLACK_BGR
