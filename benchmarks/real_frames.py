@@ -292,7 +292,11 @@ def main() -> None:
             if covs:
                 fig["selfmask_body_coverage_cross_validation_least"] = f"{min(covs):.1f} % ({len(covs)} splits)"
                 fig["selfmask_floor_masked_cross_validation_most"] = f"{max(flos):.2f} % ({len(flos)} splits)"
-        fig["selfmask_edge_scatter"] = f"{edge_scatter_px(images, new):.2f} px (8 frames; mask_margin_px {margin})"
+        scatter = [f"{edge_scatter_px(images, new):.2f} px (8 frames)"]
+        for tag, c, sel in (("5-8", cal_a, sess_a), ("9-12", cal_b, sess_b)):
+            if c is not None:
+                scatter.append(f"{edge_scatter_px([cv2.imread(str(ROBOT / n)) for n in sel], c):.2f} px (frames {tag})")
+        fig["selfmask_edge_scatter"] = ", ".join(scatter) + f"; mask_margin_px {margin}"
 
         # -- the vision stage on the 8 frames
         vision = Vision(new)
