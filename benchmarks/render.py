@@ -15,7 +15,8 @@ time (the machine is shared: the CPU time is the one-core cost, the wall time wh
 waited). Run: ``.venv/bin/python benchmarks/render.py`` (``--quick`` for fewer frames).
 ``--against REV`` also renders the same frames with the renderer of git revision REV (its
 ``omnilab/sim/render.py``, loaded beside this one), the two taking turns frame by frame, and
-prints the ratio of their CPU times and whether every image and label is the same.
+prints the ratio of their CPU times and whether every image and label is the same: for the clean
+camera, the noisy one and the realistic one (``omnilab.sim.camera_presets``).
 Headline figures are printed last, one a line.
 """
 
@@ -180,10 +181,16 @@ def renderer_of(rev: str):
     return mod
 
 
-def against(rev: str, cal, layouts, poses) -> tuple[float, float, float, bool]:
-    """(this renderer's median CPU ms a frame, REV's, their ratio REV / this, every frame the same)."""
+def against(rev: str, cal, layouts, poses, options: RenderOptions | None = None
+            ) -> tuple[float, float, float, bool]:
+    """(this renderer's median CPU ms a frame, REV's, their ratio REV / this, every frame the same),
+    both cameras with ``options`` (given to REV's as its own RenderOptions)."""
+    import dataclasses
+
     old = renderer_of(rev)
-    pairs = [(OmniCamera(cal, lay), old.OmniCamera(cal, lay)) for lay in layouts]
+    options = options or RenderOptions()
+    old_options = old.RenderOptions(**dataclasses.asdict(options))
+    pairs = [(OmniCamera(cal, lay, options), old.OmniCamera(cal, lay, old_options)) for lay in layouts]
     same, new_t, old_t = True, [], []
     for (cam, ref), ps in zip(pairs, poses):
         cam.render(ps[0]), ref.render(ps[0])
@@ -193,7 +200,7 @@ def against(rev: str, cal, layouts, poses) -> tuple[float, float, float, bool]:
                 best = np.inf
                 for _ in range(3):
                     t0 = time.thread_time()
-                    f = c.render(p)
+                    f = c.render(p, time=0.1 * i)
                     best = min(best, time.thread_time() - t0)
                 t[name] = (best, f)
             new_t.append(t["new"][0])
@@ -255,6 +262,11 @@ def main() -> None:
     loop_ms = 1e3 * (time.perf_counter() - t) * n_pix / len(sub_idx)
 
     vs = against(rev, cal, layouts, poses) if rev else None
+    if rev:  # the noisy camera and the realistic one (its body, mount, lens, scene, motion blur, JPEG)
+        from omnilab.sim.camera_presets import realistic_calibration, realistic_options
+
+        vs_noisy = against(rev, cal, layouts, [ps[:10] for ps in poses], noisy[0].options)
+        vs_real = against(rev, realistic_calibration(cal), layouts, [ps[:10] for ps in poses], realistic_options(seed=2))
     print(f"load average at start: {load[0]:.2f} (2 cores shared with other jobs)")
     print(f"frames timed: {sum(len(p) for p in poses)} over {len(layouts)} layouts of "
           f"{layouts[0].n} obstacles (+6 goal walls), {n_pix} annulus pixels, one core")
@@ -278,6 +290,9 @@ def main() -> None:
         print(f"render_cpu_ms_median_{rev}: {vs[1]:.2f} ms")
         print(f"render_cpu_ms_median_this: {vs[0]:.2f} ms")
         print(f"render_speedup_vs_{rev}: {vs[2]:.2f} x")
+        for name, v in (("noisy", vs_noisy), ("realistic", vs_real)):
+            print(f"# {name} camera against {rev}: every image and label the same: {v[3]}")
+            print(f"render_{name}_speedup_vs_{rev}: {v[2]:.2f} x ({v[1]:.2f} ms / {v[0]:.2f} ms CPU)")
 
 
 if __name__ == "__main__":

@@ -1,12 +1,14 @@
 """The renderer's compiled steps against their plain numpy forms (kept here as the reference):
 every pixel's material code the same, bit for bit, on random poses of random layouts, for the
-default, a tilted and the realistic camera's calibration and two bin counts; and the frame's
+default, a tilted and the realistic camera's calibration and two bin counts; the pixel pass's
+floor look-up against cv2.remap; the pose check against the even-odd test; and the frame's
 lazily computed truth equal to the exact ray cast from its pose."""
 
 import dataclasses
 
 import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -205,3 +207,51 @@ def test_the_truth_is_the_exact_ray_cast_from_the_frames_pose():
     assert np.array_equal(frame.true_boundary, boundary)
     assert frame.true_ranges is frame.true_ranges  # computed once
     assert np.isfinite(ranges).any() and np.isfinite(boundary).any()
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_pixel_pass_looks_the_floor_up_as_cv2_remap_does(seed):
+    """The nearest texel, ties to even, off the carpet beyond the texture: cv2.remap's nearest look-up, on maps full
+    of half-way points, points just beside them and points beyond the texture (every bin floor up to the horizon)."""
+    rng = np.random.default_rng(seed)
+    cam = OmniCamera(CAL, generate_layout(0))
+    geo, tex = cam.geometry, cam.texture.codes
+    h, w = tex.shape
+    n = geo.packed_floor_x.size
+    mx, my = rng.uniform(-3, w + 3, n), rng.uniform(-3, h + 3, n)
+    for m in (mx, my):
+        pick = rng.random(n)
+        m[pick < 0.4] = np.floor(m[pick < 0.4]) + 0.5
+        m[pick > 0.9] = np.floor(m[pick > 0.9]) + 0.5 + rng.choice([-1e-4, 1e-4], int((pick > 0.9).sum()))
+    mx, my = mx.astype(np.float32).reshape(-1, 512), my.astype(np.float32).reshape(-1, 512)
+    bp = np.zeros((geo.n_bins, 1))
+    mats = np.tile(np.array([M_FLOOR, M_BACKGROUND], dtype=np.uint8), (geo.n_bins, 1))
+    codes = np.zeros(CAL.image_width * CAL.image_height, dtype=np.uint8)
+    colour, label = cam._colour_lut.reshape(256, 3), cam._label_lut
+    none = np.zeros(0, dtype=np.uint8)
+    render.fill_codes(geo.raster_keys, geo.raster_bins, geo.raster_index, geo.n_floor, bp, mats, mx.reshape(-1),
+                      my.reshape(-1), tex, codes, colour, label, none, none)
+    want = cv2.remap(tex, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
+    assert np.array_equal(codes[geo.raster_index[:geo.n_floor]], want.reshape(-1)[:geo.n_floor])
+    assert (codes[geo.raster_index[geo.n_floor:]] == M_BACKGROUND).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), box=st.integers(0, 7),
+       u=st.one_of(st.sampled_from([-1.0, -1.0 - 1e-12, 0.0, 1.0, 1.0 + 1e-12, 1.0 - 1e-12]), st.floats(-1.3, 1.3)),
+       v=st.one_of(st.sampled_from([-1.0, 0.0, 1.0, 1.0 + 1e-12]), st.floats(-1.3, 1.3)))
+def test_a_pose_is_refused_exactly_when_it_lies_inside_a_footprint(seed, box, u, v):
+    """The pose check (bounding boxes first) against the even-odd test on every footprint, on and around a box's
+    edges and corners."""
+    layout = generate_layout(seed)
+    corners = layout.corners()
+    c = corners[box % layout.n]
+    p = c[0] + (1 + u) / 2 * (c[1] - c[0]) + (1 + v) / 2 * (c[3] - c[0])
+    pose = Pose2(float(p[0]), float(p[1]), 0.0)
+    cam = OmniCamera(CAL, layout)
+    if points_in_polygons(p[None], corners)[0].any():
+        with pytest.raises(ValueError, match="inside an obstacle"):
+            cam.check_pose(pose)
+    else:
+        cam.check_pose(pose)

@@ -27,8 +27,9 @@ over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per
 3. one compiled pass over the pixels (:func:`fill_codes`, numba) finds each pixel's run among
    its bin's few break points (what a ``searchsorted`` of the break points into the sorted pixel
    keys gives; no per-pixel work per box);
-4. floor pixels look their world floor point up in a top-down field texture (1 cm/texel, drawn
-   once from ``FieldSpec.markings()`` in ``PALETTE``'s colours) with one ``cv2.remap``;
+4. in the same pass, floor pixels look their world floor point up in a top-down field texture
+   (1 cm/texel, drawn once from ``FieldSpec.markings()`` in ``PALETTE``'s colours; the nearest
+   texel, as ``cv2.remap`` would give);
 5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) and
    :class:`Label` values; uneven lighting, blur and sensor noise (all seeded) come last.
 
@@ -221,8 +222,9 @@ class CameraGeometry:
     flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
-    raster_index: NDArray[np.intp]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
+    raster_index: NDArray[np.int32]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
     raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
+    raster_bins: NDArray[np.int32]  # (P,) their azimuth bins (the keys' quarters)
     n_floor: int  # the pixels below the horizon (first in raster_index)
     floor_rows: int  # rows of the packed maps that hold them
     packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster_index's order, zero-padded
@@ -269,9 +271,10 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
         out[: idx.shape[0]] = a.reshape(-1)[idx[walk]]
         return out.reshape(rows, 512)
 
-    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk], keys[walk], n_floor,
-                         -(-n_floor // 512), packed(floor_x), packed(floor_y), base, radius.astype(np.float32))
-    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys,
+    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk].astype(np.int32), keys[walk],
+                         bins[walk].astype(np.int32), n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y),
+                         base, radius.astype(np.float32))
+    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys, geo.raster_bins,
               geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
     return geo
@@ -699,7 +702,13 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
         row[k:2 * k] = face_hi
         row[2 * k:3 * k] = hi
         row[3 * k] = 0.0
-        row.sort()
+        for i in range(1, n_bp):  # sorted by insertion (a few values: several times faster than row.sort())
+            v = row[i]
+            j = i
+            while j > 0 and row[j - 1] > v:
+                row[j] = row[j - 1]
+                j -= 1
+            row[j] = v
         for i in range(n_bp + 1):
             mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + (1.0 if i == n_bp else row[i]))
             m = M_FLOOR if mid < 0 else M_BACKGROUND
@@ -711,37 +720,58 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
     return bp_all, mats_all
 
 
+ROUND_EVEN = 1.5 * 2.0**52  # (x + ROUND_EVEN) - ROUND_EVEN: x rounded to the nearest integer, ties to even
+
+
 @njit(cache=True)
-def fill_codes(keys: NDArray[np.float64], index: NDArray[np.intp], bp: NDArray[np.float64],
-               mats: NDArray[np.uint8], floor: NDArray[np.uint8], codes: NDArray[np.uint8],
+def fill_codes(keys: NDArray[np.float64], bins: NDArray[np.int32], index: NDArray[np.int32], n_floor: int,
+               bp: NDArray[np.float64], mats: NDArray[np.uint8], map_x: NDArray[np.float32],
+               map_y: NDArray[np.float32], texture: NDArray[np.uint8], codes: NDArray[np.uint8],
                colour_lut: NDArray[np.uint8], label_lut: NDArray[np.uint8], image: NDArray[np.uint8],
                labels: NDArray[np.uint8]) -> None:
-    """Step 3 of the module docstring: the runs of :func:`bin_materials` (break points ``bp``
-    (B, J), materials ``mats`` (B, J + 1)) onto the pixels, merged with the floor's texture codes.
+    """Steps 3 and 4 of the module docstring: the runs of :func:`bin_materials` (break points
+    ``bp`` (B, J), materials ``mats`` (B, J + 1)) onto the pixels, the floor's looked up in the
+    texture.
 
     The runs of bin b start at the keys ``4 b`` (material ``mats[b, 0]``) and ``4 b + 2 +
     bp[b, j]`` (``mats[b, j + 1]``), ascending. A pixel's key ``keys[p]`` (``4 b + 1`` to ``4 b +
-    3``: its bin is the key's quarter) takes the run of the last start at or below it, as a
-    ``searchsorted`` of the starts into the sorted keys would give, and ``codes[index[p]]`` (the
-    flat image) the smaller of that material and ``floor[p]`` (floor codes lie below ``M_FLOOR``).
-    Pixels from ``floor.shape[0]`` on (above the horizon: they take a box or the background, never
-    the floor) need no floor code. Unless ``image`` is empty, the pixel's colour and label go into the flat BGR ``image`` and
-    ``labels`` too (``colour_lut`` (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and
-    ``cv2.LUT`` of the codes, on the annulus only)."""
+    3``, b = ``bins[p]``) takes the run of the last start at or below it, as a ``searchsorted`` of
+    the starts into the sorted keys would give; in a bin that meets no box the one break point is
+    the horizon, and the pixels from ``n_floor`` on lie above it. A pixel whose run is the floor
+    (``M_FLOOR``: only below the horizon) takes the texture's code at its map point
+    (``map_x[p]`` column, ``map_y[p]`` row): the nearest texel, ties to even, off the carpet beyond
+    the texture, as ``cv2.remap`` with ``INTER_NEAREST`` and a constant border gives (the rounding:
+    adding and taking off 1.5 * 2**52 in float64 leaves the nearest integer, ties to even, several
+    times faster than ``np.rint`` here; tests/test_render_kernels.py holds it to cv2). The code goes
+    to ``codes[index[p]]`` (the flat image) unless ``codes`` is empty; unless ``image`` is empty,
+    the pixel's colour and label go into the flat BGR ``image`` and ``labels`` (``colour_lut``
+    (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and ``cv2.LUT`` of the codes, on the
+    annulus only)."""
     j_max = bp.shape[1]
+    tex_rows, tex_cols = texture.shape
+    with_codes = codes.shape[0] > 0
     coloured = image.shape[0] > 0
-    n_floor = floor.shape[0]
     for p in range(keys.shape[0]):
-        k = keys[p]
-        b = int(k * 0.25)
-        start = 4.0 * b + 2.0
-        r = 0
-        while r < j_max and start + bp[b, r] <= k:
-            r += 1
-        m = mats[b, r]
-        c = m if p >= n_floor or m < floor[p] else floor[p]
+        b = bins[p]
+        if j_max == 1 or bp[b, 1] > 1.0:  # no box in the bin: below or above the horizon
+            r = 0 if p < n_floor else 1
+        else:
+            k = keys[p]
+            start = 4.0 * b + 2.0
+            r = 0
+            while r < j_max and start + bp[b, r] <= k:
+                r += 1
+        c = mats[b, r]
+        if c == M_FLOOR:
+            col = (np.float64(map_x[p]) + ROUND_EVEN) - ROUND_EVEN
+            row = (np.float64(map_y[p]) + ROUND_EVEN) - ROUND_EVEN
+            if 0.0 <= col < tex_cols and 0.0 <= row < tex_rows:
+                c = texture[int(row), int(col)]
+            else:
+                c = M_OFF_CARPET
         q = index[p]
-        codes[q] = c
+        if with_codes:
+            codes[q] = c
         if coloured:
             image[3 * q] = colour_lut[c, 0]
             image[3 * q + 1] = colour_lut[c, 1]
@@ -850,6 +880,9 @@ class OmniCamera:
         self._shades = face_shades(self.boxes)
         self._corners = self.boxes.corners()
         self._footprints = layout.corners()
+        # their bounding boxes, 1 um wider (rounding): a pose outside them is inside no footprint
+        self._footprint_lo = self._footprints.min(axis=1) - 1e-6
+        self._footprint_hi = self._footprints.max(axis=1) + 1e-6
         light_seq, noise_seq, robot_seq, world_seq = np.random.SeedSequence(options.seed).spawn(4)
         world_rng = np.random.default_rng(world_seq)
         o = options
@@ -914,7 +947,9 @@ class OmniCamera:
         if abs(pose.x) > fs.carpet_length / 2 or abs(pose.y) > fs.carpet_width / 2:
             raise ValueError(f"pose ({pose.x:.3f}, {pose.y:.3f}) m lies off the "
                              f"{fs.carpet_length} m x {fs.carpet_width} m carpet")
-        if self.layout.n and points_in_polygons(pose.xy[None, :], self._footprints)[0].any():
+        lo, hi = self._footprint_lo, self._footprint_hi
+        near = (lo[:, 0] <= pose.x) & (pose.x <= hi[:, 0]) & (lo[:, 1] <= pose.y) & (pose.y <= hi[:, 1])
+        if near.any() and points_in_polygons(pose.xy[None, :], self._footprints[near])[0].any():
             raise ValueError(f"pose ({pose.x:.3f}, {pose.y:.3f}) m lies inside an obstacle")
 
     def material_codes(self, pose: Pose2) -> NDArray[np.uint8]:
@@ -922,14 +957,14 @@ class OmniCamera:
         return self._codes(pose)[0]
 
     def _codes(self, pose: Pose2, coloured: bool = False
-               ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8] | None,
+               ) -> tuple[NDArray[np.uint8] | None, NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8] | None,
                           NDArray[np.uint8] | None]:
-        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``;
-        when ``coloured``, their BGR image and labels too (else None, None)."""
+        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``
+        and None, None; when ``coloured``, None for the codes, the maps, their BGR image and labels."""
         geo = self.geometry
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
-        # Floor: robot-frame floor point -> world -> texture coordinates, one remap.
+        # Floor: robot-frame floor point -> world -> texture coordinates (looked up by the pixel pass).
         # (coloured: the clean camera, which needs the maps no further: only the floor's rows)
         tex = self.texture
         c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
@@ -937,13 +972,12 @@ class OmniCamera:
         fx, fy = geo.packed_floor_x[:rows], geo.packed_floor_y[:rows]
         map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
         map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
-        floor = cv2.remap(tex.codes, map_x, map_y, cv2.INTER_NEAREST,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
-        codes = geo.base_codes.copy()
+        none = np.zeros(0, dtype=np.uint8)
+        codes = None if coloured else geo.base_codes.copy()
         image = self._base_image.copy() if coloured else None
         labels = self._base_labels.copy() if coloured else None
-        none = np.zeros(0, dtype=np.uint8)
-        fill_codes(geo.raster_keys, geo.raster_index, bp, mats, floor.reshape(-1), codes.reshape(-1),
+        fill_codes(geo.raster_keys, geo.raster_bins, geo.raster_index, geo.n_floor, bp, mats, map_x.reshape(-1),
+                   map_y.reshape(-1), tex.codes, none if codes is None else codes.reshape(-1),
                    self._colour_lut.reshape(256, 3), self._label_lut, none if image is None else image.reshape(-1),
                    none if labels is None else labels.reshape(-1))
         return codes, map_x, map_y, image, labels
