@@ -20,6 +20,10 @@ that they give the same outcome for every trial. ``--quick`` uses 20 layouts ins
 speedup figure is then of the 4 x 20 table); ``--out DIR`` keeps the parallel run's
 ``trials.jsonl`` in DIR; ``--no-serial`` skips the one-worker run (and the speedup figure).
 
+``--against REV`` runs only SPA trials (camera: seeds 1-3, exact: 1-6) of this tree and of git
+revision REV in worker processes taking turns (``--rounds`` rounds), and prints the ratio of their
+CPU times and whether every trial is the same (outcome, metrics and every sample).
+
 ``--profile`` first prints where a trial's time goes, per stage (CPU time, so that other
 processes on a shared machine count less): physics (``World.step``), ray cast (``World.scan``:
 the exact sensor and its scan), planner (each method's ``step``), vision (``Vision.process``),
@@ -130,6 +134,67 @@ def profile(params: RunConfig) -> None:
             print(f"#   {stage:12s} {t:7.3f} s CPU  {100 * t / cpu:5.1f} %  {1e3 * t / (sim * 20):.3f} ms a control tick")
 
 
+def trial_rows(perception: str, seeds: list[int]) -> list[dict]:
+    """SPA trials of this process's omnilab: per trial its CPU time (s), simulated time (s) and a
+    digest of its outcome, metrics and every sample (pose, velocity, command)."""
+    import hashlib
+
+    import numpy as np
+
+    params = RunConfig()
+    run_trial(params.replace(perception=perception).with_seed(0).updated(time_limit=1.0))  # warm up
+    rows = []
+    for seed in seeds:
+        c0 = time.process_time()
+        r = run_trial(params.replace(method="spa", perception=perception, planner=None).with_seed(seed))
+        cpu = time.process_time() - c0
+        digest = hashlib.sha256(repr((r.outcome, r.metrics)).encode())
+        for a in (r.times, r.poses, r.v_world, r.commands):
+            digest.update(np.ascontiguousarray(a).tobytes())
+        rows.append({"seed": seed, "cpu": cpu, "sim": r.metrics.time, "outcome": r.outcome,
+                     "digest": digest.hexdigest()})
+    return rows
+
+
+def against(rev: str, perception: str, seeds: list[int], rounds: int) -> None:
+    """This tree's trials against git revision ``rev``'s (its ``omnilab/`` extracted once into a
+    directory of the temporary folder, numba's cache with it), in worker processes taking turns,
+    ``rounds`` rounds: the ratio of their CPU times per trial, and whether every trial is the same."""
+    import subprocess
+    import sys
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sha = subprocess.run(["git", "rev-parse", rev], capture_output=True, text=True, check=True, cwd=here).stdout.strip()
+    old_root = os.path.join(tempfile.gettempdir(), f"omnilab_rev_{sha[:12]}")
+    if not os.path.isdir(os.path.join(old_root, "omnilab")):
+        os.makedirs(old_root, exist_ok=True)
+        tar = subprocess.run(["git", "archive", sha, "omnilab"], capture_output=True, check=True, cwd=here).stdout
+        subprocess.run(["tar", "-x", "-C", old_root], input=tar, check=True)
+
+    def run(root: str) -> list[dict]:
+        env = dict(os.environ, PYTHONPATH=root)
+        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", perception,
+                              ",".join(map(str, seeds))], capture_output=True, text=True, check=True, env=env,
+                             cwd=root).stdout
+        return json.loads(out.strip().splitlines()[-1])
+
+    new_rows, old_rows = [], []
+    for k in range(rounds):
+        for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
+            (old_rows if name == "old" else new_rows).extend(run(old_root if name == "old" else here))
+        print(f"# round {k + 1}/{rounds} done ({load()})", flush=True)
+    same = [o["digest"] for o in old_rows] == [n["digest"] for n in new_rows]
+    ratios = [o["cpu"] / n["cpu"] for o, n in zip(old_rows, new_rows)]
+    old_x = statistics.median(o["sim"] / o["cpu"] for o in old_rows)
+    new_x = statistics.median(n["sim"] / n["cpu"] for n in new_rows)
+    print(f"# {perception} trials, seeds {seeds}, {rounds} rounds, against {rev}: every trial the same (outcome, "
+          f"metrics, every sample): {same}; {load()}")
+    print(f"{perception}_trial_cpu_realtime_x_{rev}: {old_x:.1f} x")
+    print(f"{perception}_trial_cpu_realtime_x_this: {new_x:.1f} x")
+    print(f"{perception}_trial_speedup_vs_{rev}: {statistics.median(ratios):.2f} x (median of the per-trial CPU "
+          f"time ratios; {min(ratios):.2f}-{max(ratios):.2f})")
+
+
 def table_batch(tasks: list, workers: int, out: str) -> tuple[BatchResult, float, float]:
     """The batch, its wall time (s) and the CPU time (s) it took, this process's and its workers'."""
     c0, t0 = os.times(), time.perf_counter()
@@ -147,7 +212,20 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="keep the parallel run's trials.jsonl in this directory")
     ap.add_argument("--profile", action="store_true", help="print where a trial's time goes, per stage")
     ap.add_argument("--no-serial", action="store_true", help="skip the one-worker run of the table")
+    ap.add_argument("--against", metavar="REV", help="only: camera and exact SPA trials of this tree against "
+                    "git revision REV's, in worker processes taking turns (CPU time ratios, same trials)")
+    ap.add_argument("--rounds", type=int, default=4, help="--against: rounds of the two taking turns")
+    ap.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)  # perception, seeds: trial_rows as JSON
     args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(trial_rows(args.worker[0], [int(x) for x in args.worker[1].split(",")])))
+        return
+    if args.against:
+        print(f"# start: {load()}")
+        against(args.against, "camera", [1, 2, 3], args.rounds)
+        against(args.against, "exact", [1, 2, 3, 4, 5, 6], args.rounds)
+        print(f"# end: {load()}")
+        return
     params = RunConfig()
     print(f"# start: {load()}")
 
