@@ -1,7 +1,7 @@
 """The renderer's compiled steps against their plain numpy forms (kept here as the reference):
 every pixel's material code the same, bit for bit, on random poses of random layouts, for the
 default, a tilted and the realistic camera's calibration and two bin counts; the pixel pass's
-floor look-up against cv2.remap; the pose check against the even-odd test; and the frame's
+floor look-up against cv2.remap; the slab test; the pose check against the even-odd test; and the frame's
 lazily computed truth equal to the exact ray cast from its pose."""
 
 import dataclasses
@@ -255,3 +255,42 @@ def test_a_pose_is_refused_exactly_when_it_lies_inside_a_footprint(seed, box, u,
             cam.check_pose(pose)
     else:
         cam.check_pose(pose)
+
+
+def slab_reference(boxes, origin, angle, box):
+    """omnilab.sim.render._slab in numpy: the slab test of each ray against its box."""
+    rel = origin[None, :] - boxes.centers[box]
+    yaw = boxes.yaw[box]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    ox = cy * rel[:, 0] + sy * rel[:, 1]
+    oy = -sy * rel[:, 0] + cy * rel[:, 1]
+    dx, dy = np.cos(angle - yaw), np.sin(angle - yaw)
+    hx, hy = boxes.half[box, 0], boxes.half[box, 1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv_x, inv_y = 1.0 / dx, 1.0 / dy
+        ax, bx = (-hx - ox) * inv_x, (hx - ox) * inv_x
+        ay, by = (-hy - oy) * inv_y, (hy - oy) * inv_y
+    txmin, tymin = np.fmin(ax, bx), np.fmin(ay, by)
+    t_in = np.fmax(txmin, tymin)
+    t_out = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
+    hit = (t_in <= t_out) & (t_in > 0.0)
+    face = np.where(txmin >= tymin, (dx < 0).astype(np.intp), 2 + (dy < 0))
+    return np.where(hit, t_in, np.inf), np.where(hit, t_out, np.inf), face
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9),
+       theta=st.one_of(st.sampled_from([0.0, np.pi / 2, -np.pi, np.pi / 4]), st.floats(-np.pi, np.pi)),
+       on_edge=st.booleans())
+def test_the_slab_test_equals_the_plain_numpy_form(seed, x, y, theta, on_edge):
+    """Every ray against every box (the goals' walls are axis-aligned: rays along their slabs included, from the
+    origin on a wall's plane too), entry, exit and face bit for bit."""
+    boxes = render.scene_boxes(generate_layout(seed))
+    if on_edge:  # on the plane of the last goal wall's +y face
+        x, y = boxes.centers[-1, 0] + 0.3, boxes.centers[-1, 1] + boxes.half[-1, 1]
+    origin = np.array([x, y])
+    angle = np.repeat(theta + np.arange(16) * (np.pi / 8), boxes.centers.shape[0])
+    box = np.tile(np.arange(boxes.centers.shape[0]), 16)
+    got, want = render._slab(boxes, origin, angle, box), slab_reference(boxes, origin, angle, box)
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype and np.array_equal(a, b)

@@ -537,25 +537,57 @@ def box_intervals(boxes: BoxSet, origin: NDArray[np.float64], world_angles: NDAr
 
 def _slab(boxes: BoxSet, origin: NDArray[np.float64], angle: NDArray[np.float64],
           box: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
-    """Slab test of rays (world ``angle`` (N,) rad) from ``origin`` against ``box`` (N,) indices."""
-    rel = origin[None, :] - boxes.centers[box]
+    """Slab test of rays (world ``angle`` (N,) rad) from ``origin`` against ``box`` (N,) indices:
+    the sines and cosines by numpy, the rest compiled (:func:`_slab_pairs`)."""
     yaw = boxes.yaw[box]
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    ox = cy * rel[:, 0] + sy * rel[:, 1]  # ray origin in the box's frame
-    oy = -sy * rel[:, 0] + cy * rel[:, 1]
-    dx, dy = np.cos(angle - yaw), np.sin(angle - yaw)  # ray direction in the box's frame
-    hx, hy = boxes.half[box, 0], boxes.half[box, 1]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv_x, inv_y = 1.0 / dx, 1.0 / dy
+    return _slab_pairs(np.asarray(origin, dtype=np.float64), boxes.centers, boxes.half, box, np.cos(yaw), np.sin(yaw),
+                       np.cos(angle - yaw), np.sin(angle - yaw))
+
+
+@njit(cache=True, inline="always")
+def _fmin(a: float, b: float) -> float:
+    """``np.fmin``: the smaller, a NaN only where both are."""
+    return b if a != a or b < a else a
+
+
+@njit(cache=True, inline="always")
+def _fmax(a: float, b: float) -> float:
+    """``np.fmax``: the larger, a NaN only where both are."""
+    return b if a != a or b > a else a
+
+
+@njit(cache=True, error_model="numpy")
+def _slab_pairs(origin: NDArray[np.float64], centers: NDArray[np.float64], half: NDArray[np.float64],
+                box: NDArray[np.intp], cy: NDArray[np.float64], sy: NDArray[np.float64], dx: NDArray[np.float64],
+                dy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+    """:func:`_slab` pair by pair: ray ``i`` from ``origin`` against box ``box[i]`` (its yaw's cosine
+    and sine ``cy``, ``sy``; the ray's direction in the box's frame ``dx``, ``dy``). In the box's
+    frame the ray enters each slab at ``(-h - o) / d`` or ``(h - o) / d`` (the nearer), the box at
+    the later entry and leaves it at the earlier exit (a ray parallel to a slab gives NaN, 0 *
+    inf, only on the slab's plane, which fmin/fmax pass over); a hit enters before it leaves, in
+    front of the origin. ``t_in``, ``t_out`` inf where the ray misses; the face entered by (the
+    box's -x, +x, -y, +y: 0..3)."""
+    n = box.shape[0]
+    t_in = np.empty(n)
+    t_out = np.empty(n)
+    face = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        m = box[i]
+        rx, ry = origin[0] - centers[m, 0], origin[1] - centers[m, 1]
+        ox = cy[i] * rx + sy[i] * ry  # ray origin in the box's frame
+        oy = -sy[i] * rx + cy[i] * ry
+        hx, hy = half[m, 0], half[m, 1]
+        inv_x, inv_y = 1.0 / dx[i], 1.0 / dy[i]
         ax, bx = (-hx - ox) * inv_x, (hx - ox) * inv_x
         ay, by = (-hy - oy) * inv_y, (hy - oy) * inv_y
-    # fmin/fmax: a ray parallel to a slab gives nan (0 * inf) only on the slab's plane.
-    txmin, tymin = np.fmin(ax, bx), np.fmin(ay, by)
-    t_in = np.fmax(txmin, tymin)
-    t_out = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
-    hit = (t_in <= t_out) & (t_in > 0.0)
-    face = np.where(txmin >= tymin, (dx < 0).astype(np.intp), 2 + (dy < 0))
-    return np.where(hit, t_in, np.inf), np.where(hit, t_out, np.inf), face
+        txmin, tymin = _fmin(ax, bx), _fmin(ay, by)
+        enter = _fmax(txmin, tymin)
+        leave = _fmin(_fmax(ax, bx), _fmax(ay, by))
+        hit = enter <= leave and enter > 0.0
+        t_in[i] = enter if hit else np.inf
+        t_out[i] = leave if hit else np.inf
+        face[i] = (1 if dx[i] < 0 else 0) if txmin >= tymin else (3 if dy[i] < 0 else 2)
+    return t_in, t_out, face
 
 
 @dataclass(frozen=True, eq=False)
