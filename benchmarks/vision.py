@@ -9,6 +9,9 @@ an irregular body masked, per-line start radii, unusable lines). The load averag
 with the figures: the machine may be shared.
 
 Run: .venv/bin/python benchmarks/vision.py  [--frames N] [--repeats K]
+``--against REV`` times only the clean and the self-mask stage, this tree's and git revision REV's
+in worker processes taking turns on the same frames, and prints their ratios and whether every
+scan is the same.
 """
 
 from __future__ import annotations
@@ -92,12 +95,83 @@ def time_stages(cases: dict[str, tuple[Vision, list[np.ndarray]]], repeats: int)
                       {s: statistics.median(v) for s, v in stages[k].items()}) for k in cases}
 
 
+def worker(path: str, repeats: int) -> dict:
+    """The clean and the self-mask stage of this process's omnilab on the frames saved in ``path``:
+    median ms and CPU ms a frame over ``repeats`` passes, and a digest of every scan."""
+    import hashlib
+
+    data = np.load(path)
+    cal = load_calibration()
+    cases = {"clean": (Vision(cal, VisionParams()), list(data["clean"])),
+             "mask": (Vision(realistic_vision_calibration(cal), realistic_vision_params()), list(data["real"]))}
+    t = time_stages(cases, repeats)
+    digest = hashlib.sha256()
+    for vision, images in cases.values():
+        for img in images:
+            sc = vision.process(img).scan
+            for a in (sc.ranges, sc.boundary, sc.hit_px, sc.boundary_px, sc.usable):
+                digest.update(np.ascontiguousarray(a).tobytes())
+    return {"clean": t["clean"].median, "clean_cpu": t["clean"].cpu, "mask": t["mask"].median,
+            "mask_cpu": t["mask"].cpu, "digest": digest.hexdigest()}
+
+
+def against(rev: str, n_frames: int, repeats: int, rounds: int) -> None:
+    """This tree's vision stage against git revision ``rev``'s on the same frames (rendered here),
+    in worker processes taking turns, ``rounds`` rounds (``rev``'s ``omnilab/`` extracted once)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sha = subprocess.run(["git", "rev-parse", rev], capture_output=True, text=True, check=True, cwd=here).stdout.strip()
+    old_root = os.path.join(tempfile.gettempdir(), f"omnilab_rev_{sha[:12]}")
+    if not os.path.isdir(os.path.join(old_root, "omnilab")):
+        os.makedirs(old_root, exist_ok=True)
+        tar = subprocess.run(["git", "archive", sha, "omnilab"], capture_output=True, check=True, cwd=here).stdout
+        subprocess.run(["tar", "-x", "-C", old_root], input=tar, check=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "frames.npz")
+        np.savez(path, clean=np.stack(frames(n_frames)), real=np.stack(realistic_frames(n_frames)))
+        rows: dict[str, list[dict]] = {"old": [], "new": []}
+        for k in range(rounds):
+            for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
+                env = dict(os.environ, PYTHONPATH=old_root if name == "old" else here)
+                out = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", path, str(repeats)],
+                                     capture_output=True, text=True, check=True, env=env,
+                                     cwd=old_root if name == "old" else here).stdout
+                rows[name].append(json.loads(out.strip().splitlines()[-1]))
+    same = {r["digest"] for r in rows["old"] + rows["new"]}
+    print(f"# against {rev}: {n_frames} frames each, {repeats} passes, {rounds} rounds taking turns; every scan the "
+          f"same: {len(same) == 1}; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    for case in ("clean", "mask"):
+        o = statistics.median(r[case] for r in rows["old"])
+        n = statistics.median(r[case] for r in rows["new"])
+        oc = statistics.median(r[case + "_cpu"] for r in rows["old"])
+        nc = statistics.median(r[case + "_cpu"] for r in rows["new"])
+        name = "vision" if case == "clean" else "vision_self_mask"
+        print(f"{name}_ms_median_{rev}: {o * 1e3:.3f} ms (CPU {oc * 1e3:.3f} ms)")
+        print(f"{name}_ms_median_this: {n * 1e3:.3f} ms (CPU {nc * 1e3:.3f} ms)")
+        print(f"{name}_speedup_vs_{rev}: {o / n:.2f} x (CPU {oc / nc:.2f} x)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=25)
+    ap.add_argument("--against", metavar="REV", help="only: the clean and self-mask stages against git revision REV's")
+    ap.add_argument("--rounds", type=int, default=4, help="--against: rounds of the two taking turns")
+    ap.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)  # frames file, repeats
     args = ap.parse_args()
     cv2.setNumThreads(1)  # one core
+    if args.worker:
+        import json
+
+        print(json.dumps(worker(args.worker[0], int(args.worker[1]))))
+        return
+    if args.against:
+        against(args.against, args.frames, args.repeats, args.rounds)
+        return
     cal = load_calibration()
     images = frames(args.frames)
     fast = Vision(cal, VisionParams())

@@ -224,7 +224,7 @@ class CameraGeometry:
     floor_y: NDArray[np.float32]  # (H, W) m
     raster_index: NDArray[np.int32]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
     raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
-    raster_bins: NDArray[np.int32]  # (P,) their azimuth bins (the keys' quarters)
+    raster_bins: NDArray[np.uint16] | NDArray[np.int32]  # (P,) their azimuth bins (the keys' quarters; uint16 up to 65536 bins: less to read)
     n_floor: int  # the pixels below the horizon (first in raster_index)
     floor_rows: int  # rows of the packed maps that hold them
     packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster_index's order, zero-padded
@@ -272,7 +272,7 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
         return out.reshape(rows, 512)
 
     geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk].astype(np.int32), keys[walk],
-                         bins[walk].astype(np.int32), n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y),
+                         bins[walk].astype(np.uint16 if n_bins <= 65536 else np.int32), n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y),
                          base, radius.astype(np.float32))
     for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys, geo.raster_bins,
               geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
@@ -756,7 +756,7 @@ ROUND_EVEN = 1.5 * 2.0**52  # (x + ROUND_EVEN) - ROUND_EVEN: x rounded to the ne
 
 
 @njit(cache=True)
-def fill_codes(keys: NDArray[np.float64], bins: NDArray[np.int32], index: NDArray[np.int32], n_floor: int,
+def fill_codes(keys: NDArray[np.float64], bins: NDArray[np.uint16], index: NDArray[np.int32], n_floor: int,
                bp: NDArray[np.float64], mats: NDArray[np.uint8], map_x: NDArray[np.float32],
                map_y: NDArray[np.float32], texture: NDArray[np.uint8], codes: NDArray[np.uint8],
                colour_lut: NDArray[np.uint8], label_lut: NDArray[np.uint8], image: NDArray[np.uint8],

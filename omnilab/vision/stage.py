@@ -904,8 +904,9 @@ def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, h
         return BlackLevel(RULE_VALUE, lut, k, 255, float(int(thr[k // 2])))
     if uses_body(p, geom):
         k = hist.shape[0]
-        whole = floor_level(hist.sum(axis=0), p.floor_percentile)
-        floors = np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist])
+        whole = floor_level(hist.sum(axis=0) if k > 1 else hist[0], p.floor_percentile)
+        floors = (np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist]) if k > 1
+                  else np.array([whole]))  # one sector: the whole frame's
         if body_samples(geom).size:
             black = body_black(body_histogram(roi, geom) if body_hist is None else body_hist, p.black_percentile)
             sm = geom.cal.self_mask
