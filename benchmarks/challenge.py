@@ -163,13 +163,10 @@ def against(rev: str, perception: str, seeds: list[int], rounds: int) -> None:
     import subprocess
     import sys
 
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    sha = subprocess.run(["git", "rev-parse", rev], capture_output=True, text=True, check=True, cwd=here).stdout.strip()
-    old_root = os.path.join(tempfile.gettempdir(), f"omnilab_rev_{sha[:12]}")
-    if not os.path.isdir(os.path.join(old_root, "omnilab")):
-        os.makedirs(old_root, exist_ok=True)
-        tar = subprocess.run(["git", "archive", sha, "omnilab"], capture_output=True, check=True, cwd=here).stdout
-        subprocess.run(["tar", "-x", "-C", old_root], input=tar, check=True)
+    from revision import HERE as here
+    from revision import tree_of
+
+    old_root = tree_of(rev)
 
     def run(root: str) -> list[dict]:
         env = dict(os.environ, PYTHONPATH=root)

@@ -123,13 +123,10 @@ def against(rev: str, n_frames: int, repeats: int, rounds: int) -> None:
     import sys
     import tempfile
 
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    sha = subprocess.run(["git", "rev-parse", rev], capture_output=True, text=True, check=True, cwd=here).stdout.strip()
-    old_root = os.path.join(tempfile.gettempdir(), f"omnilab_rev_{sha[:12]}")
-    if not os.path.isdir(os.path.join(old_root, "omnilab")):
-        os.makedirs(old_root, exist_ok=True)
-        tar = subprocess.run(["git", "archive", sha, "omnilab"], capture_output=True, check=True, cwd=here).stdout
-        subprocess.run(["tar", "-x", "-C", old_root], input=tar, check=True)
+    from revision import HERE as here
+    from revision import tree_of
+
+    old_root = tree_of(rev)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "frames.npz")
         np.savez(path, clean=np.stack(frames(n_frames)), real=np.stack(realistic_frames(n_frames)))
