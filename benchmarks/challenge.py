@@ -21,8 +21,9 @@ speedup figure is then of the 4 x 20 table); ``--out DIR`` keeps the parallel ru
 ``trials.jsonl`` in DIR; ``--no-serial`` skips the one-worker run (and the speedup figure).
 
 ``--against REV`` runs only SPA trials (camera: seeds 1-3, exact: 1-6) of this tree and of git
-revision REV in worker processes taking turns (``--rounds`` rounds), and prints the ratio of their
-CPU times and whether every trial is the same (outcome, metrics and every sample).
+revision REV, one worker process each, trial by trial in turn (``--rounds`` times over the seeds),
+and prints the ratio of their CPU times and whether every trial is the same (outcome, metrics and
+every sample).
 
 ``--profile`` first prints where a trial's time goes, per stage (CPU time, so that other
 processes on a shared machine count less): physics (``World.step``), ray cast (``World.scan``:
@@ -134,52 +135,61 @@ def profile(params: RunConfig) -> None:
             print(f"#   {stage:12s} {t:7.3f} s CPU  {100 * t / cpu:5.1f} %  {1e3 * t / (sim * 20):.3f} ms a control tick")
 
 
-def trial_rows(perception: str, seeds: list[int]) -> list[dict]:
-    """SPA trials of this process's omnilab: per trial its CPU time (s), simulated time (s) and a
-    digest of its outcome, metrics and every sample (pose, velocity, command)."""
+def serve_trials(perception: str) -> None:
+    """Worker: warms up, then for each seed read from stdin (one a line) runs that SPA trial of this
+    process's omnilab and writes a JSON line: its CPU time (s), simulated time (s) and a digest of
+    its outcome, metrics and every sample (pose, velocity, command)."""
     import hashlib
+    import sys
 
     import numpy as np
 
     params = RunConfig()
     run_trial(params.replace(perception=perception).with_seed(0).updated(time_limit=1.0))  # warm up
-    rows = []
-    for seed in seeds:
+    print("ready", flush=True)
+    for line in sys.stdin:
+        seed = int(line)
         c0 = time.process_time()
         r = run_trial(params.replace(method="spa", perception=perception, planner=None).with_seed(seed))
         cpu = time.process_time() - c0
         digest = hashlib.sha256(repr((r.outcome, r.metrics)).encode())
         for a in (r.times, r.poses, r.v_world, r.commands):
             digest.update(np.ascontiguousarray(a).tobytes())
-        rows.append({"seed": seed, "cpu": cpu, "sim": r.metrics.time, "outcome": r.outcome,
-                     "digest": digest.hexdigest()})
-    return rows
+        print(json.dumps({"seed": seed, "cpu": cpu, "sim": r.metrics.time, "digest": digest.hexdigest()}),
+              flush=True)
 
 
 def against(rev: str, perception: str, seeds: list[int], rounds: int) -> None:
-    """This tree's trials against git revision ``rev``'s (its ``omnilab/`` extracted once into a
-    directory of the temporary folder, numba's cache with it), in worker processes taking turns,
-    ``rounds`` rounds: the ratio of their CPU times per trial, and whether every trial is the same."""
+    """This tree's trials against git revision ``rev``'s (:func:`revision.tree_of`), one worker
+    process each, trial by trial in turn (the order swapped every trial), ``rounds`` times over
+    ``seeds``: the ratio of their CPU times per trial, and whether every trial is the same."""
     import subprocess
     import sys
 
-    from revision import HERE as here
-    from revision import tree_of
+    from revision import HERE, tree_of
 
-    old_root = tree_of(rev)
-
-    def run(root: str) -> list[dict]:
-        env = dict(os.environ, PYTHONPATH=root)
-        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", perception,
-                              ",".join(map(str, seeds))], capture_output=True, text=True, check=True, env=env,
-                             cwd=root).stdout
-        return json.loads(out.strip().splitlines()[-1])
-
-    new_rows, old_rows = [], []
-    for k in range(rounds):
-        for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
-            (old_rows if name == "old" else new_rows).extend(run(old_root if name == "old" else here))
-        print(f"# round {k + 1}/{rounds} done ({load()})", flush=True)
+    workers = {}
+    for name, root in (("old", tree_of(rev)), ("new", HERE)):
+        workers[name] = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker", perception],
+                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=root,
+                                         env=dict(os.environ, PYTHONPATH=root))
+    for w in workers.values():
+        assert w.stdout.readline().strip() == "ready"
+    rows: dict[str, list[dict]] = {"old": [], "new": []}
+    try:
+        k = 0
+        for _ in range(rounds):
+            for seed in seeds:
+                for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
+                    workers[name].stdin.write(f"{seed}\n")
+                    workers[name].stdin.flush()
+                    rows[name].append(json.loads(workers[name].stdout.readline()))
+                k += 1
+    finally:
+        for w in workers.values():
+            w.stdin.close()
+            w.wait()
+    old_rows, new_rows = rows["old"], rows["new"]
     same = [o["digest"] for o in old_rows] == [n["digest"] for n in new_rows]
     ratios = [o["cpu"] / n["cpu"] for o, n in zip(old_rows, new_rows)]
     old_x = statistics.median(o["sim"] / o["cpu"] for o in old_rows)
@@ -212,10 +222,10 @@ def main() -> None:
     ap.add_argument("--against", metavar="REV", help="only: camera and exact SPA trials of this tree against "
                     "git revision REV's, in worker processes taking turns (CPU time ratios, same trials)")
     ap.add_argument("--rounds", type=int, default=4, help="--against: rounds of the two taking turns")
-    ap.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)  # perception, seeds: trial_rows as JSON
+    ap.add_argument("--worker", help=argparse.SUPPRESS)  # perception: serve_trials
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(trial_rows(args.worker[0], [int(x) for x in args.worker[1].split(",")])))
+        serve_trials(args.worker)
         return
     if args.against:
         print(f"# start: {load()}")
