@@ -9,9 +9,9 @@ an irregular body masked, per-line start radii, unusable lines). The load averag
 with the figures: the machine may be shared.
 
 Run: .venv/bin/python benchmarks/vision.py  [--frames N] [--repeats K]
-``--against REV`` times only the clean and the self-mask stage, this tree's and git revision REV's
-in worker processes taking turns on the same frames, and prints their ratios and whether every
-scan is the same.
+``--against REV`` times only the clean and the self-mask stage, this tree's and git revision REV's,
+one worker process each, pass by pass in turn on the same frames (``--repeats`` passes), and
+prints their ratios and whether every scan is the same.
 """
 
 from __future__ import annotations
@@ -95,61 +95,79 @@ def time_stages(cases: dict[str, tuple[Vision, list[np.ndarray]]], repeats: int)
                       {s: statistics.median(v) for s, v in stages[k].items()}) for k in cases}
 
 
-def worker(path: str, repeats: int) -> dict:
-    """The clean and the self-mask stage of this process's omnilab on the frames saved in ``path``:
-    median ms and CPU ms a frame over ``repeats`` passes, and a digest of every scan."""
+def serve(path: str) -> None:
+    """Worker: the clean and the self-mask stage of this process's omnilab on the frames saved in
+    ``path``; for each case named on stdin (one a line) one pass over its frames, written as a JSON
+    line: each frame's wall and CPU time (s) and a digest of every scan."""
     import hashlib
+    import json
+    import sys
 
     data = np.load(path)
     cal = load_calibration()
     cases = {"clean": (Vision(cal, VisionParams()), list(data["clean"])),
              "mask": (Vision(realistic_vision_calibration(cal), realistic_vision_params()), list(data["real"]))}
-    t = time_stages(cases, repeats)
-    digest = hashlib.sha256()
     for vision, images in cases.values():
+        for img in images[:2]:
+            vision.process(img)  # warm up
+    print("ready", flush=True)
+    for line in sys.stdin:
+        vision, images = cases[line.strip()]
+        wall, cpu, digest = [], [], hashlib.sha256()
         for img in images:
+            c0, t0 = time.process_time(), time.perf_counter()
             sc = vision.process(img).scan
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             for a in (sc.ranges, sc.boundary, sc.hit_px, sc.boundary_px, sc.usable):
                 digest.update(np.ascontiguousarray(a).tobytes())
-    return {"clean": t["clean"].median, "clean_cpu": t["clean"].cpu, "mask": t["mask"].median,
-            "mask_cpu": t["mask"].cpu, "digest": digest.hexdigest()}
+        print(json.dumps({"wall": wall, "cpu": cpu, "digest": digest.hexdigest()}), flush=True)
 
 
-def against(rev: str, n_frames: int, repeats: int, rounds: int) -> None:
-    """This tree's vision stage against git revision ``rev``'s on the same frames (rendered here),
-    in worker processes taking turns, ``rounds`` rounds (``rev``'s ``omnilab/`` extracted once)."""
+def against(rev: str, n_frames: int, repeats: int) -> None:
+    """This tree's clean and self-mask vision stages against git revision ``rev``'s
+    (:func:`revision.tree_of`) on the same frames (rendered here), one worker process each, pass by
+    pass in turn (the order swapped every pass), ``repeats`` passes a case: the ratio of their median
+    times a frame, and whether every scan is the same."""
     import json
     import subprocess
     import sys
     import tempfile
 
-    from revision import HERE as here
-    from revision import tree_of
+    from revision import HERE, tree_of
 
-    old_root = tree_of(rev)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "frames.npz")
         np.savez(path, clean=np.stack(frames(n_frames)), real=np.stack(realistic_frames(n_frames)))
-        rows: dict[str, list[dict]] = {"old": [], "new": []}
-        for k in range(rounds):
-            for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
-                env = dict(os.environ, PYTHONPATH=old_root if name == "old" else here)
-                out = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", path, str(repeats)],
-                                     capture_output=True, text=True, check=True, env=env,
-                                     cwd=old_root if name == "old" else here).stdout
-                rows[name].append(json.loads(out.strip().splitlines()[-1]))
-    same = {r["digest"] for r in rows["old"] + rows["new"]}
-    print(f"# against {rev}: {n_frames} frames each, {repeats} passes, {rounds} rounds taking turns; every scan the "
-          f"same: {len(same) == 1}; load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        workers = {name: subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker", path],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=root,
+                                          env=dict(os.environ, PYTHONPATH=root))
+                   for name, root in (("old", tree_of(rev)), ("new", HERE))}
+        rows = {(name, case): [] for name in workers for case in ("clean", "mask")}
+        try:
+            for w in workers.values():
+                assert w.stdout.readline().strip() == "ready"
+            for k in range(repeats):
+                for case in ("clean", "mask"):
+                    for name in (("old", "new") if k % 2 == 0 else ("new", "old")):
+                        workers[name].stdin.write(case + "\n")
+                        workers[name].stdin.flush()
+                        rows[name, case].append(json.loads(workers[name].stdout.readline()))
+        finally:
+            for w in workers.values():
+                w.stdin.close()
+                w.wait()
+    same = all(len({r["digest"] for r in rows["old", c] + rows["new", c]}) == 1 for c in ("clean", "mask"))
+    print(f"# against {rev}: {n_frames} frames each, {repeats} passes in turn; every scan the same: {same}; load "
+          f"average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for case in ("clean", "mask"):
-        o = statistics.median(r[case] for r in rows["old"])
-        n = statistics.median(r[case] for r in rows["new"])
-        oc = statistics.median(r[case + "_cpu"] for r in rows["old"])
-        nc = statistics.median(r[case + "_cpu"] for r in rows["new"])
+        med = {(name, kind): float(np.median([t for r in rows[name, case] for t in r[kind]]))
+               for name in workers for kind in ("wall", "cpu")}
         name = "vision" if case == "clean" else "vision_self_mask"
-        print(f"{name}_ms_median_{rev}: {o * 1e3:.3f} ms (CPU {oc * 1e3:.3f} ms)")
-        print(f"{name}_ms_median_this: {n * 1e3:.3f} ms (CPU {nc * 1e3:.3f} ms)")
-        print(f"{name}_speedup_vs_{rev}: {o / n:.2f} x (CPU {oc / nc:.2f} x)")
+        print(f"{name}_ms_median_{rev}: {med['old', 'wall'] * 1e3:.3f} ms (CPU {med['old', 'cpu'] * 1e3:.3f} ms)")
+        print(f"{name}_ms_median_this: {med['new', 'wall'] * 1e3:.3f} ms (CPU {med['new', 'cpu'] * 1e3:.3f} ms)")
+        print(f"{name}_speedup_vs_{rev}: {med['old', 'wall'] / med['new', 'wall']:.2f} x "
+              f"(CPU {med['old', 'cpu'] / med['new', 'cpu']:.2f} x)")
 
 
 def main() -> None:
@@ -157,17 +175,14 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=25)
     ap.add_argument("--against", metavar="REV", help="only: the clean and self-mask stages against git revision REV's")
-    ap.add_argument("--rounds", type=int, default=4, help="--against: rounds of the two taking turns")
-    ap.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)  # frames file, repeats
+    ap.add_argument("--worker", help=argparse.SUPPRESS)  # frames file: serve
     args = ap.parse_args()
     cv2.setNumThreads(1)  # one core
     if args.worker:
-        import json
-
-        print(json.dumps(worker(args.worker[0], int(args.worker[1]))))
+        serve(args.worker)
         return
     if args.against:
-        against(args.against, args.frames, args.repeats, args.rounds)
+        against(args.against, args.frames, args.repeats)
         return
     cal = load_calibration()
     images = frames(args.frames)
