@@ -271,9 +271,10 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
         out[: idx.shape[0]] = a.reshape(-1)[idx[walk]]
         return out.reshape(rows, 512)
 
+    raster_bins = bins[walk].astype(np.uint16 if n_bins <= 65536 else np.int32)
     geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk].astype(np.int32), keys[walk],
-                         bins[walk].astype(np.uint16 if n_bins <= 65536 else np.int32), n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y),
-                         base, radius.astype(np.float32))
+                         raster_bins, n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y), base,
+                         radius.astype(np.float32))
     for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys, geo.raster_bins,
               geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
