@@ -596,6 +596,7 @@ ADDED_FIELDS: tuple[tuple[str, int, Any], ...] = (
     ("planner.idwa.path_speed.margin", 1, 0.05),  # used by the "free_run" rule only
     ("planner.idwa.path_speed.stop_gap", 1, 0.1),  # likewise
     ("planner.idwa.path_speed.along", 1, "heading"),  # likewise
+    ("planner.window_origin", 1, "measured"),  # SPA's velocity window around the measured velocity
 )
 
 # What omnilab before schema 1 applied at run time behind the file (omnilab.sim.trial): the

@@ -156,3 +156,61 @@ def test_face_guard_keeps_the_side_face_off_a_box_in_the_simulator() -> None:
     unguarded = run_trial(cfg.updated(("idwa.face_guard.time", 0.0)))
     assert unguarded.outcome == "contact" and unguarded.contacts[0].kind == "obstacle"
     assert guarded.outcome == "success" and not guarded.contacts
+
+
+def test_window_origin_by_hand() -> None:
+    # The IDWA stops (the goal within its tolerance: speed 0, nothing near: no repulsion), so the
+    # command is the window's origin less max_accel dt = 1.0 * 0.05 = 0.05 m/s towards 0.
+    # Step 1, measured 0.5 m/s and no command yet: both origins start from 0.5 -> 0.45.
+    # Step 2, measured 0.48 m/s (the base trails): "measured" -> 0.48 - 0.05 = 0.43;
+    # "commanded" -> the last command 0.45 - 0.05 = 0.40.
+    scan, goal = Scan.from_ranges(np.full(N, np.inf)), np.array([0.01, 0.0])
+    for origin, second in (("measured", 0.43), ("commanded", 0.40)):
+        spa = SPA(SPAParams(window_origin=origin), VelocityLimits(max_speed=1.0))
+        first = spa.step(scan, goal, np.array([0.5, 0.0, 0.0]), 0.05).command
+        assert (first.vx, first.vy) == pytest.approx((0.45, 0.0), abs=1e-12)
+        cmd = spa.step(scan, goal, np.array([0.48, 0.0, 0.0]), 0.05).command
+        assert (cmd.vx, cmd.vy) == pytest.approx((second, 0.0), abs=1e-12)
+        spa.reset()  # forgets the last command: the next window starts from the measured velocity
+        again = spa.step(scan, goal, np.array([0.48, 0.0, 0.0]), 0.05).command
+        assert again.vx == pytest.approx(0.43, abs=1e-12)
+
+
+def test_window_origin_is_checked() -> None:
+    from omnilab.params import ParamsError
+
+    with pytest.raises(ParamsError, match="window_origin"):
+        SPAParams(window_origin="setpoint")
+
+
+@pytest.mark.parametrize("origin", ["measured", "commanded"])
+def test_braking_distance_of_the_window_origin_in_the_simulator(origin: str) -> None:
+    """The simulated base (2.5 m/s^2 set-point ramp, motors' lag tau 0.05 s) braking from 1 m/s to
+    rest, a command every 0.05 s from the velocity window: around the last command it brakes at
+    its max_accel, closed form v^2 / (2 a) + v tau = 0.2 + 0.05 = 0.25 m; around the measured
+    velocity the window's origin trails the set point and the deceleration is about
+    a dt / (dt + tau) (half) to two thirds of a: 0.35-0.45 m."""
+    from omnilab.geometry import Pose2
+    from omnilab.planning.base import Command
+    from omnilab.planning.idwa import velocity_window
+    from omnilab.planning.spa import window_origin
+    from omnilab.sim.field import Layout
+    from omnilab.sim.world import RobotParams, World
+
+    a, v, dt = 2.5, 1.0, 0.05
+    robot = RobotParams(max_accel=a, max_speed=v)
+    world = World(Layout(np.zeros((0, 2)), np.zeros(0)), robot, start=Pose2(-2.0, 0.0, 0.0))
+    sent = Command(v, 0.0, 0.0)
+    world.advance(sent, 1.0)  # at 1 m/s
+    x0 = world.pose.x
+    for _ in range(40):  # 2 s
+        o = window_origin(np.asarray(world.velocity_robot, dtype=float), sent, origin)
+        vx, vy = velocity_window(np.zeros(2), o[:2], a, dt)
+        sent = Command(float(vx), float(vy), 0.0)
+        world.advance(sent, dt)
+    assert float(np.hypot(*world.velocity_robot[:2])) < 1e-3
+    distance = world.pose.x - x0
+    if origin == "commanded":
+        assert distance == pytest.approx(v * v / (2 * a) + v * robot.motor_tau, abs=0.005)
+    else:
+        assert 0.35 <= distance <= v * v / (2 * a * dt / (dt + robot.motor_tau)) + v * robot.motor_tau

@@ -7,7 +7,9 @@ recorrected by the artificial potential field algorithm to avoid nearby obstacle
 repulsion from obstacles and boundary lines within ``d_s``); "finally, a motion vector is
 produced to make the robot move". The motion vector then passes the velocity-space dynamic window
 (only what the accelerations reach within one control period) and the velocity limits, once
-(:func:`omnilab.planning.idwa.command_of`): the IDWA only decides, it sends nothing itself.
+(:func:`omnilab.planning.idwa.command_of`): the IDWA only decides, it sends nothing itself. The
+window starts from the measured velocity (the paper's V_d), or with ``window_origin: commanded``
+(ours) from the last command (:func:`window_origin`).
 
 The same protection applied to another planner's proposal gives the "original DWA + APF" of
 Table 2 (:class:`Protected`).
@@ -21,13 +23,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.params import Params
+from omnilab.params import Params, ParamsError
 from omnilab.planning.apf import ApfDebug, APFParams, apf_protect
 from omnilab.planning.base import Command, Planner, PlanResult, VelocityLimits, make_record
 from omnilab.planning.idwa import IDWA, IDWADebug, IDWAParams, command_of
 from omnilab.scan import Scan
 
 Array = NDArray[np.float64]
+WINDOW_ORIGINS = ("measured", "commanded")
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,12 @@ class SPAParams(Params):
     repulsion_speed: Literal["configured", "decided"] = "configured"  # Eq. 7's |v|: the user speed |
     #   the IDWA's decided speed, at least min_speed (ours: at 1 m/s the configured |v| makes the
     #   repulsion four times the paper's while the robot creeps past an obstacle)
+    window_origin: Literal["measured", "commanded"] = "measured"  # the velocity window around the
+    #   measured velocity (the paper's V_d) | around the last command (ours: the base's own set point)
+
+    def __post_init__(self) -> None:
+        if self.window_origin not in WINDOW_ORIGINS:
+            raise ParamsError(f"window_origin must be one of {WINDOW_ORIGINS}, got {self.window_origin!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +74,27 @@ def protect(v_new: Array, omega: float, scan: Scan, velocity_robot: Array, dt: f
     return command_of(vx, vy, float(omega), vel, dt, limits, accel_window), dbg, v_prot
 
 
+def window_origin(velocity_robot: Array, sent: Command | None, origin: str) -> Array:
+    """(3,) the velocity the window of the next command starts from: the measured ``velocity_robot``
+    (``origin`` "measured", the paper's V_d; also before the first command), or the last command's
+    (vx, vy) with the measured omega ("commanded").
+
+    The base ramps its set point towards each command at ``max_accel`` and its motors trail the set
+    point (a first-order lag, time constant tau), so while the speed changes at a rate a the
+    measured speed trails the last command by about ``a tau``. A window around the measured
+    velocity asks for ``max_accel * dt`` from a point already about ``a tau`` behind, so each
+    command moves only about ``max_accel dt - a tau`` from the last: the base changes its speed at
+    about ``a = max_accel dt / (dt + tau)``, half of ``max_accel`` with tau 0.05 s at 20 Hz (the
+    simulated base brakes from 1 m/s at 1.4-1.6 of its 2.5 m/s^2: the set point reaches each
+    command early in the period, so the lag is a little shorter). Around the last command each
+    command moves the whole ``max_accel dt``: the base brakes and accelerates at ``max_accel``
+    (from 1 m/s it stops within ``v^2 / (2 max_accel) + v tau``)."""
+    vel = np.asarray(velocity_robot, dtype=float).reshape(3)
+    if origin == "measured" or sent is None:
+        return vel
+    return np.array([sent.vx, sent.vy, vel[2]])
+
+
 class SPA:
     """The paper's method as a :class:`~omnilab.planning.base.Planner`: IDWA's decision
     protected by the APF of Eqs. 6-8, then sent (velocity window and limits, once)."""
@@ -75,16 +105,20 @@ class SPA:
         self.params = params or SPAParams()
         self.limits = limits or VelocityLimits()
         self.idwa = IDWA(self.params.idwa, self.limits)
+        self._sent: Command | None = None  # the last command (the window's origin when "commanded")
 
     def reset(self) -> None:
         self.idwa.reset()
+        self._sent = None
 
     def step(self, scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float) -> PlanResult:
         scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
         speed = max(d.speed, self.params.idwa.min_speed) if self.params.repulsion_speed == "decided" else None
-        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, velocity_robot, dt, self.params.apf, self.limits,
-                                       self.params.accel_window, speed)
+        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, window_origin(velocity_robot, self._sent,
+                                                                                 self.params.window_origin),
+                                       dt, self.params.apf, self.limits, self.params.accel_window, speed)
+        self._sent = cmd
         return PlanResult(cmd, make_record(ProtectedDebug, inner=d, apf=apf_dbg, v_new=d.v_desired,
                                            v_protected=v_prot, command=cmd.as_array()))
 
