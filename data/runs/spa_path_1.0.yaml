@@ -7,9 +7,9 @@
 # On validation seeds 3000-3199 (exact perception; the study's validation of its base, candidate 0):
 #   1.0 m/s:  99.5 % [97.2, 99.9] success, mean time 1.131 x the straight-run limit
 #   1.25 m/s: 97.5 % [94.3, 98.9] success, 1.241 x
-# (spa_base_1.0.yaml there: 95.0 %, 1.16 x; spa_tuned_1.0.yaml: 96.5 %, 1.29 x and 96.0 % at 1.25 m/s.)
+# (spa_base_1.0.yaml there: 95.0 %, 1.16 x; the two-hour study's file, then spa_tuned_1.0.yaml: 96.5 %, 1.29 x and 96.0 % at 1.25 m/s.)
 # On seeds 5000-5199: 99.5 % (199/200, a contact on 5158), 1.156 x at 1.0 m/s; 95.5 % (191/200, nine
-# contacts), 1.271 x at 1.25 m/s (spa_base_1.0.yaml 95.5 % / 90.5 %, spa_tuned_1.0.yaml 95.0 % / 94.5 %).
+# contacts), 1.271 x at 1.25 m/s (spa_base_1.0.yaml 95.5 % / 90.5 %, that study's file 95.0 % / 94.5 %).
 # Not the aim of issue 26 either: 98 % holds at 1.0 and 95 % at 1.25 m/s, but not 1.10 x.
 method: spa
 speed: 1.0

@@ -1,54 +1,54 @@
-# SPA at 1 m/s (2.5 m/s^2 base) as the two-hour study data/runs/spa_1.0_study.yaml found it:
-#   omnilab tune data/runs/spa_1.0_study.yaml --workers 2     (2 h 0 min, 217 candidates, 2 cores
-#   shared with other work for most of it; the study at nice 10)
-# On validation seeds 3000-3199, never used by the study (exact perception):
-#   1.0 m/s:  96.5 % [93.0, 98.3] success, mean time 1.29 x the straight-run limit (base: 95.0 %, 1.16 x)
-#   1.25 m/s: 96.0 % [92.3, 98.0] success, 1.47 x (base: 91.5 %, 1.28 x)
-# On seeds 5000-5199 (omnilab sweep below): 95.0 % [91, 97] at 1.0 m/s (base 95.5 %), 94.5 % [90, 97]
-# at 1.25 m/s (base 90.5 %): safer at 1.25 m/s, no safer at 1.0 m/s, and slower at both.
-# It does NOT reach the aim at 1.0 m/s (98 % with at most 1.10 x): on the study's front success is
-# bought with time (the braking fraction and slow distance decide both); see docs/results.md.
+# SPA at 1 m/s (2.5 m/s^2 base) as the study data/runs/spa_window_1.0_study.yaml found it: the base
+# spa_path_1.0.yaml with the velocity window around the last command (planner.window_origin:
+# commanded) and seven speed-relevant parameters tuned on seeds 1000-1199:
+#   omnilab tune data/runs/spa_window_1.0_study.yaml --workers 2     (budget 55 min; it ran 56 min,
+#   107 candidates, none pruned; 2 workers at nice 10 on 2 cores shared with other work, load 4-16)
+# On validation seeds 3000-3199, never used by the study (exact perception; the study's validation):
+#   1.0 m/s:  99.0 % [96.4, 99.7] success, mean time 1.046 x the straight-run limit
+#   1.25 m/s: 97.0 % [93.6, 98.6] success, 1.081 x
+#   (its base, candidate 0: 99.5 % at 1.083 x, 98.5 % at 1.25 m/s; spa_path_1.0.yaml: 99.5 % at
+#   1.131 x, 97.5 %)
+# On seeds 5000-5199 (benchmarks/spa_time_budget.py's trials, exact): 99.5 % [97.2, 99.9] (a contact
+# on 5123) at 1.056 x; 96.0 % [92.3, 98.0] at 1.25 m/s (eight contacts), 1.104 x.
+# Reaches issue 26's aim on both seed sets: at least 98 % at 1.0 m/s within 1.10 x, 95 % at 1.25 m/s.
 # Check it on seeds of your own:
 #   omnilab sweep --config data/runs/spa_tuned_1.0.yaml --methods spa --first-seed 5000 --trials 200 --set speed=1.0,1.25
 # Tuned by `omnilab tune`; the study's provenance (also best_provenance.json):
-# study: spa_1.0
-# storage: out/tune/spa_1.0/study.db (the study's own, not committed)
-# candidate: 169
+# study: spa_window_1.0
+# storage: out/tune/spa_window_1.0/study.db (the study's own, not committed)
+# candidate: 81
 # params:
-#   idwa.braking.brake_fraction: 0.7006175248876387
-#   idwa.speed_drops.turn_time: 0.31141120532481414
-#   idwa.slow_distance: 0.6988643307834219
-#   idwa.near_distance: 0.9753943889714292
-#   idwa.alignment.gain: 1.9545565790530572
-#   idwa.clearance: 0.05846743077943347
-#   idwa.face_guard.time: 0.1966636907324141
-#   apf.beta_omni: 0.4170799808845245
-#   idwa.crossed.rule: weighted
+#   idwa.braking.brake_fraction: 0.7710566699177369
+#   idwa.path_speed.margin: -0.016739894145763268
+#   idwa.path_speed.stop_gap: 0.24868136367230617
+#   idwa.speed_drops.turn_time: 0.24860636290903035
+#   idwa.min_speed: 0.06810183507771442
+#   idwa.face_guard.time: 0.10404759806999446
+#   apf.beta_omni: 0.2698350659441211
 # objectives:
-#   success_lo: 0.9630065017930143
-#   time_ratio: 1.319217391304348
-# tuning_seeds: 1000-1099
+#   time_ratio: 1.0397233201581026
+#   success_lo: 0.9642782382838231
+# tuning_seeds: 1000-1199
 # validation_seeds: 3000-3199
 # space:
-# - idwa.braking.brake_fraction=0.6:1
+# - idwa.braking.brake_fraction=0.55:0.95
+# - idwa.path_speed.margin=-0.03:0.03
+# - idwa.path_speed.stop_gap=0.05:0.3
 # - idwa.speed_drops.turn_time=0.1:0.4
-# - idwa.slow_distance=0.4:0.8
-# - idwa.near_distance=0.7:1.2
-# - idwa.alignment.gain=0.5:4:log
-# - idwa.clearance=0.02:0.1
-# - idwa.face_guard.time=0.05:0.3
-# - apf.beta_omni=0.25:2:log
-# - idwa.crossed.rule=middle,weighted
+# - idwa.min_speed=0.05:0.25
+# - idwa.face_guard.time=0.05:0.2
+# - apf.beta_omni=0.25:1:log
 # constraints:
-# - success_rate@speed=1.25>=0.95
+# - success_rate>=0.99
+# - success_rate@speed=1.25>=0.97
 # sampler: tpe
 # sampler_seed: 0
-# startup: 12
-# chunk: 25
-# prune_below: 0.9
-# finished_candidates: 217
+# startup: 8
+# chunk: 50
+# prune_below: 0.95
+# finished_candidates: 107
 # omnilab_version: 0.1.0
-# written: '2026-12-24T03:24:15+00:00'
+# written: '2026-12-24T08:25:23+00:00'
 schema: 1
 method: spa
 speed: 1.0
@@ -67,17 +67,17 @@ layout:
     max_attempts: 200000
 planner:
   idwa:
-    min_speed: 0.08
-    slow_distance: 0.6988643307834219
+    min_speed: 0.06810183507771442
+    slow_distance: 0.6
     stop_distance: 0.3
     ahead_half_angle: 0.5236
     robot_half_width: 0.225
     width_margin: 0.05
-    clearance: 0.05846743077943347
+    clearance: 0.05
     far_distance: 2.5
     far_half_sector: 1.0472
     far_wide_half_sector: 2.0944
-    near_distance: 0.9753943889714292
+    near_distance: 0.85
     near_half_sector: 1.309
     min_free_run: 4
     min_blocked_run: 2
@@ -91,24 +91,29 @@ planner:
     accel_window: true
     omega: 0.0
     crossed:
-      rule: weighted
+      rule: middle
     braking:
       rule: braking
-      brake_fraction: 0.7006175248876387
+      brake_fraction: 0.7710566699177369
+    path_speed:
+      rule: free_run
+      margin: -0.016739894145763268
+      stop_gap: 0.24868136367230617
+      along: both
     speed_drops:
-      turn_time: 0.31141120532481414
+      turn_time: 0.24860636290903035
       goal_slowdown: true
     widening:
       widen_after: 10
       narrow_after: 20
     face_guard:
-      time: 0.1966636907324141
+      time: 0.10404759806999446
     alignment:
-      gain: 1.9545565790530572
+      gain: 2.0
   apf:
     alpha: 1.0
     beta: 16.0
-    beta_omni: 0.4170799808845245
+    beta_omni: 0.2698350659441211
     safe_distance: 0.6
     form: paper
     repulsion: closest
@@ -122,6 +127,7 @@ planner:
     deadband: 0.0873
   accel_window: true
   repulsion_speed: decided
+  window_origin: commanded
 limits:
   max_omega: 2.0
   max_accel: 2.5
@@ -202,6 +208,7 @@ trial:
   stall_distance: 0.1
   physics_dt: 0.01
   localisation: 'true'
+  destination: given
 noise:
   range_noise: 0.0
   dropout: 0.0
