@@ -390,3 +390,22 @@ def test_the_committed_study_file_makes_a_valid_study():
 
     assert base_point(space, problem.base_values(space)) is not None  # ... the first candidate
     assert m["out"] == ROOT / "data" / "runs" / "../../out/tune/spa_1.0"
+
+
+def test_the_window_study_file_makes_a_valid_study():
+    """data/runs/spa_window_1.0_study.yaml (the study of spa_tuned_1.0.yaml) parses, its base is
+    spa_path_1.0.yaml with the window around the last command, its base is its first candidate,
+    and its tuning seeds are disjoint from both validation sets (3000-3199, 5000-5199)."""
+    from omnilab.cli import build_parser
+    from omnilab.tune.cli import _resolve, _spec
+    from omnilab.tune.study import base_point
+
+    m = _resolve(build_parser().parse_args(["tune", str(ROOT / "data" / "runs" / "spa_window_1.0_study.yaml")]))
+    spec = _spec(m, m["name"])
+    base = load_run_config(m["config"], m.get("set") or [])
+    assert base.planner.window_origin == "commanded" and base.planner.idwa.path_speed.rule == "free_run"
+    problem = SimProblem(base, ("speed=1.25",))
+    space = problem.check(spec.space, spec.constraints)
+    assert len(space) == 7 and spec.objectives[0] == "time_ratio"
+    assert base_point(space, problem.base_values(space)) is not None
+    assert not set(spec.seeds) & (set(range(3000, 3200)) | set(range(5000, 5200)))
