@@ -159,6 +159,8 @@ def test_face_guard_keeps_the_side_face_off_a_box_in_the_simulator() -> None:
 
 
 def test_window_origin_by_hand() -> None:
+    from omnilab.recording.decision import limits_met
+
     # The IDWA stops (the goal within its tolerance: speed 0, nothing near: no repulsion), so the
     # command is the window's origin less max_accel dt = 1.0 * 0.05 = 0.05 m/s towards 0.
     # Step 1, measured 0.5 m/s and no command yet: both origins start from 0.5 -> 0.45.
@@ -169,8 +171,14 @@ def test_window_origin_by_hand() -> None:
         spa = SPA(SPAParams(window_origin=origin), VelocityLimits(max_speed=1.0))
         first = spa.step(scan, goal, np.array([0.5, 0.0, 0.0]), 0.05).command
         assert (first.vx, first.vy) == pytest.approx((0.45, 0.0), abs=1e-12)
-        cmd = spa.step(scan, goal, np.array([0.48, 0.0, 0.0]), 0.05).command
+        res = spa.step(scan, goal, np.array([0.48, 0.0, 0.0]), 0.05)
+        cmd = res.command
         assert (cmd.vx, cmd.vy) == pytest.approx((second, 0.0), abs=1e-12)
+        # The decision record's "accel_window" label measures from the window's own origin: the
+        # command sits max_accel dt = 0.05 from it in both cases (from the measured 0.48, 0.40 is 0.08).
+        met = limits_met([cmd.vx, cmd.vy, cmd.omega], res.debug, VelocityLimits(max_speed=1.0), 0.05,
+                         np.array([0.48, 0.0, 0.0]))
+        assert "accel_window" in met
         spa.reset()  # forgets the last command: the next window starts from the measured velocity
         again = spa.step(scan, goal, np.array([0.48, 0.0, 0.0]), 0.05).command
         assert again.vx == pytest.approx(0.43, abs=1e-12)

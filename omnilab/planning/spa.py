@@ -60,6 +60,7 @@ class ProtectedDebug:
     v_new: Array  # (2,) m/s, the proposed translational velocity (robot frame)
     v_protected: Array  # (2,) m/s, apf_protect's velocity, before window and limits
     command: Array  # (3,) m/s, m/s, rad/s, what is sent
+    window_from: Array  # (3,) m/s, m/s, rad/s, the velocity the window started from
 
 
 def protect(v_new: Array, omega: float, scan: Scan, velocity_robot: Array, dt: float, apf: APFParams,
@@ -115,12 +116,12 @@ class SPA:
         scan = scan.for_planning()  # unusable lines: no freer than their neighbours (omnilab.scan)
         d: IDWADebug = self.idwa.plan(scan, goal_robot, velocity_robot, dt)
         speed = max(d.speed, self.params.idwa.min_speed) if self.params.repulsion_speed == "decided" else None
-        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, window_origin(velocity_robot, self._sent,
-                                                                                 self.params.window_origin),
-                                       dt, self.params.apf, self.limits, self.params.accel_window, speed)
+        origin = window_origin(velocity_robot, self._sent, self.params.window_origin)
+        cmd, apf_dbg, v_prot = protect(d.v_desired, d.omega, scan, origin, dt, self.params.apf, self.limits,
+                                       self.params.accel_window, speed)
         self._sent = cmd
         return PlanResult(cmd, make_record(ProtectedDebug, inner=d, apf=apf_dbg, v_new=d.v_desired,
-                                           v_protected=v_prot, command=cmd.as_array()))
+                                           v_protected=v_prot, command=cmd.as_array(), window_from=origin))
 
 
 class Protected:
@@ -146,4 +147,5 @@ class Protected:
         v_new = np.array([res.command.vx, res.command.vy])
         cmd, apf_dbg, v_prot = protect(v_new, res.command.omega, scan, velocity_robot, dt, self.apf,
                                        self.limits, self.accel_window)
-        return PlanResult(cmd, ProtectedDebug(res.debug, apf_dbg, v_new, v_prot, cmd.as_array()))
+        return PlanResult(cmd, ProtectedDebug(res.debug, apf_dbg, v_new, v_prot, cmd.as_array(),
+                                                np.asarray(velocity_robot, dtype=float).reshape(3)))

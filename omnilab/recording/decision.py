@@ -103,9 +103,12 @@ def decision_record(tick_index: int, frame_index: int | None, command: Any, resu
 
 def limits_met(cmd: list[float], debug: Any, limits: Any, dt: float | None, velocity: Any) -> list[str]:
     """Which limits the command sits on: its speed at ``max_speed``, its yaw rate at
-    ``max_omega``, its change from ``velocity`` at ``max_accel * dt`` (to 1e-9 relative)."""
+    ``max_omega``, its change at ``max_accel * dt`` (to 1e-9 relative) from the velocity the
+    window started from: ``debug.window_from`` where the plan names it (the APF-protected methods;
+    SPA's ``window_origin: commanded`` starts from the last command), else ``velocity``."""
     if limits is None:
         return []
+    velocity = getattr(debug, "window_from", velocity)
     out = []
     speed = math.hypot(cmd[0], cmd[1])
     if speed > 0 and abs(speed - limits.max_speed) <= 1e-9 * limits.max_speed:
