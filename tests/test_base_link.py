@@ -4,17 +4,20 @@ Times are the emulator's own: it stamps every frame it receives and every encode
 on the clock it shares with the driver (or, for a driver in another process, on its own).
 """
 
+import errno
 import math
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import numpy as np
 import pytest
 
+from omnilab.params import ParamsError
 from omnilab.robot.base import (
     BaseDriver,
     BaseParams,
@@ -512,3 +515,50 @@ def test_a_reader_that_sees_the_driver_closed_never_reads_its_link_ok(link) -> N
     d.close()
     t.join(5)
     assert seen == [("closed", False)]
+
+
+def _fifo_allowed() -> bool:
+    """Can a thread of this process take SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit)?"""
+    result = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            result.append(True)
+        except (AttributeError, OSError):
+            result.append(False)
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return result[0]
+
+
+@pytest.mark.parametrize("case", ["realtime", "refused", "off"])
+def test_the_sender_runs_at_real_time_priority_or_says_why_not_and_drives_anyway(link, monkeypatch, case) -> None:
+    em, driver = link
+    if case == "realtime" and not _fifo_allowed():
+        pytest.skip("this process may not use SCHED_FIFO")
+    if case == "refused":  # a robot computer without the right: the kernel answers EPERM
+        def refuse(*args):
+            raise PermissionError(errno.EPERM, os.strerror(errno.EPERM))
+        monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    d = driver(params=BaseParams(realtime_priority=0 if case == "off" else 10))
+    drive_for(d, 0.4)
+    assert drove(em)  # real command frames crossed the pty whatever the scheduling
+    sender = next(t for t in d._threads if t.name == "omnilab-base-sender")
+    # the kernel's view of that one thread (not of the process: the main thread stays normal)
+    policy, prio = os.sched_getscheduler(sender.native_id), os.sched_getparam(sender.native_id).sched_priority
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    if case == "realtime":
+        assert (policy, prio) == (os.SCHED_FIFO, 10) and d.scheduling == "SCHED_FIFO priority 10"
+    else:
+        assert policy == os.SCHED_OTHER and d.scheduling.startswith("normal")
+        assert ("refused: Operation not permitted" in d.scheduling) == (case == "refused")
+        assert ("realtime_priority 0" in d.scheduling) == (case == "off")
+
+
+@pytest.mark.parametrize("bad", [-1, 100, 2.5, True])
+def test_realtime_priority_out_of_range_is_refused(bad) -> None:
+    with pytest.raises(ParamsError, match="realtime_priority"):
+        BaseParams(realtime_priority=bad)

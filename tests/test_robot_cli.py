@@ -1,6 +1,7 @@
 """``omnilab base ...`` end to end: an emulator process on a pty, jog and check against it."""
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -71,6 +72,8 @@ def test_robot_run_dry_run_on_the_emulated_robot_is_recorded(capsys, tmp_path) -
                  "--dry-run", "--record", str(path)])
     out = capsys.readouterr().out
     assert code == 0 and "outcome: timeout" in out
+    # the driver's sender at real-time priority, or the one line that says why not
+    assert re.search(r"^base sender: (SCHED_FIFO priority 10|normal \(SCHED_FIFO priority 10 refused: .+\))$", out, re.M)
     # dry run: the simulated robot never moved from the start (-2.1, 0)
     x, y = (float(v) for v in out.split("true_final: ")[1].split()[:2])
     assert abs(x + 2.1) < 1e-6 and abs(y) < 1e-6

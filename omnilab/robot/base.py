@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import os
 import signal
 import threading
 import time
@@ -90,6 +91,7 @@ class BaseParams(Params):
     follow_min_speed: float = 1.0  # rad/s, commanded wheel rates below this are not checked
     follow_tau: float = 0.05  # s, time constant both rates are smoothed with (about the motors' lag)
     read_timeout: float = 0.02  # s, wall time one serial read waits
+    realtime_priority: int = 10  # 1, SCHED_FIFO priority (1-99) the sender thread asks for (Linux); 0 = normal scheduling
     base: OmniBase = field(default_factory=OmniBase)  # wheels and drive train
     frame: FrameFormat = field(default_factory=FrameFormat)  # the wire format
 
@@ -99,6 +101,9 @@ class BaseParams(Params):
                      "encoder_period", "read_timeout"):
             check_positive(name, getattr(self, name))
         check_count("stop_frames", self.stop_frames, 1)
+        check_count("realtime_priority", self.realtime_priority, 0)
+        if self.realtime_priority > 99:
+            raise ParamsError(f"realtime_priority must lie in 0 (normal scheduling) to 99, got {self.realtime_priority}")
         for name in ("max_encoder_gap", "follow_time", "follow_min_speed", "follow_tau"):
             check_positive(name, getattr(self, name))
         if not (math.isfinite(self.follow_ratio) and 0 <= self.follow_ratio < 1):
@@ -306,6 +311,7 @@ class BaseDriver:
         self._wheel_fault: str | None = None  # latched "wheel stuck" / "odometry gap" fault
         self.send_times: deque[float] = deque(maxlen=100_000)  # time.monotonic() s of each frame sent
         self.cpu_time = {"sender": 0.0, "reader": 0.0}  # s of CPU each thread used
+        self.scheduling = ""  # how the sender thread is scheduled, once it runs (see _realtime)
         self._ser: serial.SerialBase | None = None
         self._threads: list[threading.Thread] = []
         self._closed = False
@@ -595,9 +601,28 @@ class BaseDriver:
         except (serial.SerialException, OSError) as exc:
             self._lose(f"port {self.port_url} lost: {exc}")
 
+    def _realtime(self) -> None:
+        """Ask for real-time scheduling (SCHED_FIFO at ``realtime_priority``) for the calling thread,
+        the sender: it then runs as soon as its period comes, whatever else the computer does (it
+        still needs the interpreter lock). Without the right (no CAP_SYS_NICE, an rtprio limit of 0,
+        not Linux) it keeps normal scheduling; :attr:`scheduling` says which, and why."""
+        prio = self.params.realtime_priority
+        if not prio:
+            self.scheduling = "normal (realtime_priority 0)"
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # 0: this thread (Linux)
+        except (AttributeError, OSError) as exc:
+            why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+            self.scheduling = (f"normal (SCHED_FIFO priority {prio} refused: {why}; allow it with an rtprio limit "
+                               "in /etc/security/limits.conf or CAP_SYS_NICE)")
+            return
+        self.scheduling = f"SCHED_FIFO priority {prio}"
+
     def _send_loop(self) -> None:
         ser = self._ser
         assert ser is not None
+        self._realtime()
         period = self.params.send_period
         t_next = self.clock.now()
         while not self._stop.is_set():

@@ -363,6 +363,7 @@ def _robot_run_guarded(args: argparse.Namespace, sig: _Signals) -> int:
         else:
             driver.close()
     print(status.line())
+    print(f"base sender: {driver.scheduling}")  # real-time, or why not (once)
     print(f"outcome: {result.outcome}")
     print(f"ticks: {result.summary.ticks}")
     print(f"frames: {result.summary.frames}")
