@@ -6,6 +6,8 @@ same layout with the same method: the robot behind the serial link must end the 
 emulated world runs twice as fast as real time (one shared clock) to keep the tests short.
 """
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -129,3 +131,36 @@ def test_heading_for_the_goal_as_seen_corrects_a_wrong_destination() -> None:
     assert np.hypot(truth.x - layout.field.destination_x, truth.y) < cfg.trial.goal_tolerance + 0.05, truth
     # the given point itself was never reached: the camera moved the destination
     assert np.hypot(truth.x - layout.field.destination_x, truth.y - 0.35) > 0.2
+
+
+class SwitchInterval(Hook):
+    """Notes the interpreter's switch interval at every tick; raises at tick ``fail_at``."""
+
+    def __init__(self, fail_at=None):
+        self.seen, self.fail_at = [], fail_at
+
+    def step(self, step):
+        self.seen.append(sys.getswitchinterval())
+        if len(self.seen) == self.fail_at:
+            raise RuntimeError("test: a hook fails mid-run")
+
+
+@pytest.mark.parametrize("fails", [False, True])
+def test_a_run_shortens_the_switch_interval_and_restores_it(fails) -> None:
+    before = sys.getswitchinterval()
+    assert before == pytest.approx(0.005)  # Python's default, which a 50 Hz sender waits up to for the lock
+    hook = SwitchInterval(fail_at=5 if fails else None)
+    with emulated_robot(generate_layout(2), rate=RATE, cfg=CFG) as robot:
+        try:
+            run_robot(robot.driver, robot.camera, robot.goal_start, CFG.updated(time_limit=1.0), hooks=[hook])
+        except RuntimeError as exc:
+            assert fails and "mid-run" in str(exc)
+        else:
+            assert not fails
+        after = sys.getswitchinterval()
+        untouched = SwitchInterval()  # switch_interval=None: the interpreter keeps its own
+        run_robot(robot.driver, robot.camera, robot.goal_start, CFG.updated(time_limit=0.3), hooks=[untouched],
+                  switch_interval=None)
+    assert len(hook.seen) >= 5 and all(x == pytest.approx(0.0005) for x in hook.seen)  # 0.5 ms while it ran
+    assert after == before and sys.getswitchinterval() == before
+    assert untouched.seen and all(x == pytest.approx(before) for x in untouched.seen)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import signal
+import sys
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -40,6 +41,11 @@ from omnilab.robot.base import BaseDriver, fault_kind
 from omnilab.robot.camera import CameraSource
 from omnilab.robot.clock import Clock
 from omnilab.vision.goal import DestinationTracker
+
+# s, the interpreter's switch interval during a run on the robot (Python's default: 5 ms). A thread
+# that wakes (the driver's 50 Hz sender) waits this long for the interpreter lock before it asks the
+# thread holding it (the control loop, the camera) to let go: a 20 ms send period jittered by 5 ms.
+SWITCH_INTERVAL = 0.0005
 
 
 @dataclass(frozen=True)
@@ -319,7 +325,7 @@ def robot_pipeline(cfg: Any = None) -> Pipeline:
 
 def run_robot(driver: BaseDriver, camera: CameraSource, goal_start: Sequence[float], cfg: Any = None, *,
               hooks: Sequence[Hook] = (), truth: Any = None, pipeline: Pipeline | None = None,
-              layout: Any = None, say: Any = None) -> RobotRunResult:
+              layout: Any = None, say: Any = None, switch_interval: float | None = SWITCH_INTERVAL) -> RobotRunResult:
     """One avoidance run on the robot as run file ``cfg`` describes it (method, speed, limits,
     vision, calibration, control rate, time limit, goal tolerance; default: all defaults).
     ``goal_start``: the goal (2,) m in the start pose's robot frame; ``truth``: a callable giving
@@ -330,12 +336,18 @@ def run_robot(driver: BaseDriver, camera: CameraSource, goal_start: Sequence[flo
     first control period. The base is told to stop on every way out (the driver stays open:
     close it, or use it in a ``with`` block). A Ctrl-C (KeyboardInterrupt) or the SIGTERM the
     driver turns into ``SystemExit`` ends the run, not the caller: the result says so
-    (``exit_status`` 130 or 143, the status a shell expects)."""
+    (``exit_status`` 130 or 143, the status a shell expects).
+    While the run goes the interpreter's switch interval is ``switch_interval`` (:data:`SWITCH_INTERVAL`,
+    0.5 ms; None leaves it), restored after: the driver's sender gets the interpreter lock sooner."""
     cfg = robot_config(cfg)
     raising, driver.raise_on_signal = driver.raise_on_signal, False  # the loop ends on a signal itself
+    interval = sys.getswitchinterval()
+    if switch_interval is not None:
+        sys.setswitchinterval(switch_interval)
     try:
         return _run_robot(driver, camera, goal_start, cfg, hooks, truth, pipeline, layout, say)
     finally:
+        sys.setswitchinterval(interval)
         driver.raise_on_signal = raising
 
 
