@@ -3,6 +3,7 @@ costs the loop one ``put_nowait`` per tick; what does not fit is dropped and cou
 gRPC sinks on 127.0.0.1; no viewer is spawned."""
 
 import multiprocessing as mp
+import os
 import socket
 import time
 
@@ -169,6 +170,31 @@ def test_the_ring_of_slots_is_full_at_its_size_and_keeps_its_order() -> None:
         assert got.tick.index == 3 and got.tick.frame.data.dtype == np.uint8
         assert np.array_equal(got.tick.frame.data, image)  # the frame as it was, out of the slot
         assert slots.put(_step(4)) == 1  # the ring goes on where it was
+    finally:
+        slots.release()
+
+
+def _resident_kb(name: str) -> int:
+    """kB of the shared-memory block ``name`` resident in this process (the kernel's smaps)."""
+    rss, mine = 0, False
+    with open("/proc/self/smaps") as f:
+        for line in f:
+            if line[0] in "0123456789abcdef" and "-" in line.split()[0]:
+                mine = line.rstrip().endswith("/" + name.lstrip("/"))
+            elif mine and line.startswith("Rss:"):
+                rss += int(line.split()[1])
+    return rss
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/smaps"), reason="needs Linux's /proc/self/smaps")
+def test_a_new_slot_block_has_its_pages_in_before_the_frame_is_copied() -> None:
+    # the frame's copy keeps the interpreter lock: a page fault there would hold the driver's sender
+    slots = _Slots(mp.get_context("spawn"), 2)
+    size = 3 << 20
+    try:
+        block = slots._block(0, size)
+        assert block.size >= size
+        assert _resident_kb(block.name) >= size // 1024  # every page of it, before any tick was written
     finally:
         slots.release()
 

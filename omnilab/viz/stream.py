@@ -6,10 +6,11 @@ changes always goes), its :meth:`~LiveStream.step` writes a light copy of the ti
 command, the status, the planner's record, and the camera frame when one is due: at most
 ``image_rate`` frames a second, 5) into a free slot of a small ring of **shared-memory slots**,
 and posts a semaphore. That is all the loop does: a pickle of a few kB and one copy of the frame,
-on the loop's own thread, measured (:attr:`~LiveStream.costs`), without ever letting go of the
+on the loop's own thread, measured (:attr:`~LiveStream.costs`), without letting go of the
 interpreter lock (no system call that releases it: another thread would take the lock and the
-loop, or the driver's sender, wait for it); no queue thread pickles a megabyte behind the loop's
-back. When no slot is free (the stream's process is behind: a slow viewer, a busy machine) the
+loop, or the driver's sender, wait for it) but once a slot, when its block is made and its pages
+faulted in (a page fault under the lock would hold the sender too); no queue thread pickles a
+megabyte behind the loop's back. When no slot is free (the stream's process is behind: a slow viewer, a busy machine) the
 tick is dropped and counted (:attr:`~LiveStream.dropped`); nothing ever waits.
 
 A **separate process** takes the slots in their order, copies the tick out of each, frees it, and logs
@@ -110,6 +111,9 @@ class _Slots:
             return block
         largest = max((b.size for b in self.blocks if b is not None), default=0)
         new = shared_memory.SharedMemory(create=True, size=max(size, largest, _MIN_BLOCK))
+        # its pages faulted in here, by numpy, which lets go of the interpreter lock: not by the
+        # frame's copy below, which keeps it (the driver's sender would wait out the page faults)
+        np.ndarray(new.size, np.uint8, buffer=new.buf).fill(0)
         self.names[slot * _NAME:(slot + 1) * _NAME] = new.name.encode().ljust(_NAME, b"\0")
         self.blocks[slot] = new
         if block is not None:
