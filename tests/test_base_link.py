@@ -96,6 +96,26 @@ def link():
     em.stop()
 
 
+def test_a_command_stops_at_its_own_deadline_before_the_watchdog(link) -> None:
+    # The run loop's command is good only while its frame is young enough (capture + max_age):
+    # a loop that then stalls must not drive on for the watchdog's whole command_timeout.
+    em, driver = link
+    d = driver()
+    drive_for(d, 0.3)
+    t_cmd = d.clock.now()
+    d.command(0.3, 0.0, 0.0, valid_until=t_cmd + 0.15)  # the last command, then the loop stalls
+    assert wait_for(lambda: d.status().watchdog, 2.0)
+    time.sleep(0.05)
+    rx = em.received()
+    assert any(not r.frame.is_stop for r in rx if r.time > t_cmd)  # it drove until the deadline
+    first_stop = next(r.time for r in rx if r.time > t_cmd and r.frame.is_stop)
+    assert 0.15 - 0.02 < first_stop - t_cmd <= 0.15 + d.params.send_period + SLACK
+    assert first_stop - t_cmd < d.params.command_timeout  # not the watchdog's stop
+    assert all(r.frame.is_stop for r in rx if r.time >= first_stop)
+    drive_for(d, 0.2)  # a fresh command (no deadline) drives again
+    assert not em.received()[-1].frame.is_stop
+
+
 def test_driving_reaches_the_emulators_wheels(link) -> None:
     em, driver = link
     d = driver()

@@ -22,7 +22,10 @@ Safety, in the order it is checked before every frame:
    frames (or nothing, when the port is gone) and shows in :attr:`BaseStatus.fault`;
 3. the **host watchdog**: when no fresh command has come for ``command_timeout`` s (0.5 s), stop
    frames go out until a fresh command comes, so a stalled loop stops the base within
-   ``command_timeout`` plus one send period;
+   ``command_timeout`` plus one send period; a command may also carry its own deadline
+   (``valid_until``, on the driver's clock: the run loop's is its frame's capture time plus the
+   largest age a frame may have), after which it is not fresh either, so a loop starved of CPU
+   while the sender, at real-time priority, goes on cannot drive on a frame grown too old;
 4. a command that is NaN, infinite or beyond ``max_speed`` / ``max_omega`` is never sent: it
    is recorded as a fault and the base is told to stop (the next valid command drives again).
 
@@ -280,6 +283,7 @@ class BaseDriver:
         self._command = STOP
         self._direct: tuple[str, NDArray[np.float64]] | None = None  # ("wheels", rad/s) | ("pwm", counts)
         self._command_time = -math.inf
+        self._valid_until = math.inf  # s, driver clock: the command's own deadline (see command())
         self._estop = False
         self._faults: deque[Fault] = deque(maxlen=100)
         self._link_fault: str | None = None
@@ -413,8 +417,11 @@ class BaseDriver:
         return self._closed
 
     # --- commands ------------------------------------------------------------------------------
-    def command(self, vx: float | Command = 0.0, vy: float = 0.0, omega: float = 0.0) -> bool:
-        """Ask for a body velocity (robot frame, m/s, m/s, rad/s) or a :class:`Command`.
+    def command(self, vx: float | Command = 0.0, vy: float = 0.0, omega: float = 0.0,
+                valid_until: float = math.inf) -> bool:
+        """Ask for a body velocity (robot frame, m/s, m/s, rad/s) or a :class:`Command`, to be
+        sent until the host watchdog's ``command_timeout`` or ``valid_until`` (s, on
+        :attr:`clock`), whichever comes first; then stop frames.
 
         Returns True when accepted. NaN, inf or a command beyond the limits is refused: a fault
         is recorded and the base is told to stop. A command renews the host watchdog either way;
@@ -432,6 +439,7 @@ class BaseDriver:
             else:
                 self._command = cmd
             self._command_time = now
+            self._valid_until = float(valid_until)
         return cmd is not None
 
     def command_wheels(self, w: Sequence[float]) -> bool:
@@ -477,6 +485,7 @@ class BaseDriver:
                 self._direct = (kind, value.copy())
                 self._command = STOP
             self._command_time = now
+            self._valid_until = math.inf
         return not why
 
     def stop(self) -> None:
@@ -569,7 +578,7 @@ class BaseDriver:
                        f"(link_timeout {p.link_timeout} s) on {self.port_url}")
                 self._link, self._link_fault = "silent", msg
                 self._fault("silent", msg, now)
-            self._watchdog = now - self._command_time > p.command_timeout
+            self._watchdog = now - self._command_time > p.command_timeout or now > self._valid_until
             cmd, direct = self._command, self._direct
             self._wheel_cmd[:] = 0.0
             if (self._estop or self._link_fault is not None or self._wheel_fault is not None or self._watchdog

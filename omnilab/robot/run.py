@@ -187,10 +187,17 @@ class RobotSource:
 
 
 class BaseSink:
-    """The driver as the loop's sink: each command goes to the base; a fault ends the run."""
+    """The driver as the loop's sink: each command goes to the base; a fault ends the run.
 
-    def __init__(self, driver: BaseDriver) -> None:
+    A command is sent no longer than the tick's frame is young enough to drive on: until its
+    capture time plus ``max_age`` s (the driver's ``valid_until``; the tick's time and the frame's
+    capture time are on the driver's clock). The loop's own stale check stops the base at its
+    next tick after that; the deadline holds also when that tick comes late (a loaded computer
+    runs the real-time sender, not the loop)."""
+
+    def __init__(self, driver: BaseDriver, max_age: float = math.inf) -> None:
         self.driver = driver
+        self.max_age = max_age
         self.outcome: str | None = None
         self.commands: list[tuple[float, float, float, float]] = []  # (run time s, vx, vy, omega) sent
         self._t0: float | None = None  # the first tick's time
@@ -202,7 +209,8 @@ class BaseSink:
         if self.driver.closed:  # closed by a signal handler (after its stop frames): the run is over
             self.outcome = "driver closed"
             return True
-        self.driver.command(command)
+        valid_until = tick.frame.capture_time + self.max_age if tick.frame is not None else math.inf
+        self.driver.command(command, valid_until=valid_until)
         if self._t0 is None:
             self._t0 = tick.time
         self.commands.append((tick.time - self._t0, command.vx, command.vy, command.omega))
@@ -363,7 +371,7 @@ def _run_robot(driver: BaseDriver, camera: CameraSource, goal_start: Sequence[fl
         tracker = destination_tracker(cfg, getattr(pipeline.vision, "cal", None), goal_start,
                                       layout.field if layout is not None else None)
     source = RobotSource(camera, driver, goal_start, RobotRunParams.from_config(cfg), truth, tracker)
-    sink = BaseSink(driver)
+    sink = BaseSink(driver, pipeline.watch.params.max_age)
     track = _Track()
     stops = StopLog(say)
     vision = pipeline.vision
