@@ -88,7 +88,7 @@ from numpy.typing import NDArray
 
 from omnilab.camera.model import Calibration
 from omnilab.params import Params, ParamsError, check_positive, check_range
-from omnilab.scan import Scan, line_angles
+from omnilab.scan import Scan, shared_line_angles
 from omnilab.vision.bfs import BlobFilter, filter_blobs_fast, filter_blobs_literal
 from omnilab.vision.health import HealthCheck, HealthParams, check_counts, contrast_of
 from omnilab.vision.kernels import (
@@ -442,7 +442,7 @@ def _scan_lines(cal: Calibration, n_lines: int, step_px: float, roi: tuple[int, 
                 pad_index: int, max_range: float = np.inf) -> ScanLines:
     r0, r1, c0, c1 = roi
     w = c1 - c0
-    angles = line_angles(n_lines)
+    angles = shared_line_angles(n_lines)  # read-only, shared: a Scan given it does not re-check it
     # Out to the outer radius; samples beyond the image radius of max_range (plus a margin for
     # tilt) could only give ranges beyond max_range, i.e. inf, so they are not read.
     r_end = cal.outer_radius_px
@@ -487,7 +487,7 @@ def _scan_lines(cal: Calibration, n_lines: int, step_px: float, roi: tuple[int, 
         distance[i, : j.size] = mid_d[i, j]
         entry[i, : j.size] = mid_p[i, j]
     ends = pts[:, [0, -1]]
-    for a in (angles, index, distance, entry, counts, ends):
+    for a in (index, distance, entry, counts, ends):
         a.setflags(write=False)
     return ScanLines(angles, index, distance, entry, counts, pad_index, ends)
 
