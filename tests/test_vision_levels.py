@@ -1,6 +1,8 @@
 """Black levels that follow the light ("levels" exposure): hand-worked thresholds on drawn frames,
-a brightness-invariance property, sectors for uneven light, and the equality of the compiled and
-the readable paths."""
+a brightness-invariance property, sectors for uneven light, the equality of the compiled and
+the readable paths, and the compiled levels rule against its numpy reading."""
+
+import math
 
 import cv2
 import numpy as np
@@ -8,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from omnilab.camera.model import load_calibration
+from omnilab.vision import kernels as vk
 from omnilab.vision.stage import Vision, VisionParams
 
 CAL = load_calibration()
@@ -141,3 +144,64 @@ def test_with_the_setups_levels_a_light_body_keeps_the_level_in_place_under_a_ga
     assert old.threshold == round(70 * f / 125)  # 49
     behind = np.abs((np.degrees(old.scan.angles) + 180) % 360 - 180) > 155
     assert np.all(old.scan.ranges[behind] < 0.75) and np.isinf(dark.scan.ranges[behind]).all()
+
+
+def _floor_level_numpy(hist, percentile):
+    """The floor's level as a cumulative-sum search (the numpy reading of kernels.floor_level)."""
+    c = np.cumsum(hist)
+    return 0.0 if c[-1] <= 0 else float(np.searchsorted(c, c[-1] * percentile / 100.0))
+
+
+def _levels_numpy(hist, body_v, p, setup_black, setup_floor):
+    """The "levels" rule of ``black_level``'s docstring in whole-array numpy steps, from the body's
+    samples' V ``body_v`` themselves (their percentile by np.partition): (levels (256,), threshold,
+    black, floors), the reference the compiled ``kernels.levels_pass`` is held to, bit for bit."""
+    k = hist.shape[0]
+    whole = _floor_level_numpy(hist.sum(axis=0), p.floor_percentile)
+    floors = np.array([_floor_level_numpy(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist]) if k > 1 \
+        else np.array([whole])
+    if body_v.size:
+        i = int(p.black_percentile / 100.0 * (body_v.size - 1))
+        black = float(np.partition(body_v, i)[i])
+        mid = float(np.sort(floors)[k // 2])
+        if setup_floor > setup_black > 0 and mid > black > 0:
+            gamma = min(max(math.log(mid / black) / math.log(setup_floor / setup_black), 0.3), 3.0)
+            t = floors * (p.v_max * setup_floor / p.floor_reference / setup_floor) ** gamma
+        else:
+            frac = (p.v_max - p.black_reference) / (p.floor_reference - p.black_reference)
+            expected = p.black_reference * mid / p.floor_reference
+            ref = expected if black > 2.0 * expected else black
+            t = ref + frac * (floors - ref)
+        thr = np.clip(np.rint(np.minimum(t, floors - 1.0)), 1, 254).astype(np.uint8)
+    else:
+        black, thr = math.nan, np.full(k, p.v_max, dtype=np.uint8)
+    levels = np.full(256, thr[-1], dtype=np.uint8)
+    levels[:k] = thr
+    return levels, float(np.sort(thr)[k // 2]), black, floors
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), sectors=st.sampled_from([1, 2, 3, 5]), setup=st.booleans(),
+       n_body=st.sampled_from([0, 1, 7, 500]), body_hi=st.integers(1, 255), v_max=st.integers(1, 200),
+       q_floor=st.floats(1.0, 99.0), q_black=st.floats(0.0, 100.0))
+def test_the_compiled_levels_rule_is_the_numpy_reading_bit_for_bit(seed, sectors, setup, n_body, body_hi, v_max,
+                                                                    q_floor, q_black) -> None:
+    """Random free-pixel histograms per sector (some sparse: fewer than 64 pixels) and body samples
+    (none, few, a light or a dark body), with and without the setup's levels."""
+    rng = np.random.default_rng(seed)
+    hist = np.stack([np.bincount(rng.integers(rng.integers(0, 128), 256, rng.choice([0, 30, 2000])), minlength=256)
+                     for _ in range(sectors)]).astype(np.int64)
+    body_v = rng.integers(0, body_hi + 1, n_body)
+    body_hist = np.bincount(body_v, minlength=256).astype(np.int64)
+    p = VisionParams(exposure="levels", v_max=v_max, floor_percentile=q_floor, black_percentile=q_black,
+                     black_reference=float(min(v_max, 100) - 1) / 2, floor_reference=150.0)
+    sb, sf = (float(rng.uniform(5, 100)), float(rng.uniform(101, 250))) if setup else (0.0, 0.0)
+    want = _levels_numpy(hist, body_v, p, sb, sf)
+    got = vk.levels_pass(hist, body_hist, n_body > 0, p.floor_percentile, p.black_percentile, p.v_max,
+                         p.floor_reference, p.black_reference, sb, sf)
+    np.testing.assert_array_equal(got[0], want[0])
+    assert got[1] == want[1]
+    assert got[2] == want[2] or (math.isnan(got[2]) and math.isnan(want[2]))
+    np.testing.assert_array_equal(got[3], want[3])
+    for h in hist:
+        assert vk.floor_level(h, q_floor) == _floor_level_numpy(h, q_floor)

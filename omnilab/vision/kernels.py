@@ -152,6 +152,86 @@ def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.
 
 
 @njit(cache=True)
+def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
+    """Grey level at ``percentile`` % of a 256-bin V histogram (the floor's brightness): the first
+    level whose cumulative count reaches ``percentile`` % of the total; 0 for an empty histogram."""
+    total = 0
+    for v in range(hist.shape[0]):
+        total += hist[v]
+    if total <= 0:
+        return 0.0
+    target = total * percentile / 100.0
+    c = 0
+    for v in range(hist.shape[0]):
+        c += hist[v]
+        if c >= target:
+            return float(v)
+    return float(hist.shape[0])
+
+
+@njit(cache=True)
+def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
+    """The body's black level: the ``percentile`` of V on its samples, from their V histogram
+    ``body_hist`` (256,): the value of rank ``int(percentile / 100 (n - 1))`` of the n samples
+    (what ``np.partition`` of the samples' V puts there); nan without samples."""
+    n = 0
+    for v in range(body_hist.shape[0]):
+        n += body_hist[v]
+    if n == 0:
+        return np.nan
+    rank = int(percentile / 100.0 * (n - 1))
+    c = 0
+    for v in range(body_hist.shape[0]):
+        c += body_hist[v]
+        if c > rank:
+            return float(v)
+    return float(body_hist.shape[0])
+
+
+@njit(cache=True)
+def levels_pass(hist: NDArray[np.int64], body_hist: NDArray[np.int64], has_body: bool, floor_percentile: float,
+                black_percentile: float, v_max: int, floor_reference: float, black_reference: float,
+                setup_black: float, setup_floor: float
+                ) -> tuple[NDArray[np.uint8], float, float, NDArray[np.float64]]:
+    """The "levels" exposure's black level (:func:`omnilab.vision.stage.black_level` gives the rule)
+    from ``hist`` (K, 256), the V histogram of the free scan-line pixels per sector, and ``body_hist``
+    (256,), the body's samples' (``has_body``: the self-mask has inner pixels; else the fixed
+    ``v_max``); ``setup_black`` and ``setup_floor`` the levels the setup measured (0: none).
+
+    Returns (levels (256,) uint8 the black level of each sector index (the last sector's beyond
+    K), threshold (the sectors' middle level), black (the body's, nan without it), floors (K,))."""
+    k = hist.shape[0]
+    whole_hist = np.zeros(hist.shape[1], dtype=np.int64)
+    for j in range(k):
+        whole_hist += hist[j]
+    whole = floor_level(whole_hist, floor_percentile)
+    floors = np.full(k, whole)  # one sector: the whole frame's
+    if k > 1:
+        for j in range(k):
+            if hist[j].sum() >= 64:  # sectors with fewer free pixels take the whole frame's
+                floors[j] = floor_level(hist[j], floor_percentile)
+    thr = np.full(k, v_max, dtype=np.uint8)  # a self-mask with no inner pixels: the fixed level
+    black = np.nan
+    if has_body:
+        black = body_black(body_hist, black_percentile)
+        mid = np.sort(floors)[k // 2]
+        if setup_floor > setup_black > 0 and mid > black > 0:  # the setup's own levels: its light -> this frame's
+            gamma = min(max(np.log(mid / black) / np.log(setup_floor / setup_black), 0.3), 3.0)
+            t0 = v_max * setup_floor / floor_reference  # the floor rule's level at the setup's light
+            t = floors * (t0 / setup_floor) ** gamma
+        else:
+            frac = (v_max - black_reference) / (floor_reference - black_reference)
+            expected = black_reference * mid / floor_reference
+            ref = expected if black > 2.0 * expected else black  # a light body is no black reference: the floor alone
+            t = ref + frac * (floors - ref)
+        for j in range(k):
+            thr[j] = np.uint8(min(max(np.rint(min(t[j], floors[j] - 1.0)), 1.0), 254.0))
+    levels = np.full(256, thr[k - 1], dtype=np.uint8)
+    levels[:k] = thr
+    return levels, float(np.sort(thr)[k // 2]), black, floors
+
+
+@njit(cache=True)
 def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray[np.intp],
                   line_map: NDArray[np.int16], count: NDArray[np.int64], free: NDArray[np.bool_], use_free: bool,
                   distance: NDArray[np.float64], reach: NDArray[np.float64],

@@ -95,8 +95,11 @@ from omnilab.vision.kernels import (
     RULE_MASK,
     RULE_VALUE,
     RULE_VALUE_SAT,
+    body_black,
     boundary_pass,
     edge_pass,
+    floor_level,
+    levels_pass,
     line_pass,
     mount_pass,
     obstacle_pass,
@@ -719,17 +722,6 @@ def body_histogram(roi: NDArray[np.uint8], geom: VisionGeometry) -> NDArray[np.i
     return np.bincount(px.max(axis=1), minlength=256).astype(np.int64)
 
 
-def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
-    """The body's black level: the ``percentile`` of V on its samples, from their V histogram
-    ``body_hist`` (256,): the value of rank ``int(percentile / 100 (n - 1))`` of the n samples
-    (what ``np.partition`` of the samples' V puts there); nan without samples."""
-    c = np.cumsum(body_hist)
-    n = int(c[-1])
-    if n == 0:
-        return math.nan
-    return float(np.searchsorted(c, int(percentile / 100.0 * (n - 1)), side="right"))
-
-
 class SearchTables(NamedTuple):
     """What the compiled line search (:func:`omnilab.vision.kernels.obstacle_pass`) needs of a
     geometry, as flat ROI arrays (read-only)."""
@@ -902,33 +894,17 @@ def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, h
         lut = np.full(256, thr[-1], dtype=np.uint8)
         lut[:k] = thr
         return BlackLevel(RULE_VALUE, lut, k, 255, float(int(thr[k // 2])))
-    if uses_body(p, geom):
+    if uses_body(p, geom):  # compiled: omnilab.vision.kernels.levels_pass
+        has_body = body_samples(geom).size > 0
+        if body_hist is None:
+            body_hist = body_histogram(roi, geom)
+        sm = geom.cal.self_mask
+        levels, threshold, black, floors = levels_pass(
+            hist, body_hist, has_body, float(p.floor_percentile), float(p.black_percentile), int(p.v_max),
+            float(p.floor_reference), float(p.black_reference), float(sm.black_level), float(sm.floor_level))
         k = hist.shape[0]
-        whole = floor_level(hist.sum(axis=0) if k > 1 else hist[0], p.floor_percentile)
-        floors = (np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist]) if k > 1
-                  else np.array([whole]))  # one sector: the whole frame's
-        if body_samples(geom).size:
-            black = body_black(body_histogram(roi, geom) if body_hist is None else body_hist, p.black_percentile)
-            sm = geom.cal.self_mask
-            mid = float(np.sort(floors)[k // 2])
-            if sm.floor_level > sm.black_level > 0 and mid > black > 0:  # the setup's own levels: its light -> this frame's
-                gamma = min(max(math.log(mid / black) / math.log(sm.floor_level / sm.black_level), 0.3), 3.0)
-                t0 = p.v_max * sm.floor_level / p.floor_reference  # the floor rule's level at the setup's light
-                t = floors * (t0 / sm.floor_level) ** gamma
-            else:
-                frac = (p.v_max - p.black_reference) / (p.floor_reference - p.black_reference)
-                expected = p.black_reference * mid / p.floor_reference
-                ref = expected if black > 2.0 * expected else black  # a light body is no black reference: the floor alone
-                t = ref + frac * (floors - ref)
-            t = np.minimum(t, floors - 1.0)
-            thr = np.clip(np.rint(t), 1, 254).astype(np.uint8)
-        else:  # a self-mask with no inner pixels: the fixed level
-            black, thr = math.nan, np.full(k, p.v_max, dtype=np.uint8)
-        lut = np.full(256, thr[-1], dtype=np.uint8)
-        lut[:k] = thr
         rule = RULE_VALUE if p.s_max >= 255 else RULE_VALUE_SAT
-        return BlackLevel(rule, lut, k, p.s_max, float(np.sort(thr)[k // 2]), None, k if k > 1 else 1, black,
-                          tuple(float(f) for f in floors))
+        return BlackLevel(rule, levels, k, p.s_max, threshold, None, k if k > 1 else 1, black, tuple(floors.tolist()))
     v_max = p.v_max
     if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
         scale = floor_level(hist.sum(axis=0), p.floor_percentile) / p.floor_reference
@@ -978,14 +954,6 @@ def with_bridges(black: NDArray[np.uint8], geom: VisionGeometry) -> NDArray[np.b
             mask_b = black.copy().view(bool)
             mask_b.reshape(-1)[at[joined.view(bool)]] = True
     return mask_b
-
-
-def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
-    """Grey level at ``percentile`` % of a 256-bin histogram (the floor's brightness)."""
-    c = np.cumsum(hist)
-    if c[-1] <= 0:
-        return 0.0
-    return float(np.searchsorted(c, c[-1] * percentile / 100.0))
 
 
 # -- results ------------------------------------------------------------------------------------
