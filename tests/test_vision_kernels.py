@@ -25,6 +25,9 @@ from omnilab.vision import kernels as vk
 from omnilab.vision.bfs import filter_blobs_literal
 from omnilab.vision.health import check_pixels
 from omnilab.vision.stage import (
+    EDGE_BLACK_PX,
+    EDGE_FLOOR_PX,
+    EDGE_MIN_CONTRAST,
     VisionParams,
     _ring_tables,
     body_black,
@@ -32,7 +35,9 @@ from omnilab.vision.stage import (
     colour_mask,
     geometry_for,
     hue_codes,
+    mount_estimates,
     process_frame,
+    refine_edges,
     to_hsv,
     with_bridges,
 )
@@ -314,3 +319,60 @@ def test_mount_pass_equals_the_numpy_rule(n, s, seed, k, tolerance, max_range) -
     got = vk.mount_pass(ranges, hit, distance, hidden, start, max_range, k, tolerance)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+def first_ranges_numpy(first, distance, entry_px, max_range):
+    """``omnilab.vision.stage.scan_from_first``'s rule in whole-array numpy steps (a flat gather),
+    the reference for the compiled ``first_ranges``."""
+    found = first >= 0
+    s = distance.shape[1]
+    flat = np.arange(0, first.shape[0] * s, s) + np.maximum(first, 0)
+    dist = distance.reshape(-1).take(flat)
+    ok = found & (dist <= max_range)
+    return (np.where(ok, dist, np.inf), np.where(ok[:, None], entry_px.reshape(-1, 2).take(flat, axis=0), np.nan),
+            np.where(found, first, -1))
+
+
+def test_scan_pass_is_the_scan_steps_one_after_the_other(frames) -> None:
+    """The compiled scan pass against its steps taken one by one in numpy and through the stage's own
+    functions (first_ranges' numpy reading, refine_edges, mount_estimates, the unusable lines' np.where),
+    on the real frames' pixels and geometry: their own first hits, and random ones (any pixel of a line,
+    or none)."""
+    rng = np.random.default_rng(3)
+    unusable = 0
+    for cal, params, imgs in frames:
+        for variant in ({}, {"behind_mount": "seen", "edge_level": 0.3}, {"edge_level": 0.0, "max_range": 1.5}):
+            p = params.replace(**variant)
+            geom = geometry_for(cal, p)
+            lines = geom.lines
+            usable = geom.line_usable
+            unusable += int((~usable).sum())
+            neighbours = geom.has_mask and p.behind_mount == "neighbours"
+            report = geom.hidden_distance if geom.has_mask and p.behind_mount != "seen" else lines.distance
+            for img in imgs[:2]:
+                res = process_frame(img, cal, p)
+                px = res.image_roi.reshape(-1, 3)
+                b = first_ranges_numpy(res.boundary_index, report, lines.entry_px, p.max_range)
+                for first in (res.hit_index, rng.integers(-1, lines.count[:, None].clip(1), (lines.n, 1))[:, 0]):
+                    first = first.astype(np.int64)
+                    ranges, hit_px, hit_index = first_ranges_numpy(first, report, lines.entry_px, p.max_range)
+                    if p.edge_level > 0:
+                        ranges = refine_edges(px, lines.index, lines.distance, geom.line_free, hit_index, ranges,
+                                              p.edge_level, p.edge_window_px, p.max_range)[0]
+                    behind = estimated = np.zeros(lines.n, bool)
+                    if neighbours:
+                        ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range,
+                                                                    p.neighbour_lines, p.neighbour_tolerance)
+                    want = (np.where(usable, ranges, np.inf), np.where(usable[:, None], hit_px, np.nan),
+                            np.where(usable, hit_index, -1), behind, estimated, np.where(usable, b[0], np.inf),
+                            np.where(usable[:, None], b[1], np.nan), np.where(usable, b[2], -1))
+                    got = vk.scan_pass(first, report, lines.entry_px, float(p.max_range), px, lines.index,
+                                       lines.distance, geom.line_free, float(p.edge_level), p.edge_window_px,
+                                       EDGE_FLOOR_PX[0], EDGE_FLOOR_PX[1], EDGE_BLACK_PX, EDGE_MIN_CONTRAST,
+                                       neighbours, geom.hidden_distance, geom.line_start, p.neighbour_lines,
+                                       p.neighbour_tolerance, usable, b[0], b[1], b[2])
+                    for g, w in zip(got, want, strict=True):
+                        np.testing.assert_array_equal(g, w)
+                    np.testing.assert_array_equal(vk.first_ranges(first, report, lines.entry_px, p.max_range)[0],
+                                                  first_ranges_numpy(first, report, lines.entry_px, p.max_range)[0])
+    assert unusable > 0  # the self-mask leaves lines without usable floor

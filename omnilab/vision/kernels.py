@@ -23,6 +23,12 @@ here gives the same pixels with a fraction of the work:
   size rule), without labelling what no line reads (tests/test_vision_kernels.py checks it against
   the literal BFS and the labelling).
 
+- :func:`scan_pass` turns each line's first hit into the scan: its range and image point
+  (:func:`first_ranges`), the sub-pixel edge (:func:`edge_pass`), the estimate behind the mount
+  (:func:`mount_pass`), and nothing known along the lines without usable floor; with
+  :func:`levels_pass` (the frame's black level with a self-mask) it keeps the self-mask's extra
+  rules in compiled code, one call each.
+
 A change of the obstacle rule goes into :func:`is_black` and its full-image form,
 :func:`omnilab.vision.stage.obstacle_roi_mask` (what ``filter="label"`` and the lazy masks use; the tests
 compare the two paths' scans and masks), with the rule's choice per frame in
@@ -468,6 +474,66 @@ def mount_pass(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], distan
         if est <= max_range:
             out[i] = est
     return out, behind, estimated
+
+
+@njit(cache=True)
+def first_ranges(first: NDArray[np.int64], distance: NDArray[np.float64], entry_px: NDArray[np.float64],
+                 max_range: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """:func:`omnilab.vision.stage.scan_from_first`: from each line's first hit ``first`` (N,) (-1
+    none), its range ``distance[i, first]`` (inf beyond ``max_range``), the (u, v) px where the line
+    enters that pixel ``entry_px[i, first]`` (NaN where the range is inf) and the index (-1 none).
+    Returns (ranges (N,) m, hit_px (N, 2) px, index (N,))."""
+    n = first.shape[0]
+    ranges = np.full(n, np.inf)
+    hit_px = np.full((n, 2), np.nan)
+    index = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        f = first[i]
+        if f < 0:
+            continue
+        index[i] = f
+        if distance[i, f] <= max_range:
+            ranges[i] = distance[i, f]
+            hit_px[i, 0], hit_px[i, 1] = entry_px[i, f, 0], entry_px[i, f, 1]
+    return ranges, hit_px, index
+
+
+@njit(cache=True)
+def scan_pass(first: NDArray[np.int64], report: NDArray[np.float64], entry_px: NDArray[np.float64], max_range: float,
+              px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[np.float64], free: NDArray[np.bool_],
+              edge_level: float, window: int, floor_lo: int, floor_hi: int, black_px: int, min_contrast: float,
+              neighbours: bool, hidden_distance: NDArray[np.float64], line_start: NDArray[np.int64], k: int,
+              tolerance: float, usable: NDArray[np.bool_], b_ranges: NDArray[np.float64], b_px: NDArray[np.float64],
+              b_index: NDArray[np.int64]):
+    """The obstacle scan from each line's first hit ``first`` (N,), as
+    :func:`omnilab.vision.stage.process_frame` describes it, in one call: the range a hit is reported
+    at (``report`` (N, S) m, :func:`first_ranges`), then with ``edge_level`` > 0 the sub-pixel edges
+    (:func:`edge_pass` on ``px``, ``index``, ``distance`` (N, S) the lines' entry distances, ``free``,
+    with ``window``, ``floor_lo``, ``floor_hi``, ``black_px``, ``min_contrast``), then with
+    ``neighbours`` the ranges behind the mount (:func:`mount_pass`, ``hidden_distance``,
+    ``line_start``, ``k``, ``tolerance``), then on the lines not ``usable`` nothing known, for the
+    obstacles and for the boundary scan (``b_ranges``, ``b_px``, ``b_index``): ranges inf, image
+    points NaN, indices -1.
+
+    Returns (ranges (N,), hit_px (N, 2), hit_index (N,), behind (N,), estimated (N,), b_ranges,
+    b_px, b_index); behind and estimated are all False without ``neighbours``."""
+    ranges, hit_px, hit_index = first_ranges(first, report, entry_px, max_range)
+    if edge_level > 0:
+        ranges = edge_pass(px, index, distance, free, hit_index, ranges, edge_level, window, max_range,
+                           floor_lo, floor_hi, black_px, min_contrast)[0]
+    n = first.shape[0]
+    behind = np.zeros(n, dtype=np.bool_)
+    estimated = np.zeros(n, dtype=np.bool_)
+    if neighbours:
+        ranges, behind, estimated = mount_pass(ranges, hit_index, distance, hidden_distance, line_start, max_range,
+                                               k, tolerance)
+    b_ranges, b_px, b_index = b_ranges.copy(), b_px.copy(), b_index.copy()
+    for i in range(n):
+        if not usable[i]:  # no usable floor: nothing is known along the line, never "blocked"
+            ranges[i] = b_ranges[i] = np.inf
+            hit_px[i, 0] = hit_px[i, 1] = b_px[i, 0] = b_px[i, 1] = np.nan
+            hit_index[i] = b_index[i] = -1
+    return ranges, hit_px, hit_index, behind, estimated, b_ranges, b_px, b_index
 
 
 @njit(cache=True)

@@ -98,11 +98,13 @@ from omnilab.vision.kernels import (
     body_black,
     boundary_pass,
     edge_pass,
+    first_ranges,
     floor_level,
     levels_pass,
     line_pass,
     mount_pass,
     obstacle_pass,
+    scan_pass,
 )
 
 # per-frame timings: "hsv" the frame's copy and the scan-line pixels' colours (HSV, health counts,
@@ -1130,14 +1132,8 @@ def scan_from_first(first: NDArray[np.int64], lines: ScanLines, max_range: float
                     distance: NDArray[np.float64] | None = None
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """:func:`scan_from_hits` from each line's first hit index ``first`` (N,) (-1: none)."""
-    found = first >= 0
-    s = lines.index.shape[1]
-    flat = np.arange(0, first.shape[0] * s, s) + np.maximum(first, 0)  # into the (N, S) tables, flat
-    dist = (lines.distance if distance is None else distance).reshape(-1).take(flat)
-    ok = found & (dist <= max_range)
-    ranges = np.where(ok, dist, np.inf)
-    px = np.where(ok[:, None], lines.entry_px.reshape(-1, 2).take(flat, axis=0), np.nan)
-    return ranges, px, np.where(found, first, -1)
+    return first_ranges(np.asarray(first, dtype=np.int64), lines.distance if distance is None else distance,
+                        lines.entry_px, float(max_range))  # compiled: omnilab.vision.kernels
 
 
 EDGE_FLOOR_PX = (2, 5)  # px: the pixels this far before the first obstacle pixel give the local floor level (median of V)
@@ -1322,24 +1318,17 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t4 = time.perf_counter()
     timings["blobs"] = t4 - t3
 
-    ranges, hit_px, hit_index = scan_from_first(first, lines, p.max_range,
-                                                distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
-                                                else None)
-    if p.edge_level > 0:  # sub-pixel edges on the lines' own pixels (refine_edges)
-        ranges = refine_edges(px, lines.index, lines.distance, geom.line_free, hit_index, ranges, p.edge_level,
-                              p.edge_window_px, p.max_range)[0]
-    behind = estimated = None
-    if geom.has_mask and p.behind_mount == "neighbours":
-        ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range, p.neighbour_lines,
-                                                    p.neighbour_tolerance)
+    # the ranges, sub-pixel edges, estimates behind the mount, unusable lines: one compiled call
+    neighbours = geom.has_mask and p.behind_mount == "neighbours"
     usable = geom.line_usable
-    if not usable.all():  # no usable floor: nothing is known along the line, never "blocked"
-        ranges = np.where(usable, ranges, np.inf)
-        b_ranges = np.where(usable, b_ranges, np.inf)
-        hit_px = np.where(usable[:, None], hit_px, np.nan)
-        b_px = np.where(usable[:, None], b_px, np.nan)
-        hit_index = np.where(usable, hit_index, -1)
-        b_index = np.where(usable, b_index, -1)
+    ranges, hit_px, hit_index, behind, estimated, b_ranges, b_px, b_index = scan_pass(
+        first, geom.hidden_distance if geom.has_mask and p.behind_mount != "seen" else lines.distance,
+        lines.entry_px, float(p.max_range), px, lines.index, lines.distance, geom.line_free, float(p.edge_level),
+        int(p.edge_window_px), EDGE_FLOOR_PX[0], EDGE_FLOOR_PX[1], EDGE_BLACK_PX, EDGE_MIN_CONTRAST, neighbours,
+        geom.hidden_distance, geom.line_start, int(p.neighbour_lines), float(p.neighbour_tolerance), usable,
+        b_ranges, b_px, b_index)
+    if not neighbours:
+        behind = estimated = None
     t5 = time.perf_counter()
     timings["scan"] = t5 - t4
 
