@@ -102,15 +102,30 @@ def test_image_checks_measure_what_they_say() -> None:
     assert "too dark" in check_image(dim).problem
 
 
+def _contrast_numpy(img, step):
+    """The channels' std over the grid from their exact integer sums, as OpenCV's meanStdDev forms it."""
+    x = img[::step, ::step].reshape(-1, 3).astype(np.int64)
+    scale = 1.0 / x.shape[0]
+    m = x.sum(axis=0) * scale
+    return float(np.sqrt(np.maximum((x * x).sum(axis=0) * scale - m * m, 0.0)).max())
+
+
 @pytest.mark.parametrize("step", [1, 5, 8])
 def test_contrast_is_opencvs_std_of_the_strided_grid(step) -> None:
+    """Bit for bit the integer-sum form; OpenCV's meanStdDev the same at the default grid step and on
+    small grids, and within a few units in the last place on the whole 659 x 493 frame (step 1, where
+    OpenCV sums the frame in another order)."""
     rng = np.random.default_rng(step)
     for shape in ((493, 659, 3), (37, 50, 3), (1, 1, 3)):
-        img = rng.integers(0, 256, shape, dtype=np.uint8)
-        want = float(cv2.meanStdDev(np.ascontiguousarray(img[::step, ::step]))[1].max())
-        assert contrast_of(img, step) == want
-        view = img[:, ::-1]  # not contiguous: the strided copy
-        assert contrast_of(view, step) == float(cv2.meanStdDev(np.ascontiguousarray(view[::step, ::step]))[1].max())
+        for img in (rng.integers(0, 256, shape, dtype=np.uint8), rng.integers(0, 256, shape, dtype=np.uint8) // 7):
+            for view in (img, img[:, ::-1]):  # contiguous, and not
+                got = contrast_of(view, step)
+                assert got == _contrast_numpy(view, step)
+                want = float(cv2.meanStdDev(np.ascontiguousarray(view[::step, ::step]))[1].max())
+                if step == 1 and shape[0] > 100:
+                    assert got == pytest.approx(want, rel=1e-14)
+                else:
+                    assert got == want
 
 
 def test_problem_kinds_and_carry_verdict_validation() -> None:

@@ -22,7 +22,6 @@ the reason (``PipelineResult.problem``) on any failed check; the robot link read
 
 from __future__ import annotations
 
-import functools
 import math
 import zlib
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from omnilab.params import Params, ParamsError, check_nonnegative, check_range
+from omnilab.vision.kernels import grid_contrast
 
 
 @dataclass(frozen=True)
@@ -82,23 +82,12 @@ class HealthCheck:
 
 def contrast_of(image_bgr: NDArray[np.uint8], step: int = 8) -> float:
     """Std (grey levels) of the grey level over every ``step``-th pixel of the frame, the
-    largest of the three channels' (a uniform frame of any colour gives ~0)."""
-    h, w = image_bgr.shape[:2]
-    if image_bgr.flags.c_contiguous and max(h, w) < 32768:
-        grid = cv2.remap(image_bgr, _grid_map(h, w, step), None, cv2.INTER_NEAREST)  # an exact gather, faster
-    else:
-        grid = np.ascontiguousarray(image_bgr[::step, ::step])
-    _, std = cv2.meanStdDev(grid)
-    return float(std.max())
-
-
-@functools.lru_cache(maxsize=8)
-def _grid_map(h: int, w: int, step: int) -> NDArray[np.int16]:
-    """(rows, cols, 2) (x, y) int16 remap map of the pixels [::step, ::step] of an (h, w) image."""
-    ys, xs = np.arange(0, h, step), np.arange(0, w, step)
-    m = np.stack(np.broadcast_arrays(xs[None, :], ys[:, None]), axis=-1).astype(np.int16)
-    m.setflags(write=False)
-    return m
+    largest of the three channels' (a uniform frame of any colour gives ~0). Compiled
+    (:func:`omnilab.vision.kernels.grid_contrast`): the grid is read where it lies, and the std is
+    formed from exact integer sums as OpenCV's ``meanStdDev`` forms it."""
+    if image_bgr.ndim != 3 or image_bgr.shape[2] != 3 or image_bgr.dtype != np.uint8 or image_bgr.size == 0:
+        raise ValueError(f"contrast_of needs an (H, W, 3) uint8 image, got {image_bgr.dtype} {image_bgr.shape}")
+    return float(grid_contrast(image_bgr, int(step)))
 
 
 def check_pixels(v: NDArray[np.uint8], s: NDArray[np.uint8], contrast: float,

@@ -115,6 +115,30 @@ def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, ru
 
 
 @njit(cache=True)
+def grid_contrast(image: NDArray[np.uint8], step: int) -> float:
+    """:func:`omnilab.vision.health.contrast_of`: the largest of the three channels' std over the
+    pixels ``image[::step, ::step]`` of an (H, W, 3) uint8 image, from the channels' integer sums
+    S and sums of squares Q over the n pixels as OpenCV's ``meanStdDev`` forms it: with
+    m = S (1 / n), sqrt(max(Q (1 / n) - m^2, 0))."""
+    s0 = s1 = s2 = q0 = q1 = q2 = 0
+    n = 0
+    for r in range(0, image.shape[0], step):
+        for c in range(0, image.shape[1], step):
+            b, g, x = np.int64(image[r, c, 0]), np.int64(image[r, c, 1]), np.int64(image[r, c, 2])
+            s0 += b
+            s1 += g
+            s2 += x
+            q0 += b * b
+            q1 += g * g
+            q2 += x * x
+            n += 1
+    scale = 1.0 / n
+    m0, m1, m2 = s0 * scale, s1 * scale, s2 * scale
+    return max(np.sqrt(max(q0 * scale - m0 * m0, 0.0)), np.sqrt(max(q1 * scale - m1 * m1, 0.0)),
+               np.sqrt(max(q2 * scale - m2 * m2, 0.0)))
+
+
+@njit(cache=True)
 def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64],
               free: NDArray[np.bool_], ring_line: NDArray[np.uint8], rings: int,
               red_start: int, red_width: int, red_s_min: int, red_v_min: int,
