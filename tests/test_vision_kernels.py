@@ -135,8 +135,8 @@ def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, ru
     levels[:rings] = rng.integers(40, 120, rings)
     s_max = int(rng.integers(0, 256))
     mask = (rng.random(n_px) < dark).astype(np.uint8)
-    # bridges: distinct pixels, each with two side pixels
-    at = rng.permutation(n_px)[:n_bridges]
+    # bridges: distinct pixels outside the region (the mount's, as mount_bridges gives them), each with two side pixels
+    at = rng.permutation(np.flatnonzero(region == 0))[:n_bridges]
     side_a, side_b = _ro(rng.integers(0, n_px, at.size), np.intp), _ro(rng.integers(0, n_px, at.size), np.intp)
     bridge_of = np.full(n_px if at.size else 1, -1, np.int32)
     bridge_of[at] = np.arange(at.size)

@@ -280,8 +280,9 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
 
     A pixel q of the noise filter's mask is black (:func:`is_black` on ``px[q]`` (B, G, R),
     ``region[q]``, ``levels[ring[q]]``, ``mask[q]``), or a mount bridge pixel (``bridge_of[q]`` = k
-    >= 0; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and
-    ``side_b[k]`` are both black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
+    >= 0, outside the region as :func:`omnilab.vision.stage.mount_bridges` gives them: it is looked up
+    only there; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]``
+    and ``side_b[k]`` are both black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
     (``bridge_of[index]``, read along the line by the first look at each line pixel; a
     placeholder too without bridges).
 
@@ -335,7 +336,7 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                                 if sq == 0:
                                     black = is_black(np.int64(px[q, 0]), np.int64(px[q, 1]), np.int64(px[q, 2]),
                                                      region[q], levels[ring[q]], mask[q] if has_mask else 0, rule, s_max)
-                                    if not black and has_bridges and bridge_of[q] >= 0:
+                                    if not black and has_bridges and region[q] == 0 and bridge_of[q] >= 0:  # a bridge: outside the region
                                         a, b = side_a[bridge_of[q]], side_b[bridge_of[q]]
                                         black = (is_black(np.int64(px[a, 0]), np.int64(px[a, 1]), np.int64(px[a, 2]),
                                                           region[a], levels[ring[a]], mask[a] if has_mask else 0, rule,
