@@ -153,7 +153,8 @@ def test_line_search_equals_the_literal_bfs_on_random_masks(h, w, seed, dark, ru
     fringe = np.where(rng.random((2, n, s_len)) < 0.3, rng.integers(0, s_len, (2, n, s_len)), -1)
     line_bridge = bridge_of[index] if at.size else np.full((1, 1), -1, np.int32)  # as the stage's tables
     first = vk.obstacle_pass(px, h, w, _ro(index, np.intp), _ro(line_map, np.int16), _ro(count, np.int64),
-                             _ro(free), use_free, _ro(distance, np.float64), reach, region, ring, levels, rule,
+                             _ro(free), use_free, _ro(distance, np.float64), reach,
+                             _ro(np.where(region != 0, ring + 1, 0), np.uint8), levels, rule,
                              s_max, mask, _ro(bridge_of), _ro(line_bridge), side_a, side_b, seeds, use_seeds,
                              min_blob, min_run,
                              _ro(fringe, np.int64), use_fringe)

@@ -265,8 +265,7 @@ def levels_pass(hist: NDArray[np.int64], body_hist: NDArray[np.int64], has_body:
 def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray[np.intp],
                   line_map: NDArray[np.int16], count: NDArray[np.int64], free: NDArray[np.bool_], use_free: bool,
                   distance: NDArray[np.float64], reach: NDArray[np.float64],
-                  region: NDArray[np.uint8], ring: NDArray[np.uint8], levels: NDArray[np.uint8],
-                  rule: int, s_max: int, mask: NDArray[np.uint8],
+                  zone: NDArray[np.uint8], levels: NDArray[np.uint8], rule: int, s_max: int, mask: NDArray[np.uint8],
                   bridge_of: NDArray[np.int32], line_bridge: NDArray[np.int32], side_a: NDArray[np.intp],
                   side_b: NDArray[np.intp],
                   seeds: NDArray[np.uint8], use_seeds: bool, min_blob_px: int, min_run: int,
@@ -278,11 +277,14 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
     (height, width) ROI, more than ``min_blob_px`` pixels and, when ``use_seeds``, a pixel with
     ``seeds`` set. See the module's docstring for the search.
 
-    A pixel q of the noise filter's mask is black (:func:`is_black` on ``px[q]`` (B, G, R),
-    ``region[q]``, ``levels[ring[q]]``, ``mask[q]``), or a mount bridge pixel (``bridge_of[q]`` = k
-    >= 0, outside the region as :func:`omnilab.vision.stage.mount_bridges` gives them: it is looked up
-    only there; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]``
-    and ``side_b[k]`` are both black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
+    ``zone`` (height * width,) is each ROI pixel's zone code: 0 outside the searched region, else 1 +
+    the index of the ring (or sector) its black level is set in, ``levels`` (256,) the black level of
+    each ring index (one table read for both). A pixel q of the noise filter's mask is black
+    (:func:`is_black` on ``px[q]`` (B, G, R), ``zone[q]``, ``levels[zone[q] - 1]``, ``mask[q]``), or a
+    mount bridge pixel (``bridge_of[q]`` = k >= 0, outside the region as
+    :func:`omnilab.vision.stage.mount_bridges` gives them: it is looked up only there; ``bridge_of`` is
+    a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and ``side_b[k]`` are both
+    black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
     (``bridge_of[index]``, read along the line by the first look at each line pixel; a
     placeholder too without bridges).
 
@@ -296,6 +298,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
     queue = np.empty((height * width, 2), dtype=np.int32)  # (row, column) of the queued pixels
     has_mask = rule == RULE_MASK
     has_bridges = side_a.shape[0] > 0
+    zone_level = np.zeros(256, dtype=np.uint8)  # the black level of each zone code (0: outside the region)
+    zone_level[1:] = levels[:255]
     judge = np.empty(3, dtype=np.int64)  # the line pixels a hit at s needs: s, then its fringe partners
     for i in range(n):
         run = 0
@@ -312,8 +316,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                     p = index[i, t]
                     if state[p] == 2:
                         hit = True
-                    elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
-                                                     levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
+                    elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), zone[p],
+                                                     zone_level[zone[p]], mask[p] if has_mask else 0, rule, s_max)
                                             or (has_bridges and line_bridge[i, t] >= 0)):  # a quick look first: most are floor
                         # Breadth-first search of p's blob, stopped once it is known to be kept. The
                         # first round examines p itself, then its neighbours; every later one the 8
@@ -334,15 +338,16 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                                     kept = True
                                     break
                                 if sq == 0:
+                                    zq = zone[q]
                                     black = is_black(np.int64(px[q, 0]), np.int64(px[q, 1]), np.int64(px[q, 2]),
-                                                     region[q], levels[ring[q]], mask[q] if has_mask else 0, rule, s_max)
-                                    if not black and has_bridges and region[q] == 0 and bridge_of[q] >= 0:  # a bridge: outside the region
+                                                     zq, zone_level[zq], mask[q] if has_mask else 0, rule, s_max)
+                                    if not black and has_bridges and zq == 0 and bridge_of[q] >= 0:  # a bridge: outside the region
                                         a, b = side_a[bridge_of[q]], side_b[bridge_of[q]]
                                         black = (is_black(np.int64(px[a, 0]), np.int64(px[a, 1]), np.int64(px[a, 2]),
-                                                          region[a], levels[ring[a]], mask[a] if has_mask else 0, rule,
+                                                          zone[a], zone_level[zone[a]], mask[a] if has_mask else 0, rule,
                                                           s_max)
                                                  and is_black(np.int64(px[b, 0]), np.int64(px[b, 1]), np.int64(px[b, 2]),
-                                                              region[b], levels[ring[b]], mask[b] if has_mask else 0,
+                                                              zone[b], zone_level[zone[b]], mask[b] if has_mask else 0,
                                                               rule, s_max))
                                     if black:
                                         state[q] = 1

@@ -671,6 +671,7 @@ class RingTables(NamedTuple):
     sector (sectors)."""
 
     ring_roi: NDArray[np.uint8]  # (h, w) zone index of each ROI pixel
+    zone_code: NDArray[np.uint8]  # (h * w,) 0 outside the searched region, else 1 + ring_roi (the line search's one table for both)
     ring_free: NDArray[np.intp]  # (F,) zone of each free scan-line pixel (line_free order)
     ring_line: NDArray[np.uint8]  # (N, S) zone of each scan-line pixel (0 where not free)
     r0: float  # px, inner radius of ring 0
@@ -696,9 +697,10 @@ def _ring_tables(geom: VisionGeometry, rings: int, sectors: int = 1) -> RingTabl
         ring_free = np.clip((fr - lo) / width, 0, rings - 1).astype(np.intp)
     ring_line = np.zeros(geom.line_free.shape, dtype=np.uint8)
     ring_line[geom.line_free] = ring_free
-    for a in (ring_roi, ring_free, ring_line):
+    zone_code = np.where(geom.annulus.reshape(-1) != 0, ring_roi.reshape(-1) + 1, 0).astype(np.uint8)
+    for a in (ring_roi, zone_code, ring_free, ring_line):
         a.setflags(write=False)
-    return RingTables(ring_roi, ring_free, ring_line, lo, width)
+    return RingTables(ring_roi, zone_code, ring_free, ring_line, lo, width)
 
 
 @functools.lru_cache(maxsize=16)
@@ -728,7 +730,6 @@ class SearchTables(NamedTuple):
     """What the compiled line search (:func:`omnilab.vision.kernels.obstacle_pass`) needs of a
     geometry, as flat ROI arrays (read-only)."""
 
-    region: NDArray[np.uint8]  # (P,) 1 in the searched region
     bridge_of: NDArray[np.int32]  # (P,) index into side_a/side_b of a mount bridge pixel, else -1 ((1,) without bridges)
     line_bridge: NDArray[np.int32]  # (N, S) bridge_of at each scan-line pixel ((1, 1) without bridges)
     side_a: NDArray[np.intp]  # (K,) the bridges' sides (mount_bridges)
@@ -750,7 +751,7 @@ def _search_tables(geom: VisionGeometry) -> SearchTables:
     side_a, side_b = np.array(side_a, dtype=np.intp), np.array(side_b, dtype=np.intp)
     for a in (bridge_of, line_bridge, side_a, side_b, seeds):
         a.setflags(write=False)
-    return SearchTables(geom.annulus.ravel(), bridge_of, line_bridge, side_a, side_b, seeds,
+    return SearchTables(bridge_of, line_bridge, side_a, side_b, seeds,
                         geom.seed_mask is not None)
 
 
@@ -1300,7 +1301,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
         mask = level.mask.reshape(-1) if level.rule == RULE_MASK else np.zeros(1, np.uint8)
         h, w = roi.shape[:2]
         first = obstacle_pass(px, h, w, lines.index, geom.line_map, lines.count, geom.line_free, geom.has_mask, lines.distance,
-                              reach, t.region, rings.ring_roi.reshape(-1), level.levels, level.rule, level.s_max,
+                              reach, rings.zone_code, level.levels, level.rule, level.s_max,
                               mask, t.bridge_of, t.line_bridge, t.side_a, t.side_b, t.seeds, t.use_seeds, p.min_blob_px,
                               p.min_hit_run, fringe, use_fringe)
     else:  # the readable form: the whole ROI thresholded and labelled
