@@ -23,6 +23,12 @@ here gives the same pixels with a fraction of the work:
   size rule), without labelling what no line reads (tests/test_vision_kernels.py checks it against
   the literal BFS and the labelling).
 
+- :func:`scan_pass` turns each line's first hit into the scan: its range and image point
+  (:func:`first_ranges`), the sub-pixel edge (:func:`edge_pass`), the estimate behind the mount
+  (:func:`mount_pass`), and nothing known along the lines without usable floor; with
+  :func:`levels_pass` (the frame's black level with a self-mask) it keeps the self-mask's extra
+  rules in compiled code, one call each.
+
 A change of the obstacle rule goes into :func:`is_black` and its full-image form,
 :func:`omnilab.vision.stage.obstacle_roi_mask` (what ``filter="label"`` and the lazy masks use; the tests
 compare the two paths' scans and masks), with the rule's choice per frame in
@@ -109,6 +115,30 @@ def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, ru
 
 
 @njit(cache=True)
+def grid_contrast(image: NDArray[np.uint8], step: int) -> float:
+    """:func:`omnilab.vision.health.contrast_of`: the largest of the three channels' std over the
+    pixels ``image[::step, ::step]`` of an (H, W, 3) uint8 image, from the channels' integer sums
+    S and sums of squares Q over the n pixels as OpenCV's ``meanStdDev`` forms it: with
+    m = S (1 / n), sqrt(max(Q (1 / n) - m^2, 0))."""
+    s0 = s1 = s2 = q0 = q1 = q2 = 0
+    n = 0
+    for r in range(0, image.shape[0], step):
+        for c in range(0, image.shape[1], step):
+            b, g, x = np.int64(image[r, c, 0]), np.int64(image[r, c, 1]), np.int64(image[r, c, 2])
+            s0 += b
+            s1 += g
+            s2 += x
+            q0 += b * b
+            q1 += g * g
+            q2 += x * x
+            n += 1
+    scale = 1.0 / n
+    m0, m1, m2 = s0 * scale, s1 * scale, s2 * scale
+    return max(np.sqrt(max(q0 * scale - m0 * m0, 0.0)), np.sqrt(max(q1 * scale - m1 * m1, 0.0)),
+               np.sqrt(max(q2 * scale - m2 * m2, 0.0)))
+
+
+@njit(cache=True)
 def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64],
               free: NDArray[np.bool_], ring_line: NDArray[np.uint8], rings: int,
               red_start: int, red_width: int, red_s_min: int, red_v_min: int,
@@ -152,11 +182,90 @@ def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.
 
 
 @njit(cache=True)
+def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
+    """Grey level at ``percentile`` % of a 256-bin V histogram (the floor's brightness): the first
+    level whose cumulative count reaches ``percentile`` % of the total; 0 for an empty histogram."""
+    total = 0
+    for v in range(hist.shape[0]):
+        total += hist[v]
+    if total <= 0:
+        return 0.0
+    target = total * percentile / 100.0
+    c = 0
+    for v in range(hist.shape[0]):
+        c += hist[v]
+        if c >= target:
+            return float(v)
+    return float(hist.shape[0])
+
+
+@njit(cache=True)
+def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
+    """The body's black level: the ``percentile`` of V on its samples, from their V histogram
+    ``body_hist`` (256,): the value of rank ``int(percentile / 100 (n - 1))`` of the n samples
+    (what ``np.partition`` of the samples' V puts there); nan without samples."""
+    n = 0
+    for v in range(body_hist.shape[0]):
+        n += body_hist[v]
+    if n == 0:
+        return np.nan
+    rank = int(percentile / 100.0 * (n - 1))
+    c = 0
+    for v in range(body_hist.shape[0]):
+        c += body_hist[v]
+        if c > rank:
+            return float(v)
+    return float(body_hist.shape[0])
+
+
+@njit(cache=True)
+def levels_pass(hist: NDArray[np.int64], body_hist: NDArray[np.int64], has_body: bool, floor_percentile: float,
+                black_percentile: float, v_max: int, floor_reference: float, black_reference: float,
+                setup_black: float, setup_floor: float
+                ) -> tuple[NDArray[np.uint8], float, float, NDArray[np.float64]]:
+    """The "levels" exposure's black level (:func:`omnilab.vision.stage.black_level` gives the rule)
+    from ``hist`` (K, 256), the V histogram of the free scan-line pixels per sector, and ``body_hist``
+    (256,), the body's samples' (``has_body``: the self-mask has inner pixels; else the fixed
+    ``v_max``); ``setup_black`` and ``setup_floor`` the levels the setup measured (0: none).
+
+    Returns (levels (256,) uint8 the black level of each sector index (the last sector's beyond
+    K), threshold (the sectors' middle level), black (the body's, nan without it), floors (K,))."""
+    k = hist.shape[0]
+    whole_hist = np.zeros(hist.shape[1], dtype=np.int64)
+    for j in range(k):
+        whole_hist += hist[j]
+    whole = floor_level(whole_hist, floor_percentile)
+    floors = np.full(k, whole)  # one sector: the whole frame's
+    if k > 1:
+        for j in range(k):
+            if hist[j].sum() >= 64:  # sectors with fewer free pixels take the whole frame's
+                floors[j] = floor_level(hist[j], floor_percentile)
+    thr = np.full(k, v_max, dtype=np.uint8)  # a self-mask with no inner pixels: the fixed level
+    black = np.nan
+    if has_body:
+        black = body_black(body_hist, black_percentile)
+        mid = np.sort(floors)[k // 2]
+        if setup_floor > setup_black > 0 and mid > black > 0:  # the setup's own levels: its light -> this frame's
+            gamma = min(max(np.log(mid / black) / np.log(setup_floor / setup_black), 0.3), 3.0)
+            t0 = v_max * setup_floor / floor_reference  # the floor rule's level at the setup's light
+            t = floors * (t0 / setup_floor) ** gamma
+        else:
+            frac = (v_max - black_reference) / (floor_reference - black_reference)
+            expected = black_reference * mid / floor_reference
+            ref = expected if black > 2.0 * expected else black  # a light body is no black reference: the floor alone
+            t = ref + frac * (floors - ref)
+        for j in range(k):
+            thr[j] = np.uint8(min(max(np.rint(min(t[j], floors[j] - 1.0)), 1.0), 254.0))
+    levels = np.full(256, thr[k - 1], dtype=np.uint8)
+    levels[:k] = thr
+    return levels, float(np.sort(thr)[k // 2]), black, floors
+
+
+@njit(cache=True)
 def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray[np.intp],
                   line_map: NDArray[np.int16], count: NDArray[np.int64], free: NDArray[np.bool_], use_free: bool,
                   distance: NDArray[np.float64], reach: NDArray[np.float64],
-                  region: NDArray[np.uint8], ring: NDArray[np.uint8], levels: NDArray[np.uint8],
-                  rule: int, s_max: int, mask: NDArray[np.uint8],
+                  zone: NDArray[np.uint8], levels: NDArray[np.uint8], rule: int, s_max: int, mask: NDArray[np.uint8],
                   bridge_of: NDArray[np.int32], line_bridge: NDArray[np.int32], side_a: NDArray[np.intp],
                   side_b: NDArray[np.intp],
                   seeds: NDArray[np.uint8], use_seeds: bool, min_blob_px: int, min_run: int,
@@ -168,10 +277,14 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
     (height, width) ROI, more than ``min_blob_px`` pixels and, when ``use_seeds``, a pixel with
     ``seeds`` set. See the module's docstring for the search.
 
-    A pixel q of the noise filter's mask is black (:func:`is_black` on ``px[q]`` (B, G, R),
-    ``region[q]``, ``levels[ring[q]]``, ``mask[q]``), or a mount bridge pixel (``bridge_of[q]`` = k
-    >= 0; ``bridge_of`` is a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and
-    ``side_b[k]`` are both black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
+    ``zone`` (height * width,) is each ROI pixel's zone code: 0 outside the searched region, else 1 +
+    the index of the ring (or sector) its black level is set in, ``levels`` (256,) the black level of
+    each ring index (one table read for both). A pixel q of the noise filter's mask is black
+    (:func:`is_black` on ``px[q]`` (B, G, R), ``zone[q]``, ``levels[zone[q] - 1]``, ``mask[q]``), or a
+    mount bridge pixel (``bridge_of[q]`` = k >= 0, outside the region as
+    :func:`omnilab.vision.stage.mount_bridges` gives them: it is looked up only there; ``bridge_of`` is
+    a placeholder when ``side_a`` is empty) whose two sides ``side_a[k]`` and ``side_b[k]`` are both
+    black. ``line_bridge`` (N, S) is ``bridge_of`` at the line pixels
     (``bridge_of[index]``, read along the line by the first look at each line pixel; a
     placeholder too without bridges).
 
@@ -185,6 +298,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
     queue = np.empty((height * width, 2), dtype=np.int32)  # (row, column) of the queued pixels
     has_mask = rule == RULE_MASK
     has_bridges = side_a.shape[0] > 0
+    zone_level = np.zeros(256, dtype=np.uint8)  # the black level of each zone code (0: outside the region)
+    zone_level[1:] = levels[:255]
     judge = np.empty(3, dtype=np.int64)  # the line pixels a hit at s needs: s, then its fringe partners
     for i in range(n):
         run = 0
@@ -201,8 +316,8 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                     p = index[i, t]
                     if state[p] == 2:
                         hit = True
-                    elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), region[p],
-                                                     levels[ring[p]], mask[p] if has_mask else 0, rule, s_max)
+                    elif state[p] == 0 and (is_black(np.int64(px[p, 0]), np.int64(px[p, 1]), np.int64(px[p, 2]), zone[p],
+                                                     zone_level[zone[p]], mask[p] if has_mask else 0, rule, s_max)
                                             or (has_bridges and line_bridge[i, t] >= 0)):  # a quick look first: most are floor
                         # Breadth-first search of p's blob, stopped once it is known to be kept. The
                         # first round examines p itself, then its neighbours; every later one the 8
@@ -223,15 +338,16 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
                                     kept = True
                                     break
                                 if sq == 0:
+                                    zq = zone[q]
                                     black = is_black(np.int64(px[q, 0]), np.int64(px[q, 1]), np.int64(px[q, 2]),
-                                                     region[q], levels[ring[q]], mask[q] if has_mask else 0, rule, s_max)
-                                    if not black and has_bridges and bridge_of[q] >= 0:
+                                                     zq, zone_level[zq], mask[q] if has_mask else 0, rule, s_max)
+                                    if not black and has_bridges and zq == 0 and bridge_of[q] >= 0:  # a bridge: outside the region
                                         a, b = side_a[bridge_of[q]], side_b[bridge_of[q]]
                                         black = (is_black(np.int64(px[a, 0]), np.int64(px[a, 1]), np.int64(px[a, 2]),
-                                                          region[a], levels[ring[a]], mask[a] if has_mask else 0, rule,
+                                                          zone[a], zone_level[zone[a]], mask[a] if has_mask else 0, rule,
                                                           s_max)
                                                  and is_black(np.int64(px[b, 0]), np.int64(px[b, 1]), np.int64(px[b, 2]),
-                                                              region[b], levels[ring[b]], mask[b] if has_mask else 0,
+                                                              zone[b], zone_level[zone[b]], mask[b] if has_mask else 0,
                                                               rule, s_max))
                                     if black:
                                         state[q] = 1
@@ -388,6 +504,66 @@ def mount_pass(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], distan
         if est <= max_range:
             out[i] = est
     return out, behind, estimated
+
+
+@njit(cache=True)
+def first_ranges(first: NDArray[np.int64], distance: NDArray[np.float64], entry_px: NDArray[np.float64],
+                 max_range: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """:func:`omnilab.vision.stage.scan_from_first`: from each line's first hit ``first`` (N,) (-1
+    none), its range ``distance[i, first]`` (inf beyond ``max_range``), the (u, v) px where the line
+    enters that pixel ``entry_px[i, first]`` (NaN where the range is inf) and the index (-1 none).
+    Returns (ranges (N,) m, hit_px (N, 2) px, index (N,))."""
+    n = first.shape[0]
+    ranges = np.full(n, np.inf)
+    hit_px = np.full((n, 2), np.nan)
+    index = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        f = first[i]
+        if f < 0:
+            continue
+        index[i] = f
+        if distance[i, f] <= max_range:
+            ranges[i] = distance[i, f]
+            hit_px[i, 0], hit_px[i, 1] = entry_px[i, f, 0], entry_px[i, f, 1]
+    return ranges, hit_px, index
+
+
+@njit(cache=True)
+def scan_pass(first: NDArray[np.int64], report: NDArray[np.float64], entry_px: NDArray[np.float64], max_range: float,
+              px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[np.float64], free: NDArray[np.bool_],
+              edge_level: float, window: int, floor_lo: int, floor_hi: int, black_px: int, min_contrast: float,
+              neighbours: bool, hidden_distance: NDArray[np.float64], line_start: NDArray[np.int64], k: int,
+              tolerance: float, usable: NDArray[np.bool_], b_ranges: NDArray[np.float64], b_px: NDArray[np.float64],
+              b_index: NDArray[np.int64]):
+    """The obstacle scan from each line's first hit ``first`` (N,), as
+    :func:`omnilab.vision.stage.process_frame` describes it, in one call: the range a hit is reported
+    at (``report`` (N, S) m, :func:`first_ranges`), then with ``edge_level`` > 0 the sub-pixel edges
+    (:func:`edge_pass` on ``px``, ``index``, ``distance`` (N, S) the lines' entry distances, ``free``,
+    with ``window``, ``floor_lo``, ``floor_hi``, ``black_px``, ``min_contrast``), then with
+    ``neighbours`` the ranges behind the mount (:func:`mount_pass`, ``hidden_distance``,
+    ``line_start``, ``k``, ``tolerance``), then on the lines not ``usable`` nothing known, for the
+    obstacles and for the boundary scan (``b_ranges``, ``b_px``, ``b_index``): ranges inf, image
+    points NaN, indices -1.
+
+    Returns (ranges (N,), hit_px (N, 2), hit_index (N,), behind (N,), estimated (N,), b_ranges,
+    b_px, b_index); behind and estimated are all False without ``neighbours``."""
+    ranges, hit_px, hit_index = first_ranges(first, report, entry_px, max_range)
+    if edge_level > 0:
+        ranges = edge_pass(px, index, distance, free, hit_index, ranges, edge_level, window, max_range,
+                           floor_lo, floor_hi, black_px, min_contrast)[0]
+    n = first.shape[0]
+    behind = np.zeros(n, dtype=np.bool_)
+    estimated = np.zeros(n, dtype=np.bool_)
+    if neighbours:
+        ranges, behind, estimated = mount_pass(ranges, hit_index, distance, hidden_distance, line_start, max_range,
+                                               k, tolerance)
+    b_ranges, b_px, b_index = b_ranges.copy(), b_px.copy(), b_index.copy()
+    for i in range(n):
+        if not usable[i]:  # no usable floor: nothing is known along the line, never "blocked"
+            ranges[i] = b_ranges[i] = np.inf
+            hit_px[i, 0] = hit_px[i, 1] = b_px[i, 0] = b_px[i, 1] = np.nan
+            hit_index[i] = b_index[i] = -1
+    return ranges, hit_px, hit_index, behind, estimated, b_ranges, b_px, b_index
 
 
 @njit(cache=True)

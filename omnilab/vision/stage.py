@@ -88,18 +88,23 @@ from numpy.typing import NDArray
 
 from omnilab.camera.model import Calibration
 from omnilab.params import Params, ParamsError, check_positive, check_range
-from omnilab.scan import Scan, line_angles
+from omnilab.scan import Scan, shared_line_angles
 from omnilab.vision.bfs import BlobFilter, filter_blobs_fast, filter_blobs_literal
 from omnilab.vision.health import HealthCheck, HealthParams, check_counts, contrast_of
 from omnilab.vision.kernels import (
     RULE_MASK,
     RULE_VALUE,
     RULE_VALUE_SAT,
+    body_black,
     boundary_pass,
     edge_pass,
+    first_ranges,
+    floor_level,
+    levels_pass,
     line_pass,
     mount_pass,
     obstacle_pass,
+    scan_pass,
 )
 
 # per-frame timings: "hsv" the frame's copy and the scan-line pixels' colours (HSV, health counts,
@@ -442,7 +447,7 @@ def _scan_lines(cal: Calibration, n_lines: int, step_px: float, roi: tuple[int, 
                 pad_index: int, max_range: float = np.inf) -> ScanLines:
     r0, r1, c0, c1 = roi
     w = c1 - c0
-    angles = line_angles(n_lines)
+    angles = shared_line_angles(n_lines)  # read-only, shared: a Scan given it does not re-check it
     # Out to the outer radius; samples beyond the image radius of max_range (plus a margin for
     # tilt) could only give ranges beyond max_range, i.e. inf, so they are not read.
     r_end = cal.outer_radius_px
@@ -487,7 +492,7 @@ def _scan_lines(cal: Calibration, n_lines: int, step_px: float, roi: tuple[int, 
         distance[i, : j.size] = mid_d[i, j]
         entry[i, : j.size] = mid_p[i, j]
     ends = pts[:, [0, -1]]
-    for a in (angles, index, distance, entry, counts, ends):
+    for a in (index, distance, entry, counts, ends):
         a.setflags(write=False)
     return ScanLines(angles, index, distance, entry, counts, pad_index, ends)
 
@@ -666,6 +671,7 @@ class RingTables(NamedTuple):
     sector (sectors)."""
 
     ring_roi: NDArray[np.uint8]  # (h, w) zone index of each ROI pixel
+    zone_code: NDArray[np.uint8]  # (h * w,) 0 outside the searched region, else 1 + ring_roi (the line search's one table for both)
     ring_free: NDArray[np.intp]  # (F,) zone of each free scan-line pixel (line_free order)
     ring_line: NDArray[np.uint8]  # (N, S) zone of each scan-line pixel (0 where not free)
     r0: float  # px, inner radius of ring 0
@@ -691,9 +697,10 @@ def _ring_tables(geom: VisionGeometry, rings: int, sectors: int = 1) -> RingTabl
         ring_free = np.clip((fr - lo) / width, 0, rings - 1).astype(np.intp)
     ring_line = np.zeros(geom.line_free.shape, dtype=np.uint8)
     ring_line[geom.line_free] = ring_free
-    for a in (ring_roi, ring_free, ring_line):
+    zone_code = np.where(geom.annulus.reshape(-1) != 0, ring_roi.reshape(-1) + 1, 0).astype(np.uint8)
+    for a in (ring_roi, zone_code, ring_free, ring_line):
         a.setflags(write=False)
-    return RingTables(ring_roi, ring_free, ring_line, lo, width)
+    return RingTables(ring_roi, zone_code, ring_free, ring_line, lo, width)
 
 
 @functools.lru_cache(maxsize=16)
@@ -719,22 +726,10 @@ def body_histogram(roi: NDArray[np.uint8], geom: VisionGeometry) -> NDArray[np.i
     return np.bincount(px.max(axis=1), minlength=256).astype(np.int64)
 
 
-def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
-    """The body's black level: the ``percentile`` of V on its samples, from their V histogram
-    ``body_hist`` (256,): the value of rank ``int(percentile / 100 (n - 1))`` of the n samples
-    (what ``np.partition`` of the samples' V puts there); nan without samples."""
-    c = np.cumsum(body_hist)
-    n = int(c[-1])
-    if n == 0:
-        return math.nan
-    return float(np.searchsorted(c, int(percentile / 100.0 * (n - 1)), side="right"))
-
-
 class SearchTables(NamedTuple):
     """What the compiled line search (:func:`omnilab.vision.kernels.obstacle_pass`) needs of a
     geometry, as flat ROI arrays (read-only)."""
 
-    region: NDArray[np.uint8]  # (P,) 1 in the searched region
     bridge_of: NDArray[np.int32]  # (P,) index into side_a/side_b of a mount bridge pixel, else -1 ((1,) without bridges)
     line_bridge: NDArray[np.int32]  # (N, S) bridge_of at each scan-line pixel ((1, 1) without bridges)
     side_a: NDArray[np.intp]  # (K,) the bridges' sides (mount_bridges)
@@ -756,7 +751,7 @@ def _search_tables(geom: VisionGeometry) -> SearchTables:
     side_a, side_b = np.array(side_a, dtype=np.intp), np.array(side_b, dtype=np.intp)
     for a in (bridge_of, line_bridge, side_a, side_b, seeds):
         a.setflags(write=False)
-    return SearchTables(geom.annulus.ravel(), bridge_of, line_bridge, side_a, side_b, seeds,
+    return SearchTables(bridge_of, line_bridge, side_a, side_b, seeds,
                         geom.seed_mask is not None)
 
 
@@ -902,33 +897,17 @@ def black_level(roi: NDArray[np.uint8], geom: VisionGeometry, p: VisionParams, h
         lut = np.full(256, thr[-1], dtype=np.uint8)
         lut[:k] = thr
         return BlackLevel(RULE_VALUE, lut, k, 255, float(int(thr[k // 2])))
-    if uses_body(p, geom):
+    if uses_body(p, geom):  # compiled: omnilab.vision.kernels.levels_pass
+        has_body = body_samples(geom).size > 0
+        if body_hist is None:
+            body_hist = body_histogram(roi, geom)
+        sm = geom.cal.self_mask
+        levels, threshold, black, floors = levels_pass(
+            hist, body_hist, has_body, float(p.floor_percentile), float(p.black_percentile), int(p.v_max),
+            float(p.floor_reference), float(p.black_reference), float(sm.black_level), float(sm.floor_level))
         k = hist.shape[0]
-        whole = floor_level(hist.sum(axis=0) if k > 1 else hist[0], p.floor_percentile)
-        floors = (np.array([floor_level(h, p.floor_percentile) if h.sum() >= 64 else whole for h in hist]) if k > 1
-                  else np.array([whole]))  # one sector: the whole frame's
-        if body_samples(geom).size:
-            black = body_black(body_histogram(roi, geom) if body_hist is None else body_hist, p.black_percentile)
-            sm = geom.cal.self_mask
-            mid = float(np.sort(floors)[k // 2])
-            if sm.floor_level > sm.black_level > 0 and mid > black > 0:  # the setup's own levels: its light -> this frame's
-                gamma = min(max(math.log(mid / black) / math.log(sm.floor_level / sm.black_level), 0.3), 3.0)
-                t0 = p.v_max * sm.floor_level / p.floor_reference  # the floor rule's level at the setup's light
-                t = floors * (t0 / sm.floor_level) ** gamma
-            else:
-                frac = (p.v_max - p.black_reference) / (p.floor_reference - p.black_reference)
-                expected = p.black_reference * mid / p.floor_reference
-                ref = expected if black > 2.0 * expected else black  # a light body is no black reference: the floor alone
-                t = ref + frac * (floors - ref)
-            t = np.minimum(t, floors - 1.0)
-            thr = np.clip(np.rint(t), 1, 254).astype(np.uint8)
-        else:  # a self-mask with no inner pixels: the fixed level
-            black, thr = math.nan, np.full(k, p.v_max, dtype=np.uint8)
-        lut = np.full(256, thr[-1], dtype=np.uint8)
-        lut[:k] = thr
         rule = RULE_VALUE if p.s_max >= 255 else RULE_VALUE_SAT
-        return BlackLevel(rule, lut, k, p.s_max, float(np.sort(thr)[k // 2]), None, k if k > 1 else 1, black,
-                          tuple(float(f) for f in floors))
+        return BlackLevel(rule, levels, k, p.s_max, threshold, None, k if k > 1 else 1, black, tuple(floors.tolist()))
     v_max = p.v_max
     if p.exposure == "floor":  # the black level follows the floor's brightness (exposure, tint)
         scale = floor_level(hist.sum(axis=0), p.floor_percentile) / p.floor_reference
@@ -978,14 +957,6 @@ def with_bridges(black: NDArray[np.uint8], geom: VisionGeometry) -> NDArray[np.b
             mask_b = black.copy().view(bool)
             mask_b.reshape(-1)[at[joined.view(bool)]] = True
     return mask_b
-
-
-def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
-    """Grey level at ``percentile`` % of a 256-bin histogram (the floor's brightness)."""
-    c = np.cumsum(hist)
-    if c[-1] <= 0:
-        return 0.0
-    return float(np.searchsorted(c, c[-1] * percentile / 100.0))
 
 
 # -- results ------------------------------------------------------------------------------------
@@ -1162,14 +1133,8 @@ def scan_from_first(first: NDArray[np.int64], lines: ScanLines, max_range: float
                     distance: NDArray[np.float64] | None = None
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """:func:`scan_from_hits` from each line's first hit index ``first`` (N,) (-1: none)."""
-    found = first >= 0
-    s = lines.index.shape[1]
-    flat = np.arange(0, first.shape[0] * s, s) + np.maximum(first, 0)  # into the (N, S) tables, flat
-    dist = (lines.distance if distance is None else distance).reshape(-1).take(flat)
-    ok = found & (dist <= max_range)
-    ranges = np.where(ok, dist, np.inf)
-    px = np.where(ok[:, None], lines.entry_px.reshape(-1, 2).take(flat, axis=0), np.nan)
-    return ranges, px, np.where(found, first, -1)
+    return first_ranges(np.asarray(first, dtype=np.int64), lines.distance if distance is None else distance,
+                        lines.entry_px, float(max_range))  # compiled: omnilab.vision.kernels
 
 
 EDGE_FLOOR_PX = (2, 5)  # px: the pixels this far before the first obstacle pixel give the local floor level (median of V)
@@ -1336,7 +1301,7 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
         mask = level.mask.reshape(-1) if level.rule == RULE_MASK else np.zeros(1, np.uint8)
         h, w = roi.shape[:2]
         first = obstacle_pass(px, h, w, lines.index, geom.line_map, lines.count, geom.line_free, geom.has_mask, lines.distance,
-                              reach, t.region, rings.ring_roi.reshape(-1), level.levels, level.rule, level.s_max,
+                              reach, rings.zone_code, level.levels, level.rule, level.s_max,
                               mask, t.bridge_of, t.line_bridge, t.side_a, t.side_b, t.seeds, t.use_seeds, p.min_blob_px,
                               p.min_hit_run, fringe, use_fringe)
     else:  # the readable form: the whole ROI thresholded and labelled
@@ -1354,24 +1319,17 @@ def process_frame(image_bgr: NDArray[np.uint8], cal: Calibration, params: Vision
     t4 = time.perf_counter()
     timings["blobs"] = t4 - t3
 
-    ranges, hit_px, hit_index = scan_from_first(first, lines, p.max_range,
-                                                distance=geom.hidden_distance if geom.has_mask and p.behind_mount != "seen"
-                                                else None)
-    if p.edge_level > 0:  # sub-pixel edges on the lines' own pixels (refine_edges)
-        ranges = refine_edges(px, lines.index, lines.distance, geom.line_free, hit_index, ranges, p.edge_level,
-                              p.edge_window_px, p.max_range)[0]
-    behind = estimated = None
-    if geom.has_mask and p.behind_mount == "neighbours":
-        ranges, behind, estimated = mount_estimates(ranges, hit_index, geom, p.max_range, p.neighbour_lines,
-                                                    p.neighbour_tolerance)
+    # the ranges, sub-pixel edges, estimates behind the mount, unusable lines: one compiled call
+    neighbours = geom.has_mask and p.behind_mount == "neighbours"
     usable = geom.line_usable
-    if not usable.all():  # no usable floor: nothing is known along the line, never "blocked"
-        ranges = np.where(usable, ranges, np.inf)
-        b_ranges = np.where(usable, b_ranges, np.inf)
-        hit_px = np.where(usable[:, None], hit_px, np.nan)
-        b_px = np.where(usable[:, None], b_px, np.nan)
-        hit_index = np.where(usable, hit_index, -1)
-        b_index = np.where(usable, b_index, -1)
+    ranges, hit_px, hit_index, behind, estimated, b_ranges, b_px, b_index = scan_pass(
+        first, geom.hidden_distance if geom.has_mask and p.behind_mount != "seen" else lines.distance,
+        lines.entry_px, float(p.max_range), px, lines.index, lines.distance, geom.line_free, float(p.edge_level),
+        int(p.edge_window_px), EDGE_FLOOR_PX[0], EDGE_FLOOR_PX[1], EDGE_BLACK_PX, EDGE_MIN_CONTRAST, neighbours,
+        geom.hidden_distance, geom.line_start, int(p.neighbour_lines), float(p.neighbour_tolerance), usable,
+        b_ranges, b_px, b_index)
+    if not neighbours:
+        behind = estimated = None
     t5 = time.perf_counter()
     timings["scan"] = t5 - t4
 
