@@ -1,5 +1,6 @@
 """The live stream never delays the control loop: a viewer that is slow, vanished or never reads
-costs the loop one ``put_nowait`` per tick; what does not fit is dropped and counted. Real Rerun
+costs the loop at most one copy into a free shared-memory slot per tick it sends; when no slot is
+free the tick is dropped and counted. Real Rerun
 gRPC sinks on 127.0.0.1; no viewer is spawned."""
 
 import multiprocessing as mp
