@@ -163,12 +163,17 @@ JS_ERRORS = f"""() => {{ const m = {JS_CURRENT}.content.model; const r = [];
     return r; }}"""
 
 
-def _distinct_colours(png: bytes) -> tuple[int, float]:
-    """(number of distinct RGB colours, share of pixels unlike the commonest colour)."""
+def _distinct_colours(png: bytes, box: dict | None = None) -> tuple[int, float]:
+    """(number of distinct RGB colours, share of pixels unlike the commonest colour), in ``box``
+    (x, y, width, height in the picture's pixels) when given."""
     import numpy as np
     from PIL import Image
 
-    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    if box is not None:
+        x0, y0 = max(0, int(box["x"])), max(0, int(box["y"]))
+        a = a[y0:max(y0 + 1, int(box["y"] + box["height"])), x0:max(x0 + 1, int(box["x"] + box["width"]))]
+    a = a.reshape(-1, 3)
     colours, counts = np.unique(a, axis=0, return_counts=True)
     return len(colours), 1.0 - counts.max() / counts.sum()
 
@@ -181,18 +186,24 @@ def _wait_idle(page, timeout_s: float) -> None:
                            timeout=timeout_s * 1000, polling=int(POLL_S * 1000))
 
 
+# The page looks at its own conditions (``wait_for_function``, every POLL_S): a look from Python is
+# a round trip through Playwright's driver and the browser process, and looking from Python every
+# 0.1-0.2 s took a quarter of the test's CPU on a loaded machine (pytest, driver and browser
+# process together), CPU the kernel and the viewer were waiting for.
+JS_HELD = """([e, quiet_ms]) => { const html = e.innerHTML, now = performance.now();
+    if (e.__omnilabHtml !== html) { e.__omnilabHtml = html; e.__omnilabSince = now; }
+    return now - e.__omnilabSince >= quiet_ms; }"""
+
+
 def _settled_html(output, page, quiet_s: float, limit_s: float = 60.0) -> str:
     """The SHA-1 of an output's HTML once it has held still for ``quiet_s`` (a redraw that was
-    still arriving after Run All must not count as the slider's)."""
-    deadline, last, since = time.monotonic() + limit_s, None, time.monotonic()
-    while time.monotonic() < deadline:
-        digest = hashlib.sha1(output.inner_html().encode()).hexdigest()
-        if digest != last:
-            last, since = digest, time.monotonic()
-        elif time.monotonic() - since >= quiet_s:
-            break
-        page.wait_for_timeout(POLL_S * 1000)
-    return last
+    still arriving after Run All must not count as the slider's), at most ``limit_s``."""
+    try:
+        page.wait_for_function(JS_HELD, arg=[output.element_handle(), quiet_s * 1000],
+                               timeout=limit_s * 1000, polling=int(POLL_S * 1000))
+    except playwright_sync.TimeoutError:
+        pass
+    return hashlib.sha1(output.inner_html().encode()).hexdigest()
 
 
 def _log_tail(path: Path) -> str:
@@ -203,15 +214,16 @@ def _log_tail(path: Path) -> str:
 
 def _wait_run_all(page, t0: float) -> None:
     """Until Run All is over: the kernel idle and no cell running or queued, five looks in a row
-    (a cell that raises stops the queue: the error check then names it)."""
-    quiet = 0
-    while quiet < 5:
-        if time.monotonic() - t0 > RUN_LIMIT_S:
-            page.screenshot(path=str(SHOTS / "run_all_timeout.png"))
-            pytest.fail(f"Run All still running after {RUN_LIMIT_S} s: {page.evaluate(JS_STATE)}")
-        state = page.evaluate(JS_STATE)
-        quiet = quiet + 1 if state["idle"] and state["running"] == 0 and state["done"] > 0 else 0
-        time.sleep(0.2)
+    0.2 s apart (a cell that raises stops the queue: the error check then names it)."""
+    page.evaluate("globalThis.__omnilab_quiet = 0")
+    try:
+        page.wait_for_function(f"""() => {{ const s = ({JS_STATE})();
+            globalThis.__omnilab_quiet = s.idle && s.running === 0 && s.done > 0 ? (globalThis.__omnilab_quiet || 0) + 1 : 0;
+            return globalThis.__omnilab_quiet >= 5; }}""",
+                               timeout=max(1.0, RUN_LIMIT_S - (time.monotonic() - t0)) * 1000, polling=200)
+    except playwright_sync.TimeoutError:
+        page.screenshot(path=str(SHOTS / "run_all_timeout.png"))
+        pytest.fail(f"Run All still running after {RUN_LIMIT_S} s: {page.evaluate(JS_STATE)}")
 
 
 # The viewer widget's script, patched as it loads so the test can ask each viewer what it holds
@@ -266,15 +278,14 @@ def _viewer_at_end(page, quiet_s: float = 1.0, limit_s: float = 20.0) -> None:
     """Until every viewer's time cursor stands at the end of its active timeline (if it has one)
     and neither has moved for ``quiet_s`` (the viewer took in all the data and follows its end:
     the picture is the notebook's last state), at most ``limit_s``."""
-    deadline, last, since = time.monotonic() + limit_s, None, time.monotonic()
-    while time.monotonic() < deadline:
-        times = page.evaluate(JS_VIEWER_TIMES)
-        if times != last:
-            last, since = times, time.monotonic()
-        elif (time.monotonic() - since >= quiet_s and times
-              and all(isinstance(t, list) and (t[2] is None or t[1] == t[2]) for t in times)):
-            return
-        time.sleep(0.2)
+    try:
+        page.wait_for_function(f"""quiet_ms => {{ const times = ({JS_VIEWER_TIMES})(), key = JSON.stringify(times, (k, v) => typeof v === 'bigint' ? String(v) : v), now = performance.now();
+            if (globalThis.__omnilab_times !== key) {{ globalThis.__omnilab_times = key; globalThis.__omnilab_times_since = now; return false; }}
+            return now - globalThis.__omnilab_times_since >= quiet_ms && times.length > 0
+                && times.every(t => Array.isArray(t) && (t[2] === null || t[2] === undefined || String(t[1]) === String(t[2]))); }}""",
+                               arg=quiet_s * 1000, timeout=limit_s * 1000, polling=200)
+    except playwright_sync.TimeoutError:
+        pass
 
 
 def _uses_viewer(path: Path) -> bool:
@@ -304,6 +315,10 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
 
     page.on("requestfailed", on_failed)
     page.route("**/widget.js", _probe_viewer)
+    # The viewer's shader translator logs some 10 000 debug lines per notebook to the console;
+    # each one crossed to Playwright's driver and to pytest (the console listener above) and
+    # cost the three of them more CPU than the kernel's cells. Only errors are checked.
+    page.add_init_script("console.debug = () => {};")
     phases: dict[str, float] = {}
     mark = [time.monotonic()]
 
@@ -340,19 +355,22 @@ def test_notebook_in_browser(path: Path, lab, browser) -> None:
             canvas = page.locator(".jp-OutputArea-output canvas").first
             canvas.wait_for(state="attached", timeout=VIEWER_LIMIT_S * 1000)
             canvas.evaluate("e => e.scrollIntoView({block: 'center'})")  # (a loading canvas never holds still)
-            deadline, seen = time.monotonic() + VIEWER_LIMIT_S, (0, 0.0)
-            while time.monotonic() < deadline:
-                box = canvas.bounding_box()  # (a page clip: the canvas need not hold still)
-                seen = _distinct_colours(page.screenshot(clip=box)) if box else (0, 0.0)
-                if seen[0] >= 200 and seen[1] >= 0.05:
-                    break
-                time.sleep(0.5)
-            deadline = time.monotonic() + VIEWER_LIMIT_S  # every view of the blueprint gets its data
+            # Every view of the blueprint gets its data (asked of the viewer, once a second: a
+            # screenshot while the viewer takes in its data waits for software WebGL to draw
+            # and costs seconds of CPU, so the canvas is looked at once the data is in).
+            deadline = time.monotonic() + VIEWER_LIMIT_S
             while (missing := _viewer_problems(page, lab["dir"] / "out", path.stem[:3])) and time.monotonic() < deadline:
-                time.sleep(0.5)
+                time.sleep(1.0)
             phase("viewer data")
             _viewer_at_end(page)  # the viewer settled on the notebook's last state for the picture
-            page.screenshot(path=str(SHOTS / f"{path.stem}_viewer.png"))
+            deadline, seen = time.monotonic() + VIEWER_LIMIT_S, (0, 0.0)
+            while True:  # the canvas draws: the page's screenshot, cut to the canvas's box
+                box = canvas.bounding_box()
+                shot = page.screenshot(path=str(SHOTS / f"{path.stem}_viewer.png"))
+                seen = _distinct_colours(shot, box) if box else (0, 0.0)
+                if (seen[0] >= 200 and seen[1] >= 0.05) or time.monotonic() > deadline:
+                    break
+                time.sleep(1.0)
             phase("viewer shot")
             assert seen[0] >= 200 and seen[1] >= 0.05, (
                 f"{path.name}: the Rerun viewer's canvas does not draw ({seen[0]} colours, "
@@ -423,12 +441,12 @@ def _await_redraw(page, output, what: str, log: Path) -> None:
     """Until ``output`` holds a newly drawn child (the ones before the move were marked with
     JS_MARK_OLD: a redraw that looks the same still counts) and has held still for SETTLE_S with
     the kernel idle."""
-    deadline = time.monotonic() + REDRAW_LIMIT_S
-    while not output.evaluate(JS_REDRAWN):
-        if time.monotonic() > deadline:
-            pytest.fail(f"{what}: no redraw {REDRAW_LIMIT_S} s after the move; kernel {page.evaluate(JS_STATE)}; "
-                        f"output {output.inner_text()[:300]!r}; server log: {_log_tail(log)}")
-        page.wait_for_timeout(POLL_S * 1000)
+    try:
+        page.wait_for_function(JS_REDRAWN, arg=output.element_handle(), timeout=REDRAW_LIMIT_S * 1000,
+                               polling=int(POLL_S * 1000))
+    except playwright_sync.TimeoutError:
+        pytest.fail(f"{what}: no redraw {REDRAW_LIMIT_S} s after the move; kernel {page.evaluate(JS_STATE)}; "
+                    f"output {output.inner_text()[:300]!r}; server log: {_log_tail(log)}")
     _wait_idle(page, REDRAW_LIMIT_S)
     _settled_html(output, page, quiet_s=SETTLE_S)
     _wait_idle(page, REDRAW_LIMIT_S)
