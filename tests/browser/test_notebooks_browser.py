@@ -47,10 +47,10 @@ from urllib.parse import urlparse
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-# The slowest first (seconds of one, loaded: 06 390, 05 330, 08 280, 02 230, 03 210, 01 190, 04 180,
-# 07 170, 09 150), so that the two processes of ``make browser-test`` end about together.
-SLOWEST_FIRST = ("06_challenge", "05_idwa_spa", "08_hardware_in_the_loop", "02_vision", "03_dwa",
-                 "01_calibration", "04_apf", "07_recorded_runs", "09_tuning")
+# The slowest first (seconds of one in ``make browser-test`` at load 6-8: 08 126, 05 113, 02 96,
+# 04 90, 01 80, 03 72, 06 71, 07 39, 09 32), so that its two processes end about together.
+SLOWEST_FIRST = ("08_hardware_in_the_loop", "05_idwa_spa", "02_vision", "04_apf", "01_calibration",
+                 "03_dwa", "06_challenge", "07_recorded_runs", "09_tuning")
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"),
                    key=lambda p: (SLOWEST_FIRST.index(p.stem) if p.stem in SLOWEST_FIRST else len(SLOWEST_FIRST), p.stem))
 SHOTS = ROOT / "out" / "browser"
