@@ -129,7 +129,7 @@ from omnilab.sim.camera_presets import realistic_vision_calibration, realistic_v
 from omnilab.vision.stage import Vision
 cfg = RunConfig(method="spa", perception="camera")
 p = Pipeline(cfg.build_planner(), Vision(realistic_vision_calibration(), realistic_vision_params()))
-names = ("line_pass", "obstacle_pass", "edge_pass", "mount_pass")
+names = ("line_pass", "obstacle_pass", "levels_pass", "scan_pass", "grid_contrast")  # scan_pass: edges, mounts
 assert not any(getattr(vision_kernels, n).signatures for n in names)
 p.warm_up()
 print([n for n in names if not getattr(vision_kernels, n).signatures])
