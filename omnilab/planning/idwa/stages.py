@@ -29,7 +29,8 @@ so the robot drives at speed past what is beside its path and brakes only for wh
 velocity (the way the body goes while the velocity turns). A negative ``margin`` narrows the
 band: grazes at the body's edge, which the windows' clearance and the face guard see to, do not
 brake. The deceleration counted on is the braking stage's ``brake_fraction * max_accel``: the
-simulated base trails its commands (the velocity window starts from the measured velocity), so
+simulated base trails its commands (SPA's velocity window starts from the measured velocity unless
+``window_origin: commanded``), so
 it brakes at about 1.4 m/s^2 of its 2.5, and about one half is what this rule may count on.
 
 **Speed drops** (:class:`~.params.SpeedDrops`). With ``turn_time`` > 0 the speed drops before a
