@@ -72,6 +72,8 @@ def test_robot_run_dry_run_on_the_emulated_robot_is_recorded(capsys, tmp_path) -
                  "--dry-run", "--record", str(path)])
     out = capsys.readouterr().out
     assert code == 0 and "outcome: timeout" in out
+    # the status line is the driver's after it closed, not the one of the last tick
+    assert re.search(r"^link closed \| idle \| sent \d+", out, re.M), out
     # the driver's sender at real-time priority, or the one line that says why not
     assert re.search(r"^base sender: (SCHED_FIFO priority 10|normal \(SCHED_FIFO priority 10 refused: .+\))$", out, re.M)
     # dry run: the simulated robot never moved from the start (-2.1, 0)

@@ -352,7 +352,6 @@ def _robot_run_guarded(args: argparse.Namespace, sig: _Signals) -> int:
         result = run_robot(driver, camera, goal, cfg, hooks=hooks,
                            truth=robot.true_pose if robot is not None else None, pipeline=pipeline,
                            layout=robot.layout if robot is not None else None, say=say)
-        status = driver.status()
         report_recording(hooks)
         if stream is not None:
             print(stream.close())
@@ -362,6 +361,7 @@ def _robot_run_guarded(args: argparse.Namespace, sig: _Signals) -> int:
             robot.close()
         else:
             driver.close()
+    status = driver.status()  # after close: the stop frames are sent and the link reads "closed"
     print(status.line())
     print(f"base sender: {driver.scheduling}")  # real-time, or why not (once)
     print(f"outcome: {result.outcome}")
