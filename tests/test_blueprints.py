@@ -68,7 +68,7 @@ def test_trial_logger_without_debug_keeps_the_path_and_drops_the_planner_records
         run_trial(run, hooks=[TrialLogger(rec, suffix="_spa", debug=debug)])
         viz.close(rec)
         found[debug] = set(viz.recorded_entities(path))
-    for needed in ("/field_spa/path", "/field_spa/robot/footprint", "/plots_spa/speed", "/robot_spa/scan"):
+    for needed in ("/field_spa/path/0", "/field_spa/robot/footprint", "/plots_spa/speed", "/robot_spa/scan"):
         assert needed in found[False] and needed in found[True], needed
     assert "/robot_spa/idwa/window1" in found[True] and "/robot_spa/apf/force" in found[True]
     assert not any("/idwa/" in e or "/apf/" in e or "/dwa/" in e for e in found[False]), sorted(found[False])

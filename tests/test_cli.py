@@ -79,7 +79,7 @@ def test_demo_recording_verifies_and_holds_camera_markers_and_field(tmp_path, ca
     assert "1 file verified without error" in text, text
     entities = viz.recorded_entities(rrd)
     for needed in ("/camera/image", "/calibration/image", "/calibration/markers/detected", "/calibration/annulus", "/camera/scan_lines",
-                   "/field/obstacles", "/field/lines", "/field/robot/footprint", "/field/path", "/robot/scan",
+                   "/field/obstacles", "/field/lines", "/field/robot/footprint", "/field/path/0", "/robot/scan",
                    "/robot/idwa/window1", "/robot/idwa/areas_I", "/robot/apf/force"):
         assert needed in entities, f"{needed} missing from the demo recording: {sorted(entities)}"
 

@@ -20,7 +20,7 @@ def test_robot_run_is_recorded(tmp_path) -> None:
     viz.close(rec)
     assert res.outcome == "timeout" and res.summary.ticks > 5 and res.summary.frames > 0
     entities = viz.recorded_entities(path)
-    for e in ("/field/robot/footprint", "/field/odometry", "/field/truth", "/camera/image", "/robot/scan",
+    for e in ("/field/robot/footprint", "/field/odometry/0", "/field/truth/0", "/camera/image", "/robot/scan",
               "/robot/robot/footprint", "/robot/robot/front",
               "/plots/wheel_speeds", "/base/status"):
         assert e in entities, sorted(entities)

@@ -241,10 +241,31 @@ def log_robot(rec: rr.RecordingStream, pose: Pose2, size: float = 0.45, path: st
             static=static)
 
 
-def log_path(rec: rr.RecordingStream, xy_world: NDArray[np.float64], path: str = f"{FIELD}/path",
-             color: tuple[int, int, int] = (255, 140, 0)) -> None:
-    if len(xy_world) >= 2:
-        rec.log(path, rr.LineStrips2D([np.asarray(xy_world)], colors=[color], radii=0.01))
+class PathLog:
+    """A path that grows by a point a tick, logged in pieces of at most ``piece`` points.
+
+    Each tick logs only the piece being drawn (``ENTITY/k``, k = 0, 1, ...; each piece starts at
+    the last point of the one before, so the line is unbroken). A finished piece keeps its last
+    state, so the viewer at any time shows the path driven until then, while the bytes logged stay
+    linear in the run's length: logging the whole path every tick is quadratic (a minute at 50 Hz
+    would log 4.5 million points)."""
+
+    def __init__(self, rec: rr.RecordingStream, entity: str, color: tuple[int, int, int] = (255, 140, 0),
+                 piece: int = 100) -> None:
+        if piece < 2:
+            raise ValueError(f"PathLog: piece must hold at least 2 points, got {piece}")
+        self.rec, self.entity, self.color, self.piece = rec, entity, color, piece
+        self._points: list[tuple[float, float]] = []  # the piece being drawn (its first point is the last one's end)
+        self._index = 0
+
+    def add(self, x: float, y: float) -> None:
+        if len(self._points) == self.piece:  # this piece is full: the next one starts where it ends
+            self._points = self._points[-1:]
+            self._index += 1
+        self._points.append((float(x), float(y)))
+        if len(self._points) >= 2:
+            self.rec.log(f"{self.entity}/{self._index}",
+                         rr.LineStrips2D([np.asarray(self._points)], colors=[self.color], radii=0.01))
 
 
 def log_bgr_image(rec: rr.RecordingStream, image_bgr: NDArray[np.uint8], path: str = f"{CAMERA}/image") -> None:

@@ -72,7 +72,7 @@ class TrialLogger(Hook):
         self.colour = method_colour("")
         self.cal = None
         self._frames = 0
-        self._path: list[tuple[float, float]] = []
+        self._path = viz.PathLog(rec, f"{self.field}/path", color=self.colour)  # again at start(), in the run's colour
         self._log_vision = _optional("vision", "log_vision")
         self._log_plan = _optional("planning", "log_plan_result")
         self._log_spa = _optional("idwa", "log_spa")
@@ -81,6 +81,7 @@ class TrialLogger(Hook):
         rec = self.rec
         self.method = info.method
         self.colour = method_colour(info.method)
+        self._path = viz.PathLog(rec, f"{self.field}/path", color=self.colour)
         self.cal = info.calibration
         # The speed in the path's colour, named by the run (the side-by-side plots tell runs apart).
         name = self.plots.removeprefix(viz.PLOTS).strip("_") or info.method or "run"
@@ -101,9 +102,8 @@ class TrialLogger(Hook):
         pose = tick.truth if tick.truth is not None else tick.pose
         viz.set_frame(rec, tick.index, tick.time)
         if pose is not None:
-            self._path.append((pose.x, pose.y))
+            self._path.add(pose.x, pose.y)
             viz.log_robot(rec, pose, self.robot_size, path=f"{self.field}/robot")
-            viz.log_path(rec, np.asarray(self._path), path=f"{self.field}/path", color=self.colour)
         res = step.result
         frame_no = -1
         if step.new_frame and not hasattr(tick.frame.data, "ranges"):  # a camera image, not a Scan

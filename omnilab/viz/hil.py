@@ -254,8 +254,8 @@ class RobotRunLogger(Hook):
         self.image_every = max(1, int(image_every))
         self.robot_size = robot_size
         self._frames = 0
-        self._path: list[tuple[float, float]] = []
-        self._truth: list[tuple[float, float]] = []
+        self._path = viz.PathLog(rec, f"{viz.FIELD}/odometry")
+        self._truth = viz.PathLog(rec, f"{viz.FIELD}/truth", color=(120, 120, 120))
         self._stop = ""
 
     def start(self, info: Any) -> None:
@@ -271,11 +271,9 @@ class RobotRunLogger(Hook):
             xy = self.start_pose.to_world(np.array([[t.pose.x, t.pose.y]]))[0]
             pose = Pose2(float(xy[0]), float(xy[1]), self.start_pose.theta + t.pose.theta)
             viz.log_robot(rec, pose, self.robot_size, path=f"{viz.FIELD}/robot")
-            self._path.append((pose.x, pose.y))
-            viz.log_path(rec, np.array(self._path), path=f"{viz.FIELD}/odometry")
+            self._path.add(pose.x, pose.y)
         if isinstance(t.truth, Pose2):
-            self._truth.append((t.truth.x, t.truth.y))
-            viz.log_path(rec, np.array(self._truth), path=f"{viz.FIELD}/truth", color=(120, 120, 120))
+            self._truth.add(t.truth.x, t.truth.y)
         if step.new_frame and t.frame is not None and not hasattr(t.frame.data, "ranges"):
             if self._frames % self.image_every == 0:
                 rec.log(f"{viz.CAMERA}/image", rr.Image(t.frame.data, color_model="BGR").compress(jpeg_quality=75))
