@@ -52,9 +52,9 @@ def test_notebook_05_shows_windows_field_and_image_apart() -> None:
         assert v.contents and all(str(q).startswith(f"{PLOTS}/") for q in v.contents), v.contents
 
 
-def test_trial_logger_without_debug_keeps_the_path_and_drops_the_planner_records(tmp_path) -> None:
+def test_trial_logger_without_debug_keeps_the_field_and_drops_the_planner_and_robot_frame_records(tmp_path) -> None:
     """Notebook 06 logs four trials side by side with ``debug=False``: the fields, paths and speeds
-    its layout shows are there, the windows/arcs/forces it does not show are not."""
+    its layout shows are there; the windows/arcs/forces and robot-frame scans it does not show are not."""
     from omnilab import viz
     from omnilab.runfile import RunConfig
     from omnilab.sim.trial import run_trial
@@ -68,7 +68,8 @@ def test_trial_logger_without_debug_keeps_the_path_and_drops_the_planner_records
         run_trial(run, hooks=[TrialLogger(rec, suffix="_spa", debug=debug)])
         viz.close(rec)
         found[debug] = set(viz.recorded_entities(path))
-    for needed in ("/field_spa/path/0", "/field_spa/robot/footprint", "/plots_spa/speed", "/robot_spa/scan"):
+    for needed in ("/field_spa/path/0", "/field_spa/robot/footprint", "/field_spa/scan", "/plots_spa/speed"):
         assert needed in found[False] and needed in found[True], needed
-    assert "/robot_spa/idwa/window1" in found[True] and "/robot_spa/apf/force" in found[True]
-    assert not any("/idwa/" in e or "/apf/" in e or "/dwa/" in e for e in found[False]), sorted(found[False])
+    assert {"/robot_spa/idwa/window1", "/robot_spa/apf/force", "/robot_spa/scan", "/robot_spa/command"} <= found[True]
+    # without debug, nothing in the robot frame: the comparison's views show the field alone
+    assert not any(e.startswith("/robot_spa") for e in found[False]), sorted(found[False])

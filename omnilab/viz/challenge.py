@@ -51,8 +51,9 @@ class TrialLogger(Hook):
     small; scan lines, scan points and the planner's debug are logged at every tick. The field,
     the method's colour, the calibration (to draw SPA's windows over the camera image) and the
     run's effective configuration come from the :class:`~omnilab.loop.RunInfo` at the start.
-    ``debug=False`` leaves out the planner's debug records (windows, candidate arcs, forces): a
-    side-by-side comparison of paths stays small enough for a live notebook viewer.
+    ``debug=False`` leaves out the planner's debug records (windows, candidate arcs, forces) and
+    the robot-frame views (scan, boundary, command): a side-by-side comparison of paths on the
+    field stays small enough for a live notebook viewer.
     """
 
     def __init__(self, rec: rr.RecordingStream, suffix: str = "", image_every: int = 1,
@@ -116,7 +117,7 @@ class TrialLogger(Hook):
             return
         scan = res.scan
         pts = scan.points()
-        if res.vision is None or self._log_vision is None:  # else viz.vision logs them
+        if self.debug and (res.vision is None or self._log_vision is None):  # else viz.vision logs them
             rec.log(f"{self.robot}/scan", rr.Points2D(pts, radii=0.02, colors=[[255, 0, 255]]))
             rec.log(f"{self.robot}/boundary", rr.Points2D(scan.boundary_points(), radii=0.015,
                                                           colors=[viz.rgb("red")]))
@@ -124,8 +125,9 @@ class TrialLogger(Hook):
             rec.log(f"{self.field}/scan", rr.Points2D(pose.to_world(pts), radii=0.02,
                                                       colors=[[255, 60, 60]]))
         c = step.command
-        rec.log(f"{self.robot}/command", rr.Arrows2D(origins=[[0.0, 0.0]], vectors=[[c.vx, c.vy]],
-                                                     colors=[self.colour]))
+        if self.debug:
+            rec.log(f"{self.robot}/command", rr.Arrows2D(origins=[[0.0, 0.0]], vectors=[[c.vx, c.vy]],
+                                                         colors=[self.colour]))
         rec.log(f"{self.plots}/speed", rr.Scalars(c.speed))
         rec.log(f"{self.plots}/omega", rr.Scalars(c.omega))
         near, _ = scan.nearest()
