@@ -25,8 +25,9 @@ Figures (``name: value unit``):
   its own and was found on the leave-one-out sets below, frames 9-12 among them);
 - cross-validation, so that the figure does not rest on one split: setup on 4 frames two of each
   session (5,6,9,10 / 7,8,11,12 / 5,7,9,11 / 6,8,10,12) and on the 8 leave-one-out sets of 7; each
-  split's coverage and floor share (saved mask, and grown by ``mask_margin_px``) one a line, then
-  their least coverage and largest floor share; the body's edge scatter: how far the body's edge
+  split's coverage and floor share (saved mask, and grown by ``mask_margin_px``), each a line of its
+  own, for these 12 splits and the held-out frames 9-12; then the worst of those 13 (least coverage,
+  largest floor share, and which split) and how many meet the issue's 95 % / 2 %; the body's edge scatter: how far the body's edge
   found along a ray in one view lies from its median over the views (median over the rays where all
   views agree within 10 px), the uncertainty ``mask_margin_px`` has to cover (``--no-cross-validation``
   skips the splits; ``--draw DIR`` writes each split's misses, red, and wrongly masked floor, blue,
@@ -253,10 +254,13 @@ def main() -> None:
         margin = VisionParams().mask_margin_px  # what the vision stage leaves out: the mask grown by its margin
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
 
-        def grown_figure(c: Calibration) -> str:
+        def grown_figures(c: Calibration) -> tuple[float, float]:
             grown = cv2.dilate(c.robot_pixels().astype(np.uint8), k).astype(bool)
-            return (f"{100 * (grown & body).sum() / body.sum():.1f} % (floor "
-                    f"{100 * (grown & floor).sum() / floor.sum():.2f} %, mask_margin_px {margin})")
+            return 100 * (grown & body).sum() / body.sum(), 100 * (grown & floor).sum() / floor.sum()
+
+        def grown_figure(c: Calibration) -> str:
+            gc, gf = grown_figures(c)
+            return f"{gc:.1f} % (floor {gf:.2f} %, mask_margin_px {margin})"
 
         fig["selfmask_body_coverage_grown_by_vision_margin"] = grown_figure(new)
         _, _, cal_a = run_setup([ROBOT / n for n in sess_a], start, tmp / "a.json", *force)
@@ -276,22 +280,38 @@ def main() -> None:
                     draw_misses(args.draw / f"misses_{tag}.png", [cv2.imread(str(ROBOT / n)) for n in sel],
                                 c.robot_pixels(), body, floor)
         if not args.no_cross_validation:  # the figure on other splits than the sessions
-            covs, flos = [], []
+            held: dict[str, tuple[float, float, float, float]] = {}  # split: coverage, floor; grown: coverage, floor
+            if cal_b is not None:
+                held["frames_9-12"] = (*mask_figures(cal_b, body, floor), *grown_figures(cal_b))
             for tag, sel in cross_validation_splits(names).items():
                 _, _, c = run_setup([ROBOT / n for n in sel], start, tmp / f"{tag}.json", *force)
                 if c is None:
                     fig[f"selfmask_split_{tag}"] = "setup failed"
                     continue
-                cv_, fl_ = mask_figures(c, body, floor)
-                covs.append(cv_)
-                flos.append(fl_)
-                fig[f"selfmask_split_{tag}"] = f"{cv_:.1f} % of the body, {fl_:.2f} % of the floor; grown: {grown_figure(c)}"
+                held[tag] = (*mask_figures(c, body, floor), *grown_figures(c))
                 if args.draw is not None:
                     draw_misses(args.draw / f"misses_{tag}.png", [cv2.imread(str(ROBOT / n)) for n in sel],
                                 c.robot_pixels(), body, floor)
-            if covs:
-                fig["selfmask_body_coverage_cross_validation_least"] = f"{min(covs):.1f} % ({len(covs)} splits)"
-                fig["selfmask_floor_masked_cross_validation_most"] = f"{max(flos):.2f} % ({len(flos)} splits)"
+            for tag, (cv_, fl_, gcv, gfl) in held.items():
+                fig[f"selfmask_split_{tag}_body_coverage"] = f"{cv_:.1f} %"
+                fig[f"selfmask_split_{tag}_floor_masked"] = f"{fl_:.2f} %"
+                fig[f"selfmask_split_{tag}_body_coverage_grown"] = f"{gcv:.1f} %"
+                fig[f"selfmask_split_{tag}_floor_masked_grown"] = f"{gfl:.2f} %"
+            if held:
+                figs = np.array(list(held.values()))
+
+                def worst(col: int, best) -> str:  # the split of the worst figure in column col
+                    return list(held)[int(best(figs[:, col]))]
+
+                n_held = f"{len(held)} splits: frames 9-12, 4 of mixed sessions, 8 leave-one-out"
+                fig["selfmask_body_coverage_worst_split"] = (f"{figs[:, 0].min():.1f} % "
+                                                             f"({worst(0, np.argmin)}; {n_held})")
+                fig["selfmask_floor_masked_worst_split"] = f"{figs[:, 1].max():.2f} % ({worst(1, np.argmax)})"
+                fig["selfmask_body_coverage_grown_worst_split"] = (f"{figs[:, 2].min():.1f} % ({worst(2, np.argmin)}; "
+                                                                   f"mask_margin_px {margin})")
+                fig["selfmask_floor_masked_grown_worst_split"] = f"{figs[:, 3].max():.2f} % ({worst(3, np.argmax)})"
+                fig["selfmask_splits_meeting_95_2"] = (f"{int(((figs[:, 0] >= 95) & (figs[:, 1] <= 2)).sum())}/{len(held)} "
+                                                       f"(grown: {int(((figs[:, 2] >= 95) & (figs[:, 3] <= 2)).sum())})")
         scatter = [f"{edge_scatter_px(images, new):.2f} px (8 frames)"]
         for tag, c, sel in (("5-8", cal_a, sess_a), ("9-12", cal_b, sess_b)):
             if c is not None:

@@ -206,11 +206,12 @@ def test_target_self_mask_covers_the_body_and_spares_the_floor(robot_setup) -> N
 
 
 @pytest.mark.parametrize("session", ["v4.6b", pytest.param("v5.5b", marks=pytest.mark.xfail(
-    strict=True, reason="issue 21 target on the held-out frames 9-12: 94.9 % of the body (92.4 % before the body "
-                        "hull; 96.0 % grown by the vision stage's mask_margin_px 2); what is missed is the clear "
-                        "plate left of the ring (86 % of the miss), which shows only the carpet, as still as the "
-                        "carpet around it and with no edge, in frames 9, 11, 12, and the tab's box below the rod, "
-                        "through which field lines show in frames 7 and 10"))])
+    strict=True, reason="issue 21 target on the held-out frames 9-12: 94.5 % of the body (92.4 % before the body "
+                        "hull; 95.7 % grown by the vision stage's mask_margin_px 2); what is missed is the clear "
+                        "plate left of the ring (83 % of the miss), which shows only the carpet, as still as the "
+                        "carpet around it and with no edge, in frames 9, 11, 12 (the body shape "
+                        "wants what lies there in two views), and the tab's box below the rod, through which field "
+                        "lines show in frames 7 and 10"))])
 def test_target_self_mask_of_each_session_alone(session: str) -> None:
     """Setup on the 4 frames of one session. The cues were tuned on v4.6b (frames 5-8); v5.5b
     (frames 9-12) is held out: the honest figure."""
@@ -222,6 +223,23 @@ def test_target_self_mask_of_each_session_alone(session: str) -> None:
     assert (setup.mask & body).sum() >= 0.95 * body.sum()
     assert (setup.mask & floor).sum() <= 0.02 * floor.sum()
     assert setup.ok and (setup.cues.hull & body).sum() > 0.02 * body.sum()
+
+
+@pytest.mark.parametrize("left_out", ["frame5.jpg", "frame6.jpg", "frame7.jpg", "frame8.jpg", "frame9.jpg",
+                                      "frame10.jpg", "frame11_edgecase.jpg", "frame12_edgecase.jpg"])
+def test_target_self_mask_on_every_leave_one_out_set(left_out: str) -> None:
+    """Setup on 7 of the 8 frames: 95 % of the hand-drawn body, at most 2 % of the floor on each of the
+    8 sets (before the body shape cue 94.1-95.8 %: the clear plate left of the ring carries a load in 2
+    or 3 of the 7 views, a minority the rays cue leaves out)."""
+    from omnilab.camera.selfmask import setup_camera
+
+    names = [n for n in _labels(ROBOT)["frames"] if n != left_out]
+    setup = setup_camera([cv2.imread(str(ROBOT / n)) for n in names],
+                         Calibration.load(ROBOT / "calibration_team_model.json"))
+    body, floor = _mask(ROBOT / "body_mask.png"), _mask(ROBOT / "floor_mask.png")
+    assert (setup.mask & body).sum() >= 0.95 * body.sum(), (setup.mask & body).sum() / body.sum()
+    assert (setup.mask & floor).sum() <= 0.02 * floor.sum()
+    assert setup.ok
 
 
 def test_target_ranges_hold_under_lighting_changes(robot_setup) -> None:

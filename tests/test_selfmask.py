@@ -772,3 +772,63 @@ def test_setup_levels_are_the_bodys_black_and_the_floors_level_of_the_setup_fram
     views = np.stack([img, (img * 0.8).astype(np.uint8), img])
     assert setup_levels(views, CAL, body) == (25.0, 125.0)  # the median view's
     assert setup_levels(views, CAL, np.zeros_like(body)) == (0.0, 0.0)
+
+
+def _sector(cal: Calibration, r0: float, r1: float, a0_deg: float, a1_deg: float) -> np.ndarray:
+    """(H, W) bool: the pixels between radii r0 and r1 px from the image centre and image angles a0 to a1 deg."""
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    r = np.hypot(u - cal.cx, v - cal.cy)
+    a = np.degrees(np.arctan2(v - cal.cy, u - cal.cx)) % 360.0
+    return (r > r0) & (r <= r1) & (a >= a0_deg) & (a <= a1_deg)
+
+
+def test_the_body_shape_takes_a_clear_plates_load_and_not_an_obstacle_against_the_body() -> None:
+    """A dark camera ring (40 px) on a clear plate that reaches 22 px past it over 120 deg on the left
+    (image angles 150-270 deg; by construction the body is ring and plate), on a carpet whose texture
+    moves between views. The plate shows the carpet through it, but for a load on or under it: white
+    over the whole plate in one view, blue over 150-215 deg in another, grey over 205-270 deg in a
+    third (each plate pixel loaded in 2 or 3 of the views, never a majority). Obstacles touch the body,
+    each in 2 views: a narrow one on the right (image angles 350-10 deg, out to 200 px; views 1, 3), a
+    wide one below (60-100 deg, out to 150 px; views 5, 7). With 8 views: the rays cue (a majority)
+    leaves the plate out, the body shape takes it (2 views or more whose body ends at most
+    ``plate_px`` past the majority's), the obstacles stay out: their views' bodies go on 110 and 160 px
+    past the majority's (the wide one is 2 x 40 sin 20 deg = 27 px wide where it meets the ring, 55 px
+    at 80 px: an opening alone would keep it). With the first 4 views the narrow obstacle is a tie (2
+    of 4): no majority, and narrow (2 x r sin 10 deg is under 31 px out to 89 px), so the body shape
+    opens it away; the plate is still taken."""
+    cal = CAL
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    ring = np.hypot(u - cal.cx, v - cal.cy) <= 40
+    plate = _sector(cal, 40, 62, 150, 270)
+    body = ring | plate
+    narrow = _sector(cal, 40, 200, 350, 360) | _sector(cal, 40, 200, 0, 10)
+    wide = _sector(cal, 40, 150, 60, 100)
+    loads = {0: (plate, (220, 220, 220)), 1: (_sector(cal, 40, 62, 150, 215), (180, 90, 40)),
+             2: (_sector(cal, 40, 62, 205, 270), (120, 120, 120))}
+    rng = np.random.default_rng(21)
+    views = []
+    for k in range(8):
+        coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
+        gain = cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height,
+                                                                                   : cal.image_width, None]
+        img = np.clip(_carpet(cal).astype(float) * gain, 0, 255).astype(np.uint8)
+        if k in loads:
+            img[loads[k][0]] = loads[k][1]
+        if k in (1, 3):
+            img[narrow] = BLACK_BGR
+        if k in (5, 7):
+            img[wide] = BLACK_BGR
+        img[ring] = BLACK_BGR
+        views.append(img)
+    near = cv2.dilate(body.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    far_obstacle = (narrow | wide) & ~near
+    off = dataclasses.replace(MaskOptions(), shape_vote=1.0, plate_px=0.0)
+    for n in (8, 4):
+        cues = mask_cues(views[:n], cal)
+        assert (cues.mask & body).sum() >= 0.97 * body.sum(), (n, (cues.mask & body).sum() / body.sum())
+        assert (cues.rays & plate).sum() <= 0.2 * plate.sum() and (cues.shape & plate).sum() >= 0.7 * plate.sum()
+        assert (cues.mask & far_obstacle).sum() <= 0.01 * far_obstacle.sum(), (n, (cues.mask & far_obstacle).sum())
+        assert (cues.mask & ~near).sum() <= 0.01 * body.sum()
+        assert any(line.startswith("body shape") for line in cues.report())
+        without = mask_cues(views[:n], cal, off)
+        assert (without.mask & plate).sum() <= 0.3 * plate.sum() and not without.shape.any()

@@ -19,13 +19,20 @@ robot moves and turns, by several cues, each of which fails somewhere the others
   along each ray from the centre, everything up to where the floor's colour takes over (60 % of the
   next ``floor_run_px``) is the body (dark, unsaturated or of another colour, and connected to the
   centre by construction), and on through the body's blurred edge until the carpet's saturation is
-  reached (``edge_saturation``), voted over the views (an obstacle touching the body's image in one
-  view is not the body); a floor-coloured run followed by what no view shows floor-coloured (the
+  reached (``edge_saturation``), voted over the views (more than half of them: an obstacle touching
+  the body's image in one view, or in half of them, is not the body); a floor-coloured run followed by what no view shows floor-coloured (the
   robot's own) is a patch inside the body (a green board in the camera ring), not the floor.
 - **thin structures** (:func:`thin_structures`): rods and struts are thin, dark and straight: a
   morphological black-hat finds dark bands narrower than ``thin_max_px`` that are darker than the
   floor, in most views, and long (``thin_min_length_px``): radial rods and tangential struts alike.
 
+- **body shape** (:func:`body_shape`): what only a minority of the views put inside the body along
+  the rays joins it where it is wide: the pixels that at least ``shape_vote`` of the views put inside
+  the body, or 2 views or more whose body ends no more than ``plate_px`` beyond the majority's
+  (:func:`near_votes`), opened by a disc of radius ``shape_open_px``, the part holding the centre. A
+  clear plate shows the carpet in some views and what lies on or under it in others, along a wide
+  arc hugging the body; an obstacle, the ball or a cable against the body in a view or two is
+  narrow, or goes on far past the body's end (the world goes on), and stays out.
 - **body hull** (:func:`body_hull`): a camera ring and the plate it sits on are convex, but where
   the plate is clear the carpet shows through it and the rays cue stops at the ring. The dents of
   the body's convex hull (rods, struts and cables left out) are taken up to ``hull_px`` from the
@@ -33,8 +40,8 @@ robot moves and turns, by several cues, each of which fails somewhere the others
   seen through a plate over the robot's own patch of floor does, a concave notch of an irregular
   body that the world moves through does not. Needs 3 distinct views.
 
-The mask is the ray body, the thin structures, the still pixels that touch them and the hull's
-still dents; then the
+The mask is the ray body, the thin structures, the still pixels that touch them, the body shape
+and the hull's still dents; then the
 checks (:class:`CameraSetup`): setup **refuses** a mask that is empty, covers more than
 ``max_share`` of the image or leaves the centre region uncovered, and frames whose rim fits all
 disagree (the rim is not found, or the camera moves against the mirror: ``keep_rim`` takes a rim
@@ -236,12 +243,15 @@ class MaskOptions(Params):
     floor_run_px: float = 12.0  # px, rays: the body ends along a ray where 60 % of the next this many px are floor-coloured
     edge_saturation: float = 0.8  # 0-1, rays: past that run's start the body goes on until S reaches this share of the carpet's (ray_body)
     n_rays: int = 720  # rays from the centre (rays cue)
-    vote: float = 0.5  # 0-1: rays and thin cues: a pixel is the robot's in at least this share of the views
+    vote: float = 0.5  # 0-1: a pixel is the robot's in more than (rays) or at least (thin cue) this share of the views
     thin_max_px: int = 8  # px, thin structures: dark bands at most about twice this wide (black-hat kernel 2 n + 1)
     thin_min_length_px: float = 120.0  # px, thin structures: straight segments at least this long
     join_px: int = 4  # px, still pixels join the mask this far from the rays' and thin cues' pixels (and along the struts' lines)
     close_px: int = 1  # px, holes up to about twice this wide in the mask are closed
     hole_px: int = 400  # px, enclosed holes in the mask up to this area are filled
+    shape_vote: float = 0.4  # 0-1, body shape: pixels inside the body along the rays in at least this share of the views ...
+    plate_px: float = 30.0  # px, ... or in 2 views or more whose body ends at most this far beyond the majority's ...
+    shape_open_px: int = 15  # px, ... opened by a disc of this radius (narrow parts dropped), the part holding the centre
     hull_open_px: int = 8  # px, body hull: the mask opened by this (rods, struts, cables dropped) gives the body ...
     hull_px: float = 10.0  # px, ... whose convex hull joins the mask up to this far from it (0: no hull) ...
     hull_still: float = 12.0  # grey levels, ... each dent it spans whose median temporal spread is at most this
@@ -268,6 +278,9 @@ class MaskOptions(Params):
         check_count("join_px", self.join_px, 0)
         check_count("close_px", self.close_px, 0)
         check_count("hole_px", self.hole_px, 0)
+        check_range("shape_vote", self.shape_vote, 0.01, 1.0)
+        check_range("plate_px", self.plate_px, 0.0, 1e6)
+        check_count("shape_open_px", self.shape_open_px, 0)
         check_count("hull_open_px", self.hull_open_px, 0)
         check_range("hull_px", self.hull_px, 0.0, 1e6)
         check_positive("hull_still", self.hull_still)
@@ -474,8 +487,9 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
     takes the carpet's saturation from) is floor-coloured in none of the views: the world changes
     from view to view, so what is never floor-coloured is the robot's own, and a floor-coloured
     patch in front of it (a green circuit board inside the camera ring) lies inside the body. A pixel
-    belongs to the mask when it lies inside the body along its nearest ray in at least ``vote`` of
-    the views."""
+    belongs to the mask when it lies inside the body along its nearest ray in more than ``vote`` of
+    the views (:func:`ray_votes`; with ``vote`` 0.5 a tie is no majority: 2 of 4 views that show an
+    obstacle against the body do not make it the body)."""
     shape = views.shape[1:3]
     step = 0.5
     r, flat, inside = _ray_samples(shape, cx, cy, radius, n_rays, step)
@@ -506,12 +520,37 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
             reached = s[rows, edge] >= edge_saturation * ref[:, None]
             j0 = np.minimum(j0 + np.where(reached.any(axis=1), np.argmax(reached, axis=1), n), last)
         ends[k] = np.where(found, r[j0], radius)
+    return ray_votes(ends, shape, cx, cy, radius) > vote, ends
+
+
+def _ray_index(shape: tuple[int, int], cx: float, cy: float, n_rays: int) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
     h, w = shape
     v, u = np.mgrid[0:h, 0:w]
-    rad = np.hypot(u - cx, v - cy)
     ray = np.rint((np.arctan2(v - cy, u - cx) + np.pi) / (2 * np.pi) * n_rays).astype(np.intp) % n_rays
+    return np.hypot(u - cx, v - cy), ray
+
+
+def ray_votes(ends: NDArray[np.float64], shape: tuple[int, int], cx: float, cy: float, radius: float
+              ) -> NDArray[np.float64]:
+    """(H, W) 0-1: the share of the views in which a pixel lies inside the body along its nearest ray
+    (``ends`` (V, A) px from :func:`ray_body`, A rays from image angle -pi); 0 beyond ``radius``."""
+    rad, ray = _ray_index(shape, cx, cy, ends.shape[1])
     votes = (rad[None] < ends[:, ray]).mean(axis=0)
-    return (votes >= vote) & (rad <= radius), ends
+    return np.where(rad <= radius, votes, 0.0)
+
+
+def near_votes(ends: NDArray[np.float64], shape: tuple[int, int], cx: float, cy: float, radius: float,
+               reach_px: float) -> NDArray[np.intp]:
+    """(H, W): in how many views a pixel lies inside the body along its nearest ray where that view's body
+    ends at most ``reach_px`` beyond the majority's end (the radius out to which more than half of the
+    views put the body; ``ends`` as for :func:`ray_votes`). A view whose body goes on far past the
+    majority's is seeing an obstacle against the body (the world goes on) and does not count there."""
+    n_views = ends.shape[0]
+    major = np.sort(ends, axis=0)[::-1][n_views // 2]  # (A,) the end of the strict majority
+    near = np.where(ends <= major[None] + reach_px, ends, 0.0)
+    rad, ray = _ray_index(shape, cx, cy, ends.shape[1])
+    count = (rad[None] < near[:, ray]).sum(axis=0)
+    return np.where(rad <= radius, count, 0)
 
 
 def thin_structures(views: NDArray[np.uint8], region: NDArray[np.bool_], centre: tuple[float, float], floor_v: float,
@@ -596,6 +635,18 @@ def body_hull(mask: NDArray[np.bool_], centre: tuple[float, float], open_px: int
     return (body > 0) | dent
 
 
+def body_shape(cand: NDArray[np.bool_], centre: tuple[float, float], open_px: int) -> NDArray[np.bool_]:
+    """(H, W) bool: the component of ``cand`` opened by a (2 ``open_px`` + 1) px disc (parts narrower
+    than that dropped) that holds ``centre`` (cx, cy); empty when the centre is off the opened mask."""
+    m = np.asarray(cand, np.uint8)
+    if open_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * open_px + 1,) * 2))
+    n, labels = cv2.connectedComponents(m, connectivity=8)
+    h, w = m.shape
+    k = int(labels[int(np.clip(round(centre[1]), 0, h - 1)), int(np.clip(round(centre[0]), 0, w - 1))])
+    return labels == k if k else np.zeros(m.shape, bool)
+
+
 def _fill_holes(mask: NDArray[np.bool_], max_area: int) -> NDArray[np.bool_]:
     if max_area <= 0:
         return mask
@@ -616,6 +667,7 @@ class MaskCues:
     floor: FloorColour | None  # the carpet's colour; None: not found (no rays cue)
     rays: NDArray[np.bool_]  # the body found along rays
     thin: NDArray[np.bool_]  # rods and struts
+    shape: NDArray[np.bool_]  # what the body shape added (body_shape: wide parts a minority of the views found)
     still: NDArray[np.bool_] | None  # stillness (None: fewer than 3 distinct views)
     still_kept: NDArray[np.bool_]  # the still pixels joined in (touching the others, not floor-coloured)
     hull: NDArray[np.bool_]  # what the body's convex hull added (body_hull: a clear plate's dents)
@@ -638,6 +690,7 @@ class MaskCues:
                          f"V >= {f.v_min} (median V {f.v_median:.0f}), {f.share:.0%} of the disc")
         lines.append(f"rays (centre out to the first floor-coloured run): {int(self.rays.sum())} px")
         lines.append(f"thin structures (rods, struts): {int(self.thin.sum())} px")
+        lines.append(f"body shape (wide parts of the body in a minority of views): {int(self.shape.sum())} px added")
         if self.still is None:
             lines.append("stillness: not used (fewer than 3 distinct views)")
         else:
@@ -659,12 +712,15 @@ def mask_cues(frames: Sequence[NDArray[np.uint8]], cal: Calibration, options: Ma
     views = stack[np.unique(of)]
     floor = learn_floor(views, disc, o.floor_s_min)
     if floor is not None:
-        rays, _ = ray_body(views, cal.cx, cal.cy, cal.outer_radius_px, floor, o.floor_run_px, o.n_rays, o.vote,
-                           edge_saturation=o.edge_saturation)
+        rays, ends = ray_body(views, cal.cx, cal.cy, cal.outer_radius_px, floor, o.floor_run_px, o.n_rays, o.vote,
+                              edge_saturation=o.edge_saturation)
+        cand = ray_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px) >= o.shape_vote
+        cand |= near_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px, o.plate_px) >= 2
+        shape = body_shape(cand, (cal.cx, cal.cy), o.shape_open_px) & ~rays
         floor_v = floor.v_median
         floor_any = np.mean([floor.mask(v) for v in views], axis=0) >= 0.5
     else:
-        rays = np.zeros(cal.shape, bool)
+        rays = shape = np.zeros(cal.shape, bool)
         floor_v = float(np.median(views.max(axis=3)[:, disc]))
         floor_any = np.zeros(cal.shape, bool)
     thin, bands = thin_structures(views, disc, (cal.cx, cal.cy), floor_v, o.thin_max_px, o.thin_min_length_px, o.vote)
@@ -689,14 +745,14 @@ def mask_cues(frames: Sequence[NDArray[np.uint8]], cal: Calibration, options: Ma
         touch[np.unique(labels[near & still & dark])] = True
         touch[0] = False
         still_kept = still & (near | (dark & (bands | touch[labels]))) & (~floor_any | edge)
-    mask = found | still_kept
+    mask = found | still_kept | shape
     if o.close_px > 0:
         kc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * o.close_px + 1, 2 * o.close_px + 1))
         mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kc).astype(bool)
     if spread is not None:  # the body's hull, its dents that stay put (a clear plate): needs the stillness
         hull = body_hull(mask, (cal.cx, cal.cy), o.hull_open_px, o.hull_px, spread, o.hull_still) & ~mask
     mask = _fill_holes(mask | hull, o.hole_px) & disc
-    return MaskCues(of, floor, rays, thin, still, still_kept, hull, mask)
+    return MaskCues(of, floor, rays, thin, shape, still, still_kept, hull, mask)
 
 
 # -- setup ----------------------------------------------------------------------------------------
