@@ -790,7 +790,7 @@ def test_the_body_shape_takes_a_clear_plates_load_and_not_an_obstacle_against_th
     third (each plate pixel loaded in 2 or 3 of the views, never a majority). Obstacles touch the body,
     each in 2 views: a narrow one on the right (image angles 350-10 deg, out to 200 px; views 1, 3), a
     wide one below (60-100 deg, out to 150 px; views 5, 7). With 8 views: the rays cue (a majority)
-    leaves the plate out, the body shape takes it (2 views or more whose body ends at most
+    leaves the plate out, the body shape takes it (a quarter of the views, 2 at least, whose body ends at most
     ``plate_px`` past the majority's), the obstacles stay out: their views' bodies go on 110 and 160 px
     past the majority's (the wide one is 2 x 40 sin 20 deg = 27 px wide where it meets the ring, 55 px
     at 80 px: an opening alone would keep it). With the first 4 views the narrow obstacle is a tie (2
@@ -832,3 +832,35 @@ def test_the_body_shape_takes_a_clear_plates_load_and_not_an_obstacle_against_th
         assert any(line.startswith("body shape") for line in cues.report())
         without = mask_cues(views[:n], cal, off)
         assert (without.mask & plate).sum() <= 0.3 * plate.sum() and not without.shape.any()
+
+
+def test_the_rays_cue_goes_past_a_window_in_the_body_and_not_past_a_strip_of_carpet_to_an_obstacle() -> None:
+    """A dark plate of 80 px radius with a window 16 px deep (radii 50-66 px, image angles 20-80 deg,
+    about 940 px: more than ``hole_px``) through which the moving carpet shows, 6 views. Along the
+    rays through the window the carpet is a floor-coloured run, followed 16 px on (within ``gap_px``
+    24) by 14 px that no view shows floor-coloured: the window lies inside the body, which is the
+    whole disc (by construction). A window 26 px deep (radii 44-70 px, 200-260 deg) is beyond
+    ``gap_px``: the rays stop at it. Boxes 10 px past the plate's edge behind a strip of carpet
+    (radii 90-140 px), each in one view at another angle, are no body; without the rule (``gap_px``
+    0) the 16 px window is left out."""
+    cal = CAL
+    v, u = np.mgrid[0 : cal.image_height, 0 : cal.image_width]
+    r = np.hypot(u - cal.cx, v - cal.cy)
+    plate = r <= 80
+    window, deep = _sector(cal, 50, 66, 20, 80), _sector(cal, 44, 70, 200, 260)
+    rng = np.random.default_rng(5)
+    views = []
+    for k in range(6):
+        coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
+        gain = cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height,
+                                                                                   : cal.image_width, None]
+        img = np.clip(_carpet(cal).astype(float) * gain, 0, 255).astype(np.uint8)
+        img[plate & ~window & ~deep] = BLACK_BGR
+        img[_sector(cal, 90, 140, 100 + 40 * k, 130 + 40 * k)] = BLACK_BGR  # a box behind a strip of carpet
+        views.append(img)
+    cues = mask_cues(views, cal)
+    assert (cues.rays & window).sum() >= 0.97 * window.sum() and (cues.mask & window).sum() >= 0.99 * window.sum()
+    assert (cues.rays & deep).sum() <= 0.1 * deep.sum()
+    assert (cues.mask & (r > 84)).sum() <= 0.002 * plate.sum()  # no box, no carpet strip
+    off = mask_cues(views, cal, dataclasses.replace(MaskOptions(), gap_px=0.0))
+    assert (off.rays & window).sum() <= 0.5 * window.sum() and (off.mask & window).sum() <= 0.5 * window.sum()

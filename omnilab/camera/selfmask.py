@@ -20,16 +20,18 @@ robot moves and turns, by several cues, each of which fails somewhere the others
   next ``floor_run_px``) is the body (dark, unsaturated or of another colour, and connected to the
   centre by construction), and on through the body's blurred edge until the carpet's saturation is
   reached (``edge_saturation``), voted over the views (more than half of them: an obstacle touching
-  the body's image in one view, or in half of them, is not the body); a floor-coloured run followed by what no view shows floor-coloured (the
-  robot's own) is a patch inside the body (a green board in the camera ring), not the floor.
+  the body's image in one view, or in half of them, is not the body); a floor-coloured run followed by
+  what no view shows floor-coloured (the robot's own) is a patch inside the body (a green board in
+  the camera ring), not the floor, and so is one followed within ``gap_px`` by ``floor_run_px`` of the
+  robot's own (a window in a plate through which the carpet shows).
 - **thin structures** (:func:`thin_structures`): rods and struts are thin, dark and straight: a
   morphological black-hat finds dark bands narrower than ``thin_max_px`` that are darker than the
   floor, in most views, and long (``thin_min_length_px``): radial rods and tangential struts alike.
 
 - **body shape** (:func:`body_shape`): what only a minority of the views put inside the body along
   the rays joins it where it is wide: the pixels that at least ``shape_vote`` of the views put inside
-  the body, or 2 views or more whose body ends no more than ``plate_px`` beyond the majority's
-  (:func:`near_votes`), opened by a disc of radius ``shape_open_px``, the part holding the centre. A
+  the body, or at least ``plate_vote`` of them (and 2) whose body ends no more than ``plate_px``
+  beyond the majority's (:func:`near_votes`), opened by a disc of radius ``shape_open_px``, the part holding the centre. A
   clear plate shows the carpet in some views and what lies on or under it in others, along a wide
   arc hugging the body; an obstacle, the ball or a cable against the body in a view or two is
   narrow, or goes on far past the body's end (the world goes on), and stays out.
@@ -242,6 +244,7 @@ class MaskOptions(Params):
     floor_s_min: int = 50  # 0-255, learn_floor: pixels this saturated (and V >= 40) vote for the carpet's hue
     floor_run_px: float = 12.0  # px, rays: the body ends along a ray where 60 % of the next this many px are floor-coloured
     edge_saturation: float = 0.8  # 0-1, rays: past that run's start the body goes on until S reaches this share of the carpet's (ray_body)
+    gap_px: float = 24.0  # px, rays: a floor-coloured run followed within this many px by floor_run_px of what no view shows floor-coloured lies inside the body
     n_rays: int = 720  # rays from the centre (rays cue)
     vote: float = 0.5  # 0-1: a pixel is the robot's in more than (rays) or at least (thin cue) this share of the views
     thin_max_px: int = 8  # px, thin structures: dark bands at most about twice this wide (black-hat kernel 2 n + 1)
@@ -250,7 +253,8 @@ class MaskOptions(Params):
     close_px: int = 1  # px, holes up to about twice this wide in the mask are closed
     hole_px: int = 400  # px, enclosed holes in the mask up to this area are filled
     shape_vote: float = 0.4  # 0-1, body shape: pixels inside the body along the rays in at least this share of the views ...
-    plate_px: float = 30.0  # px, ... or in 2 views or more whose body ends at most this far beyond the majority's ...
+    plate_px: float = 30.0  # px, ... or in views whose body ends at most this far beyond the majority's ...
+    plate_vote: float = 0.25  # 0-1, ... at least this share of them (and 2 at least) ...
     shape_open_px: int = 15  # px, ... opened by a disc of this radius (narrow parts dropped), the part holding the centre
     hull_open_px: int = 8  # px, body hull: the mask opened by this (rods, struts, cables dropped) gives the body ...
     hull_px: float = 10.0  # px, ... whose convex hull joins the mask up to this far from it (0: no hull) ...
@@ -271,6 +275,7 @@ class MaskOptions(Params):
         check_count("floor_s_min", self.floor_s_min, 1)
         check_positive("floor_run_px", self.floor_run_px)
         check_range("edge_saturation", self.edge_saturation, 0.0, 1.0)
+        check_range("gap_px", self.gap_px, 0.0, 1e6)
         check_count("n_rays", self.n_rays, 8)
         check_range("vote", self.vote, 0.01, 1.0)
         check_count("thin_max_px", self.thin_max_px, 1)
@@ -280,6 +285,7 @@ class MaskOptions(Params):
         check_count("hole_px", self.hole_px, 0)
         check_range("shape_vote", self.shape_vote, 0.01, 1.0)
         check_range("plate_px", self.plate_px, 0.0, 1e6)
+        check_range("plate_vote", self.plate_vote, 0.0, 1.0)
         check_count("shape_open_px", self.shape_open_px, 0)
         check_count("hull_open_px", self.hull_open_px, 0)
         check_range("hull_px", self.hull_px, 0.0, 1e6)
@@ -471,7 +477,7 @@ def _ray_samples(shape: tuple[int, int], cx: float, cy: float, radius: float, n_
 
 def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floor: FloorColour,
              run_px: float = 12.0, n_rays: int = 720, vote: float = 0.5, open_px: int = 2,
-             edge_saturation: float = 0.8) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+             edge_saturation: float = 0.8, gap_px: float = 0.0) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
     """(mask (H, W), ends (V, n_rays) px): per view and ray from (cx, cy), the body is everything up to
     the first floor-coloured pixel from which on at least 60 % of the next ``run_px`` px are
     floor-coloured (a textured carpet with lines is not floor-coloured everywhere; a speck inside the
@@ -486,7 +492,11 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
     or more, a run is no floor when at least half of the 2 ``run_px`` past it (the stretch the edge
     takes the carpet's saturation from) is floor-coloured in none of the views: the world changes
     from view to view, so what is never floor-coloured is the robot's own, and a floor-coloured
-    patch in front of it (a green circuit board inside the camera ring) lies inside the body. A pixel
+    patch in front of it (a green circuit board inside the camera ring) lies inside the body; so does
+    a run followed, within ``gap_px`` of its start, by ``run_px`` that are floor-coloured in none of
+    the views (a window through a plate: the carpet seen through it, the robot's own past it; the
+    world beyond the body changes from view to view, so an obstacle behind a strip of carpet does
+    not count; 0: not used). A pixel
     belongs to the mask when it lies inside the body along its nearest ray in more than ``vote`` of
     the views (:func:`ray_votes`; with ``vote`` 0.5 a tie is no majority: 2 of 4 views that show an
     obstacle against the body do not make it the body)."""
@@ -503,6 +513,11 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
                                 np.cumsum(~np.any(fls, axis=0) & inside, axis=1, dtype=np.int32)], axis=1)
         j = np.arange(r.size - n + 1)
         inner = (never[:, np.minimum(j + 3 * n, r.size)] - never[:, np.minimum(j + n, r.size)]) >= n
+        if gap_px > 0:  # a whole run_px of the robot's own starting within gap_px of the run: a window
+            own = np.concatenate([np.zeros((n_rays, 1), np.int32),
+                                  np.cumsum((never[:, n:] - never[:, :-n]) >= n, axis=1, dtype=np.int32)], axis=1)
+            g = int(round(gap_px / step))
+            inner |= (own[:, np.minimum(j + g + 1, own.shape[1] - 1)] - own[:, j]) > 0
     for k, view in enumerate(views):
         fl = fls[k]
         c = np.concatenate([np.zeros((n_rays, 1), np.int32), np.cumsum(fl, axis=1, dtype=np.int32)], axis=1)
@@ -713,9 +728,10 @@ def mask_cues(frames: Sequence[NDArray[np.uint8]], cal: Calibration, options: Ma
     floor = learn_floor(views, disc, o.floor_s_min)
     if floor is not None:
         rays, ends = ray_body(views, cal.cx, cal.cy, cal.outer_radius_px, floor, o.floor_run_px, o.n_rays, o.vote,
-                              edge_saturation=o.edge_saturation)
+                              edge_saturation=o.edge_saturation, gap_px=o.gap_px)
         cand = ray_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px) >= o.shape_vote
-        cand |= near_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px, o.plate_px) >= 2
+        near = near_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px, o.plate_px)
+        cand |= near >= max(2.0, o.plate_vote * len(views))
         shape = body_shape(cand, (cal.cx, cal.cy), o.shape_open_px) & ~rays
         floor_v = floor.v_median
         floor_any = np.mean([floor.mask(v) for v in views], axis=0) >= 0.5
