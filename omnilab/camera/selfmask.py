@@ -27,14 +27,13 @@ robot moves and turns, by several cues, each of which fails somewhere the others
 - **thin structures** (:func:`thin_structures`): rods and struts are thin, dark and straight: a
   morphological black-hat finds dark bands narrower than ``thin_max_px`` that are darker than the
   floor, in most views, and long (``thin_min_length_px``): radial rods and tangential struts alike.
-
 - **body shape** (:func:`body_shape`): what only a minority of the views put inside the body along
   the rays joins it where it is wide: the pixels that at least ``shape_vote`` of the views put inside
   the body, or at least ``plate_vote`` of them (and 2) whose body ends no more than ``plate_px``
-  beyond the majority's (:func:`near_votes`), opened by a disc of radius ``shape_open_px``, the part holding the centre. A
-  clear plate shows the carpet in some views and what lies on or under it in others, along a wide
-  arc hugging the body; an obstacle, the ball or a cable against the body in a view or two is
-  narrow, or goes on far past the body's end (the world goes on), and stays out.
+  beyond the majority's (:func:`near_votes`), opened by a disc of radius ``shape_open_px``, the part
+  holding the centre. A clear plate shows the carpet in some views and what lies on or under it in
+  others, along a wide arc hugging the body; an obstacle, the ball or a cable against the body in a
+  view or two is narrow, or goes on far past the body's end (the world goes on), and stays out.
 - **body hull** (:func:`body_hull`): a camera ring and the plate it sits on are convex, but where
   the plate is clear the carpet shows through it and the rays cue stops at the ring. The dents of
   the body's convex hull (rods, struts and cables left out) are taken up to ``hull_px`` from the
@@ -477,7 +476,7 @@ def _ray_samples(shape: tuple[int, int], cx: float, cy: float, radius: float, n_
 
 def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floor: FloorColour,
              run_px: float = 12.0, n_rays: int = 720, vote: float = 0.5, open_px: int = 2,
-             edge_saturation: float = 0.8, gap_px: float = 0.0) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+             edge_saturation: float = 0.8, gap_px: float = 24.0) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
     """(mask (H, W), ends (V, n_rays) px): per view and ray from (cx, cy), the body is everything up to
     the first floor-coloured pixel from which on at least 60 % of the next ``run_px`` px are
     floor-coloured (a textured carpet with lines is not floor-coloured everywhere; a speck inside the
@@ -730,8 +729,8 @@ def mask_cues(frames: Sequence[NDArray[np.uint8]], cal: Calibration, options: Ma
         rays, ends = ray_body(views, cal.cx, cal.cy, cal.outer_radius_px, floor, o.floor_run_px, o.n_rays, o.vote,
                               edge_saturation=o.edge_saturation, gap_px=o.gap_px)
         cand = ray_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px) >= o.shape_vote
-        near = near_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px, o.plate_px)
-        cand |= near >= max(2.0, o.plate_vote * len(views))
+        loads = near_votes(ends, cal.shape, cal.cx, cal.cy, cal.outer_radius_px, o.plate_px)
+        cand |= loads >= max(2.0, o.plate_vote * len(views))
         shape = body_shape(cand, (cal.cx, cal.cy), o.shape_open_px) & ~rays
         floor_v = floor.v_median
         floor_any = np.mean([floor.mask(v) for v in views], axis=0) >= 0.5
