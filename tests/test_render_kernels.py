@@ -213,9 +213,11 @@ def test_the_truth_is_the_exact_ray_cast_from_the_frames_pose():
 @given(seed=st.integers(0, 2**32 - 1))
 def test_the_pixel_pass_looks_the_floor_up_as_cv2_remap_does(seed):
     """The nearest texel, ties to even, off the carpet beyond the texture: cv2.remap's nearest look-up, on maps full
-    of half-way points, points just beside them and points beyond the texture (every bin floor up to the horizon)."""
+    of half-way points, points just beside them and points beyond the texture (every bin floor up to the horizon);
+    the same from the whole texture and from the part the camera reads (its texels not off the carpet), with and
+    without the realistic camera's clutter beyond the carpet."""
     rng = np.random.default_rng(seed)
-    cam = OmniCamera(CAL, generate_layout(0))
+    cam = OmniCamera(CAL, generate_layout(0), RenderOptions(surroundings=bool(seed % 2), seed=seed % 7))
     geo, tex = cam.geometry, cam.texture.codes
     h, w = tex.shape
     n = geo.packed_floor_x.size
@@ -227,14 +229,55 @@ def test_the_pixel_pass_looks_the_floor_up_as_cv2_remap_does(seed):
     mx, my = mx.astype(np.float32).reshape(-1, 512), my.astype(np.float32).reshape(-1, 512)
     bp = np.zeros((geo.n_bins, 1))
     mats = np.tile(np.array([M_FLOOR, M_BACKGROUND], dtype=np.uint8), (geo.n_bins, 1))
-    codes = np.zeros(CAL.image_width * CAL.image_height, dtype=np.uint8)
-    colour, label = cam._colour_lut.reshape(256, 3), cam._label_lut
-    none = np.zeros(0, dtype=np.uint8)
-    render.fill_codes(geo.raster_keys, geo.raster_bins, geo.raster_index, geo.n_floor, bp, mats, mx.reshape(-1),
-                      my.reshape(-1), tex, codes, colour, label, none, none)
     want = cv2.remap(tex, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
-    assert np.array_equal(codes[geo.raster_index[:geo.n_floor]], want.reshape(-1)[:geo.n_floor])
-    assert (codes[geo.raster_index[geo.n_floor:]] == M_BACKGROUND).all()
+    part, row0, col0 = cam.texture.lookup
+    assert part.size < tex.size and (part != M_OFF_CARPET).sum() == (tex != M_OFF_CARPET).sum()
+    for lookup in ((tex, 0, 0), (part, row0, col0)):
+        codes = np.zeros(CAL.image_width * CAL.image_height, dtype=np.uint8)
+        render.fill_codes(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, mx.reshape(-1), my.reshape(-1),
+                          *lookup, render.IDENTITY_LUT, codes)
+        assert np.array_equal(codes[geo.raster_index[:geo.n_floor]], want.reshape(-1)[:geo.n_floor])
+        assert (codes[geo.raster_index[geo.n_floor:]] == M_BACKGROUND).all()
+        outside = np.ones(codes.shape, dtype=bool)
+        outside[geo.raster_index] = False
+        assert np.array_equal(codes[outside], geo.base_codes.reshape(-1)[outside])
+
+
+def test_the_spans_cut_each_row_into_runs_of_one_kind():
+    """Every pixel in exactly one span, the spans in image order and within one row each, a span's code the kind of
+    each of its pixels (the floor below the horizon, the background above it, the rim and body outside the annulus),
+    and a floor span's packed position the count of floor pixels before it (the packed maps' order)."""
+    for cal in CALS.values():
+        geo = render.camera_geometry(cal)
+        h, w = cal.shape
+        start, length, code, pos = geo.spans.T
+        assert start[0] == 0 and np.array_equal(start[1:], (start + length)[:-1]) and start[-1] + length[-1] == h * w
+        assert ((start // w) == ((start + length - 1) // w)).all()
+        kind = geo.base_codes.reshape(-1).copy()
+        kind[geo.raster_index[:geo.n_floor]] = M_FLOOR
+        kind[geo.raster_index[geo.n_floor:]] = M_BACKGROUND
+        assert np.array_equal(np.repeat(code, length), kind)
+        floor = code == M_FLOOR
+        assert np.array_equal(pos[floor], np.concatenate([[0], np.cumsum(length[floor])[:-1]]))
+        assert np.array_equal(np.concatenate([np.arange(s, s + n) for s, n in zip(start[floor], length[floor])]),
+                              geo.raster_index[:geo.n_floor])
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), cal=st.sampled_from(sorted(CALS)), x=st.floats(-2.9, 2.9),
+       y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi))
+def test_the_clean_frame_is_the_colour_and_label_of_each_material_code(seed, cal, x, y, theta):
+    """The clean camera's image, drawn by the pixel pass in colour, is the colour table of the material codes, and its
+    label image (computed when first read) their label table, bit for bit."""
+    layout = generate_layout(seed)
+    pose = clear_pose(layout, x, y, theta)
+    if pose is None:
+        return
+    cam = OmniCamera(CALS[cal], layout, RenderOptions(seed=0))
+    frame = cam.render(pose)
+    codes = cam.material_codes(pose)
+    assert np.array_equal(frame.image, cv2.applyColorMap(codes, cam._colour_lut))
+    assert np.array_equal(frame.labels, cv2.LUT(codes, cam._label_lut)) and frame.labels is frame.labels
 
 
 @settings(max_examples=40, deadline=None)

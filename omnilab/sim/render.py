@@ -24,14 +24,20 @@ over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per
    its top face up to ``(h - H) / t_out``; the nearest box covering a slope is seen, elsewhere
    the floor (slope < 0) or the background (above the horizon). This gives per bin a few slope
    break points and the material of the runs between them;
-3. one compiled pass over the pixels (:func:`fill_codes`, numba) finds each pixel's run among
-   its bin's few break points (what a ``searchsorted`` of the break points into the sorted pixel
-   keys gives; no per-pixel work per box);
-4. in the same pass, floor pixels look their world floor point up in a top-down field texture
-   (1 cm/texel, drawn once from ``FieldSpec.markings()`` in ``PALETTE``'s colours; the nearest
-   texel, as ``cv2.remap`` would give);
-5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) and
-   :class:`Label` values; uneven lighting, blur and sensor noise (all seeded) come last.
+3. one compiled pass (:func:`fill_colours`, numba) draws the image run by run along its rows
+   (:attr:`CameraGeometry.spans`): below the horizon the floor, whose pixels look their world
+   floor point up in a top-down field texture (1 cm/texel, drawn once from
+   ``FieldSpec.markings()`` in ``PALETTE``'s colours; the nearest texel, as ``cv2.remap`` would
+   give; only the part of the texture that is not plain floor off the carpet is read, which
+   stays in the cache), above it the background, outside the annulus the rim and the body;
+4. then, bin by bin over the pixels sorted by (bin, slope), only the runs a box covers are
+   drawn over it: each run's end among its bin's pixels is found by bisection, as a
+   ``searchsorted`` of the break points into the sorted keys gives (no per-pixel work per box,
+   none at all in a bin that meets no box);
+5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) as
+   they are drawn, and into :class:`Label` values (the clean camera's label image is drawn when
+   ``Frame.labels`` is first read: a closed loop reads only the image); uneven lighting, blur
+   and sensor noise (all seeded) come last.
 
 Pixels take the azimuth of their bin's centre, so silhouette edges are exact to half a bin
 (``pi / n_bins`` rad: 1.5 mrad, 0.35 px at the rim for the default 2048 bins); every other pixel
@@ -170,17 +176,22 @@ class RenderOptions(Params):
 class Frame:
     """One rendered camera frame and its ground truth.
 
-    ``truth`` gives the true ranges: the pair (``true_ranges``, ``true_boundary``) itself, or a
-    function of no arguments that computes it, called the first time either is read (a closed
-    loop reads only the image: the exact ray cast behind the truth is skipped)."""
+    ``label_image`` and ``truth`` give the truth itself or a function of no arguments that
+    computes it, called the first time it is read (a closed loop reads only the image: the label
+    image of the clean camera and the exact ray cast behind the true ranges are skipped)."""
 
     image: NDArray[np.uint8]  # (H, W, 3) BGR
-    labels: NDArray[np.uint8]  # (H, W) Label values (before noise: the truth)
+    label_image: NDArray[np.uint8] | Callable[[], NDArray[np.uint8]] = field(repr=False)  # (H, W) Label values (before noise: the truth), or a function giving them
     pose: Pose2  # world pose of the robot (mirror axis = robot centre)
     truth: tuple[NDArray[np.float64], NDArray[np.float64]] | Callable[[], tuple[NDArray[np.float64], NDArray[np.float64]]] = field(repr=False)  # (true_ranges, true_boundary) or a function giving them
     angles: NDArray[np.float64]  # (N,) rad, robot frame, = scan.line_angles(N)
     time: float = 0.0  # s, the end of the exposure
     exposure_pose: Pose2 | None = None  # world pose at the middle of a motion-blurred exposure, where the image's content is centred; None: sharp (= pose)
+
+    @functools.cached_property
+    def labels(self) -> NDArray[np.uint8]:
+        """(H, W) :class:`Label` values of the pixels (before noise: the truth)."""
+        return self.label_image() if callable(self.label_image) else self.label_image
 
     @functools.cached_property
     def _truth(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -209,28 +220,47 @@ class Frame:
 class CameraGeometry:
     """Viewing rays of one calibration, precomputed once (all arrays read-only).
 
-    ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order and
-    ``flat_index`` their flat indices into the (H, W) image in that same order; ``raster_keys``
-    and ``raster_index`` the same pixels in the order a frame walks them: the ``n_floor`` pixels
-    below the horizon (key below ``4 * bin + 2``) first, then the others, each part in the image's
-    own order (its writes then go forward through the image). Only the first ``floor_rows`` rows
-    of the packed floor maps can show the floor.
+    ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order,
+    ``flat_index`` their flat indices into the (H, W) image in that same order and
+    ``bin_start`` where each azimuth bin's pixels start among them. ``raster_index`` holds the
+    same pixels in image order, the ``n_floor`` pixels below the horizon (key below ``4 * bin +
+    2``) first, then the others; the packed floor maps hold their floor points in that order
+    (only the first ``floor_rows`` rows can show the floor). ``spans`` cut every image row into
+    runs of one kind, in image order: each (first flat index, length, code, first packed-map
+    position): ``M_FLOOR`` for pixels below the horizon (their floor points at consecutive
+    positions of the packed maps from the fourth value on), else the code every pixel of the run
+    shows unless a box covers it (``M_BACKGROUND`` above the horizon, the rim and body codes outside the annulus).
     """
 
     n_bins: int
     keys: NDArray[np.float64]  # (P,) sorted pixel keys
     flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
+    bin_start: NDArray[np.intp]  # (n_bins + 1,) first sorted position of each bin's pixels (and P)
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
     raster_index: NDArray[np.int32]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
-    raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
-    raster_bins: NDArray[np.uint16] | NDArray[np.int32]  # (P,) their azimuth bins (the keys' quarters; uint16 up to 65536 bins: less to read)
+    spans: NDArray[np.int32]  # (S, 4) runs of each image row: first flat index, length, code, first packed position
     n_floor: int  # the pixels below the horizon (first in raster_index)
     floor_rows: int  # rows of the packed maps that hold them
     packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster_index's order, zero-padded
     packed_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
     base_codes: NDArray[np.uint8]  # (H, W) rim / body codes, annulus to be filled per frame
     radius: NDArray[np.float32]  # (H, W) px from the image centre
+
+
+def image_spans(kind: NDArray[np.uint8]) -> NDArray[np.int32]:
+    """(S, 4) the runs of equal ``kind`` (H, W) along each row, in image order: first flat index,
+    length, kind, and the count of ``M_FLOOR`` pixels before the run (its first position among
+    the floor pixels in image order)."""
+    h, w = kind.shape
+    flat = kind.reshape(-1)
+    new = np.ones(flat.shape[0], dtype=bool)
+    new[1:] = flat[1:] != flat[:-1]
+    new[::w] = True  # a run ends with its row
+    start = np.flatnonzero(new)
+    length = np.diff(np.append(start, flat.shape[0]))
+    floor_before = np.concatenate([[0], np.cumsum(flat == M_FLOOR)])[start]
+    return np.column_stack([start, length, flat[start], floor_before]).astype(np.int32)
 
 
 @functools.lru_cache(maxsize=4)
@@ -271,11 +301,13 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
         out[: idx.shape[0]] = a.reshape(-1)[idx[walk]]
         return out.reshape(rows, 512)
 
-    raster_bins = bins[walk].astype(np.uint16 if n_bins <= 65536 else np.int32)
-    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk].astype(np.int32), keys[walk],
-                         raster_bins, n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y), base,
-                         radius.astype(np.float32))
-    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys, geo.raster_bins,
+    kind = base.copy().reshape(-1)
+    kind[idx] = np.where(below, M_FLOOR, M_BACKGROUND)
+    bin_start = np.searchsorted(keys[order], 4.0 * np.arange(n_bins + 1)).astype(np.intp)
+    geo = CameraGeometry(n_bins, keys[order], flat_index, bin_start, floor_x, floor_y, idx[walk].astype(np.int32),
+                         image_spans(kind.reshape(h, w)), n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y),
+                         base, radius.astype(np.float32))
+    for a in (geo.keys, geo.flat_index, geo.bin_start, geo.floor_x, geo.floor_y, geo.raster_index, geo.spans,
               geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
     return geo
@@ -322,6 +354,19 @@ class FloorTexture:
     x0: float  # m
     y0: float  # m
     resolution: float  # m per texel
+
+    @functools.cached_property
+    def lookup(self) -> tuple[NDArray[np.uint8], int, int]:
+        """(the texels of ``codes`` within the bounding box of those not off the carpet, its
+        first row, its first column): what the pixel pass reads (beyond it lies floor off the
+        carpet, as beyond ``codes``; a smaller table stays in the cache)."""
+        rows = np.flatnonzero((self.codes != M_OFF_CARPET).any(axis=1))
+        cols = np.flatnonzero((self.codes != M_OFF_CARPET).any(axis=0))
+        if rows.size == 0:
+            return np.full((1, 1), M_OFF_CARPET, dtype=np.uint8), 0, 0
+        part = np.ascontiguousarray(self.codes[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1])
+        part.setflags(write=False)
+        return part, int(rows[0]), int(cols[0])
 
 
 def floor_texture(fs: FieldSpec, resolution: float = 0.01, margin: float = 1.5,
@@ -756,60 +801,89 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
 ROUND_EVEN = 1.5 * 2.0**52  # (x + ROUND_EVEN) - ROUND_EVEN: x rounded to the nearest integer, ties to even
 
 
-@njit(cache=True)
-def fill_codes(keys: NDArray[np.float64], bins: NDArray[np.uint16], index: NDArray[np.int32], n_floor: int,
-               bp: NDArray[np.float64], mats: NDArray[np.uint8], map_x: NDArray[np.float32],
-               map_y: NDArray[np.float32], texture: NDArray[np.uint8], codes: NDArray[np.uint8],
-               colour_lut: NDArray[np.uint8], label_lut: NDArray[np.uint8], image: NDArray[np.uint8],
-               labels: NDArray[np.uint8]) -> None:
-    """Steps 3 and 4 of the module docstring: the runs of :func:`bin_materials` (break points
-    ``bp`` (B, J), materials ``mats`` (B, J + 1)) onto the pixels, the floor's looked up in the
-    texture.
+def _pixel_pass(n_ch: int) -> Callable[..., None]:
+    """The pixel pass writing ``n_ch`` values a pixel (:func:`fill_colours`: 3, :func:`fill_codes`:
+    1), compiled for that count (a constant: a loop over the values known only at run time
+    costs the pass several times over)."""
 
-    The runs of bin b start at the keys ``4 b`` (material ``mats[b, 0]``) and ``4 b + 2 +
-    bp[b, j]`` (``mats[b, j + 1]``), ascending. A pixel's key ``keys[p]`` (``4 b + 1`` to ``4 b +
-    3``, b = ``bins[p]``) takes the run of the last start at or below it, as a ``searchsorted`` of
-    the starts into the sorted keys would give; in a bin that meets no box the one break point is
-    the horizon, and the pixels from ``n_floor`` on lie above it. A pixel whose run is the floor
-    (``M_FLOOR``: only below the horizon) takes the texture's code at its map point
-    (``map_x[p]`` column, ``map_y[p]`` row): the nearest texel, ties to even, off the carpet beyond
-    the texture, as ``cv2.remap`` with ``INTER_NEAREST`` and a constant border gives (the rounding:
-    adding and taking off 1.5 * 2**52 in float64 leaves the nearest integer, ties to even, several
-    times faster than ``np.rint`` here; tests/test_render_kernels.py holds it to cv2). The code goes
-    to ``codes[index[p]]`` (the flat image) unless ``codes`` is empty; unless ``image`` is empty,
-    the pixel's colour and label go into the flat BGR ``image`` and ``labels`` (``colour_lut``
-    (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and ``cv2.LUT`` of the codes, on the
-    annulus only)."""
-    j_max = bp.shape[1]
-    tex_rows, tex_cols = texture.shape
-    with_codes = codes.shape[0] > 0
-    coloured = image.shape[0] > 0
-    for p in range(keys.shape[0]):
-        b = bins[p]
-        if j_max == 1 or bp[b, 1] > 1.0:  # no box in the bin: below or above the horizon
-            r = 0 if p < n_floor else 1
-        else:
-            k = keys[p]
-            start = 4.0 * b + 2.0
-            r = 0
-            while r < j_max and start + bp[b, r] <= k:
-                r += 1
-        c = mats[b, r]
-        if c == M_FLOOR:
-            col = (np.float64(map_x[p]) + ROUND_EVEN) - ROUND_EVEN
-            row = (np.float64(map_y[p]) + ROUND_EVEN) - ROUND_EVEN
-            if 0.0 <= col < tex_cols and 0.0 <= row < tex_rows:
-                c = texture[int(row), int(col)]
+    @njit(cache=True)
+    def fill(spans: NDArray[np.int32], keys: NDArray[np.float64], flat_index: NDArray[np.intp],
+             bin_start: NDArray[np.intp], bp: NDArray[np.float64], mats: NDArray[np.uint8], map_x: NDArray[np.float32],
+             map_y: NDArray[np.float32], texture: NDArray[np.uint8], row0: int, col0: int, lut: NDArray[np.uint8],
+             out: NDArray[np.uint8]) -> None:
+        tex_rows, tex_cols = texture.shape
+        for s in range(spans.shape[0]):  # the image, run by run: the floor, the background, rim and body
+            q0, n, code, p0 = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
+            if code == M_FLOOR:
+                for i in range(n):
+                    col = ((np.float64(map_x[p0 + i]) + ROUND_EVEN) - ROUND_EVEN) - col0
+                    row = ((np.float64(map_y[p0 + i]) + ROUND_EVEN) - ROUND_EVEN) - row0
+                    c = M_OFF_CARPET
+                    if 0.0 <= col < tex_cols and 0.0 <= row < tex_rows:
+                        c = texture[int(row), int(col)]
+                    q = n_ch * (q0 + i)
+                    for ch in range(n_ch):
+                        out[q + ch] = lut[c, ch]
             else:
-                c = M_OFF_CARPET
-        q = index[p]
-        if with_codes:
-            codes[q] = c
-        if coloured:
-            image[3 * q] = colour_lut[c, 0]
-            image[3 * q + 1] = colour_lut[c, 1]
-            image[3 * q + 2] = colour_lut[c, 2]
-            labels[q] = label_lut[c]
+                for i in range(n):
+                    q = n_ch * (q0 + i)
+                    for ch in range(n_ch):
+                        out[q + ch] = lut[code, ch]
+        j_max = bp.shape[1]
+        if j_max == 1:
+            return
+        for b in range(bp.shape[0]):  # then the boxes, bin by bin
+            if bp[b, 1] > 1.0:
+                continue
+            start = 4.0 * b + 2.0
+            i, end = bin_start[b], bin_start[b + 1]
+            for r in range(j_max + 1):
+                hi = end
+                if r < j_max:  # where run r + 1 starts: the first key at or above its start, by bisection
+                    lo, t = i, start + bp[b, r]
+                    while lo < hi:
+                        mid = (lo + hi) // 2
+                        if t <= keys[mid]:
+                            hi = mid
+                        else:
+                            lo = mid + 1
+                m = mats[b, r]
+                if m != M_FLOOR and m != M_BACKGROUND:
+                    for k in range(i, hi):
+                        q = n_ch * flat_index[k]
+                        for ch in range(n_ch):
+                            out[q + ch] = lut[m, ch]
+                i = hi
+
+    return fill
+
+
+fill_colours = _pixel_pass(3)
+fill_colours.__doc__ = """Steps 3 and 4 of the module docstring, compiled: every pixel's material seen from a
+pose, as ``lut[code]`` (``lut`` (256, 3): BGR colours) into the flat ``out`` (H * W * 3).
+
+First the image row by row, each run of :attr:`CameraGeometry.spans` in turn: below the horizon
+the floor, each pixel's code the texture's at its map point (``map_x[p]`` column, ``map_y[p]``
+row): the nearest texel, ties to even, off the carpet beyond the texture, as ``cv2.remap`` with
+``INTER_NEAREST`` and a constant border gives (the rounding: adding and taking off 1.5 * 2**52 in
+float64 leaves the nearest integer, ties to even, several times faster than ``np.rint`` here;
+tests/test_render_kernels.py holds it to cv2); ``texture`` is the part of the whole one from
+row ``row0``, column ``col0`` on (:attr:`FloorTexture.lookup`); elsewhere the run's own code (the background
+above the horizon, the rim, the body). Then the boxes, over the pixels in key order
+(``keys``, ``flat_index``, ``bin_start``), bin by bin: bin b's runs of :func:`bin_materials`
+(break points ``bp`` (B, J), materials ``mats`` (B, J + 1)) start at the keys ``4 b`` (material
+``mats[b, 0]``) and ``4 b + 2 + bp[b, j]`` (``mats[b, j + 1]``), ascending, and a pixel takes the
+run of the last start at or below its key, as a ``searchsorted`` of the starts into the sorted
+keys gives; each run's end is found by bisection and only a box's runs are written (a floor run
+lies below the horizon, a background run above it: both drawn already). A bin that meets no box
+(one break point, or the second beyond every key) is passed over."""
+fill_codes = _pixel_pass(1)
+fill_codes.__doc__ = """:func:`fill_colours` with ``lut`` (256, 1) and ``out`` (H * W): a value a pixel (with
+:data:`IDENTITY_LUT`, the material codes themselves)."""
+
+
+IDENTITY_LUT = np.arange(256, dtype=np.uint8).reshape(256, 1)  # fill_codes's table for the codes themselves
+IDENTITY_LUT.setflags(write=False)
 
 
 def lighting_gain(shape: tuple[int, int], amplitude: float, rng: np.random.Generator,
@@ -923,9 +997,6 @@ class OmniCamera:
         self.texture = floor_texture(layout.field, margin=5.0 if o.surroundings else 1.5,
                                      clutter=world_rng if o.surroundings else None)
         self._colour_lut, self._label_lut = material_tables(specular=o.specular)
-        # the rim and the body in their colours: a frame fills the annulus in
-        self._base_image = cv2.applyColorMap(self.geometry.base_codes, self._colour_lut)
-        self._base_labels = cv2.LUT(self.geometry.base_codes, self._label_lut)
         self._gain = None
         if options.lighting > 0:
             g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
@@ -989,31 +1060,32 @@ class OmniCamera:
         """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
         return self._codes(pose)[0]
 
+    def labels(self, pose: Pose2) -> NDArray[np.uint8]:
+        """(H, W) :class:`Label` image of the world seen from ``pose`` by the calibration's own
+        camera (the clean camera's truth; a realistic camera's frame labels its body and mount too)."""
+        return cv2.LUT(self.material_codes(pose), self._label_lut)
+
     def _codes(self, pose: Pose2, coloured: bool = False
-               ) -> tuple[NDArray[np.uint8] | None, NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8] | None,
-                          NDArray[np.uint8] | None]:
-        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``
-        and None, None; when ``coloured``, None for the codes, the maps, their BGR image and labels."""
+               ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
+        """The (H, W) material codes seen from ``pose`` and the floor's texture maps (packed,
+        raster order); when ``coloured``, the (H, W, 3) BGR image instead of the codes, and the
+        maps of the floor's rows only (the clean camera needs them no further)."""
         geo = self.geometry
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
         # Floor: robot-frame floor point -> world -> texture coordinates (looked up by the pixel pass).
-        # (coloured: the clean camera, which needs the maps no further: only the floor's rows)
         tex = self.texture
         c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
         rows = geo.floor_rows if coloured else geo.packed_floor_x.shape[0]
         fx, fy = geo.packed_floor_x[:rows], geo.packed_floor_y[:rows]
         map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
         map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
-        none = np.zeros(0, dtype=np.uint8)
-        codes = None if coloured else geo.base_codes.copy()
-        image = self._base_image.copy() if coloured else None
-        labels = self._base_labels.copy() if coloured else None
-        fill_codes(geo.raster_keys, geo.raster_bins, geo.raster_index, geo.n_floor, bp, mats, map_x.reshape(-1),
-                   map_y.reshape(-1), tex.codes, none if codes is None else codes.reshape(-1),
-                   self._colour_lut.reshape(256, 3), self._label_lut, none if image is None else image.reshape(-1),
-                   none if labels is None else labels.reshape(-1))
-        return codes, map_x, map_y, image, labels
+        h, w = geo.base_codes.shape
+        out = np.empty((h, w, 3) if coloured else (h, w), dtype=np.uint8)
+        fill = fill_colours if coloured else fill_codes
+        fill(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, map_x.reshape(-1), map_y.reshape(-1),
+             *tex.lookup, self._colour_lut.reshape(256, 3) if coloured else IDENTITY_LUT, out.reshape(-1))
+        return out, map_x, map_y
 
     def robot_mask(self) -> NDArray[np.bool_]:
         """(H, W) bool: the robot's own pixels in this camera's images (the body inside the
@@ -1026,7 +1098,7 @@ class OmniCamera:
 
     def _world_colours(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
         """BGR of the world seen from ``pose`` (floor gain and walls applied) and its codes."""
-        codes, map_x, map_y, _, _ = self._codes(pose)
+        codes, map_x, map_y = self._codes(pose)
         if self.robot is not None:
             codes = np.where(self.robot.codes > 0, self.robot.codes, codes)
         gain = None
@@ -1074,8 +1146,8 @@ class OmniCamera:
         rng = self._rng if rng is None else rng
         mid = None
         if not self._realistic:
-            _, _, _, image, labels = self._codes(pose, coloured=True)
-            image = degrade(image, self.options, self._gain, rng)
+            image = degrade(self._codes(pose, coloured=True)[0], self.options, self._gain, rng)
+            labels = functools.partial(self.labels, pose)
         else:
             image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
         self._last_pose = (pose, float(time))
