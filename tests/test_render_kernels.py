@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from omnilab.camera.model import load_calibration
 from omnilab.geometry import Pose2, points_in_polygons
@@ -232,15 +233,46 @@ def test_the_pixel_pass_looks_the_floor_up_as_cv2_remap_does(seed):
     want = cv2.remap(tex, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
     part, row0, col0 = cam.texture.lookup
     assert part.size < tex.size and (part != M_OFF_CARPET).sum() == (tex != M_OFF_CARPET).sum()
+    identity = np.array([1, 0, 0, 0, 1, 0], dtype=np.float32)  # the maps as the floor points: fma(x, 1, fma(y, 0, 0))
     for lookup in ((tex, 0, 0), (part, row0, col0)):
         codes = np.zeros(CAL.image_width * CAL.image_height, dtype=np.uint8)
         render.fill_codes(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, mx.reshape(-1), my.reshape(-1),
-                          *lookup, render.IDENTITY_LUT, codes)
+                          identity, *lookup, render.IDENTITY_LUT, codes)
         assert np.array_equal(codes[geo.raster_index[:geo.n_floor]], want.reshape(-1)[:geo.n_floor])
         assert (codes[geo.raster_index[geo.n_floor:]] == M_BACKGROUND).all()
         outside = np.ones(codes.shape, dtype=bool)
         outside[geo.raster_index] = False
         assert np.array_equal(codes[outside], geo.base_codes.reshape(-1)[outside])
+
+
+@njit
+def _fused_maps(fx, fy, coef):
+    out = np.empty((2, fx.shape[0]), dtype=np.float32)
+    for i in range(fx.shape[0]):
+        out[0, i] = render.fma32(fx[i], coef[0], render.fma32(fy[i], coef[1], coef[2]))
+        out[1, i] = render.fma32(fx[i], coef[3], render.fma32(fy[i], coef[4], coef[5]))
+    return out
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), cal=st.sampled_from(sorted(CALS)), x=st.floats(-3.0, 3.0),
+       y=st.floats(-2.0, 2.0), theta=st.floats(-np.pi, np.pi))
+def test_the_pixel_pass_computes_the_floor_maps_as_cv2_addweighted_does(seed, cal, x, y, theta):
+    """The fused multiply-adds the pixel pass forms its texture coordinates with are cv2.addWeighted's on float32
+    images, bit for bit, on every packed floor point of the camera (and random points)."""
+    cam = OmniCamera(CALS[cal], generate_layout(seed % 50))
+    pose = Pose2(x, y, theta)
+    geo = cam.geometry
+    want_x, want_y = cam.floor_maps(pose)
+    got = _fused_maps(geo.packed_floor_x.reshape(-1), geo.packed_floor_y.reshape(-1), cam.map_coefficients(pose))
+    assert np.array_equal(got[0], want_x.reshape(-1)) and np.array_equal(got[1], want_y.reshape(-1))
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-6, 6, (2, 512 * 64)).astype(np.float32)
+    k = cam.map_coefficients(pose).astype(float)
+    want = [cv2.addWeighted(pts[0].reshape(-1, 512), k[i], pts[1].reshape(-1, 512), k[i + 1], k[i + 2]).reshape(-1)
+            for i in (0, 3)]
+    got = _fused_maps(pts[0], pts[1], cam.map_coefficients(pose))
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
 def test_the_spans_cut_each_row_into_runs_of_one_kind():

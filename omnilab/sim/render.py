@@ -70,7 +70,9 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from omnilab.camera.model import Calibration, load_calibration
@@ -801,6 +803,24 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
 ROUND_EVEN = 1.5 * 2.0**52  # (x + ROUND_EVEN) - ROUND_EVEN: x rounded to the nearest integer, ties to even
 
 
+@intrinsic
+def fma32(typingctx, a, b, c):
+    """``a * b + c`` in float32 rounded once (LLVM's fused multiply-add), in compiled code: what
+    ``cv2.addWeighted`` computes on float32 images, ``fma(x, alpha, fma(y, beta, gamma))`` with
+    its scalars rounded to float32 (tests/test_render_kernels.py holds the pixel pass's floor maps
+    to cv2's)."""
+    f32 = types.float32
+    if not (a == f32 and b == f32 and c == f32):
+        return None
+
+    def codegen(context, builder, signature, args):
+        fn = builder.module.declare_intrinsic("llvm.fma", [ir.FloatType()],
+                                              ir.FunctionType(ir.FloatType(), [ir.FloatType()] * 3))
+        return builder.call(fn, args)
+
+    return f32(f32, f32, f32), codegen
+
+
 def _pixel_pass(n_ch: int) -> Callable[..., None]:
     """The pixel pass writing ``n_ch`` values a pixel (:func:`fill_colours`: 3, :func:`fill_codes`:
     1), compiled for that count (a constant: a loop over the values known only at run time
@@ -808,16 +828,20 @@ def _pixel_pass(n_ch: int) -> Callable[..., None]:
 
     @njit(cache=True)
     def fill(spans: NDArray[np.int32], keys: NDArray[np.float64], flat_index: NDArray[np.intp],
-             bin_start: NDArray[np.intp], bp: NDArray[np.float64], mats: NDArray[np.uint8], map_x: NDArray[np.float32],
-             map_y: NDArray[np.float32], texture: NDArray[np.uint8], row0: int, col0: int, lut: NDArray[np.uint8],
-             out: NDArray[np.uint8]) -> None:
+             bin_start: NDArray[np.intp], bp: NDArray[np.float64], mats: NDArray[np.uint8], floor_x: NDArray[np.float32],
+             floor_y: NDArray[np.float32], coef: NDArray[np.float32], texture: NDArray[np.uint8], row0: int, col0: int,
+             lut: NDArray[np.uint8], out: NDArray[np.uint8]) -> None:
         tex_rows, tex_cols = texture.shape
+        ax, bx, gx, ay, by, gy = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
         for s in range(spans.shape[0]):  # the image, run by run: the floor, the background, rim and body
             q0, n, code, p0 = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
             if code == M_FLOOR:
                 for i in range(n):
-                    col = ((np.float64(map_x[p0 + i]) + ROUND_EVEN) - ROUND_EVEN) - col0
-                    row = ((np.float64(map_y[p0 + i]) + ROUND_EVEN) - ROUND_EVEN) - row0
+                    fx, fy = floor_x[p0 + i], floor_y[p0 + i]
+                    map_x = fma32(fx, ax, fma32(fy, bx, gx))
+                    map_y = fma32(fx, ay, fma32(fy, by, gy))
+                    col = ((np.float64(map_x) + ROUND_EVEN) - ROUND_EVEN) - col0
+                    row = ((np.float64(map_y) + ROUND_EVEN) - ROUND_EVEN) - row0
                     c = M_OFF_CARPET
                     if 0.0 <= col < tex_cols and 0.0 <= row < tex_rows:
                         c = texture[int(row), int(col)]
@@ -863,8 +887,10 @@ fill_colours.__doc__ = """Steps 3 and 4 of the module docstring, compiled: every
 pose, as ``lut[code]`` (``lut`` (256, 3): BGR colours) into the flat ``out`` (H * W * 3).
 
 First the image row by row, each run of :attr:`CameraGeometry.spans` in turn: below the horizon
-the floor, each pixel's code the texture's at its map point (``map_x[p]`` column, ``map_y[p]``
-row): the nearest texel, ties to even, off the carpet beyond the texture, as ``cv2.remap`` with
+the floor, each pixel's code the texture's at its map point, the column ``map_x = coef[0] fx +
+coef[1] fy + coef[2]`` and the row ``map_y = coef[3] fx + coef[4] fy + coef[5]`` of its packed
+floor point ``fx = floor_x[p]``, ``fy = floor_y[p]`` (as :meth:`OmniCamera.floor_maps` gives them,
+rounded as ``cv2.addWeighted`` rounds, :func:`fma32`): the nearest texel, ties to even, off the carpet beyond the texture, as ``cv2.remap`` with
 ``INTER_NEAREST`` and a constant border gives (the rounding: adding and taking off 1.5 * 2**52 in
 float64 leaves the nearest integer, ties to even, several times faster than ``np.rint`` here;
 tests/test_render_kernels.py holds it to cv2); ``texture`` is the part of the whole one from
@@ -1058,34 +1084,40 @@ class OmniCamera:
 
     def material_codes(self, pose: Pose2) -> NDArray[np.uint8]:
         """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
-        return self._codes(pose)[0]
+        return self._codes(pose)
 
     def labels(self, pose: Pose2) -> NDArray[np.uint8]:
         """(H, W) :class:`Label` image of the world seen from ``pose`` by the calibration's own
         camera (the clean camera's truth; a realistic camera's frame labels its body and mount too)."""
         return cv2.LUT(self.material_codes(pose), self._label_lut)
 
-    def _codes(self, pose: Pose2, coloured: bool = False
-               ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.float32]]:
-        """The (H, W) material codes seen from ``pose`` and the floor's texture maps (packed,
-        raster order); when ``coloured``, the (H, W, 3) BGR image instead of the codes, and the
-        maps of the floor's rows only (the clean camera needs them no further)."""
+    def map_coefficients(self, pose: Pose2) -> NDArray[np.float32]:
+        """(6,) float32: the texture coordinates of a robot-frame floor point (fx, fy) m seen from
+        ``pose``, column ``c[0] fx + c[1] fy + c[2]`` and row ``c[3] fx + c[4] fy + c[5]`` (texels)."""
+        tex = self.texture
+        c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
+        return np.array([c / r, -s / r, (pose.x - tex.x0) / r, s / r, c / r, (pose.y - tex.y0) / r], dtype=np.float32)
+
+    def floor_maps(self, pose: Pose2) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The texture coordinates (column, row maps for ``cv2.remap``) of the packed floor points
+        (:class:`CameraGeometry`, raster order) seen from ``pose``: :meth:`map_coefficients` by
+        ``cv2.addWeighted`` (what the pixel pass computes inline for the floor's pixels)."""
+        geo, k = self.geometry, self.map_coefficients(pose).astype(float)
+        fx, fy = geo.packed_floor_x, geo.packed_floor_y
+        return cv2.addWeighted(fx, k[0], fy, k[1], k[2]), cv2.addWeighted(fx, k[3], fy, k[4], k[5])
+
+    def _codes(self, pose: Pose2, coloured: bool = False) -> NDArray[np.uint8]:
+        """The (H, W) material codes seen from ``pose``; when ``coloured``, the (H, W, 3) BGR image."""
         geo = self.geometry
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
-        # Floor: robot-frame floor point -> world -> texture coordinates (looked up by the pixel pass).
-        tex = self.texture
-        c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
-        rows = geo.floor_rows if coloured else geo.packed_floor_x.shape[0]
-        fx, fy = geo.packed_floor_x[:rows], geo.packed_floor_y[:rows]
-        map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
-        map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
         h, w = geo.base_codes.shape
         out = np.empty((h, w, 3) if coloured else (h, w), dtype=np.uint8)
         fill = fill_colours if coloured else fill_codes
-        fill(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, map_x.reshape(-1), map_y.reshape(-1),
-             *tex.lookup, self._colour_lut.reshape(256, 3) if coloured else IDENTITY_LUT, out.reshape(-1))
-        return out, map_x, map_y
+        fill(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, geo.packed_floor_x.reshape(-1),
+             geo.packed_floor_y.reshape(-1), self.map_coefficients(pose), *self.texture.lookup,
+             self._colour_lut.reshape(256, 3) if coloured else IDENTITY_LUT, out.reshape(-1))
+        return out
 
     def robot_mask(self) -> NDArray[np.bool_]:
         """(H, W) bool: the robot's own pixels in this camera's images (the body inside the
@@ -1098,14 +1130,14 @@ class OmniCamera:
 
     def _world_colours(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
         """BGR of the world seen from ``pose`` (floor gain and walls applied) and its codes."""
-        codes, map_x, map_y = self._codes(pose)
+        codes = self._codes(pose)
         if self.robot is not None:
             codes = np.where(self.robot.codes > 0, self.robot.codes, codes)
         gain = None
         if self._floor_gain is not None:
             geo = self.geometry
             p = geo.raster_index.shape[0]
-            g = cv2.remap(self._floor_gain, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            g = cv2.remap(self._floor_gain, *self.floor_maps(pose), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=1.0).reshape(-1)[:p]
             gain = np.ones(codes.size, dtype=np.float32)
             gain[geo.raster_index] = g
@@ -1146,7 +1178,7 @@ class OmniCamera:
         rng = self._rng if rng is None else rng
         mid = None
         if not self._realistic:
-            image = degrade(self._codes(pose, coloured=True)[0], self.options, self._gain, rng)
+            image = degrade(self._codes(pose, coloured=True), self.options, self._gain, rng)
             labels = functools.partial(self.labels, pose)
         else:
             image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
