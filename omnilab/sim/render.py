@@ -752,7 +752,14 @@ def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_
 def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: NDArray[np.intp],
                    face: NDArray[np.intp], height: NDArray[np.float64], base: NDArray[np.intp],
                    shades: NDArray[np.intp], focus_height: float) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
-    """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base)."""
+    """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base).
+
+    Only a bin's ``kb`` used slots (the first ones) are sorted and painted: an unused slot's
+    three break points (the key 1.5) sort after every used one and cover no used run, so the run
+    after the last used break point and the last run show the background, and each empty run
+    between two unused break points (middle 1.5) the nearest unused slot's face, the material
+    the painter's algorithm over all K slots gives there (kept, so that the rows stay those of
+    the plain form)."""
     n_bins, k = t_in.shape
     dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
     n_bp = 3 * k + 1
@@ -766,36 +773,43 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
     for b in range(n_bins):
         if k == 0 or box[b, 0] < 0:  # no box: floor up to the horizon, background above it
             continue
-        for q in range(k):
-            hit = box[b, q] >= 0
-            bx = box[b, q] if hit else 0
+        kb = 0
+        while kb < k and box[b, kb] >= 0:
+            kb += 1
+        for q in range(kb):
+            bx = box[b, q]
             hmh = height[bx] - focus_height
-            if hit:
-                lo[q] = slope_key(-focus_height / t_in[b, q])
-                face_hi[q] = slope_key(hmh / t_in[b, q])
-                hi[q] = slope_key(hmh / t_out[b, q]) if hmh < 0 else face_hi[q]
-            else:
-                lo[q] = face_hi[q] = hi[q] = dummy
+            lo[q] = slope_key(-focus_height / t_in[b, q])
+            face_hi[q] = slope_key(hmh / t_in[b, q])
+            hi[q] = slope_key(hmh / t_out[b, q]) if hmh < 0 else face_hi[q]
             side[q] = base[bx] + shades[bx, face[b, q]]
             top[q] = base[bx] + N_SHADES
-        row[:k] = lo
-        row[k:2 * k] = face_hi
-        row[2 * k:3 * k] = hi
-        row[3 * k] = 0.0
-        for i in range(1, n_bp):  # sorted by insertion (a few values: several times faster than row.sort())
+        n_real = 3 * kb + 1
+        row[:kb] = lo[:kb]
+        row[kb:2 * kb] = face_hi[:kb]
+        row[2 * kb:3 * kb] = hi[:kb]
+        row[3 * kb] = 0.0
+        for i in range(1, n_real):  # sorted by insertion (a few values: several times faster than row.sort())
             v = row[i]
             j = i
             while j > 0 and row[j - 1] > v:
                 row[j] = row[j - 1]
                 j -= 1
             row[j] = v
-        for i in range(n_bp + 1):
-            mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + (1.0 if i == n_bp else row[i]))
+        row[n_real:] = dummy
+        for i in range(n_real):  # the runs up to the last used break point
+            mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + row[i])
             m = M_FLOOR if mid < 0 else M_BACKGROUND
-            for q in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+            for q in range(kb - 1, -1, -1):  # painter's algorithm over the depth layers, far to near
                 if mid >= lo[q] and mid <= hi[q]:
                     m = top[q] if mid > face_hi[q] else side[q]
             mats_all[b, i] = m
+        if kb == k:
+            mats_all[b, n_bp] = M_FLOOR if 0.5 * (row[n_bp - 1] + 1.0) < 0 else M_BACKGROUND
+        else:  # after the last used break point, between the unused ones (empty), the last run
+            unused = base[0] + shades[0, face[b, kb]]
+            for i in range(n_real + 1, n_bp):
+                mats_all[b, i] = unused
         bp_all[b] = row
     return bp_all, mats_all
 
