@@ -275,6 +275,30 @@ def test_the_pixel_pass_computes_the_floor_maps_as_cv2_addweighted_does(seed, ca
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
+@pytest.mark.parametrize("surroundings", [False, True])
+def test_far_floor_is_drawn_off_the_carpet_without_a_look_up_exactly_where_the_look_up_gives_that(surroundings):
+    """The pixels whose floor point lies beyond the camera's far distance (a good share of the floor) show floor off
+    the carpet from every pose on the carpet: the frame drawn with them as off-carpet runs equals the one that looks
+    every floor pixel up, from the carpet's corners and edges facing every way (the farthest the texture can be)."""
+    layout = generate_layout(3)
+    cam = OmniCamera(CAL, layout, RenderOptions(surroundings=surroundings, seed=1))
+    geo = cam.geometry
+    far = cam._spans[:, 2] == M_OFF_CARPET
+    assert cam._spans[far, 1].sum() > 0.1 * geo.n_floor
+    hl, hw = layout.field.carpet_length / 2, layout.field.carpet_width / 2
+    for x, y in ((-hl, -hw), (hl, hw), (hl, -hw), (-hl, hw), (0.0, hw), (hl, 0.0)):
+        for theta in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+            pose = Pose2(x, y, theta)
+            got = cam.material_codes(pose)
+            out = np.empty(got.size, dtype=np.uint8)
+            hits = bin_hits(cam.boxes, pose.xy, pose.theta, geo.n_bins, cam._corners)
+            bp, mats = bin_materials(cam.boxes, hits, cam._shades, cam.cal.focus_height)
+            render.fill_codes(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, geo.packed_floor_x.reshape(-1),
+                              geo.packed_floor_y.reshape(-1), cam.map_coefficients(pose), *cam.texture.lookup,
+                              render.IDENTITY_LUT, out)
+            assert np.array_equal(got.reshape(-1), out)
+
+
 def test_the_spans_cut_each_row_into_runs_of_one_kind():
     """Every pixel in exactly one span, the spans in image order and within one row each, a span's code the kind of
     each of its pixels (the floor below the horizon, the background above it, the rim and body outside the annulus),

@@ -250,19 +250,36 @@ class CameraGeometry:
     radius: NDArray[np.float32]  # (H, W) px from the image centre
 
 
-def image_spans(kind: NDArray[np.uint8]) -> NDArray[np.int32]:
+def image_spans(kind: NDArray[np.uint8], floor: NDArray[np.bool_] | None = None) -> NDArray[np.int32]:
     """(S, 4) the runs of equal ``kind`` (H, W) along each row, in image order: first flat index,
-    length, kind, and the count of ``M_FLOOR`` pixels before the run (its first position among
-    the floor pixels in image order)."""
+    length, kind, and the count of ``floor`` pixels (default: ``kind == M_FLOOR``) before the
+    run (its first position among the floor pixels in image order)."""
     h, w = kind.shape
     flat = kind.reshape(-1)
+    floor = flat == M_FLOOR if floor is None else floor.reshape(-1)
     new = np.ones(flat.shape[0], dtype=bool)
     new[1:] = flat[1:] != flat[:-1]
     new[::w] = True  # a run ends with its row
     start = np.flatnonzero(new)
     length = np.diff(np.append(start, flat.shape[0]))
-    floor_before = np.concatenate([[0], np.cumsum(flat == M_FLOOR)])[start]
+    floor_before = np.concatenate([[0], np.cumsum(floor)])[start]
     return np.column_stack([start, length, flat[start], floor_before]).astype(np.int32)
+
+
+@functools.lru_cache(maxsize=8)
+def near_floor_spans(geo: CameraGeometry, far: float) -> NDArray[np.int32]:
+    """``geo.spans`` with the floor pixels whose floor point lies more than ``far`` m from the
+    mirror axis as runs of ``M_OFF_CARPET`` (floor off the carpet, drawn without a texture
+    look-up), the others' packed positions unchanged (cached per geometry and distance)."""
+    h, w = geo.base_codes.shape
+    kind = np.repeat(geo.spans[:, 2], geo.spans[:, 1]).astype(np.uint8)
+    floor = kind == M_FLOOR
+    n = geo.n_floor
+    dist = np.hypot(geo.packed_floor_x.reshape(-1)[:n].astype(float), geo.packed_floor_y.reshape(-1)[:n].astype(float))
+    kind[geo.raster_index[:n][dist > far]] = M_OFF_CARPET
+    spans = image_spans(kind.reshape(h, w), floor)
+    spans.setflags(write=False)
+    return spans
 
 
 @functools.lru_cache(maxsize=4)
@@ -1037,6 +1054,7 @@ class OmniCamera:
         self.texture = floor_texture(layout.field, margin=5.0 if o.surroundings else 1.5,
                                      clutter=world_rng if o.surroundings else None)
         self._colour_lut, self._label_lut = material_tables(specular=o.specular)
+        self._spans = near_floor_spans(self.geometry, self._far_floor())
         self._gain = None
         if options.lighting > 0:
             g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
@@ -1105,6 +1123,19 @@ class OmniCamera:
         camera (the clean camera's truth; a realistic camera's frame labels its body and mount too)."""
         return cv2.LUT(self.material_codes(pose), self._label_lut)
 
+    def _far_floor(self) -> float:
+        """m: from a pose on the carpet, a floor point farther than this lies off the part of the
+        texture the pixel pass reads (more than two texels beyond it: the texture coordinates'
+        rounding to float32 and to the nearest texel stay well within that), so it shows floor off
+        the carpet: the farthest a point of the carpet is from a point of that part, two texels wider."""
+        tex, fs = self.texture, self.layout.field
+        part, row0, col0 = tex.lookup
+        r = tex.resolution
+        x_lo, x_hi = tex.x0 + (col0 - 2) * r, tex.x0 + (col0 + part.shape[1] + 1) * r
+        y_lo, y_hi = tex.y0 + (row0 - 2) * r, tex.y0 + (row0 + part.shape[0] + 1) * r
+        hl, hw = fs.carpet_length / 2, fs.carpet_width / 2
+        return float(np.hypot(max(x_hi + hl, hl - x_lo), max(y_hi + hw, hw - y_lo)))
+
     def map_coefficients(self, pose: Pose2) -> NDArray[np.float32]:
         """(6,) float32: the texture coordinates of a robot-frame floor point (fx, fy) m seen from
         ``pose``, column ``c[0] fx + c[1] fy + c[2]`` and row ``c[3] fx + c[4] fy + c[5]`` (texels)."""
@@ -1128,9 +1159,11 @@ class OmniCamera:
         h, w = geo.base_codes.shape
         out = np.empty((h, w, 3) if coloured else (h, w), dtype=np.uint8)
         fill = fill_colours if coloured else fill_codes
-        fill(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, geo.packed_floor_x.reshape(-1),
-             geo.packed_floor_y.reshape(-1), self.map_coefficients(pose), *self.texture.lookup,
-             self._colour_lut.reshape(256, 3) if coloured else IDENTITY_LUT, out.reshape(-1))
+        fs = self.layout.field
+        on_carpet = abs(pose.x) <= fs.carpet_length / 2 and abs(pose.y) <= fs.carpet_width / 2
+        fill(self._spans if on_carpet else geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats,
+             geo.packed_floor_x.reshape(-1), geo.packed_floor_y.reshape(-1), self.map_coefficients(pose),
+             *self.texture.lookup, self._colour_lut.reshape(256, 3) if coloured else IDENTITY_LUT, out.reshape(-1))
         return out
 
     def robot_mask(self) -> NDArray[np.bool_]:
