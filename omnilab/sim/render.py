@@ -687,20 +687,45 @@ def bin_candidates(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_b
                               NDArray[np.intp]]:
     """The slab test of each (at least one) box against the bins it subtends: (bin, box,
     ``t_in``, ``t_out``, face) of every pair tested, ``t_in`` inf where the ray misses."""
-    m = boxes.centers.shape[0]
     step = 2 * np.pi / n_bins
     corners = (boxes.corners() if corners is None else corners) - origin  # (M, 4, 2)
     centre = boxes.centers - origin
     a_c = np.arctan2(centre[:, 1], centre[:, 0])
     rel = (np.arctan2(corners[..., 1], corners[..., 0]) - a_c[:, None] + np.pi) % (2 * np.pi) - np.pi
-    b_lo = np.floor((a_c + rel.min(axis=1) - theta) / step).astype(np.int64) - 1
-    b_hi = np.ceil((a_c + rel.max(axis=1) - theta) / step).astype(np.int64) + 1
-    counts = np.minimum(b_hi - b_lo + 1, n_bins)
-    box = np.repeat(np.arange(m), counts)
-    offsets = np.cumsum(counts) - counts
-    b = (np.repeat(b_lo - offsets, counts) + np.arange(box.shape[0])) % n_bins
-    t_in, t_out, face = _slab(boxes, origin, b * step + theta, box)
+    b, box, angle = _bin_pairs(a_c, rel, float(theta), step, n_bins)
+    t_in, t_out, face = _slab(boxes, origin, angle, box)
     return b, box, t_in, t_out, face
+
+
+@njit(cache=True)
+def _bin_pairs(a_c: NDArray[np.float64], rel: NDArray[np.float64], theta: float, step: float, n_bins: int
+               ) -> tuple[NDArray[np.int64], NDArray[np.intp], NDArray[np.float64]]:
+    """The (bin, box) pairs :func:`bin_candidates` tests and each bin's world angle ``b * step +
+    theta``: box j (centre azimuth ``a_c[j]``, its corners ``rel[j]`` rad about it) against the
+    bins from one before the floor of its smallest corner azimuth to one after the ceiling of its
+    largest (robot frame), at most ``n_bins``, wrapped."""
+    m = a_c.shape[0]
+    b_lo = np.empty(m, dtype=np.int64)
+    counts = np.empty(m, dtype=np.int64)
+    for j in range(m):
+        lo = hi = rel[j, 0]
+        for c in range(1, rel.shape[1]):
+            lo = min(lo, rel[j, c])
+            hi = max(hi, rel[j, c])
+        b_lo[j] = np.int64(np.floor((a_c[j] + lo - theta) / step)) - 1
+        counts[j] = min(np.int64(np.ceil((a_c[j] + hi - theta) / step)) + 1 - b_lo[j] + 1, n_bins)
+    total = counts.sum()
+    b = np.empty(total, dtype=np.int64)
+    box = np.empty(total, dtype=np.intp)
+    angle = np.empty(total)
+    k = 0
+    for j in range(m):
+        for i in range(counts[j]):
+            b[k] = (b_lo[j] + i) % n_bins
+            box[k] = j
+            angle[k] = b[k] * step + theta
+            k += 1
+    return b, box, angle
 
 
 @njit(cache=True)
