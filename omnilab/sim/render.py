@@ -236,7 +236,7 @@ class CameraGeometry:
 
     n_bins: int
     keys: NDArray[np.float64]  # (P,) sorted pixel keys
-    flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
+    flat_index: NDArray[np.int32]  # (P,) flat image index of each sorted key (int32: less for the box pass to read)
     bin_start: NDArray[np.intp]  # (n_bins + 1,) first sorted position of each bin's pixels (and P)
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
@@ -309,7 +309,7 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
     order = np.argsort(keys, kind="stable")
     base = np.full((h, w), M_RIM, dtype=np.uint8)
     base[radius < cal.inner_radius_px] = M_BODY
-    flat_index = idx[order]
+    flat_index = idx[order].astype(np.int32)
     rows = -(-flat_index.shape[0] // 512)
     below = keys < 4.0 * bins + 2.0  # the floor can be seen (the pixel pass's horizon break)
     walk = np.concatenate([np.flatnonzero(below), np.flatnonzero(~below)])
@@ -883,7 +883,7 @@ def _pixel_pass(n_ch: int) -> Callable[..., None]:
     costs the pass several times over)."""
 
     @njit(cache=True)
-    def fill(spans: NDArray[np.int32], keys: NDArray[np.float64], flat_index: NDArray[np.intp],
+    def fill(spans: NDArray[np.int32], keys: NDArray[np.float64], flat_index: NDArray[np.int32],
              bin_start: NDArray[np.intp], bp: NDArray[np.float64], mats: NDArray[np.uint8], floor_x: NDArray[np.float32],
              floor_y: NDArray[np.float32], coef: NDArray[np.float32], texture: NDArray[np.uint8], row0: int, col0: int,
              lut: NDArray[np.uint8], out: NDArray[np.uint8]) -> None:
