@@ -228,10 +228,10 @@ class CameraGeometry:
     same pixels in image order, the ``n_floor`` pixels below the horizon (key below ``4 * bin +
     2``) first, then the others; the packed floor maps hold their floor points in that order
     (only the first ``floor_rows`` rows can show the floor). ``spans`` cut every image row into
-    runs of one kind, in image order: each (first flat index, length, code, first packed-map
-    position): ``M_FLOOR`` for pixels below the horizon (their floor points at consecutive
-    positions of the packed maps from the fourth value on), else the code every pixel of the run
-    shows unless a box covers it (``M_BACKGROUND`` above the horizon, the rim and body codes outside the annulus).
+    runs of one kind, in image order, each (first flat index q0, length n, code, p0): ``M_FLOOR``
+    for pixels below the horizon, whose floor points are the packed ones at p0 .. p0 + n - 1;
+    else the code every pixel of the run shows unless a box covers it (``M_BACKGROUND`` above the
+    horizon, the rim's and the body's codes outside the annulus).
     """
 
     n_bins: int
