@@ -919,7 +919,8 @@ def _pixel_pass(n_ch: int) -> Callable[..., None]:
             i, end = bin_start[b], bin_start[b + 1]
             for r in range(j_max + 1):
                 hi = end
-                if r < j_max:  # where run r + 1 starts: the first key at or above its start, by bisection
+                last = r == j_max or bp[b, r] > 1.0  # beyond every key: this run ends the bin, the later ones are empty
+                if not last:  # where run r + 1 starts: the first key at or above its start, by bisection
                     lo, t = i, start + bp[b, r]
                     while lo < hi:
                         mid = (lo + hi) // 2
@@ -933,6 +934,8 @@ def _pixel_pass(n_ch: int) -> Callable[..., None]:
                         q = n_ch * flat_index[k]
                         for ch in range(n_ch):
                             out[q + ch] = lut[m, ch]
+                if last:
+                    break
                 i = hi
 
     return fill
@@ -957,8 +960,9 @@ above the horizon, the rim, the body). Then the boxes, over the pixels in key or
 ``mats[b, 0]``) and ``4 b + 2 + bp[b, j]`` (``mats[b, j + 1]``), ascending, and a pixel takes the
 run of the last start at or below its key, as a ``searchsorted`` of the starts into the sorted
 keys gives; each run's end is found by bisection and only a box's runs are written (a floor run
-lies below the horizon, a background run above it: both drawn already). A bin that meets no box
-(one break point, or the second beyond every key) is passed over."""
+lies below the horizon, a background run above it: both drawn already); a run whose end lies
+beyond every key (an unused slot's 1.5) ends the bin. A bin that meets no box (one break point,
+or the second beyond every key) is passed over."""
 fill_codes = _pixel_pass(1)
 fill_codes.__doc__ = """:func:`fill_colours` with ``lut`` (256, 1) and ``out`` (H * W): a value a pixel (with
 :data:`IDENTITY_LUT`, the material codes themselves)."""
