@@ -9,7 +9,7 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numba import njit
 
@@ -146,6 +146,7 @@ def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi),
        n_bins=st.sampled_from([360, 720, 2048]), focus=st.sampled_from([0.1, 0.2, 0.4, 1.0]))
+@example(seed=0, x=2.9, y=0.25, theta=0.0, n_bins=360, focus=0.1)  # on a box's face: break points at -1 and 1
 def test_bin_hits_and_materials_equal_the_plain_numpy_forms(seed, x, y, theta, n_bins, focus):
     """Each bin's boxes met (nearest first), break points and run materials, bit for bit (the focus height below, at and
     above the boxes' tops: top faces seen or not)."""

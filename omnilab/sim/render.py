@@ -603,10 +603,11 @@ def box_intervals(boxes: BoxSet, origin: NDArray[np.float64], world_angles: NDAr
 def _slab(boxes: BoxSet, origin: NDArray[np.float64], angle: NDArray[np.float64],
           box: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
     """Slab test of rays (world ``angle`` (N,) rad) from ``origin`` against ``box`` (N,) indices:
-    the sines and cosines by numpy, the rest compiled (:func:`_slab_pairs`)."""
+    the sines and cosines by numpy (the boxes' own once a box: numpy's are the same value by
+    value whatever the array), the rest compiled (:func:`_slab_pairs`)."""
     yaw = boxes.yaw[box]
-    return _slab_pairs(np.asarray(origin, dtype=np.float64), boxes.centers, boxes.half, box, np.cos(yaw), np.sin(yaw),
-                       np.cos(angle - yaw), np.sin(angle - yaw))
+    return _slab_pairs(np.asarray(origin, dtype=np.float64), boxes.centers, boxes.half, box, np.cos(boxes.yaw)[box],
+                       np.sin(boxes.yaw)[box], np.cos(angle - yaw), np.sin(angle - yaw))
 
 
 @njit(cache=True, inline="always")
@@ -797,11 +798,11 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
     """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base).
 
     Only a bin's ``kb`` used slots (the first ones) are sorted and painted: an unused slot's
-    three break points (the key 1.5) sort after every used one and cover no used run, so the run
-    after the last used break point and the last run show the background, and each empty run
-    between two unused break points (middle 1.5) the nearest unused slot's face, the material
-    the painter's algorithm over all K slots gives there (kept, so that the rows stay those of
-    the plain form)."""
+    three break points (the key 1.5) sort after every used one (at most 1) and cover no used run,
+    so the run after the last used break point and the last run (middles above 1) show the
+    background, and each empty run between two unused break points (middle 1.5) the nearest
+    unused slot's face, the material the painter's algorithm over all K slots gives there (kept,
+    so that the rows stay those of the plain form)."""
     n_bins, k = t_in.shape
     dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
     n_bp = 3 * k + 1
@@ -839,16 +840,14 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
                 j -= 1
             row[j] = v
         row[n_real:] = dummy
-        for i in range(n_real):  # the runs up to the last used break point
-            mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + row[i])
+        for i in range(n_bp + 1 if kb == k else n_real):  # the runs up to the last used break point (all, if no slot is unused)
+            mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + (1.0 if i == n_bp else row[i]))
             m = M_FLOOR if mid < 0 else M_BACKGROUND
             for q in range(kb - 1, -1, -1):  # painter's algorithm over the depth layers, far to near
                 if mid >= lo[q] and mid <= hi[q]:
                     m = top[q] if mid > face_hi[q] else side[q]
             mats_all[b, i] = m
-        if kb == k:
-            mats_all[b, n_bp] = M_FLOOR if 0.5 * (row[n_bp - 1] + 1.0) < 0 else M_BACKGROUND
-        else:  # after the last used break point, between the unused ones (empty), the last run
+        if kb < k:  # after the last used break point and the last run: background; between the unused ones (empty)
             unused = base[0] + shades[0, face[b, kb]]
             for i in range(n_real + 1, n_bp):
                 mats_all[b, i] = unused
