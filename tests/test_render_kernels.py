@@ -9,8 +9,9 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from omnilab.camera.model import load_calibration
 from omnilab.geometry import Pose2, points_in_polygons
@@ -145,6 +146,7 @@ def reference_codes(cam: OmniCamera, pose: Pose2) -> np.ndarray:
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), x=st.floats(-2.9, 2.9), y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi),
        n_bins=st.sampled_from([360, 720, 2048]), focus=st.sampled_from([0.1, 0.2, 0.4, 1.0]))
+@example(seed=0, x=2.9, y=0.25, theta=0.0, n_bins=360, focus=0.1)  # on a box's face: break points at -1 and 1
 def test_bin_hits_and_materials_equal_the_plain_numpy_forms(seed, x, y, theta, n_bins, focus):
     """Each bin's boxes met (nearest first), break points and run materials, bit for bit (the focus height below, at and
     above the boxes' tops: top faces seen or not)."""
@@ -213,9 +215,11 @@ def test_the_truth_is_the_exact_ray_cast_from_the_frames_pose():
 @given(seed=st.integers(0, 2**32 - 1))
 def test_the_pixel_pass_looks_the_floor_up_as_cv2_remap_does(seed):
     """The nearest texel, ties to even, off the carpet beyond the texture: cv2.remap's nearest look-up, on maps full
-    of half-way points, points just beside them and points beyond the texture (every bin floor up to the horizon)."""
+    of half-way points, points just beside them and points beyond the texture (every bin floor up to the horizon);
+    the same from the whole texture and from the part the camera reads (its texels not off the carpet), with and
+    without the realistic camera's clutter beyond the carpet."""
     rng = np.random.default_rng(seed)
-    cam = OmniCamera(CAL, generate_layout(0))
+    cam = OmniCamera(CAL, generate_layout(0), RenderOptions(surroundings=bool(seed % 2), seed=seed % 7))
     geo, tex = cam.geometry, cam.texture.codes
     h, w = tex.shape
     n = geo.packed_floor_x.size
@@ -227,14 +231,110 @@ def test_the_pixel_pass_looks_the_floor_up_as_cv2_remap_does(seed):
     mx, my = mx.astype(np.float32).reshape(-1, 512), my.astype(np.float32).reshape(-1, 512)
     bp = np.zeros((geo.n_bins, 1))
     mats = np.tile(np.array([M_FLOOR, M_BACKGROUND], dtype=np.uint8), (geo.n_bins, 1))
-    codes = np.zeros(CAL.image_width * CAL.image_height, dtype=np.uint8)
-    colour, label = cam._colour_lut.reshape(256, 3), cam._label_lut
-    none = np.zeros(0, dtype=np.uint8)
-    render.fill_codes(geo.raster_keys, geo.raster_bins, geo.raster_index, geo.n_floor, bp, mats, mx.reshape(-1),
-                      my.reshape(-1), tex, codes, colour, label, none, none)
     want = cv2.remap(tex, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=M_OFF_CARPET)
-    assert np.array_equal(codes[geo.raster_index[:geo.n_floor]], want.reshape(-1)[:geo.n_floor])
-    assert (codes[geo.raster_index[geo.n_floor:]] == M_BACKGROUND).all()
+    part, row0, col0 = cam.texture.lookup
+    assert part.size < tex.size and (part != M_OFF_CARPET).sum() == (tex != M_OFF_CARPET).sum()
+    identity = np.array([1, 0, 0, 0, 1, 0], dtype=np.float32)  # the maps as the floor points: fma(x, 1, fma(y, 0, 0))
+    for lookup in ((tex, 0, 0), (part, row0, col0)):
+        codes = np.zeros(CAL.image_width * CAL.image_height, dtype=np.uint8)
+        render.fill_codes(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, mx.reshape(-1), my.reshape(-1),
+                          identity, *lookup, render.IDENTITY_LUT, codes)
+        assert np.array_equal(codes[geo.raster_index[:geo.n_floor]], want.reshape(-1)[:geo.n_floor])
+        assert (codes[geo.raster_index[geo.n_floor:]] == M_BACKGROUND).all()
+        outside = np.ones(codes.shape, dtype=bool)
+        outside[geo.raster_index] = False
+        assert np.array_equal(codes[outside], geo.base_codes.reshape(-1)[outside])
+
+
+@njit
+def _fused_maps(fx, fy, coef):
+    out = np.empty((2, fx.shape[0]), dtype=np.float32)
+    for i in range(fx.shape[0]):
+        out[0, i] = render.fma32(fx[i], coef[0], render.fma32(fy[i], coef[1], coef[2]))
+        out[1, i] = render.fma32(fx[i], coef[3], render.fma32(fy[i], coef[4], coef[5]))
+    return out
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), cal=st.sampled_from(sorted(CALS)), x=st.floats(-3.0, 3.0),
+       y=st.floats(-2.0, 2.0), theta=st.floats(-np.pi, np.pi))
+def test_the_pixel_pass_computes_the_floor_maps_as_cv2_addweighted_does(seed, cal, x, y, theta):
+    """The fused multiply-adds the pixel pass forms its texture coordinates with are cv2.addWeighted's on float32
+    images, bit for bit, on every packed floor point of the camera (and random points)."""
+    cam = OmniCamera(CALS[cal], generate_layout(seed % 50))
+    pose = Pose2(x, y, theta)
+    geo = cam.geometry
+    want_x, want_y = cam.floor_maps(pose)
+    got = _fused_maps(geo.packed_floor_x.reshape(-1), geo.packed_floor_y.reshape(-1), cam.map_coefficients(pose))
+    assert np.array_equal(got[0], want_x.reshape(-1)) and np.array_equal(got[1], want_y.reshape(-1))
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-6, 6, (2, 512 * 64)).astype(np.float32)
+    k = cam.map_coefficients(pose).astype(float)
+    want = [cv2.addWeighted(pts[0].reshape(-1, 512), k[i], pts[1].reshape(-1, 512), k[i + 1], k[i + 2]).reshape(-1)
+            for i in (0, 3)]
+    got = _fused_maps(pts[0], pts[1], cam.map_coefficients(pose))
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("surroundings", [False, True])
+def test_far_floor_is_drawn_off_the_carpet_without_a_look_up_exactly_where_the_look_up_gives_that(surroundings):
+    """The pixels whose floor point lies beyond the camera's far distance (a good share of the floor) show floor off
+    the carpet from every pose on the carpet: the frame drawn with them as off-carpet runs equals the one that looks
+    every floor pixel up, from the carpet's corners and edges facing every way (the farthest the texture can be)."""
+    layout = generate_layout(3)
+    cam = OmniCamera(CAL, layout, RenderOptions(surroundings=surroundings, seed=1))
+    geo = cam.geometry
+    far = cam._spans[:, 2] == M_OFF_CARPET
+    assert cam._spans[far, 1].sum() > 0.1 * geo.n_floor
+    hl, hw = layout.field.carpet_length / 2, layout.field.carpet_width / 2
+    for x, y in ((-hl, -hw), (hl, hw), (hl, -hw), (-hl, hw), (0.0, hw), (hl, 0.0)):
+        for theta in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+            pose = Pose2(x, y, theta)
+            got = cam.material_codes(pose)
+            out = np.empty(got.size, dtype=np.uint8)
+            hits = bin_hits(cam.boxes, pose.xy, pose.theta, geo.n_bins, cam._corners)
+            bp, mats = bin_materials(cam.boxes, hits, cam._shades, cam.cal.focus_height)
+            render.fill_codes(geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats, geo.packed_floor_x.reshape(-1),
+                              geo.packed_floor_y.reshape(-1), cam.map_coefficients(pose), *cam.texture.lookup,
+                              render.IDENTITY_LUT, out)
+            assert np.array_equal(got.reshape(-1), out)
+
+
+def test_the_spans_cut_each_row_into_runs_of_one_kind():
+    """Every pixel in exactly one span, the spans in image order and within one row each, a span's code the kind of
+    each of its pixels (the floor below the horizon, the background above it, the rim and body outside the annulus),
+    and a floor span's packed position the count of floor pixels before it (the packed maps' order)."""
+    for cal in CALS.values():
+        geo = render.camera_geometry(cal)
+        h, w = cal.shape
+        start, length, code, pos = geo.spans.T
+        assert start[0] == 0 and np.array_equal(start[1:], (start + length)[:-1]) and start[-1] + length[-1] == h * w
+        assert ((start // w) == ((start + length - 1) // w)).all()
+        kind = geo.base_codes.reshape(-1).copy()
+        kind[geo.raster_index[:geo.n_floor]] = M_FLOOR
+        kind[geo.raster_index[geo.n_floor:]] = M_BACKGROUND
+        assert np.array_equal(np.repeat(code, length), kind)
+        floor = code == M_FLOOR
+        assert np.array_equal(pos[floor], np.concatenate([[0], np.cumsum(length[floor])[:-1]]))
+        assert np.array_equal(np.concatenate([np.arange(s, s + n) for s, n in zip(start[floor], length[floor])]),
+                              geo.raster_index[:geo.n_floor])
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), cal=st.sampled_from(sorted(CALS)), x=st.floats(-2.9, 2.9),
+       y=st.floats(-1.9, 1.9), theta=st.floats(-np.pi, np.pi))
+def test_the_clean_frame_is_the_colour_and_label_of_each_material_code(seed, cal, x, y, theta):
+    """The clean camera's image, drawn by the pixel pass in colour, is the colour table of the material codes, and its
+    label image (computed when first read) their label table, bit for bit."""
+    layout = generate_layout(seed)
+    pose = clear_pose(layout, x, y, theta)
+    if pose is None:
+        return
+    cam = OmniCamera(CALS[cal], layout, RenderOptions(seed=0))
+    frame = cam.render(pose)
+    codes = cam.material_codes(pose)
+    assert np.array_equal(frame.image, cv2.applyColorMap(codes, cam._colour_lut))
+    assert np.array_equal(frame.labels, cv2.LUT(codes, cam._label_lut)) and frame.labels is frame.labels
 
 
 @settings(max_examples=40, deadline=None)

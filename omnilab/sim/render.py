@@ -24,14 +24,20 @@ over horizontal part of the ray), and the pixels are sorted by (bin, slope). Per
    its top face up to ``(h - H) / t_out``; the nearest box covering a slope is seen, elsewhere
    the floor (slope < 0) or the background (above the horizon). This gives per bin a few slope
    break points and the material of the runs between them;
-3. one compiled pass over the pixels (:func:`fill_codes`, numba) finds each pixel's run among
-   its bin's few break points (what a ``searchsorted`` of the break points into the sorted pixel
-   keys gives; no per-pixel work per box);
-4. in the same pass, floor pixels look their world floor point up in a top-down field texture
-   (1 cm/texel, drawn once from ``FieldSpec.markings()`` in ``PALETTE``'s colours; the nearest
-   texel, as ``cv2.remap`` would give);
-5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) and
-   :class:`Label` values; uneven lighting, blur and sensor noise (all seeded) come last.
+3. one compiled pass (:func:`fill_colours`, numba) draws the image run by run along its rows
+   (:attr:`CameraGeometry.spans`): below the horizon the floor, whose pixels look their world
+   floor point up in a top-down field texture (1 cm/texel, drawn once from
+   ``FieldSpec.markings()`` in ``PALETTE``'s colours; the nearest texel, as ``cv2.remap`` would
+   give; only the part of the texture that is not plain floor off the carpet is read, which
+   stays in the cache), above it the background, outside the annulus the rim and the body;
+4. then, bin by bin over the pixels sorted by (bin, slope), only the runs a box covers are
+   drawn over it: each run's end among its bin's pixels is found by bisection, as a
+   ``searchsorted`` of the break points into the sorted keys gives (no per-pixel work per box,
+   none at all in a bin that meets no box);
+5. look-up tables turn material codes into BGR colours (faces shaded by their world normal) as
+   they are drawn, and into :class:`Label` values (the clean camera's label image is drawn when
+   ``Frame.labels`` is first read: a closed loop reads only the image); uneven lighting, blur
+   and sensor noise (all seeded) come last.
 
 Pixels take the azimuth of their bin's centre, so silhouette edges are exact to half a bin
 (``pi / n_bins`` rad: 1.5 mrad, 0.35 px at the rim for the default 2048 bins); every other pixel
@@ -64,7 +70,9 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from omnilab.camera.model import Calibration, load_calibration
@@ -170,17 +178,22 @@ class RenderOptions(Params):
 class Frame:
     """One rendered camera frame and its ground truth.
 
-    ``truth`` gives the true ranges: the pair (``true_ranges``, ``true_boundary``) itself, or a
-    function of no arguments that computes it, called the first time either is read (a closed
-    loop reads only the image: the exact ray cast behind the truth is skipped)."""
+    ``label_image`` and ``truth`` give the truth itself or a function of no arguments that
+    computes it, called the first time it is read (a closed loop reads only the image: the label
+    image of the clean camera and the exact ray cast behind the true ranges are skipped)."""
 
     image: NDArray[np.uint8]  # (H, W, 3) BGR
-    labels: NDArray[np.uint8]  # (H, W) Label values (before noise: the truth)
+    label_image: NDArray[np.uint8] | Callable[[], NDArray[np.uint8]] = field(repr=False)  # (H, W) Label values (before noise: the truth), or a function giving them
     pose: Pose2  # world pose of the robot (mirror axis = robot centre)
     truth: tuple[NDArray[np.float64], NDArray[np.float64]] | Callable[[], tuple[NDArray[np.float64], NDArray[np.float64]]] = field(repr=False)  # (true_ranges, true_boundary) or a function giving them
     angles: NDArray[np.float64]  # (N,) rad, robot frame, = scan.line_angles(N)
     time: float = 0.0  # s, the end of the exposure
     exposure_pose: Pose2 | None = None  # world pose at the middle of a motion-blurred exposure, where the image's content is centred; None: sharp (= pose)
+
+    @functools.cached_property
+    def labels(self) -> NDArray[np.uint8]:
+        """(H, W) :class:`Label` values of the pixels (before noise: the truth)."""
+        return self.label_image() if callable(self.label_image) else self.label_image
 
     @functools.cached_property
     def _truth(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -209,28 +222,64 @@ class Frame:
 class CameraGeometry:
     """Viewing rays of one calibration, precomputed once (all arrays read-only).
 
-    ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order and
-    ``flat_index`` their flat indices into the (H, W) image in that same order; ``raster_keys``
-    and ``raster_index`` the same pixels in the order a frame walks them: the ``n_floor`` pixels
-    below the horizon (key below ``4 * bin + 2``) first, then the others, each part in the image's
-    own order (its writes then go forward through the image). Only the first ``floor_rows`` rows
-    of the packed floor maps can show the floor.
+    ``keys`` are the annulus pixels' sort keys ``4 * bin + slope_key + 2`` in ascending order,
+    ``flat_index`` their flat indices into the (H, W) image in that same order and
+    ``bin_start`` where each azimuth bin's pixels start among them. ``raster_index`` holds the
+    same pixels in image order, the ``n_floor`` pixels below the horizon (key below ``4 * bin +
+    2``) first, then the others; the packed floor maps hold their floor points in that order
+    (only the first ``floor_rows`` rows can show the floor). ``spans`` cut every image row into
+    runs of one kind, in image order, each (first flat index q0, length n, code, p0): ``M_FLOOR``
+    for pixels below the horizon, whose floor points are the packed ones at p0 .. p0 + n - 1;
+    else the code every pixel of the run shows unless a box covers it (``M_BACKGROUND`` above the
+    horizon, the rim's and the body's codes outside the annulus).
     """
 
     n_bins: int
     keys: NDArray[np.float64]  # (P,) sorted pixel keys
-    flat_index: NDArray[np.intp]  # (P,) flat image index of each sorted key
+    flat_index: NDArray[np.int32]  # (P,) flat image index of each sorted key (int32: less for the box pass to read)
+    bin_start: NDArray[np.intp]  # (n_bins + 1,) first sorted position of each bin's pixels (and P)
     floor_x: NDArray[np.float32]  # (H, W) m, robot-frame floor point of each pixel's ray (0 if none)
     floor_y: NDArray[np.float32]  # (H, W) m
     raster_index: NDArray[np.int32]  # (P,) the annulus pixels' flat indices, below the horizon first, each part ascending
-    raster_keys: NDArray[np.float64]  # (P,) their sort keys in that order (what a frame reads)
-    raster_bins: NDArray[np.uint16] | NDArray[np.int32]  # (P,) their azimuth bins (the keys' quarters; uint16 up to 65536 bins: less to read)
+    spans: NDArray[np.int32]  # (S, 4) runs of each image row: first flat index, length, code, first packed position
     n_floor: int  # the pixels below the horizon (first in raster_index)
     floor_rows: int  # rows of the packed maps that hold them
     packed_floor_x: NDArray[np.float32]  # (rows, 512) floor_x of the pixels in raster_index's order, zero-padded
     packed_floor_y: NDArray[np.float32]  # (rows, 512) (a 2-D map for cv2.remap)
     base_codes: NDArray[np.uint8]  # (H, W) rim / body codes, annulus to be filled per frame
     radius: NDArray[np.float32]  # (H, W) px from the image centre
+
+
+def image_spans(kind: NDArray[np.uint8], floor: NDArray[np.bool_] | None = None) -> NDArray[np.int32]:
+    """(S, 4) the runs of equal ``kind`` (H, W) along each row, in image order: first flat index,
+    length, kind, and the count of ``floor`` pixels (default: ``kind == M_FLOOR``) before the
+    run (its first position among the floor pixels in image order)."""
+    h, w = kind.shape
+    flat = kind.reshape(-1)
+    floor = flat == M_FLOOR if floor is None else floor.reshape(-1)
+    new = np.ones(flat.shape[0], dtype=bool)
+    new[1:] = flat[1:] != flat[:-1]
+    new[::w] = True  # a run ends with its row
+    start = np.flatnonzero(new)
+    length = np.diff(np.append(start, flat.shape[0]))
+    floor_before = np.concatenate([[0], np.cumsum(floor)])[start]
+    return np.column_stack([start, length, flat[start], floor_before]).astype(np.int32)
+
+
+@functools.lru_cache(maxsize=8)
+def near_floor_spans(geo: CameraGeometry, far: float) -> NDArray[np.int32]:
+    """``geo.spans`` with the floor pixels whose floor point lies more than ``far`` m from the
+    mirror axis as runs of ``M_OFF_CARPET`` (floor off the carpet, drawn without a texture
+    look-up), the others' packed positions unchanged (cached per geometry and distance)."""
+    h, w = geo.base_codes.shape
+    kind = np.repeat(geo.spans[:, 2], geo.spans[:, 1]).astype(np.uint8)
+    floor = kind == M_FLOOR
+    n = geo.n_floor
+    dist = np.hypot(geo.packed_floor_x.reshape(-1)[:n].astype(float), geo.packed_floor_y.reshape(-1)[:n].astype(float))
+    kind[geo.raster_index[:n][dist > far]] = M_OFF_CARPET
+    spans = image_spans(kind.reshape(h, w), floor)
+    spans.setflags(write=False)
+    return spans
 
 
 @functools.lru_cache(maxsize=4)
@@ -260,7 +309,7 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
     order = np.argsort(keys, kind="stable")
     base = np.full((h, w), M_RIM, dtype=np.uint8)
     base[radius < cal.inner_radius_px] = M_BODY
-    flat_index = idx[order]
+    flat_index = idx[order].astype(np.int32)
     rows = -(-flat_index.shape[0] // 512)
     below = keys < 4.0 * bins + 2.0  # the floor can be seen (the pixel pass's horizon break)
     walk = np.concatenate([np.flatnonzero(below), np.flatnonzero(~below)])
@@ -271,11 +320,13 @@ def camera_geometry(cal: Calibration, n_bins: int = 2048) -> CameraGeometry:
         out[: idx.shape[0]] = a.reshape(-1)[idx[walk]]
         return out.reshape(rows, 512)
 
-    raster_bins = bins[walk].astype(np.uint16 if n_bins <= 65536 else np.int32)
-    geo = CameraGeometry(n_bins, keys[order], flat_index, floor_x, floor_y, idx[walk].astype(np.int32), keys[walk],
-                         raster_bins, n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y), base,
-                         radius.astype(np.float32))
-    for a in (geo.keys, geo.flat_index, geo.floor_x, geo.floor_y, geo.raster_index, geo.raster_keys, geo.raster_bins,
+    kind = base.copy().reshape(-1)
+    kind[idx] = np.where(below, M_FLOOR, M_BACKGROUND)
+    bin_start = np.searchsorted(keys[order], 4.0 * np.arange(n_bins + 1)).astype(np.intp)
+    geo = CameraGeometry(n_bins, keys[order], flat_index, bin_start, floor_x, floor_y, idx[walk].astype(np.int32),
+                         image_spans(kind.reshape(h, w)), n_floor, -(-n_floor // 512), packed(floor_x), packed(floor_y),
+                         base, radius.astype(np.float32))
+    for a in (geo.keys, geo.flat_index, geo.bin_start, geo.floor_x, geo.floor_y, geo.raster_index, geo.spans,
               geo.packed_floor_x, geo.packed_floor_y, geo.base_codes, geo.radius):
         a.setflags(write=False)
     return geo
@@ -322,6 +373,19 @@ class FloorTexture:
     x0: float  # m
     y0: float  # m
     resolution: float  # m per texel
+
+    @functools.cached_property
+    def lookup(self) -> tuple[NDArray[np.uint8], int, int]:
+        """(the texels of ``codes`` within the bounding box of those not off the carpet, its
+        first row, its first column): what the pixel pass reads (beyond it lies floor off the
+        carpet, as beyond ``codes``; a smaller table stays in the cache)."""
+        rows = np.flatnonzero((self.codes != M_OFF_CARPET).any(axis=1))
+        cols = np.flatnonzero((self.codes != M_OFF_CARPET).any(axis=0))
+        if rows.size == 0:
+            return np.full((1, 1), M_OFF_CARPET, dtype=np.uint8), 0, 0
+        part = np.ascontiguousarray(self.codes[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1])
+        part.setflags(write=False)
+        return part, int(rows[0]), int(cols[0])
 
 
 def floor_texture(fs: FieldSpec, resolution: float = 0.01, margin: float = 1.5,
@@ -539,10 +603,11 @@ def box_intervals(boxes: BoxSet, origin: NDArray[np.float64], world_angles: NDAr
 def _slab(boxes: BoxSet, origin: NDArray[np.float64], angle: NDArray[np.float64],
           box: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
     """Slab test of rays (world ``angle`` (N,) rad) from ``origin`` against ``box`` (N,) indices:
-    the sines and cosines by numpy, the rest compiled (:func:`_slab_pairs`)."""
+    the sines and cosines by numpy (the boxes' own once a box: numpy's are the same value by
+    value whatever the array), the rest compiled (:func:`_slab_pairs`)."""
     yaw = boxes.yaw[box]
-    return _slab_pairs(np.asarray(origin, dtype=np.float64), boxes.centers, boxes.half, box, np.cos(yaw), np.sin(yaw),
-                       np.cos(angle - yaw), np.sin(angle - yaw))
+    return _slab_pairs(np.asarray(origin, dtype=np.float64), boxes.centers, boxes.half, box, np.cos(boxes.yaw)[box],
+                       np.sin(boxes.yaw)[box], np.cos(angle - yaw), np.sin(angle - yaw))
 
 
 @njit(cache=True, inline="always")
@@ -623,20 +688,45 @@ def bin_candidates(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_b
                               NDArray[np.intp]]:
     """The slab test of each (at least one) box against the bins it subtends: (bin, box,
     ``t_in``, ``t_out``, face) of every pair tested, ``t_in`` inf where the ray misses."""
-    m = boxes.centers.shape[0]
     step = 2 * np.pi / n_bins
     corners = (boxes.corners() if corners is None else corners) - origin  # (M, 4, 2)
     centre = boxes.centers - origin
     a_c = np.arctan2(centre[:, 1], centre[:, 0])
     rel = (np.arctan2(corners[..., 1], corners[..., 0]) - a_c[:, None] + np.pi) % (2 * np.pi) - np.pi
-    b_lo = np.floor((a_c + rel.min(axis=1) - theta) / step).astype(np.int64) - 1
-    b_hi = np.ceil((a_c + rel.max(axis=1) - theta) / step).astype(np.int64) + 1
-    counts = np.minimum(b_hi - b_lo + 1, n_bins)
-    box = np.repeat(np.arange(m), counts)
-    offsets = np.cumsum(counts) - counts
-    b = (np.repeat(b_lo - offsets, counts) + np.arange(box.shape[0])) % n_bins
-    t_in, t_out, face = _slab(boxes, origin, b * step + theta, box)
+    b, box, angle = _bin_pairs(a_c, rel, float(theta), step, n_bins)
+    t_in, t_out, face = _slab(boxes, origin, angle, box)
     return b, box, t_in, t_out, face
+
+
+@njit(cache=True)
+def _bin_pairs(a_c: NDArray[np.float64], rel: NDArray[np.float64], theta: float, step: float, n_bins: int
+               ) -> tuple[NDArray[np.int64], NDArray[np.intp], NDArray[np.float64]]:
+    """The (bin, box) pairs :func:`bin_candidates` tests and each bin's world angle ``b * step +
+    theta``: box j (centre azimuth ``a_c[j]``, its corners ``rel[j]`` rad about it) against the
+    bins from one before the floor of its smallest corner azimuth to one after the ceiling of its
+    largest (robot frame), at most ``n_bins``, wrapped."""
+    m = a_c.shape[0]
+    b_lo = np.empty(m, dtype=np.int64)
+    counts = np.empty(m, dtype=np.int64)
+    for j in range(m):
+        lo = hi = rel[j, 0]
+        for c in range(1, rel.shape[1]):
+            lo = min(lo, rel[j, c])
+            hi = max(hi, rel[j, c])
+        b_lo[j] = np.int64(np.floor((a_c[j] + lo - theta) / step)) - 1
+        counts[j] = min(np.int64(np.ceil((a_c[j] + hi - theta) / step)) + 1 - b_lo[j] + 1, n_bins)
+    total = counts.sum()
+    b = np.empty(total, dtype=np.int64)
+    box = np.empty(total, dtype=np.intp)
+    angle = np.empty(total)
+    k = 0
+    for j in range(m):
+        for i in range(counts[j]):
+            b[k] = (b_lo[j] + i) % n_bins
+            box[k] = j
+            angle[k] = b[k] * step + theta
+            k += 1
+    return b, box, angle
 
 
 @njit(cache=True)
@@ -705,7 +795,14 @@ def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_
 def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: NDArray[np.intp],
                    face: NDArray[np.intp], height: NDArray[np.float64], base: NDArray[np.intp],
                    shades: NDArray[np.intp], focus_height: float) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
-    """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base)."""
+    """:func:`bin_materials` bin by bin (``base`` (M,) each box's material base).
+
+    Only a bin's ``kb`` used slots (the first ones) are sorted and painted: an unused slot's
+    three break points (the key 1.5) sort after every used one (at most 1) and cover no used run,
+    so the run after the last used break point and the last run (middles above 1) show the
+    background, and each empty run between two unused break points (middle 1.5) the nearest
+    unused slot's face, the material the painter's algorithm over all K slots gives there (kept,
+    so that the rows stay those of the plain form)."""
     n_bins, k = t_in.shape
     dummy = 1.5  # key beyond every pixel's (< 1): an empty run at the bin's end
     n_bp = 3 * k + 1
@@ -719,36 +816,41 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
     for b in range(n_bins):
         if k == 0 or box[b, 0] < 0:  # no box: floor up to the horizon, background above it
             continue
-        for q in range(k):
-            hit = box[b, q] >= 0
-            bx = box[b, q] if hit else 0
+        kb = 0
+        while kb < k and box[b, kb] >= 0:
+            kb += 1
+        for q in range(kb):
+            bx = box[b, q]
             hmh = height[bx] - focus_height
-            if hit:
-                lo[q] = slope_key(-focus_height / t_in[b, q])
-                face_hi[q] = slope_key(hmh / t_in[b, q])
-                hi[q] = slope_key(hmh / t_out[b, q]) if hmh < 0 else face_hi[q]
-            else:
-                lo[q] = face_hi[q] = hi[q] = dummy
+            lo[q] = slope_key(-focus_height / t_in[b, q])
+            face_hi[q] = slope_key(hmh / t_in[b, q])
+            hi[q] = slope_key(hmh / t_out[b, q]) if hmh < 0 else face_hi[q]
             side[q] = base[bx] + shades[bx, face[b, q]]
             top[q] = base[bx] + N_SHADES
-        row[:k] = lo
-        row[k:2 * k] = face_hi
-        row[2 * k:3 * k] = hi
-        row[3 * k] = 0.0
-        for i in range(1, n_bp):  # sorted by insertion (a few values: several times faster than row.sort())
+        n_real = 3 * kb + 1
+        row[:kb] = lo[:kb]
+        row[kb:2 * kb] = face_hi[:kb]
+        row[2 * kb:3 * kb] = hi[:kb]
+        row[3 * kb] = 0.0
+        for i in range(1, n_real):  # sorted by insertion (a few values: several times faster than row.sort())
             v = row[i]
             j = i
             while j > 0 and row[j - 1] > v:
                 row[j] = row[j - 1]
                 j -= 1
             row[j] = v
-        for i in range(n_bp + 1):
+        row[n_real:] = dummy
+        for i in range(n_bp + 1 if kb == k else n_real):  # the runs up to the last used break point (all, if no slot is unused)
             mid = 0.5 * ((-1.0 if i == 0 else row[i - 1]) + (1.0 if i == n_bp else row[i]))
             m = M_FLOOR if mid < 0 else M_BACKGROUND
-            for q in range(k - 1, -1, -1):  # painter's algorithm over the k depth layers, far to near
+            for q in range(kb - 1, -1, -1):  # painter's algorithm over the depth layers, far to near
                 if mid >= lo[q] and mid <= hi[q]:
                     m = top[q] if mid > face_hi[q] else side[q]
             mats_all[b, i] = m
+        if kb < k:  # after the last used break point and the last run: background; between the unused ones (empty)
+            unused = base[0] + shades[0, face[b, kb]]
+            for i in range(n_real + 1, n_bp):
+                mats_all[b, i] = unused
         bp_all[b] = row
     return bp_all, mats_all
 
@@ -756,60 +858,117 @@ def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: N
 ROUND_EVEN = 1.5 * 2.0**52  # (x + ROUND_EVEN) - ROUND_EVEN: x rounded to the nearest integer, ties to even
 
 
-@njit(cache=True)
-def fill_codes(keys: NDArray[np.float64], bins: NDArray[np.uint16], index: NDArray[np.int32], n_floor: int,
-               bp: NDArray[np.float64], mats: NDArray[np.uint8], map_x: NDArray[np.float32],
-               map_y: NDArray[np.float32], texture: NDArray[np.uint8], codes: NDArray[np.uint8],
-               colour_lut: NDArray[np.uint8], label_lut: NDArray[np.uint8], image: NDArray[np.uint8],
-               labels: NDArray[np.uint8]) -> None:
-    """Steps 3 and 4 of the module docstring: the runs of :func:`bin_materials` (break points
-    ``bp`` (B, J), materials ``mats`` (B, J + 1)) onto the pixels, the floor's looked up in the
-    texture.
+@intrinsic
+def fma32(typingctx, a, b, c):
+    """``a * b + c`` in float32 rounded once (LLVM's fused multiply-add), in compiled code: what
+    ``cv2.addWeighted`` computes on float32 images, ``fma(x, alpha, fma(y, beta, gamma))`` with
+    its scalars rounded to float32 (tests/test_render_kernels.py holds the pixel pass's floor maps
+    to cv2's)."""
+    f32 = types.float32
+    if not (a == f32 and b == f32 and c == f32):
+        return None
 
-    The runs of bin b start at the keys ``4 b`` (material ``mats[b, 0]``) and ``4 b + 2 +
-    bp[b, j]`` (``mats[b, j + 1]``), ascending. A pixel's key ``keys[p]`` (``4 b + 1`` to ``4 b +
-    3``, b = ``bins[p]``) takes the run of the last start at or below it, as a ``searchsorted`` of
-    the starts into the sorted keys would give; in a bin that meets no box the one break point is
-    the horizon, and the pixels from ``n_floor`` on lie above it. A pixel whose run is the floor
-    (``M_FLOOR``: only below the horizon) takes the texture's code at its map point
-    (``map_x[p]`` column, ``map_y[p]`` row): the nearest texel, ties to even, off the carpet beyond
-    the texture, as ``cv2.remap`` with ``INTER_NEAREST`` and a constant border gives (the rounding:
-    adding and taking off 1.5 * 2**52 in float64 leaves the nearest integer, ties to even, several
-    times faster than ``np.rint`` here; tests/test_render_kernels.py holds it to cv2). The code goes
-    to ``codes[index[p]]`` (the flat image) unless ``codes`` is empty; unless ``image`` is empty,
-    the pixel's colour and label go into the flat BGR ``image`` and ``labels`` (``colour_lut``
-    (256, 3), ``label_lut`` (256,): ``cv2.applyColorMap`` and ``cv2.LUT`` of the codes, on the
-    annulus only)."""
-    j_max = bp.shape[1]
-    tex_rows, tex_cols = texture.shape
-    with_codes = codes.shape[0] > 0
-    coloured = image.shape[0] > 0
-    for p in range(keys.shape[0]):
-        b = bins[p]
-        if j_max == 1 or bp[b, 1] > 1.0:  # no box in the bin: below or above the horizon
-            r = 0 if p < n_floor else 1
-        else:
-            k = keys[p]
-            start = 4.0 * b + 2.0
-            r = 0
-            while r < j_max and start + bp[b, r] <= k:
-                r += 1
-        c = mats[b, r]
-        if c == M_FLOOR:
-            col = (np.float64(map_x[p]) + ROUND_EVEN) - ROUND_EVEN
-            row = (np.float64(map_y[p]) + ROUND_EVEN) - ROUND_EVEN
-            if 0.0 <= col < tex_cols and 0.0 <= row < tex_rows:
-                c = texture[int(row), int(col)]
+    def codegen(context, builder, signature, args):
+        fn = builder.module.declare_intrinsic("llvm.fma", [ir.FloatType()],
+                                              ir.FunctionType(ir.FloatType(), [ir.FloatType()] * 3))
+        return builder.call(fn, args)
+
+    return f32(f32, f32, f32), codegen
+
+
+def _pixel_pass(n_ch: int) -> Callable[..., None]:
+    """The pixel pass writing ``n_ch`` values a pixel (:func:`fill_colours`: 3, :func:`fill_codes`:
+    1), compiled for that count (a constant: a loop over the values known only at run time
+    costs the pass several times over)."""
+
+    @njit(cache=True)
+    def fill(spans: NDArray[np.int32], keys: NDArray[np.float64], flat_index: NDArray[np.int32],
+             bin_start: NDArray[np.intp], bp: NDArray[np.float64], mats: NDArray[np.uint8], floor_x: NDArray[np.float32],
+             floor_y: NDArray[np.float32], coef: NDArray[np.float32], texture: NDArray[np.uint8], row0: int, col0: int,
+             lut: NDArray[np.uint8], out: NDArray[np.uint8]) -> None:
+        tex_rows, tex_cols = texture.shape
+        ax, bx, gx, ay, by, gy = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+        for s in range(spans.shape[0]):  # the image, run by run: the floor, the background, rim and body
+            q0, n, code, p0 = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
+            if code == M_FLOOR:
+                for i in range(n):
+                    fx, fy = floor_x[p0 + i], floor_y[p0 + i]
+                    map_x = fma32(fx, ax, fma32(fy, bx, gx))
+                    map_y = fma32(fx, ay, fma32(fy, by, gy))
+                    col = ((np.float64(map_x) + ROUND_EVEN) - ROUND_EVEN) - col0
+                    row = ((np.float64(map_y) + ROUND_EVEN) - ROUND_EVEN) - row0
+                    c = M_OFF_CARPET
+                    if 0.0 <= col < tex_cols and 0.0 <= row < tex_rows:
+                        c = texture[int(row), int(col)]
+                    q = n_ch * (q0 + i)
+                    for ch in range(n_ch):
+                        out[q + ch] = lut[c, ch]
             else:
-                c = M_OFF_CARPET
-        q = index[p]
-        if with_codes:
-            codes[q] = c
-        if coloured:
-            image[3 * q] = colour_lut[c, 0]
-            image[3 * q + 1] = colour_lut[c, 1]
-            image[3 * q + 2] = colour_lut[c, 2]
-            labels[q] = label_lut[c]
+                for i in range(n):
+                    q = n_ch * (q0 + i)
+                    for ch in range(n_ch):
+                        out[q + ch] = lut[code, ch]
+        j_max = bp.shape[1]
+        if j_max == 1:
+            return
+        for b in range(bp.shape[0]):  # then the boxes, bin by bin
+            if bp[b, 1] > 1.0:
+                continue
+            start = 4.0 * b + 2.0
+            i, end = bin_start[b], bin_start[b + 1]
+            for r in range(j_max + 1):
+                hi = end
+                last = r == j_max or bp[b, r] > 1.0  # beyond every key: this run ends the bin, the later ones are empty
+                if not last:  # where run r + 1 starts: the first key at or above its start, by bisection
+                    lo, t = i, start + bp[b, r]
+                    while lo < hi:
+                        mid = (lo + hi) // 2
+                        if t <= keys[mid]:
+                            hi = mid
+                        else:
+                            lo = mid + 1
+                m = mats[b, r]
+                if m != M_FLOOR and m != M_BACKGROUND:
+                    for k in range(i, hi):
+                        q = n_ch * flat_index[k]
+                        for ch in range(n_ch):
+                            out[q + ch] = lut[m, ch]
+                if last:
+                    break
+                i = hi
+
+    return fill
+
+
+fill_colours = _pixel_pass(3)
+fill_colours.__doc__ = """Steps 3 and 4 of the module docstring, compiled: every pixel's material seen from a
+pose, as ``lut[code]`` (``lut`` (256, 3): BGR colours) into the flat ``out`` (H * W * 3).
+
+First the image row by row, each run of :attr:`CameraGeometry.spans` in turn: below the horizon
+the floor, each pixel's code the texture's at its map point, the column ``map_x = coef[0] fx +
+coef[1] fy + coef[2]`` and the row ``map_y = coef[3] fx + coef[4] fy + coef[5]`` of its packed
+floor point ``fx = floor_x[p]``, ``fy = floor_y[p]`` (as :meth:`OmniCamera.floor_maps` gives them,
+rounded as ``cv2.addWeighted`` rounds, :func:`fma32`): the nearest texel, ties to even, off the carpet beyond the texture, as ``cv2.remap`` with
+``INTER_NEAREST`` and a constant border gives (the rounding: adding and taking off 1.5 * 2**52 in
+float64 leaves the nearest integer, ties to even, several times faster than ``np.rint`` here;
+tests/test_render_kernels.py holds it to cv2); ``texture`` is the part of the whole one from
+row ``row0``, column ``col0`` on (:attr:`FloorTexture.lookup`); elsewhere the run's own code (the background
+above the horizon, the rim, the body). Then the boxes, over the pixels in key order
+(``keys``, ``flat_index``, ``bin_start``), bin by bin: bin b's runs of :func:`bin_materials`
+(break points ``bp`` (B, J), materials ``mats`` (B, J + 1)) start at the keys ``4 b`` (material
+``mats[b, 0]``) and ``4 b + 2 + bp[b, j]`` (``mats[b, j + 1]``), ascending, and a pixel takes the
+run of the last start at or below its key, as a ``searchsorted`` of the starts into the sorted
+keys gives; each run's end is found by bisection and only a box's runs are written (a floor run
+lies below the horizon, a background run above it: both drawn already); a run whose end lies
+beyond every key (an unused slot's 1.5) ends the bin. A bin that meets no box (one break point,
+or the second beyond every key) is passed over."""
+fill_codes = _pixel_pass(1)
+fill_codes.__doc__ = """:func:`fill_colours` with ``lut`` (256, 1) and ``out`` (H * W): a value a pixel (with
+:data:`IDENTITY_LUT`, the material codes themselves)."""
+
+
+IDENTITY_LUT = np.arange(256, dtype=np.uint8).reshape(256, 1)  # fill_codes's table for the codes themselves
+IDENTITY_LUT.setflags(write=False)
 
 
 def lighting_gain(shape: tuple[int, int], amplitude: float, rng: np.random.Generator,
@@ -923,9 +1082,7 @@ class OmniCamera:
         self.texture = floor_texture(layout.field, margin=5.0 if o.surroundings else 1.5,
                                      clutter=world_rng if o.surroundings else None)
         self._colour_lut, self._label_lut = material_tables(specular=o.specular)
-        # the rim and the body in their colours: a frame fills the annulus in
-        self._base_image = cv2.applyColorMap(self.geometry.base_codes, self._colour_lut)
-        self._base_labels = cv2.LUT(self.geometry.base_codes, self._label_lut)
+        self._spans = near_floor_spans(self.geometry, self._far_floor())
         self._gain = None
         if options.lighting > 0:
             g = lighting_gain(cal.shape, options.lighting, np.random.default_rng(light_seq),
@@ -987,33 +1144,55 @@ class OmniCamera:
 
     def material_codes(self, pose: Pose2) -> NDArray[np.uint8]:
         """(H, W) material codes seen from ``pose`` (before colour, lighting and noise)."""
-        return self._codes(pose)[0]
+        return self._codes(pose)
 
-    def _codes(self, pose: Pose2, coloured: bool = False
-               ) -> tuple[NDArray[np.uint8] | None, NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8] | None,
-                          NDArray[np.uint8] | None]:
-        """Material codes and the floor's texture maps (packed, raster order) seen from ``pose``
-        and None, None; when ``coloured``, None for the codes, the maps, their BGR image and labels."""
+    def labels(self, pose: Pose2) -> NDArray[np.uint8]:
+        """(H, W) :class:`Label` image of the world seen from ``pose`` by the calibration's own
+        camera (the clean camera's truth; a realistic camera's frame labels its body and mount too)."""
+        return cv2.LUT(self.material_codes(pose), self._label_lut)
+
+    def _far_floor(self) -> float:
+        """m: from a pose on the carpet, a floor point farther than this lies off the part of the
+        texture the pixel pass reads (more than two texels beyond it: the texture coordinates'
+        rounding to float32 and to the nearest texel stay well within that), so it shows floor off
+        the carpet: the farthest a point of the carpet is from a point of that part, two texels wider."""
+        tex, fs = self.texture, self.layout.field
+        part, row0, col0 = tex.lookup
+        r = tex.resolution
+        x_lo, x_hi = tex.x0 + (col0 - 2) * r, tex.x0 + (col0 + part.shape[1] + 1) * r
+        y_lo, y_hi = tex.y0 + (row0 - 2) * r, tex.y0 + (row0 + part.shape[0] + 1) * r
+        hl, hw = fs.carpet_length / 2, fs.carpet_width / 2
+        return float(np.hypot(max(x_hi + hl, hl - x_lo), max(y_hi + hw, hw - y_lo)))
+
+    def map_coefficients(self, pose: Pose2) -> NDArray[np.float32]:
+        """(6,) float32: the texture coordinates of a robot-frame floor point (fx, fy) m seen from
+        ``pose``, column ``c[0] fx + c[1] fy + c[2]`` and row ``c[3] fx + c[4] fy + c[5]`` (texels)."""
+        tex = self.texture
+        c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
+        return np.array([c / r, -s / r, (pose.x - tex.x0) / r, s / r, c / r, (pose.y - tex.y0) / r], dtype=np.float32)
+
+    def floor_maps(self, pose: Pose2) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The texture coordinates (column, row maps for ``cv2.remap``) of the packed floor points
+        (:class:`CameraGeometry`, raster order) seen from ``pose``: :meth:`map_coefficients` by
+        ``cv2.addWeighted`` (what the pixel pass computes inline for the floor's pixels)."""
+        geo, k = self.geometry, self.map_coefficients(pose).astype(float)
+        fx, fy = geo.packed_floor_x, geo.packed_floor_y
+        return cv2.addWeighted(fx, k[0], fy, k[1], k[2]), cv2.addWeighted(fx, k[3], fy, k[4], k[5])
+
+    def _codes(self, pose: Pose2, coloured: bool = False) -> NDArray[np.uint8]:
+        """The (H, W) material codes seen from ``pose``; when ``coloured``, the (H, W, 3) BGR image."""
         geo = self.geometry
         hits = bin_hits(self.boxes, pose.xy, pose.theta, geo.n_bins, self._corners)
         bp, mats = bin_materials(self.boxes, hits, self._shades, self.cal.focus_height)
-        # Floor: robot-frame floor point -> world -> texture coordinates (looked up by the pixel pass).
-        # (coloured: the clean camera, which needs the maps no further: only the floor's rows)
-        tex = self.texture
-        c, s, r = np.cos(pose.theta), np.sin(pose.theta), tex.resolution
-        rows = geo.floor_rows if coloured else geo.packed_floor_x.shape[0]
-        fx, fy = geo.packed_floor_x[:rows], geo.packed_floor_y[:rows]
-        map_x = cv2.addWeighted(fx, c / r, fy, -s / r, (pose.x - tex.x0) / r)
-        map_y = cv2.addWeighted(fx, s / r, fy, c / r, (pose.y - tex.y0) / r)
-        none = np.zeros(0, dtype=np.uint8)
-        codes = None if coloured else geo.base_codes.copy()
-        image = self._base_image.copy() if coloured else None
-        labels = self._base_labels.copy() if coloured else None
-        fill_codes(geo.raster_keys, geo.raster_bins, geo.raster_index, geo.n_floor, bp, mats, map_x.reshape(-1),
-                   map_y.reshape(-1), tex.codes, none if codes is None else codes.reshape(-1),
-                   self._colour_lut.reshape(256, 3), self._label_lut, none if image is None else image.reshape(-1),
-                   none if labels is None else labels.reshape(-1))
-        return codes, map_x, map_y, image, labels
+        h, w = geo.base_codes.shape
+        out = np.empty((h, w, 3) if coloured else (h, w), dtype=np.uint8)
+        fill = fill_colours if coloured else fill_codes
+        fs = self.layout.field
+        on_carpet = abs(pose.x) <= fs.carpet_length / 2 and abs(pose.y) <= fs.carpet_width / 2
+        fill(self._spans if on_carpet else geo.spans, geo.keys, geo.flat_index, geo.bin_start, bp, mats,
+             geo.packed_floor_x.reshape(-1), geo.packed_floor_y.reshape(-1), self.map_coefficients(pose),
+             *self.texture.lookup, self._colour_lut.reshape(256, 3) if coloured else IDENTITY_LUT, out.reshape(-1))
+        return out
 
     def robot_mask(self) -> NDArray[np.bool_]:
         """(H, W) bool: the robot's own pixels in this camera's images (the body inside the
@@ -1026,14 +1205,14 @@ class OmniCamera:
 
     def _world_colours(self, pose: Pose2) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
         """BGR of the world seen from ``pose`` (floor gain and walls applied) and its codes."""
-        codes, map_x, map_y, _, _ = self._codes(pose)
+        codes = self._codes(pose)
         if self.robot is not None:
             codes = np.where(self.robot.codes > 0, self.robot.codes, codes)
         gain = None
         if self._floor_gain is not None:
             geo = self.geometry
             p = geo.raster_index.shape[0]
-            g = cv2.remap(self._floor_gain, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+            g = cv2.remap(self._floor_gain, *self.floor_maps(pose), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=1.0).reshape(-1)[:p]
             gain = np.ones(codes.size, dtype=np.float32)
             gain[geo.raster_index] = g
@@ -1074,8 +1253,8 @@ class OmniCamera:
         rng = self._rng if rng is None else rng
         mid = None
         if not self._realistic:
-            _, _, _, image, labels = self._codes(pose, coloured=True)
-            image = degrade(image, self.options, self._gain, rng)
+            image = degrade(self._codes(pose, coloured=True), self.options, self._gain, rng)
+            labels = functools.partial(self.labels, pose)
         else:
             image, labels, mid = self._render_realistic(pose, time, rng, velocity_robot)
         self._last_pose = (pose, float(time))
