@@ -255,6 +255,12 @@ def _fused_maps(fx, fy, coef):
     return out
 
 
+# OpenCV's addWeighted fuses its multiply-adds in its AVX2 code, dispatched on a CPU with AVX2 and FMA3
+# (cvdef.h's CV_CPU_AVX2 = 11, CV_CPU_FMA3 = 12); elsewhere it rounds twice and this equality cannot hold
+CV2_FUSES = cv2.checkHardwareSupport(11) and cv2.checkHardwareSupport(12)
+
+
+@pytest.mark.skipif(not CV2_FUSES, reason="this CPU lacks AVX2 or FMA3: OpenCV's addWeighted does not fuse")
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 10_000), cal=st.sampled_from(sorted(CALS)), x=st.floats(-3.0, 3.0),
        y=st.floats(-2.0, 2.0), theta=st.floats(-np.pi, np.pi))
