@@ -12,6 +12,7 @@ Each field carries its unit in a comment, validation lives in ``__post_init__`` 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -115,6 +116,14 @@ def _plain(value: Any) -> Any:
     return value
 
 
+@functools.cache
+def _init_fields(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
+    """The annotations and the ``__init__`` fields of a parameter class, by name: worked out once
+    a class (``typing.get_type_hints`` evaluates every annotation, ~0.3 ms for a run file's
+    classes, and a class's annotations do not change)."""
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls) if f.init}
+
+
 @dataclasses.dataclass(frozen=True)
 class Params:
     """Base of every parameter set: dict, JSON and YAML round trips with validation."""
@@ -126,8 +135,7 @@ class Params:
     def from_dict(cls, data: dict[str, Any], *, _prefix: str = "") -> Self:
         if not isinstance(data, dict):
             raise ParamsError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
-        hints = typing.get_type_hints(cls)
-        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        hints, fields = _init_fields(cls)
         unknown = sorted(set(data) - set(fields))
         if unknown:
             raise ParamsError(f"{cls.__name__}: unknown field(s) {', '.join(_prefix + u for u in unknown)}")

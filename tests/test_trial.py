@@ -18,6 +18,7 @@ from omnilab.sim.metrics import (
     TrialMetrics,
     efficiency_word,
     footprint_clearance,
+    min_footprint_clearance,
     oscillation,
     path_length,
     stability_word,
@@ -131,7 +132,9 @@ def test_clearance_is_the_every_pair_minimum_to_the_last_bit(seed, n_poses, n_bo
                                  rng.uniform(-4.0, 4.0, n_poses)])
         centres = rng.uniform(-2.0, 2.0, (n_boxes, 2))
     boxes = box_corners(centres, rng.uniform(0.05, 0.6, (n_boxes, 2)), rng.uniform(-3.0, 3.0, n_boxes))
-    assert np.array_equal(footprint_clearance(poses, size, boxes), every_pair_clearance(poses, size, boxes))
+    every = every_pair_clearance(poses, size, boxes)
+    assert np.array_equal(footprint_clearance(poses, size, boxes), every)
+    assert min_footprint_clearance(poses, size, boxes) == every.min()  # a trial's min_clearance
 
 
 @given(st.floats(0.2, 1.5), st.floats(0.3, 2.0))

@@ -10,13 +10,20 @@ Read through :func:`path`, which finds them with :mod:`importlib.resources`, so 
 
 from __future__ import annotations
 
+import functools
 from importlib.resources import files
 from pathlib import Path
 
 
+@functools.cache
+def _root() -> Path:
+    """This package's directory, found once (:func:`importlib.resources.files` takes ~1 ms)."""
+    return Path(str(files("omnilab.data")))
+
+
 def path(*parts: str) -> Path:
     """The file ``omnilab/data/<parts...>`` of the installed package (it must exist)."""
-    p = Path(str(files("omnilab.data").joinpath(*parts)))
+    p = _root().joinpath(*parts)
     if not p.exists():
         raise FileNotFoundError(f"omnilab ships no data file {'/'.join(parts)} (looked in {p.parent})")
     return p

@@ -19,6 +19,8 @@ from :data:`METHODS`, nowhere else.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,7 +96,8 @@ class Method:
             return self.params_type()
         from omnilab import data
 
-        return load_params_file(self.params_type, data.path("methods", f"{self.name}.yaml"))
+        path = data.path("methods", f"{self.name}.yaml")
+        return _packaged_params(self.params_type, str(path), os.stat(path).st_mtime_ns)
 
 
 METHODS: tuple[Method, ...] = (
@@ -122,6 +125,14 @@ def method(name: str) -> Method:
 def params_class(name: str) -> type[Params]:
     """The parameter dataclass of method ``name``."""
     return method(name).params_type
+
+
+@functools.lru_cache(maxsize=32)
+def _packaged_params(cls: type[Params], path: str, mtime_ns: int) -> Params:
+    """A packaged parameter file, parsed once for each time it was written (``mtime_ns``, so an
+    edited file is read again): every run that names a method without its parameters (each
+    trial of a table) gets the same frozen object instead of parsing the YAML again (~5 ms)."""
+    return load_params_file(cls, path)
 
 
 def load_params_file(cls: type[Params], path: str | Path) -> Params:

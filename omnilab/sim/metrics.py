@@ -105,32 +105,58 @@ def footprint_clearance(poses: NDArray[np.float64], robot_size: float,
     """(T,) edge-to-edge distance (m) from the robot's square footprint at each pose (T, 3)
     (x m, y m, theta rad) to the nearest obstacle footprint (M, 4, 2); 0 where they overlap,
     inf without obstacles."""
+    return _clearance(poses, robot_size, obstacle_corners, each_pose=True)
+
+
+def min_footprint_clearance(poses: NDArray[np.float64], robot_size: float,
+                            obstacle_corners: NDArray[np.float64]) -> float:
+    """The smallest of :func:`footprint_clearance` (m; inf without poses or obstacles), the
+    same float, measuring only the pairs that can hold it (a trial's ``min_clearance``)."""
+    clearance = _clearance(poses, robot_size, obstacle_corners, each_pose=False)
+    return float(clearance.min()) if clearance.size else float("inf")
+
+
+def _clearance(poses: NDArray[np.float64], robot_size: float, obstacle_corners: NDArray[np.float64],
+               each_pose: bool) -> NDArray[np.float64]:
+    """:func:`footprint_clearance` (``each_pose``), or an array whose minimum is its minimum."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 3)
     t, m = poses.shape[0], len(obstacle_corners)
     if m == 0 or t == 0:
         return np.full(t, np.inf)
     robot = box_corners(poses[:, :2], np.array([robot_size, robot_size]), poses[:, 2])  # (T, 4, 2)
     obs = np.asarray(obstacle_corners, dtype=float)
-    # Only the obstacles that can be the nearest at a pose are measured edge to edge: the one
-    # whose centre is nearest bounds the clearance from above (the footprints' distance is at
-    # most their centres'), and an obstacle whose circumscribed circle lies farther than that
-    # from the robot's is farther (1e-9 m of margin for the rounding of these bounds). The
-    # edge-to-edge distances of the pairs kept are those of all pairs, so the minimum is the same
-    # float.
+    # Only the pairs (pose, obstacle) that can be the nearest are measured edge to edge. A pair's
+    # distance is at most their centres', so the obstacle whose centre is nearest bounds a pose's
+    # clearance from above (``each_pose``); the smallest clearance is at most any one pair's
+    # distance, that of the pair whose centres are nearest. A pair whose circumscribed circles
+    # lie farther apart than the bound is farther (1e-9 m of margin for the rounding of these
+    # bounds). The edge-to-edge distances of the pairs kept are those of all pairs, so the
+    # minimum is the same float.
     c_r, c_o = robot.mean(axis=1), obs.mean(axis=1)  # (T, 2), (M, 2) centres
     rad_r = np.sqrt(((robot - c_r[:, None]) ** 2).sum(axis=-1)).max(axis=1)  # (T,) circumradii
     rad_o = np.sqrt(((obs - c_o[:, None]) ** 2).sum(axis=-1)).max(axis=1)  # (M,)
     centres = np.hypot(c_r[:, None, 0] - c_o[None, :, 0], c_r[:, None, 1] - c_o[None, :, 1])  # (T, M)
     lower = centres - rad_r[:, None] - rad_o[None, :]
-    ti, mi = np.nonzero(lower <= centres.min(axis=1, keepdims=True) + 1e-9)
-    r0, r1 = robot[ti], np.roll(robot, -1, axis=1)[ti]  # (K, 4, 2)
-    o0, o1 = obs[mi], np.roll(obs, -1, axis=1)[mi]
-    d = segment_distance(r0[:, :, None], r1[:, :, None], o0[:, None], o1[:, None]).min(axis=(1, 2))  # (K,)
+    if each_pose:
+        bound = centres.min(axis=1, keepdims=True)
+    else:
+        nearest = np.unravel_index(np.argmin(centres), centres.shape)
+        bound = _edge_distances(robot, obs, *(np.array([i]) for i in nearest))[0]
+    ti, mi = np.nonzero(lower <= bound + 1e-9)
     out = np.full(t, np.inf)
-    np.minimum.at(out, ti, d)
+    np.minimum.at(out, ti, _edge_distances(robot, obs, ti, mi))
     # A footprint entirely inside the other has no crossing edges: test one vertex each way.
     inside = points_in_polygons(robot[:, 0], obs) | points_in_polygons(obs[:, 0], robot).T
     return np.where(inside.any(axis=1), 0.0, out)
+
+
+def _edge_distances(robot: NDArray[np.float64], obs: NDArray[np.float64], ti: NDArray[np.intp],
+                    mi: NDArray[np.intp]) -> NDArray[np.float64]:
+    """(K,) m, the smallest distance between an edge of footprint ``robot[ti[k]]`` and one of
+    obstacle ``obs[mi[k]]`` (footprints (T, 4, 2) and (M, 4, 2))."""
+    r0, r1 = robot[ti], np.roll(robot, -1, axis=1)[ti]  # (K, 4, 2)
+    o0, o1 = obs[mi], np.roll(obs, -1, axis=1)[mi]
+    return segment_distance(r0[:, :, None], r1[:, :, None], o0[:, None], o1[:, None]).min(axis=(1, 2))
 
 
 def turning_per_metre(xy: NDArray[np.float64], step: float = RESAMPLE_STEP) -> float:
@@ -181,7 +207,6 @@ def trial_metrics(*, success: bool, times: NDArray[np.float64], poses: NDArray[n
     straight = float(np.hypot(*(np.asarray(destination) - np.asarray(start))))
     t_end = float(times[-1] - times[0]) if len(times) else 0.0
     h_rms, s_rms = oscillation(times, v_world)
-    clearance = footprint_clearance(poses, robot_size, obstacle_corners)
     final = float(np.hypot(*(poses[-1, :2] - np.asarray(destination)))) if len(poses) else float("nan")
     travelled = length + final
     imp = np.asarray(contact_impulses, dtype=float).reshape(-1)
@@ -194,7 +219,7 @@ def trial_metrics(*, success: bool, times: NDArray[np.float64], poses: NDArray[n
         time_efficiency=(straight / max_speed) / t_end if success and t_end > 0 else float("nan"),
         contacts=int(imp.size),
         max_impulse=float(imp.max()) if imp.size else 0.0,
-        min_clearance=float(clearance.min()) if clearance.size else float("inf"),
+        min_clearance=min_footprint_clearance(poses, robot_size, obstacle_corners),
         turning_per_m=turning_per_metre(poses[:, :2]),
         heading_rate_rms=h_rms,
         speed_change_rms=s_rms,
