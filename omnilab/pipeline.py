@@ -74,7 +74,7 @@ def _as_vector(name: str, value: NDArray[np.float64], n: int) -> NDArray[np.floa
     a = np.asarray(value, dtype=float)
     if a.shape != (n,):
         raise PipelineError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all(map(math.isfinite, a.tolist())):  # n <= 3 numbers: plain floats are quicker than numpy
         raise PipelineError(f"{name} must be finite, got {a}")
     return a
 
@@ -168,7 +168,7 @@ class Pipeline:
         growing age. No tick drives on a frame with a problem, older than ``max_age``, or when
         the source says ``hold`` (why the robot must not drive: an e-stop, a base fault; its
         ``hold_kind`` becomes the result's ``stop``)."""
-        if not np.isfinite(now):
+        if not math.isfinite(now):
             raise PipelineError(f"now must be a finite time in s, got {now}")
         goal, vel = self._check(goal_robot, velocity_robot, dt)
         held = self._held
@@ -192,7 +192,7 @@ class Pipeline:
                dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         goal = _as_vector("goal_robot", goal_robot, 2)
         vel = _as_vector("velocity_robot", velocity_robot, 3)
-        if not (np.isfinite(dt) and dt > 0):
+        if not (math.isfinite(dt) and dt > 0):
             raise PipelineError(f"dt must be a positive number of seconds, got {dt}")
         return goal, vel
 

@@ -27,6 +27,7 @@ usable is returned unchanged, so every planner behaves exactly as before on such
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,6 +61,15 @@ def _line_angles(n: int) -> NDArray[np.float64]:
     return a
 
 
+@functools.lru_cache(maxsize=64)
+def _all_usable(n: int) -> NDArray[np.bool_]:
+    """The ``usable`` mask of a scan of ``n`` lines that has no unusable line: one read-only
+    array per ``n``, shared (most scans have no self-mask)."""
+    u = np.ones(n, dtype=bool)
+    u.setflags(write=False)
+    return u
+
+
 @dataclass(frozen=True, eq=False)
 class Scan:
     """N scan lines. Arrays are read-only copies; build one with :meth:`from_ranges`."""
@@ -74,7 +84,7 @@ class Scan:
     usable: NDArray[np.bool_] | None = field(default=None)  # (N,) line has usable floor; None = all
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.max_range) and self.max_range > 0):
+        if not (math.isfinite(self.max_range) and self.max_range > 0):
             raise ValueError(f"Scan.max_range must be a positive number, got {self.max_range}")
         angles = self.angles
         shared = (isinstance(angles, np.ndarray) and angles.ndim == 1 and angles.shape[0] >= 4
@@ -98,18 +108,21 @@ class Scan:
             a = np.array(getattr(self, name), dtype=float)  # a copy: the caller keeps its own
             if a.shape != (n,):
                 raise ValueError(f"Scan.{name} must have shape ({n},), got {a.shape}")
-            if not (a >= 0).all():  # NaN or negative: which one, then
+            if not a.min() >= 0:  # NaN (the minimum of an array holding one) or negative: which one, then
                 if np.isnan(a).any():
                     raise ValueError(f"Scan.{name} contains NaN; use inf for 'nothing seen'")
                 raise ValueError(f"Scan.{name} contains negative distances")
-            a[a > self.max_range] = np.inf  # beyond the source's range is "nothing seen"
+            np.copyto(a, np.inf, where=a > self.max_range)  # beyond the source's range is "nothing seen"
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        u = np.ones(n, dtype=bool) if self.usable is None else np.array(self.usable)
-        if u.shape != (n,) or u.dtype != bool:
-            raise ValueError(f"Scan.usable must be a ({n},) bool array, got {u.dtype} {u.shape}")
-        u.setflags(write=False)
-        object.__setattr__(self, "usable", u)
+        if self.usable is None:
+            object.__setattr__(self, "usable", _all_usable(n))
+        else:
+            u = np.array(self.usable)
+            if u.shape != (n,) or u.dtype != bool:
+                raise ValueError(f"Scan.usable must be a ({n},) bool array, got {u.dtype} {u.shape}")
+            u.setflags(write=False)
+            object.__setattr__(self, "usable", u)
         for name in ("hit_px", "boundary_px"):
             a = getattr(self, name)
             if a is not None:
@@ -139,7 +152,7 @@ class Scan:
 
     @property
     def all_usable(self) -> bool:
-        return bool(self.usable.all())
+        return self.usable is _all_usable(self.n) or bool(self.usable.all())
 
     def for_planning(self) -> Scan:
         """The scan a planner plans on: itself when every line is usable, else a copy whose

@@ -707,3 +707,47 @@ def test_face_guard_never_closes_faster_than_the_gap_allows(pts, v, time) -> Non
         gap = float(np.linalg.norm(o))
         if gap > 1e-9:
             assert float(out @ (o / gap)) <= gap / time + 1e-9
+
+
+def every_line_guard(v, d, angles, r, time, passes=4):
+    """The face guard over every measured line (the form guard_velocity had before it looked
+    only at the lines near enough to bind): the reference it is held to bit for bit."""
+    from omnilab.geometry import polar_to_cartesian
+
+    v = np.asarray(v, dtype=float).copy()
+    d = np.asarray(d, dtype=float)
+    ok = np.isfinite(d)
+    x, y = polar_to_cartesian(d[ok], np.asarray(angles)[ok]).T
+    ox, oy = np.sign(x) * np.maximum(np.abs(x) - r, 0.0), np.sign(y) * np.maximum(np.abs(y) - r, 0.0)
+    g = np.hypot(ox, oy)
+    keep = (g > 0.0) & (g < (math.hypot(v[0], v[1]) + 1e-9) * time)
+    if not keep.any():
+        return v
+    g, n = g[keep], np.column_stack([ox[keep], oy[keep]]) / g[keep, None]
+    cap = g / time
+    for _ in range(passes):
+        excess = n @ v - cap
+        k = int(np.argmax(excess))
+        if excess[k] <= 1e-12:
+            return v
+        v = v - excess[k] * n[k]
+    closing = n @ v
+    worst = np.max(np.where(closing > 1e-12, closing / cap, 0.0))
+    return v / worst if worst > 1.0 else v
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), speed=st.floats(0.0, 1.5), time=st.floats(0.05, 0.5),
+       r=st.sampled_from([0.1, 0.225, 0.3]))
+def test_face_guard_is_the_every_line_guard_to_the_last_bit(seed, speed, time, r) -> None:
+    """On scans of boxes near the body (120 lines, some unmeasured): the same velocity, bit for bit."""
+    from omnilab.planning.idwa.stages import guard_velocity
+    from omnilab.scan import shared_line_angles
+
+    rng = np.random.default_rng(seed)
+    a = shared_line_angles(120)
+    d = rng.uniform(0.2, 1.2, 120) * np.where(rng.random(120) < 0.5, 1.0, rng.uniform(1.0, 4.0, 120))
+    d[rng.random(120) < 0.3] = np.inf
+    phi = rng.uniform(-math.pi, math.pi)
+    v = np.array([speed * math.cos(phi), speed * math.sin(phi)])
+    assert np.array_equal(guard_velocity(v, d, a, r, time), every_line_guard(v, d, a, r, time))

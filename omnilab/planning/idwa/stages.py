@@ -169,14 +169,21 @@ def guard_velocity(v: Array, d: Array, angles: Array, r: float, time: float, pas
     one); the body closes on it at ``v . n``, which must stay at most ``g / time``. The most
     violated of these half-planes is projected on, ``passes`` times (the velocity slides along
     the face), then what still closes too fast scales the whole velocity down. Points within the
-    body (g = 0) and unmeasured lines do not count."""
+    body (g = 0) and unmeasured lines do not count.
+
+    Only points with ``g < |v| time`` can bind; a point's gap is at least its distance less the
+    body's half-diagonal ``sqrt(2) r``, so only the lines nearer than ``|v| time + sqrt(2) r``
+    (and 1 um for rounding) are looked at."""
     v = np.asarray(v, dtype=float).copy()
     d = np.asarray(d, dtype=float)
-    ok = np.isfinite(d)
-    x, y = polar_to_cartesian(d[ok], np.asarray(angles)[ok]).T
+    reach = (math.hypot(v[0], v[1]) + 1e-9) * time  # m, the gaps that can bind are below this
+    near = d < reach + math.sqrt(2.0) * r + 1e-6  # (unmeasured lines, inf or NaN, are not)
+    if not near.any():
+        return v
+    x, y = polar_to_cartesian(d[near], np.asarray(angles)[near]).T
     ox, oy = np.sign(x) * np.maximum(np.abs(x) - r, 0.0), np.sign(y) * np.maximum(np.abs(y) - r, 0.0)
     g = np.hypot(ox, oy)
-    keep = (g > 0.0) & (g < (math.hypot(v[0], v[1]) + 1e-9) * time)  # only these can bind
+    keep = (g > 0.0) & (g < reach)  # only these can bind
     if not keep.any():
         return v
     g, n = g[keep], np.column_stack([ox[keep], oy[keep]]) / g[keep, None]
