@@ -163,7 +163,7 @@ class SimRun:
         self.outcome: str | None = None
         self.times: list[float] = []
         self.poses: list[tuple[float, float, float]] = []
-        self.vels: list[tuple[float, ...]] = []
+        self.vels: list[NDArray[np.float64]] = []  # (3,) each
         self.cmds: list[tuple[float, float, float]] = []
 
     # -- frames ----------------------------------------------------------------------------------
@@ -189,11 +189,11 @@ class SimRun:
             self.frames_taken = n
             self.next_frame_time = n * self.dt_frame
 
-    def _sample(self) -> None:
-        pose = self.world.pose
+    def _sample(self, pose: Any) -> None:
+        """Keep the samples of now: ``pose`` the world's (its Pose2, already read)."""
         self.times.append(self.world.time)
         self.poses.append((pose.x, pose.y, pose.theta))
-        self.vels.append(tuple(self.world.velocity_world))
+        self.vels.append(self.world.velocity_world)
 
     # -- the run loop's source --------------------------------------------------------------------
 
@@ -201,7 +201,7 @@ class SimRun:
         """The tick at the world's current time, or None when the trial has ended."""
         world, trial = self.world, self.cfg.trial
         t, pose = world.time, world.pose
-        self._sample()
+        self._sample(pose)
         dest = self.destination
         if np.hypot(pose.x - dest[0], pose.y - dest[1]) <= trial.goal_tolerance:
             return self._end("success")
@@ -220,7 +220,7 @@ class SimRun:
             velocity = self.odometry.velocity_robot
         else:
             believed = pose
-            velocity = np.asarray(world.velocity_robot, dtype=float)
+            velocity = world.velocity_robot
         goal = believed.to_local(dest[None, :])[0]
         return Tick(self.tick, t, self.frame, goal, velocity, self.dt_control, pose=believed, truth=pose)
 
@@ -238,7 +238,8 @@ class SimRun:
         self.cmds.append((command.vx, command.vy, command.omega))
         t_next = (self.tick + 1) * self.dt_control
         pose, dest = tick.truth, self.destination
-        reach = tol + 2.0 * self.dt_control * max(self.cfg.speed, float(np.hypot(*self.vels[-1][:2])))
+        v = self.vels[-1]
+        reach = tol + 2.0 * self.dt_control * max(self.cfg.speed, float(np.hypot(v[0], v[1])))
         near_goal = (pose.x - dest[0]) ** 2 + (pose.y - dest[1]) ** 2 <= reach**2
         outcome = None
         while world.time < t_next - EPS:
@@ -260,7 +261,7 @@ class SimRun:
         if outcome is None:
             return False
         self.outcome = outcome
-        self._sample()
+        self._sample(world.pose)
         self.cmds.append((command.vx, command.vy, command.omega))
         return True
 
