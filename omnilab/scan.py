@@ -133,6 +133,25 @@ class Scan:
                 object.__setattr__(self, name, a)
 
     @classmethod
+    def cast(cls, ranges: NDArray[np.float64], boundary: NDArray[np.float64], max_range: float,
+             time: float) -> Scan:
+        """The scan of an exact ray cast along :func:`shared_line_angles` whose ``ranges`` and
+        ``boundary`` (fresh (N,) float64 arrays the caller gives away) already are what the checks
+        of the constructor make of them: no NaN, nothing negative, inf beyond ``max_range``
+        (:func:`omnilab.sim.raycast.cast_rays` makes them so), every line usable. They are made
+        read-only and taken as they are, not copied and checked again (the simulator's scan of
+        every frame; tests/test_scan.py holds it equal to the checked scan)."""
+        if not (math.isfinite(max_range) and max_range > 0):
+            raise ValueError(f"Scan.max_range must be a positive number, got {max_range}")
+        n = ranges.shape[0]
+        ranges.setflags(write=False)
+        boundary.setflags(write=False)
+        scan = object.__new__(cls)
+        scan.__dict__.update(angles=_line_angles(n), ranges=ranges, boundary=boundary, max_range=max_range,
+                             time=time, hit_px=None, boundary_px=None, usable=_all_usable(n))
+        return scan
+
+    @classmethod
     def from_ranges(
         cls,
         ranges: NDArray[np.float64],

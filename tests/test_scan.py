@@ -47,3 +47,32 @@ def test_scan_refuses_angles_that_are_not_evenly_spaced_from_the_front():
                        (np.where(np.arange(n) == 5, good + 0.01, good), "line 5 is off by 0.01 rad")):
         with pytest.raises(ValueError, match=where):
             Scan(angles=bad, ranges=np.ones(n), boundary=np.full(n, np.inf))
+
+
+def test_the_simulators_cast_scan_is_the_checked_scan():
+    """Scan.cast takes the exact ray cast's arrays without the constructor's copy and checks: on
+    the simulator's scans of real layouts (obstacles hit, boundary lines, nothing in range, a
+    start inside a box) every field is the checked scan's."""
+    from omnilab.geometry import Pose2
+    from omnilab.runfile import RunConfig
+    from omnilab.scan import shared_line_angles
+    from omnilab.sim.field import exact_ranges
+
+    rng = np.random.default_rng(7)
+    for seed in range(4):
+        layout = RunConfig().with_seed(seed).layout.build()
+        centre = layout.corners()[0].mean(axis=0)
+        poses = [Pose2(float(x), float(y), float(t)) for x, y, t in
+                 zip(rng.uniform(-2.5, 2.5, 20), rng.uniform(-1.6, 1.6, 20), rng.uniform(-4, 4, 20))]
+        for pose in [*poses, Pose2(float(centre[0]), float(centre[1]), 0.3)]:
+            for max_range in (0.5, 4.0):
+                ranges, boundary = exact_ranges(layout, pose, shared_line_angles(120), max_range)
+                checked = Scan(angles=shared_line_angles(120), ranges=ranges, boundary=boundary,
+                               max_range=max_range, time=1.5)
+                cast = Scan.cast(ranges.copy(), boundary.copy(), max_range, 1.5)
+                for name in ("angles", "ranges", "boundary", "usable"):
+                    assert np.array_equal(getattr(cast, name), getattr(checked, name))
+                    assert not getattr(cast, name).flags.writeable
+                assert (cast.max_range, cast.time, cast.hit_px, cast.boundary_px) == (max_range, 1.5, None, None)
+    with pytest.raises(ValueError, match="max_range"):
+        Scan.cast(np.ones(120), np.ones(120), 0.0, 0.0)

@@ -514,9 +514,8 @@ class World:
 
     def scan(self, n_lines: int = 120, max_range: float = 4.0) -> Scan:
         """Exact ray cast from the current true pose (no noise): obstacle and boundary ranges."""
-        angles = shared_line_angles(n_lines)
-        ranges, boundary = exact_ranges(self.layout, self.pose, angles, max_range)
-        return Scan(angles=angles, ranges=ranges, boundary=boundary, max_range=max_range, time=self.time)
+        ranges, boundary = exact_ranges(self.layout, self.pose, shared_line_angles(n_lines), max_range)
+        return Scan.cast(ranges, boundary, max_range, self.time)
 
 
 def _overlaps(square: NDArray[np.float64], boxes: NDArray[np.float64]) -> bool:
