@@ -175,10 +175,10 @@ def run_loop(source: Source, pipeline: Pipeline, sink: Sink, hooks: Sequence[Hoo
                                        hold=tick.hold, hold_kind=tick.hold_kind)
                 frames += result.new_frame
                 command = result.command
-            new_frame = result is not None and result.new_frame
-            step = Step(tick, result, command, new_frame)
-            for h in hooks:
-                h.step(step)
+            if hooks:  # (no Step to build for nobody)
+                step = Step(tick, result, command, result is not None and result.new_frame)
+                for h in hooks:
+                    h.step(step)
             ticks += 1
             if sink.apply(command, tick):
                 break

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.planning.base import STOP, Command, Planner, PlanResult
+from omnilab.planning.base import STOP, Command, Planner, PlanResult, make_record
 from omnilab.scan import BlindMemory, Scan, line_angles
 from omnilab.vision.health import FrameWatch, HealthParams, frame_digest, problem_kind
 
@@ -220,8 +220,9 @@ class Pipeline:
                                           getattr(vision, "guessed", None))
             plan = self.planner.step(scan, goal, vel, float(dt))
         t_plan = _time.perf_counter() - t0
-        return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)), problem,
-                              **tick_fields)
+        fields = {"frame_index": None, "age": math.nan, "new_frame": True, "stop": "", **tick_fields}
+        return make_record(PipelineResult, vision=vision, scan=scan, plan=plan, time=float(time),
+                           timings=(("vision", t_vision), ("plan", t_plan)), problem=problem, **fields)
 
 
 @dataclass(frozen=True, eq=False, slots=True)

@@ -88,7 +88,16 @@ def test_records_built_without_init_hold_every_field() -> None:
         for rec in (dbg, dbg.apf, dbg.apf.repulsors, idwa, idwa.window1, idwa.window2,
                     *idwa.window1.areas, *idwa.window2.areas):
             seen[type(rec).__name__] = rec
-    assert set(seen) == {"ProtectedDebug", "ApfDebug", "Repulsors", "IDWADebug", "WindowResult", "FreeArea"}
+    from omnilab.loop import Frame
+    from omnilab.pipeline import Pipeline
+
+    pipeline = Pipeline(spa)
+    scan = Scan.from_ranges(*exact_ranges(lay, Pose2(-1.0, 0.0, 0.0), line_angles(N)))
+    for pr in (pipeline.step(scan, np.array([3.0, 0.0]), np.zeros(3), 0.05),
+               pipeline.tick(Frame(scan, 0, 0.0, 0.0), 0.05, np.array([3.0, 0.0]), np.zeros(3), 0.05)):
+        seen[type(pr).__name__ + str(pr.frame_index)] = pr
+    assert set(seen) == {"ProtectedDebug", "ApfDebug", "Repulsors", "IDWADebug", "WindowResult", "FreeArea",
+                         "PipelineResultNone", "PipelineResult0"}
     for rec in seen.values():
         names = [f.name for f in dataclasses.fields(rec)]
         assert sorted(vars(rec)) == sorted(names)

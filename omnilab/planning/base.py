@@ -90,7 +90,7 @@ def make_record(cls: type[T], **fields: Any) -> T:
     ``object.__setattr__`` per field (a 15-field debug record costs a few microseconds that
     way, several of them every control period): one update of the instance dict. Only for
     records without ``__post_init__`` (no validation is skipped); tests/test_kernels.py checks
-    each record type the planners build this way."""
+    each record type the planners and the pipeline build this way."""
     obj = object.__new__(cls)
     obj.__dict__.update(fields)
     return obj

@@ -144,12 +144,11 @@ def idwa_plan(scan: Scan, goal_robot: Array, velocity_robot: Array, dt: float, p
     if p.alignment.gain > 0.0 and speed > 0.0:  # stage: turn a face square to the heading
         omega = stages.align_omega(omega, heading, p.alignment.gain, omega_now,
                                    limits.max_alpha * dt if p.accel_window else None)
-    scored = tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (w1, w2) for i, a in enumerate(w.areas))
     return make_record(
         IDWADebug, goal_robot=goal, goal_distance=dist_goal, window1=w1, window2=w2, effective_ranges=d,
         theta_V=theta_v, theta_Vnew=heading, theta_min=theta_min, theta_R=theta_r, D_R=d_r,
         deflected=deflected, fallback=fallback, ahead_distance=ahead, free_run=free, speed=speed, v_desired=v_des,
-        omega=omega, areas_scored=scored,
+        omega=omega,
     ), narrow_found
 
 class IDWA:

@@ -9,7 +9,7 @@ the limits) is the planner's :class:`~omnilab.planning.base.PlanResult` ``comman
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,4 +74,9 @@ class IDWADebug:
     speed: float  # m/s, |v| decided
     v_desired: Array  # (2,) m/s, Eq. 9 of (theta_Vnew, speed): the decided velocity (then the face guard's)
     omega: float = 0.0  # rad/s, the rotation decided (omega + the alignment, within the angular window)
-    areas_scored: tuple[tuple[str, int, float, float, bool], ...] = field(default=())  # (window, area, width, cost, chosen)
+
+    @property
+    def areas_scored(self) -> tuple[tuple[str, int, float, float, bool], ...]:
+        """Every area of both windows as (window, area, width m, cost rad, chosen)."""
+        return tuple((w.name, i, a.width, a.cost, i == w.chosen) for w in (self.window1, self.window2)
+                     for i, a in enumerate(w.areas))
