@@ -50,6 +50,24 @@ def shared_line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
     return _line_angles(int(n))
 
 
+def line_directions(angles: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(cos, sin) (N,) of the line ``angles`` (rad): worked out once, read-only, for
+    :func:`shared_line_angles` (the same floats as ``np.cos(angles)`` and ``np.sin(angles)``),
+    now for any other angles."""
+    angles = np.asarray(angles)
+    if angles.ndim == 1 and angles.shape[0] >= 4 and angles is _line_angles(angles.shape[0]):
+        return _line_directions(angles.shape[0])
+    return np.cos(angles), np.sin(angles)
+
+
+@functools.lru_cache(maxsize=64)
+def _line_directions(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    c, s = np.cos(_line_angles(n)), np.sin(_line_angles(n))
+    c.setflags(write=False)
+    s.setflags(write=False)
+    return c, s
+
+
 @functools.lru_cache(maxsize=64)
 def _line_angles(n: int) -> NDArray[np.float64]:
     """:func:`line_angles` computed once per ``n`` (read-only)."""

@@ -75,6 +75,7 @@ from numpy.typing import NDArray
 
 from omnilab.geometry import polar_to_cartesian
 from omnilab.planning.idwa.params import Braking, Widening
+from omnilab.scan import line_directions
 
 Array = NDArray[np.float64]
 
@@ -171,13 +172,15 @@ def guard_velocity(v: Array, d: Array, angles: Array, r: float, time: float, pas
     the face), then what still closes too fast scales the whole velocity down. Points within the
     body (g = 0) and unmeasured lines do not count.
 
-    Only points with ``g < |v| time`` can bind; a point's gap is at least its distance less the
-    body's half-diagonal ``sqrt(2) r``, so only the lines nearer than ``|v| time + sqrt(2) r``
-    (and 1 um for rounding) are looked at."""
+    Only points with ``g < |v| time`` can bind, and a point's gap is at least its larger
+    coordinate less r, ``max(|x|, |y|) - r = d max(|cos|, |sin|) - r`` (the same float as the
+    larger of the two offsets that make g), so only the lines where that is below ``|v| time``
+    are looked at (:func:`omnilab.scan.line_directions`: the lines' cosines and sines)."""
     v = np.asarray(v, dtype=float).copy()
     d = np.asarray(d, dtype=float)
     reach = (math.hypot(v[0], v[1]) + 1e-9) * time  # m, the gaps that can bind are below this
-    near = d < reach + math.sqrt(2.0) * r + 1e-6  # (unmeasured lines, inf or NaN, are not)
+    c, s = line_directions(angles)
+    near = d * np.maximum(np.abs(c), np.abs(s)) - r < reach  # (unmeasured lines, inf or NaN, are not)
     if not near.any():
         return v
     x, y = polar_to_cartesian(d[near], np.asarray(angles)[near]).T
