@@ -49,7 +49,7 @@ from omnilab.params import (
     check_range,
 )
 from omnilab.planning.base import Command, PlanResult, VelocityLimits, limit_command, make_record
-from omnilab.scan import Scan
+from omnilab.scan import Scan, line_directions
 
 Array = NDArray[np.float64]
 
@@ -128,10 +128,13 @@ def repulsors(scan: Scan, params: APFParams) -> Repulsors:
                      gain=np.where(kind_a == BOUNDARY, params.boundary_gain, 1.0))
 
 
-def _closest_repulsors(scan: Scan, params: APFParams) -> tuple[Repulsors, list[float], list[float]]:
+def _closest_repulsors(scan: Scan, params: APFParams) -> tuple[Repulsors, list[float], list[float],
+                                                                 list[tuple[float, float]]]:
     """:func:`repulsors` with ``repulsion="closest"`` (one argmin per kind: the first closest line,
-    if within d_s), and the repulsors' distances (m) and gains as lists of floats."""
-    angles, dists, kind_c, gains = [], [], [], []
+    if within d_s), and the repulsors' distances (m), gains and directions (the floats of
+    :attr:`Repulsors.directions`) as lists of floats."""
+    angles, dists, kind_c, gains, directions = [], [], [], [], []
+    cos, sin = line_directions(scan.angles)
     for kind in ((OBSTACLE, BOUNDARY) if params.boundary_gain != 0 else (OBSTACLE,)):
         ranges = scan.boundary if kind == BOUNDARY else scan.ranges
         k = int(ranges.argmin())
@@ -141,9 +144,10 @@ def _closest_repulsors(scan: Scan, params: APFParams) -> tuple[Repulsors, list[f
             dists.append(dk)
             kind_c.append(kind)
             gains.append(params.boundary_gain if kind == BOUNDARY else 1.0)
+            directions.append((float(cos[k]), float(sin[k])))
     rep = make_record(Repulsors, angles=np.array(angles, dtype=float), distances=np.array(dists, dtype=float),
                       kind=np.array(kind_c, dtype=np.int8), gain=np.array(gains, dtype=float))
-    return rep, dists, gains
+    return rep, dists, gains, directions
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,11 +259,11 @@ def _protect_closest(v_new: Array, scan: Scan, params: APFParams, speed: float) 
     floats, as at most two lines repel (the closest obstacle line and the closest boundary line)."""
     vx, vy = v_new.tolist()
     ax, ay = params.alpha * vx, params.alpha * vy
-    rep, dists, gains = _closest_repulsors(scan, params)
+    rep, dists, gains, directions = _closest_repulsors(scan, params)
     base = params.beta_omni * speed
     flat: list[float] = []
     rx = ry = 0.0
-    for i, (g, dist, (cx, cy)) in enumerate(zip(gains, dists, rep.directions.tolist())):
+    for i, (g, dist, (cx, cy)) in enumerate(zip(gains, dists, directions)):
         gain = base * g * (dist - params.safe_distance)
         fx, fy = gain * cx, gain * cy
         flat += (fx, fy)

@@ -69,6 +69,8 @@ def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> C
     the speed norm is ``np.hypot``'s, as in the planners' array forms."""
     if isinstance(v, Command):
         vx, vy, omega = v.vx, v.vy, v.omega
+    elif type(v) is tuple and len(v) == 3:  # (the planners' own (vx, vy, omega)) as floats, without numpy
+        vx, vy, omega = float(v[0]), float(v[1]), float(v[2])
     else:
         vx, vy, omega = np.asarray(v, dtype=float).reshape(3).tolist()
     if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
