@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from omnilab.planning.base import STOP, Command, Planner, PlanResult
+from omnilab.planning.base import STOP, Command, Planner, PlanResult, make_record
 from omnilab.scan import BlindMemory, Scan, line_angles
 from omnilab.vision.health import FrameWatch, HealthParams, frame_digest, problem_kind
 
@@ -74,7 +74,7 @@ def _as_vector(name: str, value: NDArray[np.float64], n: int) -> NDArray[np.floa
     a = np.asarray(value, dtype=float)
     if a.shape != (n,):
         raise PipelineError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all(map(math.isfinite, a.tolist())):  # n <= 3 numbers: plain floats are quicker than numpy
         raise PipelineError(f"{name} must be finite, got {a}")
     return a
 
@@ -168,7 +168,7 @@ class Pipeline:
         growing age. No tick drives on a frame with a problem, older than ``max_age``, or when
         the source says ``hold`` (why the robot must not drive: an e-stop, a base fault; its
         ``hold_kind`` becomes the result's ``stop``)."""
-        if not np.isfinite(now):
+        if not math.isfinite(now):
             raise PipelineError(f"now must be a finite time in s, got {now}")
         goal, vel = self._check(goal_robot, velocity_robot, dt)
         held = self._held
@@ -192,7 +192,7 @@ class Pipeline:
                dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         goal = _as_vector("goal_robot", goal_robot, 2)
         vel = _as_vector("velocity_robot", velocity_robot, 3)
-        if not (np.isfinite(dt) and dt > 0):
+        if not (math.isfinite(dt) and dt > 0):
             raise PipelineError(f"dt must be a positive number of seconds, got {dt}")
         return goal, vel
 
@@ -220,8 +220,9 @@ class Pipeline:
                                           getattr(vision, "guessed", None))
             plan = self.planner.step(scan, goal, vel, float(dt))
         t_plan = _time.perf_counter() - t0
-        return PipelineResult(vision, scan, plan, float(time), (("vision", t_vision), ("plan", t_plan)), problem,
-                              **tick_fields)
+        fields = {"frame_index": None, "age": math.nan, "new_frame": True, "stop": "", **tick_fields}
+        return make_record(PipelineResult, vision=vision, scan=scan, plan=plan, time=float(time),
+                           timings=(("vision", t_vision), ("plan", t_plan)), problem=problem, **fields)
 
 
 @dataclass(frozen=True, eq=False, slots=True)

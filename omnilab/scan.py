@@ -27,6 +27,7 @@ usable is returned unchanged, so every planner behaves exactly as before on such
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,6 +50,24 @@ def shared_line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
     return _line_angles(int(n))
 
 
+def line_directions(angles: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(cos, sin) (N,) of the line ``angles`` (rad): worked out once, read-only, for
+    :func:`shared_line_angles` (the same floats as ``np.cos(angles)`` and ``np.sin(angles)``),
+    now for any other angles."""
+    angles = np.asarray(angles)
+    if angles.ndim == 1 and angles.shape[0] >= 4 and angles is _line_angles(angles.shape[0]):
+        return _line_directions(angles.shape[0])
+    return np.cos(angles), np.sin(angles)
+
+
+@functools.lru_cache(maxsize=64)
+def _line_directions(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    c, s = np.cos(_line_angles(n)), np.sin(_line_angles(n))
+    c.setflags(write=False)
+    s.setflags(write=False)
+    return c, s
+
+
 @functools.lru_cache(maxsize=64)
 def _line_angles(n: int) -> NDArray[np.float64]:
     """:func:`line_angles` computed once per ``n`` (read-only)."""
@@ -58,6 +77,15 @@ def _line_angles(n: int) -> NDArray[np.float64]:
     a = (a + np.pi) % (2.0 * np.pi) - np.pi
     a.setflags(write=False)
     return a
+
+
+@functools.lru_cache(maxsize=64)
+def _all_usable(n: int) -> NDArray[np.bool_]:
+    """The ``usable`` mask of a scan of ``n`` lines that has no unusable line: one read-only
+    array per ``n``, shared (most scans have no self-mask)."""
+    u = np.ones(n, dtype=bool)
+    u.setflags(write=False)
+    return u
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +102,7 @@ class Scan:
     usable: NDArray[np.bool_] | None = field(default=None)  # (N,) line has usable floor; None = all
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.max_range) and self.max_range > 0):
+        if not (math.isfinite(self.max_range) and self.max_range > 0):
             raise ValueError(f"Scan.max_range must be a positive number, got {self.max_range}")
         angles = self.angles
         shared = (isinstance(angles, np.ndarray) and angles.ndim == 1 and angles.shape[0] >= 4
@@ -98,18 +126,21 @@ class Scan:
             a = np.array(getattr(self, name), dtype=float)  # a copy: the caller keeps its own
             if a.shape != (n,):
                 raise ValueError(f"Scan.{name} must have shape ({n},), got {a.shape}")
-            if not (a >= 0).all():  # NaN or negative: which one, then
+            if not a.min() >= 0:  # NaN (the minimum of an array holding one) or negative: which one, then
                 if np.isnan(a).any():
                     raise ValueError(f"Scan.{name} contains NaN; use inf for 'nothing seen'")
                 raise ValueError(f"Scan.{name} contains negative distances")
-            a[a > self.max_range] = np.inf  # beyond the source's range is "nothing seen"
+            np.copyto(a, np.inf, where=a > self.max_range)  # beyond the source's range is "nothing seen"
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        u = np.ones(n, dtype=bool) if self.usable is None else np.array(self.usable)
-        if u.shape != (n,) or u.dtype != bool:
-            raise ValueError(f"Scan.usable must be a ({n},) bool array, got {u.dtype} {u.shape}")
-        u.setflags(write=False)
-        object.__setattr__(self, "usable", u)
+        if self.usable is None:
+            object.__setattr__(self, "usable", _all_usable(n))
+        else:
+            u = np.array(self.usable)
+            if u.shape != (n,) or u.dtype != bool:
+                raise ValueError(f"Scan.usable must be a ({n},) bool array, got {u.dtype} {u.shape}")
+            u.setflags(write=False)
+            object.__setattr__(self, "usable", u)
         for name in ("hit_px", "boundary_px"):
             a = getattr(self, name)
             if a is not None:
@@ -118,6 +149,25 @@ class Scan:
                     raise ValueError(f"Scan.{name} must have shape ({n}, 2), got {a.shape}")
                 a.setflags(write=False)
                 object.__setattr__(self, name, a)
+
+    @classmethod
+    def cast(cls, ranges: NDArray[np.float64], boundary: NDArray[np.float64], max_range: float,
+             time: float) -> Scan:
+        """The scan of an exact ray cast along :func:`shared_line_angles` whose ``ranges`` and
+        ``boundary`` (fresh (N,) float64 arrays the caller gives away) already are what the checks
+        of the constructor make of them: no NaN, nothing negative, inf beyond ``max_range``
+        (:func:`omnilab.sim.raycast.cast_rays` makes them so), every line usable. They are made
+        read-only and taken as they are, not copied and checked again (the simulator's scan of
+        every frame; tests/test_scan.py holds it equal to the checked scan)."""
+        if not (math.isfinite(max_range) and max_range > 0):
+            raise ValueError(f"Scan.max_range must be a positive number, got {max_range}")
+        n = ranges.shape[0]
+        ranges.setflags(write=False)
+        boundary.setflags(write=False)
+        scan = object.__new__(cls)
+        scan.__dict__.update(angles=_line_angles(n), ranges=ranges, boundary=boundary, max_range=max_range,
+                             time=time, hit_px=None, boundary_px=None, usable=_all_usable(n))
+        return scan
 
     @classmethod
     def from_ranges(
@@ -139,7 +189,7 @@ class Scan:
 
     @property
     def all_usable(self) -> bool:
-        return bool(self.usable.all())
+        return self.usable is _all_usable(self.n) or bool(self.usable.all())
 
     def for_planning(self) -> Scan:
         """The scan a planner plans on: itself when every line is usable, else a copy whose

@@ -69,6 +69,8 @@ def limit_command(v: NDArray[np.float64] | Command, limits: VelocityLimits) -> C
     the speed norm is ``np.hypot``'s, as in the planners' array forms."""
     if isinstance(v, Command):
         vx, vy, omega = v.vx, v.vy, v.omega
+    elif type(v) is tuple and len(v) == 3:  # (the planners' own (vx, vy, omega)) as floats, without numpy
+        vx, vy, omega = float(v[0]), float(v[1]), float(v[2])
     else:
         vx, vy, omega = np.asarray(v, dtype=float).reshape(3).tolist()
     if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
@@ -90,7 +92,7 @@ def make_record(cls: type[T], **fields: Any) -> T:
     ``object.__setattr__`` per field (a 15-field debug record costs a few microseconds that
     way, several of them every control period): one update of the instance dict. Only for
     records without ``__post_init__`` (no validation is skipped); tests/test_kernels.py checks
-    each record type the planners build this way."""
+    each record type the planners and the pipeline build this way."""
     obj = object.__new__(cls)
     obj.__dict__.update(fields)
     return obj
