@@ -225,6 +225,26 @@ def test_target_self_mask_of_each_session_alone(session: str) -> None:
     assert setup.ok and (setup.cues.hull & body).sum() > 0.02 * body.sum()
 
 
+@pytest.mark.parametrize("session", ["v4.6b", "v5.5b"])
+def test_target_the_pixels_the_vision_stage_leaves_out_cover_the_body_on_each_session_alone(session: str) -> None:
+    """What the vision stage treats as the robot (the self-mask grown by its default ``mask_margin_px``, read
+    off the stage's own tables) after setup on the 4 frames of one session, the other session held out: 95 %
+    of the hand-drawn body, at most 2 % of the floor."""
+    from omnilab.camera.selfmask import setup_camera
+    from omnilab.vision.stage import vision_geometry
+
+    frames = [cv2.imread(str(ROBOT / n)) for n in _labels(ROBOT)["sessions"][session]]
+    setup = setup_camera(frames, Calibration.load(ROBOT / "calibration_team_model.json"))
+    geo = vision_geometry(setup.calibration)
+    r0, r1, c0, c1 = geo.roi
+    robot = np.zeros(setup.mask.shape, dtype=bool)
+    robot[r0:r1, c0:c1] = geo.robot_roi.astype(bool)
+    body, floor = _mask(ROBOT / "body_mask.png"), _mask(ROBOT / "floor_mask.png")
+    assert (robot & body).sum() >= 0.95 * body.sum(), (robot & body).sum() / body.sum()
+    assert (robot & floor).sum() <= 0.02 * floor.sum(), (robot & floor).sum() / floor.sum()
+    assert (setup.mask & body).sum() < (robot & body).sum()  # the margin adds to the saved mask
+
+
 @pytest.mark.parametrize("left_out", ["frame5.jpg", "frame6.jpg", "frame7.jpg", "frame8.jpg", "frame9.jpg",
                                       "frame10.jpg", "frame11_edgecase.jpg", "frame12_edgecase.jpg"])
 def test_target_self_mask_on_every_leave_one_out_set(left_out: str) -> None:
