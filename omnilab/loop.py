@@ -5,8 +5,8 @@ loop with a different (source, sink) pair; the loop never knows which::
 
     tick = source.next()              -> Tick (time, newest usable Frame, goal, velocity) | None
     result = pipeline.step(frame ...) -> PipelineResult                     (pure, per frame)
-    for hook in hooks: hook.step(Step)                   viz logger, recorder, metrics, progress
     sink.apply(command, tick)         -> True when the run is over   sim world | base | nothing
+    for hook in hooks: hook.step(Step)                   viz logger, recorder, metrics, progress
 
 ========================  ==============================  ==================================
 pair                      source                          sink
@@ -26,7 +26,9 @@ command is a stop. One clock: a source gives its ticks' times and its frames' ca
 times on the same clock, so a frame's age is ``tick.time - frame.capture_time`` and nothing else.
 A source may also tell a tick to hold (``Tick.hold``: an e-stop, a base fault): the pipeline
 then stops with that reason. ``PipelineResult.stop`` names the kind of every stop. Rerun logging
-and recording are hooks the caller attaches; nothing below this module imports either.
+and recording are hooks the caller attaches; nothing below this module imports either. The
+command goes to the sink before the hooks see the tick: a hook that logs an image to Rerun never
+delays what the base is told (the tick's ``extras`` already hold what was on the wire before it).
 """
 
 from __future__ import annotations
@@ -175,12 +177,13 @@ def run_loop(source: Source, pipeline: Pipeline, sink: Sink, hooks: Sequence[Hoo
                                        hold=tick.hold, hold_kind=tick.hold_kind)
                 frames += result.new_frame
                 command = result.command
+            ticks += 1
+            over = sink.apply(command, tick)  # first: no hook delays the command
             if hooks:  # (no Step to build for nobody)
                 step = Step(tick, result, command, result is not None and result.new_frame)
                 for h in hooks:
                     h.step(step)
-            ticks += 1
-            if sink.apply(command, tick):
+            if over:
                 break
         outcome = sink.outcome or source.outcome or "ended"
     finally:

@@ -82,6 +82,26 @@ def test_the_sink_ends_the_run_and_its_word_wins():
     assert run_loop(Script([f]), Pipeline(GoStraight()), NullSink()).outcome == "end of script"
 
 
+def test_the_sink_gets_each_command_before_any_hook_sees_its_tick_and_hooks_see_the_last_tick():
+    """A hook (a Rerun logger compressing an image) never delays the command: the sink is told first."""
+    events = []
+
+    class Ordered(Sink):
+        def apply(self, command, tick):
+            events.append(("sink", tick.index))
+            return super().apply(command, tick)
+
+    class Logger(Hook):
+        def step(self, step):
+            events.append(("hook", step.tick.index))
+
+    f = Frame(scan(1.0), 0, 0.0, 0.0)
+    summary = run_loop(Script([f] * 5), Pipeline(GoStraight()), Ordered(stop_after=3), [Logger(), Logger()])
+    assert events == [("sink", 0), ("hook", 0), ("hook", 0), ("sink", 1), ("hook", 1), ("hook", 1),
+                      ("sink", 2), ("hook", 2), ("hook", 2)]
+    assert summary.ticks == 3 and summary.outcome == "sink said so"
+
+
 def test_hooks_see_the_end_when_the_planner_raises():
     class Broken:
         name, limits = "broken", VelocityLimits()
