@@ -322,7 +322,7 @@ def _first_contact_angle(px: Array, py: Array, abs_r: Array, r2: float) -> Array
     return _turn_minimum(psi, turn, n_turns)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _swept_pairs(px: Array, py: Array, abs_r: Array, two_r: Array,
                  r2: np.float32) -> tuple[Array, Array, Array, Array]:
     """The (point, turn) pairs of :func:`_first_contact_angle` within the swept band: their turn,
@@ -363,7 +363,7 @@ def _swept_pairs(px: Array, py: Array, abs_r: Array, two_r: Array,
     return turn[:k], neg_xc[:k], neg_px[:k], sin_half[:k]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _turn_minimum(psi: Array, turn: Array, n_turns: int) -> Array:
     """(C,) the smallest ``psi`` of each turn (float64), NaN for a turn with none."""
     out = np.full(n_turns, np.inf)

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def cast_rays(ox: float, oy: float, dx: Array, dy: Array, a: Array, e: Array, k: int, y_edge: float,
               end_x: float, max_range: float) -> tuple[Array, Array]:
     """Obstacle and boundary-line ranges (m) of N rays from ``(ox, oy)`` (m, world frame).

@@ -568,7 +568,7 @@ def material_tables(palette: Palette = PALETTE, specular: float = 0.0) -> tuple[
 
 
 # -- per-frame work -----------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def slope_key(slope: NDArray[np.float64]) -> NDArray[np.float64]:
     """Monotone map of a ray's slope (vertical over horizontal, -inf..inf) into (-1, 1): the
     within-bin sort key of pixels and break points (cheaper than the elevation's arctan; compiled,
@@ -610,19 +610,19 @@ def _slab(boxes: BoxSet, origin: NDArray[np.float64], angle: NDArray[np.float64]
                        np.sin(boxes.yaw)[box], np.cos(angle - yaw), np.sin(angle - yaw))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _fmin(a: float, b: float) -> float:
     """``np.fmin``: the smaller, a NaN only where both are."""
     return b if a != a or b < a else a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _fmax(a: float, b: float) -> float:
     """``np.fmax``: the larger, a NaN only where both are."""
     return b if a != a or b > a else a
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _slab_pairs(origin: NDArray[np.float64], centers: NDArray[np.float64], half: NDArray[np.float64],
                 box: NDArray[np.intp], cy: NDArray[np.float64], sy: NDArray[np.float64], dx: NDArray[np.float64],
                 dy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
@@ -698,7 +698,7 @@ def bin_candidates(boxes: BoxSet, origin: NDArray[np.float64], theta: float, n_b
     return b, box, t_in, t_out, face
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bin_pairs(a_c: NDArray[np.float64], rel: NDArray[np.float64], theta: float, step: float, n_bins: int
                ) -> tuple[NDArray[np.int64], NDArray[np.intp], NDArray[np.float64]]:
     """The (bin, box) pairs :func:`bin_candidates` tests and each bin's world angle ``b * step +
@@ -729,7 +729,7 @@ def _bin_pairs(a_c: NDArray[np.float64], rel: NDArray[np.float64], theta: float,
     return b, box, angle
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bin_slots(b: NDArray[np.int64], box: NDArray[np.intp], t_in: NDArray[np.float64], t_out: NDArray[np.float64],
                face: NDArray[np.intp], n_bins: int
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp], NDArray[np.intp]]:
@@ -791,7 +791,7 @@ def bin_materials(boxes: BoxSet, hits: BinHits, shades: NDArray[np.intp], focus_
                           float(focus_height))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bin_materials(t_in: NDArray[np.float64], t_out: NDArray[np.float64], box: NDArray[np.intp],
                    face: NDArray[np.intp], height: NDArray[np.float64], base: NDArray[np.intp],
                    shades: NDArray[np.intp], focus_height: float) -> tuple[NDArray[np.float64], NDArray[np.uint8]]:
@@ -881,7 +881,7 @@ def _pixel_pass(n_ch: int) -> Callable[..., None]:
     1), compiled for that count (a constant: a loop over the values known only at run time
     costs the pass several times over)."""
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)
     def fill(spans: NDArray[np.int32], keys: NDArray[np.float64], flat_index: NDArray[np.int32],
              bin_start: NDArray[np.intp], bp: NDArray[np.float64], mats: NDArray[np.uint8], floor_x: NDArray[np.float32],
              floor_y: NDArray[np.float32], coef: NDArray[np.float32], texture: NDArray[np.uint8], row0: int, col0: int,

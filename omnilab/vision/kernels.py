@@ -67,13 +67,13 @@ H_DIV.setflags(write=False)
 del _I
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def saturation_of(v: int, vmin: int) -> int:
     """HSV's S of a pixel with V = ``v`` = max(B, G, R) and ``vmin`` = min(B, G, R), as OpenCV."""
     return ((v - vmin) * S_DIV[v] + (1 << (HSV_SHIFT - 1))) >> HSV_SHIFT
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hue_of(b: int, g: int, r: int, v: int, vmin: int) -> int:
     """HSV's H (codes of 360/256 degrees) of a pixel, V = ``v``, min(B, G, R) = ``vmin``, as OpenCV."""
     diff = v - vmin
@@ -89,7 +89,7 @@ def hue_of(b: int, g: int, r: int, v: int, vmin: int) -> int:
     return min(h, 255)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hsv_of(b: int, g: int, r: int) -> tuple[int, int, int]:
     """(H, S, V) of one BGR pixel, exactly as ``cv2.cvtColor(..., COLOR_BGR2HSV_FULL)`` (hue in
     codes of 360/256 degrees; checked on all 2^24 colours by the tests)."""
@@ -97,7 +97,7 @@ def hsv_of(b: int, g: int, r: int) -> tuple[int, int, int]:
     return hue_of(b, g, r, v, vmin), saturation_of(v, vmin), v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, rule: int, s_max: int) -> bool:
     """THE obstacle predicate of one ROI pixel, from what is known of it: its colour (B, G, R), whether
     it lies in the searched region (``in_region`` != 0), the black level of its ring of radius
@@ -114,7 +114,7 @@ def is_black(b: int, g: int, r: int, in_region: int, level: int, masked: int, ru
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def grid_contrast(image: NDArray[np.uint8], step: int) -> float:
     """:func:`omnilab.vision.health.contrast_of`: the largest of the three channels' std over the
     pixels ``image[::step, ::step]`` of an (H, W, 3) uint8 image, from the channels' integer sums
@@ -138,7 +138,7 @@ def grid_contrast(image: NDArray[np.uint8], step: int) -> float:
                np.sqrt(max(q2 * scale - m2 * m2, 0.0)))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64],
               free: NDArray[np.bool_], ring_line: NDArray[np.uint8], rings: int,
               red_start: int, red_width: int, red_s_min: int, red_v_min: int,
@@ -181,7 +181,7 @@ def line_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.
     return red_first, hist, n_free, n_dark, n_bright, body_hist
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
     """Grey level at ``percentile`` % of a 256-bin V histogram (the floor's brightness): the first
     level whose cumulative count reaches ``percentile`` % of the total; 0 for an empty histogram."""
@@ -199,7 +199,7 @@ def floor_level(hist: NDArray[np.int64], percentile: float) -> float:
     return float(hist.shape[0])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
     """The body's black level: the ``percentile`` of V on its samples, from their V histogram
     ``body_hist`` (256,): the value of rank ``int(percentile / 100 (n - 1))`` of the n samples
@@ -218,7 +218,7 @@ def body_black(body_hist: NDArray[np.int64], percentile: float) -> float:
     return float(body_hist.shape[0])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def levels_pass(hist: NDArray[np.int64], body_hist: NDArray[np.int64], has_body: bool, floor_percentile: float,
                 black_percentile: float, v_max: int, floor_reference: float, black_reference: float,
                 setup_black: float, setup_floor: float
@@ -261,7 +261,7 @@ def levels_pass(hist: NDArray[np.int64], body_hist: NDArray[np.int64], has_body:
     return levels, float(np.sort(thr)[k // 2]), black, floors
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray[np.intp],
                   line_map: NDArray[np.int16], count: NDArray[np.int64], free: NDArray[np.bool_], use_free: bool,
                   distance: NDArray[np.float64], reach: NDArray[np.float64],
@@ -390,7 +390,7 @@ def obstacle_pass(px: NDArray[np.uint8], height: int, width: int, index: NDArray
 
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def edge_pass(px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[np.float64], free: NDArray[np.bool_],
               hit_index: NDArray[np.int64], ranges: NDArray[np.float64], level: float, window: int, max_range: float,
               floor_lo: int, floor_hi: int, black_px: int, min_contrast: float
@@ -450,7 +450,7 @@ def edge_pass(px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[
     return out, refined
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def mount_pass(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], distance: NDArray[np.float64],
                hidden_distance: NDArray[np.float64], line_start: NDArray[np.int64], max_range: float, k: int,
                tolerance: float) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
@@ -506,7 +506,7 @@ def mount_pass(ranges: NDArray[np.float64], hit_index: NDArray[np.int64], distan
     return out, behind, estimated
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def first_ranges(first: NDArray[np.int64], distance: NDArray[np.float64], entry_px: NDArray[np.float64],
                  max_range: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """:func:`omnilab.vision.stage.scan_from_first`: from each line's first hit ``first`` (N,) (-1
@@ -528,7 +528,7 @@ def first_ranges(first: NDArray[np.int64], distance: NDArray[np.float64], entry_
     return ranges, hit_px, index
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scan_pass(first: NDArray[np.int64], report: NDArray[np.float64], entry_px: NDArray[np.float64], max_range: float,
               px: NDArray[np.uint8], index: NDArray[np.intp], distance: NDArray[np.float64], free: NDArray[np.bool_],
               edge_level: float, window: int, floor_lo: int, floor_hi: int, black_px: int, min_contrast: float,
@@ -566,7 +566,7 @@ def scan_pass(first: NDArray[np.int64], report: NDArray[np.float64], entry_px: N
     return ranges, hit_px, hit_index, behind, estimated, b_ranges, b_px, b_index
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def boundary_pass(px: NDArray[np.uint8], index: NDArray[np.intp], count: NDArray[np.int64], free: NDArray[np.bool_],
                   distance: NDArray[np.float64], red_start: int, red_width: int, red_s_min: int, red_v_min: int,
                   max_width: float, black_level: int) -> NDArray[np.int64]:

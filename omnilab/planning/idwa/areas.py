@@ -96,7 +96,7 @@ AREA = np.dtype([
     ("deflected", np.bool_),  # Eq. 14's first case
 ])
 
-compiled = njit(cache=True, error_model="numpy")  # how every IDWA step is compiled
+compiled = njit(cache=True, nogil=True, error_model="numpy")  # how every IDWA step is compiled
 
 
 class Runs(NamedTuple):
