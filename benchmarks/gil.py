@@ -36,13 +36,14 @@ def measure(seconds: float) -> dict[str, float]:
     cal = RunConfig(perception="camera").calibration
     cam, vision = OmniCamera(cal, generate_layout(3)), Vision(cal, VisionParams())
     rng = np.random.default_rng(0)
-    frames = []
-    while len(frames) < 40:  # the frames are drawn first: the timed loop renders them again
+    poses = []
+    while len(poses) < 40:  # poses off the boxes, each rendered and seen once (the kernels compiled)
         pose = Pose2(rng.uniform(-2.0, 2.0), rng.uniform(-1.2, 1.2), rng.uniform(-np.pi, np.pi))
         try:
-            frames.append((pose, vision.process(cam.render(pose).image)))  # (and compiles the kernels)
+            vision.process(cam.render(pose).image)
         except ValueError:  # a pose inside a box
             continue
+        poses.append(pose)
     late: list[float] = []
     stop = threading.Event()
     fifo = "SCHED_FIFO priority 10"
@@ -68,8 +69,7 @@ def measure(seconds: float) -> dict[str, float]:
     n, end = 0, time.perf_counter() + seconds
     try:
         while time.perf_counter() < end:
-            pose = frames[n % len(frames)][0]
-            vision.process(cam.render(pose).image)
+            vision.process(cam.render(poses[n % len(poses)]).image)
             n += 1
     finally:
         stop.set()

@@ -51,9 +51,9 @@ def shared_line_angles(n: int = DEFAULT_LINES) -> NDArray[np.float64]:
 
 
 def line_directions(angles: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(cos, sin) (N,) of the line ``angles`` (rad): worked out once, read-only, for
-    :func:`shared_line_angles` (the same floats as ``np.cos(angles)`` and ``np.sin(angles)``),
-    now for any other angles."""
+    """(cos, sin) (N,) of the line ``angles`` (rad), the same floats as ``np.cos(angles)`` and
+    ``np.sin(angles)``: for :func:`shared_line_angles` worked out once (read-only), for any other
+    angles at each call."""
     angles = np.asarray(angles)
     if angles.ndim == 1 and angles.shape[0] >= 4 and angles is _line_angles(angles.shape[0]):
         return _line_directions(angles.shape[0])

@@ -48,6 +48,13 @@ def _noisy_carpet(cal: Calibration, rng: np.random.Generator) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def _blob_gain(cal: Calibration, rng: np.random.Generator) -> np.ndarray:
+    """(H, W, 1) a brightness gain of 0.5-1.5 in 8 px blobs: the carpet's texture as a view sees it
+    (per-pixel noise is blurred away as sensor noise)."""
+    coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
+    return cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height, : cal.image_width, None]
+
+
 def _floor_sector(img, cal, d0, d1, a0, a1, colour=BLACK_BGR):
     a = np.linspace(a0, a1, 200)
     pts = np.concatenate([np.column_stack([d0 * np.cos(a), d0 * np.sin(a)]),
@@ -712,10 +719,8 @@ def test_mask_cues_cover_a_body_on_a_clear_plate_through_which_the_carpet_shows(
     def views(dent_moves: bool):
         rng = np.random.default_rng(8)
         out = []
-        for _ in range(3):  # the texture in 8 px blobs (per-pixel noise is blurred away as sensor noise)
-            coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
-            gain = cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height,
-                                                                                       : cal.image_width, None]
+        for _ in range(3):
+            gain = _blob_gain(cal, rng)
             if not dent_moves:
                 gain[dent] = rng.uniform(0.98, 1.02, (int(dent.sum()), 1))
             img = np.clip(_carpet(cal).astype(float) * gain, 0, 255).astype(np.uint8)
@@ -808,10 +813,7 @@ def test_the_body_shape_takes_a_clear_plates_load_and_not_an_obstacle_against_th
     rng = np.random.default_rng(21)
     views = []
     for k in range(8):
-        coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
-        gain = cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height,
-                                                                                   : cal.image_width, None]
-        img = np.clip(_carpet(cal).astype(float) * gain, 0, 255).astype(np.uint8)
+        img = np.clip(_carpet(cal).astype(float) * _blob_gain(cal, rng), 0, 255).astype(np.uint8)
         if k in loads:
             img[loads[k][0]] = loads[k][1]
         if k in (1, 3):
@@ -851,10 +853,7 @@ def test_the_rays_cue_goes_past_a_window_in_the_body_and_not_past_a_strip_of_car
     rng = np.random.default_rng(5)
     views = []
     for k in range(6):
-        coarse = rng.uniform(0.5, 1.5, (cal.image_height // 8 + 2, cal.image_width // 8 + 2)).astype(np.float32)
-        gain = cv2.resize(coarse, None, fx=8, fy=8, interpolation=cv2.INTER_LINEAR)[: cal.image_height,
-                                                                                   : cal.image_width, None]
-        img = np.clip(_carpet(cal).astype(float) * gain, 0, 255).astype(np.uint8)
+        img = np.clip(_carpet(cal).astype(float) * _blob_gain(cal, rng), 0, 255).astype(np.uint8)
         img[plate & ~window & ~deep] = BLACK_BGR
         img[_sector(cal, 90, 140, 100 + 40 * k, 130 + 40 * k)] = BLACK_BGR  # a box behind a strip of carpet
         views.append(img)

@@ -63,6 +63,7 @@ a width) and :func:`edit_mask` (notebook 01's editing cell).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -537,18 +538,24 @@ def ray_body(views: NDArray[np.uint8], cx: float, cy: float, radius: float, floo
     return ray_votes(ends, shape, cx, cy, radius) > vote, ends
 
 
+@functools.lru_cache(maxsize=2)
 def _ray_index(shape: tuple[int, int], cx: float, cy: float, n_rays: int) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """(H, W) each pixel's radius (px) from (cx, cy) and its nearest ray (read-only; worked out once a
+    set-up: the rays cue, the body shape's votes and its near votes all read them)."""
     h, w = shape
     v, u = np.mgrid[0:h, 0:w]
     ray = np.rint((np.arctan2(v - cy, u - cx) + np.pi) / (2 * np.pi) * n_rays).astype(np.intp) % n_rays
-    return np.hypot(u - cx, v - cy), ray
+    rad = np.hypot(u - cx, v - cy)
+    rad.setflags(write=False)
+    ray.setflags(write=False)
+    return rad, ray
 
 
 def ray_votes(ends: NDArray[np.float64], shape: tuple[int, int], cx: float, cy: float, radius: float
               ) -> NDArray[np.float64]:
     """(H, W) 0-1: the share of the views in which a pixel lies inside the body along its nearest ray
     (``ends`` (V, A) px from :func:`ray_body`, A rays from image angle -pi); 0 beyond ``radius``."""
-    rad, ray = _ray_index(shape, cx, cy, ends.shape[1])
+    rad, ray = _ray_index(tuple(shape), float(cx), float(cy), ends.shape[1])
     votes = (rad[None] < ends[:, ray]).mean(axis=0)
     return np.where(rad <= radius, votes, 0.0)
 
@@ -562,7 +569,7 @@ def near_votes(ends: NDArray[np.float64], shape: tuple[int, int], cx: float, cy:
     n_views = ends.shape[0]
     major = np.sort(ends, axis=0)[::-1][n_views // 2]  # (A,) the end of the strict majority
     near = np.where(ends <= major[None] + reach_px, ends, 0.0)
-    rad, ray = _ray_index(shape, cx, cy, ends.shape[1])
+    rad, ray = _ray_index(tuple(shape), float(cx), float(cy), ends.shape[1])
     count = (rad[None] < near[:, ray]).sum(axis=0)
     return np.where(rad <= radius, count, 0)
 
